@@ -1,0 +1,70 @@
+"""qpcom: centre-of-mass position control of articulated figures under joint limits.
+
+The method of Boulic, Mas and Thalmann (ICAR'97): the kinetic Jacobian of augmented
+bodies, Inverse Kinetics, cascaded priorities, the damped least-squares pseudo-inverse
+and Conditional Inverse Control; the same task stacks as prioritized QPs; and the tools
+to find the region the CoM can reach.
+"""
+
+from .cic import CIC_VARIANTS, cic_step
+from .errors import (
+    InvalidInputError,
+    QpcomError,
+    SolverError,
+    SolverNotInstalledError,
+    UnknownNameError,
+)
+from .metrics import stationarity
+from .model import Frames, PlanarChain, PlanarTree, PointMass
+from .problem import StepProblem, StepSolution
+from .pseudoinverse import (
+    cascade_optimal,
+    cascade_printed,
+    dls_pinv,
+    inverse_kinetics,
+    null_basis,
+    nullspace_projector,
+)
+from .result import SolveResult, Status
+from .scenarios import SCENARIOS, Scenario, chain_scenario, custom_scenario, scenario
+from .solve import METHODS, solve
+from .tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CIC_VARIANTS",
+    "METHODS",
+    "SCENARIOS",
+    "CoMTask",
+    "EffectorTask",
+    "Frames",
+    "InvalidInputError",
+    "OrientationTask",
+    "PlanarChain",
+    "PlanarTree",
+    "PointMass",
+    "PostureTask",
+    "QpcomError",
+    "Scenario",
+    "SolveResult",
+    "SolverError",
+    "SolverNotInstalledError",
+    "Status",
+    "StepProblem",
+    "StepSolution",
+    "Task",
+    "UnknownNameError",
+    "cascade_optimal",
+    "cascade_printed",
+    "chain_scenario",
+    "cic_step",
+    "custom_scenario",
+    "dls_pinv",
+    "inverse_kinetics",
+    "null_basis",
+    "nullspace_projector",
+    "scenario",
+    "solve",
+    "stationarity",
+]

@@ -1,0 +1,160 @@
+"""Conditional Inverse Control (paper section 4.2) and its variants.
+
+Every variant solves the cascade of :mod:`qpcom.pseudoinverse` on the joints still
+free, then looks at the joints whose new value ``θ_i + Δθ_i`` leaves the step box
+``[lb_i, ub_i]`` (the joint limits, and the optional joint step bound):
+
+``naive``
+    clip those joints to the box, keep the others' solution, no re-solve (paper Fig. 5c).
+``cic``
+    as printed: freeze each at its current value (``Δθ_i = 0``), zero its column in every
+    Jacobian, re-solve; repeat until a pass flags nothing.
+``cic-clamp``
+    move each exactly to its bound, subtract its contribution ``J[:, i]·Δθ_i`` from every
+    level's target, zero its column, re-solve.
+``cic-active``
+    ``cic-clamp`` plus release: once nothing is violated, a clamped joint whose move back
+    inside would lower the remaining residual is released and the step re-solved. For the
+    highest level the test is the sign of its multiplier
+    ``∂/∂Δθ_i (½|J Δθ - Δx|² + ½λ²|Δθ|²) = -J[:, i]·r + λ²Δθ_i``; a lower level decides only
+    where the higher ones are indifferent. With one level this is a primal active-set
+    method for the box-constrained damped least-squares step.
+
+Zeroing a column and solving on the remaining joints are the same thing for the task
+levels; the reduced solve also keeps the null-space term ``P Δz`` off flagged joints,
+which the printed algorithm guarantees by never writing their ``new_θ``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .problem import AT_LOWER, AT_UPPER, FROZEN, StepProblem, StepSolution
+from .pseudoinverse import cascade
+
+__all__ = ["CIC_VARIANTS", "cic_step"]
+
+CIC_VARIANTS = ("naive", "cic", "cic-clamp", "cic-active")
+
+# Relative size under which a multiplier counts as zero (indifferent).
+_MULTIPLIER_RTOL = 1e-12
+
+
+def _solve_free(problem: StepProblem, free: np.ndarray, dq_fixed: np.ndarray) -> np.ndarray:
+    """Cascade on the free joints, the fixed joints' steps moved into the targets."""
+    fixed = ~free
+    Js = [J[:, free] for J in problem.jacobians]
+    if fixed.any():
+        targets = [
+            dx - J[:, fixed] @ dq_fixed[fixed] for J, dx in zip(problem.jacobians, problem.targets)
+        ]
+    else:
+        targets = problem.targets
+    dz = None if problem.posture is None else problem.posture[free]
+    dq = dq_fixed.copy()
+    if free.any():
+        dq[free] = cascade(problem.cascade, Js, targets, dz, problem.damping, problem.rank_tol)
+    return dq
+
+
+def _release_candidate(problem: StepProblem, dq: np.ndarray, clamped: np.ndarray) -> int:
+    """Index of the clamped joint to release, or -1 when the clamped set is consistent."""
+    idx = np.flatnonzero((clamped == AT_LOWER) | (clamped == AT_UPPER))
+    if idx.size == 0:
+        return -1
+    undecided = np.ones(idx.size, dtype=bool)
+    grad = np.zeros(idx.size)
+    for k, (J, dx) in enumerate(zip(problem.jacobians, problem.targets)):
+        r = dx - J @ dq
+        g = -(J[:, idx].T @ r)
+        if k == 0:
+            g = g + problem.damping**2 * dq[idx]
+        scale = _MULTIPLIER_RTOL * max(
+            1.0, float(np.abs(J).max(initial=0.0)) * float(np.abs(dx).max(initial=0.0))
+        )
+        decided_here = undecided & (np.abs(g) > scale)
+        grad[decided_here] = g[decided_here]
+        undecided &= ~decided_here
+        if not undecided.any():
+            break
+    # Releasing helps where moving inside lowers the objective: at a lower bound the
+    # step would grow (needs grad < 0), at an upper bound it would shrink (grad > 0).
+    helps = np.where(clamped[idx] == AT_LOWER, -grad, grad)
+    best = int(np.argmax(helps))
+    return int(idx[best]) if helps[best] > 0 else -1
+
+
+def cic_step(problem: StepProblem, variant: str = "cic-active") -> StepSolution:
+    """Solve one step with a CIC variant (see the module docstring)."""
+    n = problem.n
+    lb, ub = problem.lb, problem.ub
+    free = np.ones(n, dtype=bool)
+    clamped = np.zeros(n, dtype=int)
+    fixed_dq = np.zeros(n)
+    passes = 0
+    # The CIC loop proper: solve, flag every violating joint, re-solve until none.
+    while True:
+        passes += 1
+        dq = _solve_free(problem, free, fixed_dq)
+        below = free & (dq < lb)
+        above = free & (dq > ub)
+        if variant == "naive":
+            dq = np.clip(dq, lb, ub)
+            clamped[below] = AT_LOWER
+            clamped[above] = AT_UPPER
+            return StepSolution(dq, passes, clamped)
+        violating = below | above
+        if not violating.any():
+            break
+        free &= ~violating
+        if variant == "cic":
+            fixed_dq[violating] = 0.0
+            clamped[violating] = FROZEN
+        else:
+            fixed_dq[below] = lb[below]
+            fixed_dq[above] = ub[above]
+            clamped[below] = AT_LOWER
+            clamped[above] = AT_UPPER
+    if variant != "cic-active":
+        return StepSolution(dq, passes, clamped)
+    return _release(problem, dq, free, clamped, fixed_dq, passes)
+
+
+def _release(problem, dq, free, clamped, fixed_dq, passes) -> StepSolution:
+    """cic-active's release phase, from the feasible CIC answer ``dq``.
+
+    Release the clamped joint with the most favourable multiplier and re-solve; if the
+    new solution leaves the box, move from the current feasible step towards it up to
+    the first bound it meets and clamp that joint instead (so every iterate stays
+    feasible and, for one level, the objective strictly decreases: a primal active-set
+    method, which terminates).
+    """
+    lb, ub = problem.lb, problem.ub
+    max_passes = passes + 6 * problem.n + 10
+    while passes < max_passes:
+        i = _release_candidate(problem, dq, clamped)
+        if i < 0:
+            return StepSolution(dq, passes, clamped)
+        free[i] = True
+        clamped[i] = 0
+        fixed_dq[i] = 0.0
+        while passes < max_passes:
+            passes += 1
+            z = _solve_free(problem, free, fixed_dq)
+            below = free & (z < lb)
+            above = free & (z > ub)
+            if not (below.any() or above.any()):
+                dq = z
+                break
+            d = z - dq
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(below, (lb - dq) / d, np.where(above, (ub - dq) / d, np.inf))
+            alpha = float(np.clip(ratio.min(), 0.0, 1.0))
+            dq = dq + alpha * d
+            block = (below | above) & (ratio <= alpha + 1e-15)
+            blo, bhi = block & below, block & above
+            fixed_dq[blo], fixed_dq[bhi] = lb[blo], ub[bhi]
+            dq[blo], dq[bhi] = lb[blo], ub[bhi]
+            clamped[blo], clamped[bhi] = AT_LOWER, AT_UPPER
+            free &= ~block
+    return StepSolution(np.clip(dq, lb, ub), passes, clamped, True, {"pass_limit": True})

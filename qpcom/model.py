@@ -1,0 +1,445 @@
+"""Articulated figures: planar trees of revolute joints and their forward kinematics.
+
+A figure is a tree of ``n`` rigid bodies. Body ``i`` is moved by revolute joint ``i``
+whose origin ``O_i`` sits at ``offset_i`` in the frame of its parent body (the base frame
+for a root body); by default a child is attached at the tip ``(L_parent, 0)`` of its
+parent. Joint angles are relative: the absolute angle of body ``k`` is
+
+    phi_k = sum of q_j over the ancestors j of k and k itself
+
+(counter-clockwise positive, radians). The tree is stored parents-first
+(``parent[i] < i``), which makes "ancestor" an index order and lets every quantity be
+computed with one matrix product, or for a chain with one cumulative sum.
+
+Mass model (SPEC section 1): body ``k`` has mass ``m_k`` at local centre of mass ``c_k``,
+plus any point masses fixed on it; they are lumped into one mass ``M_k`` at one local
+point. With ``ma_k`` the mass of the augmented body of joint ``k`` (``k`` and all it
+carries), the total CoM is
+
+    G = base + sum_k R(phi_k) a_k,   a_k = (M_k c_k + sum_{c child of k} ma_c offset_c) / m
+
+and the per-body world vectors ``u_k = R(phi_k) a_k`` and their subtree sums
+``T_j = sum_{k in subtree(j)} u_k`` give the kinetic Jacobian and its Hessian
+(:mod:`qpcom.jacobians`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InvalidInputError, check_finite_vector
+
+__all__ = ["PlanarTree", "PlanarChain", "Frames", "PointMass"]
+
+
+@dataclass(frozen=True)
+class PointMass:
+    """A point mass ``mass`` fixed at ``point`` (body frame) on body ``body``."""
+
+    body: int
+    point: tuple[float, float]
+    mass: float
+
+
+@dataclass(frozen=True)
+class Frames:
+    """Forward kinematics of one posture; every array is in world coordinates.
+
+    Attributes
+    ----------
+    q : (n,) joint angles [rad]
+    phi : (n,) absolute body angles [rad]
+    cos, sin : (n,) cosine and sine of ``phi``
+    origins : (n, 2) joint origins ``O_i`` [length]
+    u : (n, 2) per-body CoM contributions ``R(phi_k) a_k`` [length]
+    subtree : (n, 2) ``T_j = sum of u_k over the subtree of j`` [length]; the kinetic
+        Jacobian column ``j`` is ``z x T_j`` (paper eq. 7)
+    com : (2,) total centre of mass ``G`` [length]
+    """
+
+    q: np.ndarray
+    phi: np.ndarray
+    cos: np.ndarray
+    sin: np.ndarray
+    origins: np.ndarray
+    u: np.ndarray
+    subtree: np.ndarray
+    com: np.ndarray
+
+
+def _rotate(cos: np.ndarray, sin: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    """Rotate the rows of ``vec`` (n, 2) by the angles whose cos/sin are given."""
+    x, y = vec[:, 0], vec[:, 1]
+    return np.column_stack((cos * x - sin * y, sin * x + cos * y))
+
+
+class PlanarTree:
+    """A planar tree of rigid bodies, each moved by one revolute joint.
+
+    Parameters
+    ----------
+    parents : sequence of int, length n
+        ``parents[i]`` is the body that carries body ``i``, or ``-1`` for a body attached
+        to the base. Bodies are listed parents first: ``parents[i] < i``.
+    lengths : sequence of float, length n
+        Segment length of each body [length], ``>= 0``: the default attachment of its
+        children, its default centre of mass (the midpoint) and effector point (the tip).
+    masses : sequence of float, length n
+        Segment masses, ``>= 0``; with the point masses the total must be ``> 0``.
+    lower, upper : sequence of float, length n
+        Joint limits [rad], ``lower <= upper``; ``-inf`` / ``+inf`` for unlimited.
+    coms : (n, 2) array-like, optional
+        Local centre of mass of each body in its own frame; default ``(L_i / 2, 0)``.
+    offsets : (n, 2) array-like, optional
+        Joint origin of each body in its parent's frame (world frame for a root);
+        default ``(L_parent, 0)`` for a child and ``(0, 0)`` for a root.
+    point_masses : sequence of PointMass or (body, (x, y), mass), optional
+        Extra point masses fixed on bodies.
+    base : (2,) array-like, optional
+        Position of the base frame origin; default the world origin.
+    names : sequence of str, optional
+        Joint names for reports; default ``"q1" ... "qn"``.
+    """
+
+    dim = 2  # task-space dimension of a position; 3-D trees would set 3
+
+    def __init__(
+        self,
+        parents: Sequence[int],
+        lengths: Sequence[float],
+        masses: Sequence[float],
+        lower: Sequence[float],
+        upper: Sequence[float],
+        *,
+        coms=None,
+        offsets=None,
+        point_masses: Sequence = (),
+        base=(0.0, 0.0),
+        names: Sequence[str] | None = None,
+    ):
+        parents_arr = np.asarray(parents)
+        if parents_arr.ndim != 1 or parents_arr.size == 0:
+            raise InvalidInputError(
+                f"parents: expected a non-empty 1-D sequence of ints, got shape {parents_arr.shape}"
+            )
+        n = parents_arr.shape[0]
+        if not np.issubdtype(parents_arr.dtype, np.integer):
+            raise InvalidInputError(f"parents: expected integers, got dtype {parents_arr.dtype}")
+        for i, p in enumerate(parents_arr.tolist()):
+            if not -1 <= p < i:
+                raise InvalidInputError(
+                    f"parents[{i}]: expected -1 (base) or a body index below {i} "
+                    f"(bodies listed parents first), got {p}"
+                )
+        self.n = n
+        self.parents = parents_arr.astype(np.intp)
+
+        self.lengths = self._vector("lengths", lengths, n)
+        if np.any(self.lengths < 0):
+            raise InvalidInputError(
+                f"lengths: expected values >= 0, got {self.lengths[self.lengths < 0].tolist()} "
+                f"at index {np.flatnonzero(self.lengths < 0).tolist()}"
+            )
+        self.masses = self._vector("masses", masses, n)
+        if np.any(self.masses < 0):
+            raise InvalidInputError(
+                f"masses: expected values >= 0, got {self.masses[self.masses < 0].tolist()} "
+                f"at index {np.flatnonzero(self.masses < 0).tolist()}"
+            )
+        self.lower, self.upper = self._limits(lower, upper, n)
+        self.base = check_finite_vector("base", base, 2)
+
+        if coms is None:
+            self.coms = np.column_stack((self.lengths / 2.0, np.zeros(n)))
+        else:
+            self.coms = self._matrix("coms", coms, n)
+        if offsets is None:
+            off = np.zeros((n, 2))
+            has_parent = self.parents >= 0
+            off[has_parent, 0] = self.lengths[self.parents[has_parent]]
+            self.offsets = off
+        else:
+            self.offsets = self._matrix("offsets", offsets, n)
+
+        self.point_masses = tuple(self._point_mass(i, pm) for i, pm in enumerate(point_masses))
+        self.names = tuple(names) if names is not None else tuple(f"q{i + 1}" for i in range(n))
+        if len(self.names) != n:
+            raise InvalidInputError(f"names: expected {n} names, got {len(self.names)}")
+
+        # Lump point masses into each body: mass M_k at local point c_k.
+        lumped_mass = self.masses.copy()
+        moment = self.masses[:, None] * self.coms
+        for pm in self.point_masses:
+            lumped_mass[pm.body] += pm.mass
+            moment[pm.body] += pm.mass * np.asarray(pm.point)
+        total = float(lumped_mass.sum())
+        if not total > 0.0:
+            raise InvalidInputError(
+                f"masses: expected a total mass > 0 (segment and point masses), got {total}"
+            )
+        self.total_mass = total
+        self.body_mass = lumped_mass
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.body_com = np.where(
+                lumped_mass[:, None] > 0, moment / lumped_mass[:, None], self.coms
+            )
+
+        # Ancestor matrix: A[k, j] = 1 when j is k or an ancestor of k.
+        anc = np.zeros((n, n))
+        for k in range(n):
+            anc[k, k] = 1.0
+            p = self.parents[k]
+            if p >= 0:
+                anc[k] += anc[p]
+        self.ancestors = anc
+        self.is_chain = bool(np.array_equal(self.parents, np.arange(n) - 1))
+        # Augmented-body masses ma_j = sum of M_k over the subtree of j.
+        self.augmented_mass = anc.T @ lumped_mass
+        # a_k in body frame: own moment plus each child's augmented mass at its offset.
+        a = moment.copy()
+        for c in range(n):
+            p = self.parents[c]
+            if p >= 0:
+                a[p] += self.augmented_mass[c] * self.offsets[c]
+        self._a = a / total
+        # deeper[i, j] = the deeper of i and j when one is an ancestor of the other, else -1.
+        idx = np.arange(n)
+        deep = np.maximum.outer(idx, idx)
+        shallow = np.minimum.outer(idx, idx)
+        related = anc[deep, shallow] > 0
+        self.deeper = np.where(related, deep, -1)
+        self.related = related
+
+    # ------------------------------------------------------------------ validation
+    @staticmethod
+    def _vector(name: str, value, n: int) -> np.ndarray:
+        arr = check_finite_vector(name, value)
+        if arr.shape[0] != n:
+            raise InvalidInputError(
+                f"{name}: expected {n} values (one per body), got {arr.shape[0]}"
+            )
+        return arr
+
+    @staticmethod
+    def _matrix(name: str, value, n: int) -> np.ndarray:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (n, 2):
+            raise InvalidInputError(f"{name}: expected shape ({n}, 2), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise InvalidInputError(f"{name}: expected finite values, got NaN or inf")
+        return arr
+
+    @staticmethod
+    def _limits(lower, upper, n: int) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.asarray(lower, dtype=float)
+        hi = np.asarray(upper, dtype=float)
+        for name, arr in (("lower", lo), ("upper", hi)):
+            if arr.shape != (n,):
+                raise InvalidInputError(
+                    f"{name}: expected {n} joint limits (one per body), got shape {arr.shape}"
+                )
+            if np.any(np.isnan(arr)):
+                raise InvalidInputError(f"{name}: expected numbers or +-inf, got NaN")
+        if np.any(lo == np.inf) or np.any(hi == -np.inf):
+            raise InvalidInputError(
+                "lower/upper: a lower limit of +inf or an upper limit of -inf leaves no "
+                "admissible angle"
+            )
+        bad = np.flatnonzero(lo > hi)
+        if bad.size:
+            i = int(bad[0])
+            raise InvalidInputError(
+                f"lower[{i}] > upper[{i}]: expected lower <= upper, got {lo[i]} > {hi[i]}"
+            )
+        return lo, hi
+
+    def _point_mass(self, i: int, pm) -> PointMass:
+        if not isinstance(pm, PointMass):
+            try:
+                body, point, mass = pm
+            except (TypeError, ValueError) as e:
+                raise InvalidInputError(
+                    f"point_masses[{i}]: expected PointMass or (body, (x, y), mass), got {pm!r}"
+                ) from e
+            pm = PointMass(body, tuple(point), mass)
+        body = int(pm.body) if pm.body >= 0 else self.n + int(pm.body)
+        if not 0 <= body < self.n:
+            raise InvalidInputError(
+                f"point_masses[{i}].body: expected an index in [0, {self.n}), got {pm.body}"
+            )
+        point = check_finite_vector(f"point_masses[{i}].point", pm.point, 2)
+        mass = float(pm.mass)
+        if not (np.isfinite(mass) and mass >= 0):
+            raise InvalidInputError(f"point_masses[{i}].mass: expected >= 0, got {pm.mass!r}")
+        return PointMass(body, (float(point[0]), float(point[1])), mass)
+
+    def check_posture(self, q, name: str = "q", *, within_limits: bool = False) -> np.ndarray:
+        """Return ``q`` as a finite ``(n,)`` array; optionally require it inside the limits."""
+        arr = check_finite_vector(name, q, self.n)
+        if within_limits:
+            bad = np.flatnonzero((arr < self.lower) | (arr > self.upper))
+            if bad.size:
+                i = int(bad[0])
+                raise InvalidInputError(
+                    f"{name}[{i}]: expected a posture inside the joint limits "
+                    f"[{self.lower[i]}, {self.upper[i]}], got {arr[i]}"
+                )
+        return arr
+
+    def body_index(self, body: int, name: str = "body") -> int:
+        """Normalise a body index (negative counts from the end) or raise."""
+        if isinstance(body, bool) or not isinstance(body, (int, np.integer)):
+            raise InvalidInputError(f"{name}: expected a body index, got {body!r}")
+        b = int(body) + (self.n if body < 0 else 0)
+        if not 0 <= b < self.n:
+            raise InvalidInputError(
+                f"{name}: expected an index in [-{self.n}, {self.n}), got {body}"
+            )
+        return b
+
+    # ------------------------------------------------------------------ kinematics
+    def frames(self, q) -> Frames:
+        """Forward kinematics of posture ``q``; O(n) for a chain, one matmul for a tree."""
+        q = np.asarray(q, dtype=float)
+        if self.is_chain:
+            phi = np.cumsum(q)
+        else:
+            phi = self.ancestors @ q
+        c, s = np.cos(phi), np.sin(phi)
+        # v_k = R(phi_parent(k)) offset_k; origins O = A v.
+        pc = np.where(self.parents >= 0, c[self.parents], 1.0)
+        ps = np.where(self.parents >= 0, s[self.parents], 0.0)
+        v = _rotate(pc, ps, self.offsets)
+        u = _rotate(c, s, self._a)
+        if self.is_chain:
+            origins = self.base + np.cumsum(v, axis=0)
+            subtree = np.cumsum(u[::-1], axis=0)[::-1]
+        else:
+            origins = self.base + self.ancestors @ v
+            subtree = self.ancestors.T @ u
+        com = self.base + u.sum(axis=0)
+        return Frames(q, phi, c, s, origins, u, subtree, com)
+
+    def com(self, q) -> np.ndarray:
+        """Total centre of mass ``G(q)``, shape (2,) [length]."""
+        return self.frames(self.check_posture(q)).com
+
+    def com_jacobian(self, q) -> np.ndarray:
+        """Kinetic (CoM) Jacobian ``J_G(q)`` of paper eq. (7), shape (2, n) [length/rad]."""
+        from .jacobians import kinetic_jacobian
+
+        return kinetic_jacobian(self.frames(self.check_posture(q)))
+
+    def effector(self, q, body: int = -1, point=None) -> np.ndarray:
+        """Position of a point fixed on ``body`` (default: the tip of the last body)."""
+        from .jacobians import effector_point
+
+        b = self.body_index(body)
+        return effector_point(
+            self, self.frames(self.check_posture(q)), b, self.effector_local(b, point)
+        )
+
+    def effector_jacobian(self, q, body: int = -1, point=None) -> np.ndarray:
+        """Position Jacobian of an effector point, shape (2, n) [length/rad]."""
+        from .jacobians import effector_jacobian
+
+        b = self.body_index(body)
+        fr = self.frames(self.check_posture(q))
+        return effector_jacobian(self, fr, b, self.effector_local(b, point))
+
+    def orientation(self, q, body: int = -1) -> float:
+        """Absolute angle of ``body`` [rad]."""
+        return float(self.frames(self.check_posture(q)).phi[self.body_index(body)])
+
+    def orientation_jacobian(self, q=None, body: int = -1) -> np.ndarray:
+        """Jacobian of the absolute angle of ``body``: ones on its ancestors and itself, (1, n)."""
+        return self.ancestors[self.body_index(body)][None, :].copy()
+
+    def effector_local(self, body: int, point=None) -> np.ndarray:
+        """Effector point in the body frame: ``point`` or the body's tip ``(L, 0)``."""
+        if point is None:
+            return np.array([self.lengths[body], 0.0])
+        return check_finite_vector("point", point, 2)
+
+    def augmented_bodies(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Masses ``m_aj`` (n,) and centres of mass ``G_aj`` (n, 2) of the augmented bodies.
+
+        The augmented body of joint ``j`` is body ``j`` with everything it carries (paper
+        section 3). Bodies of zero augmented mass get ``G_aj = O_j``.
+        """
+        fr = self.frames(self.check_posture(q))
+        body_g = fr.origins + _rotate(fr.cos, fr.sin, self.body_com)
+        moments = self.ancestors.T @ (self.body_mass[:, None] * body_g)
+        ma = self.augmented_mass
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ga = np.where(ma[:, None] > 0, moments / ma[:, None], fr.origins)
+        return ma.copy(), ga
+
+    def body_coms(self, q) -> np.ndarray:
+        """World centre of mass of each body's own segment mass, shape (n, 2)."""
+        fr = self.frames(self.check_posture(q))
+        return fr.origins + _rotate(fr.cos, fr.sin, self.coms)
+
+    def tips(self, q) -> np.ndarray:
+        """World position of each body's tip ``(L_i, 0)``, shape (n, 2) (for drawing)."""
+        fr = self.frames(self.check_posture(q))
+        return fr.origins + np.column_stack((self.lengths * fr.cos, self.lengths * fr.sin))
+
+    def clip(self, q) -> np.ndarray:
+        """Project ``q`` on the joint-limit box."""
+        return np.clip(q, self.lower, self.upper)
+
+    def limit_state(self, q, atol: float = 1e-12) -> np.ndarray:
+        """Per joint: -1 at its lower limit, +1 at its upper limit, 0 inside (within atol)."""
+        q = np.asarray(q, dtype=float)
+        state = np.zeros(self.n, dtype=int)
+        state[q <= self.lower + atol] = -1
+        state[q >= self.upper - atol] = 1
+        return state
+
+    @property
+    def reach(self) -> float:
+        """Upper bound on the distance from the base to any point of the figure."""
+        norms = np.linalg.norm(self.offsets, axis=1)
+        tip_len = np.maximum(self.lengths, np.linalg.norm(self.body_com, axis=1))
+        return float((self.ancestors @ norms + tip_len).max())
+
+    def __repr__(self) -> str:
+        kind = "chain" if self.is_chain else "tree"
+        return f"<{type(self).__name__} {kind} n={self.n} mass={self.total_mass:g}>"
+
+
+class PlanarChain(PlanarTree):
+    """A serial planar chain: body ``i`` carried by body ``i - 1``.
+
+    Parameters
+    ----------
+    lengths, masses : sequence of float, length n
+        Segment lengths and masses; each segment is a uniform rod by default (its centre
+        of mass at its midpoint).
+    lower, upper : sequence of float, length n
+        Joint limits [rad]; ``+-inf`` allowed.
+    tip_mass : float, optional
+        A point mass at the tip of the last segment (the paper's 3-dof arm).
+    **kwargs
+        Any further :class:`PlanarTree` keyword (``coms``, ``point_masses``, ``base``, ...).
+    """
+
+    def __init__(self, lengths, masses, lower, upper, tip_mass: float = 0.0, **kwargs):
+        lengths_arr = check_finite_vector("lengths", lengths)
+        n = lengths_arr.shape[0]
+        if n == 0:
+            raise InvalidInputError("lengths: expected at least one segment, got none")
+        tip = float(tip_mass)
+        if not (np.isfinite(tip) and tip >= 0):
+            raise InvalidInputError(f"tip_mass: expected a finite number >= 0, got {tip_mass!r}")
+        pms = list(kwargs.pop("point_masses", ()))
+        if tip > 0:
+            pms.append(PointMass(n - 1, (float(lengths_arr[-1]), 0.0), tip))
+        super().__init__(
+            np.arange(n) - 1, lengths_arr, masses, lower, upper, point_masses=pms, **kwargs
+        )
+        self.tip_mass = tip

@@ -1,0 +1,81 @@
+"""The second-order finish: a projected Newton step on ``f(θ) = ½|x(θ) - x*|²``.
+
+With the residual ``r = x(θ) - x*`` the gradient is ``g = Jᵀr`` and the exact Hessian
+``H = JᵀJ + sum_d r_d ∂²x_d/∂θ∂θ`` (the curvature term a pseudo-inverse step ignores;
+for the CoM it comes from the subtree sums, :mod:`qpcom.jacobians`). Joints at a limit
+whose gradient pushes outward are held; on the others the step solves
+``H_FF d_F = -g_F`` when ``H_FF`` is positive definite (a Cholesky factorisation that
+succeeds with a pivot above ``PD_RTOL · max diag``). The step is then cut back along the
+projection on the box until the Armijo condition holds. Where any of this fails the
+driver falls back to the method's own step.
+
+Scope: one task level (CoM, effector position or orientation), with or without a
+posture level (which a positive-definite Hessian makes irrelevant: the minimiser is
+isolated).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["newton_direction", "projected_search", "PD_RTOL", "ARMIJO"]
+
+PD_RTOL = 1e-10
+ARMIJO = 1e-4
+MAX_HALVINGS = 30
+
+
+def newton_direction(
+    J: np.ndarray,
+    e: np.ndarray,
+    curvature: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    atol: float,
+) -> np.ndarray | None:
+    """Projected Newton direction (n,), or ``None`` where the free Hessian is not PD.
+
+    Parameters
+    ----------
+    J : (m, n) task Jacobian; e : (m,) error ``x* - x``; curvature : (n, n) the term
+    ``sum_d r_d ∂²x_d`` evaluated at ``r = -e``.
+    """
+    g = -(J.T @ e)
+    at_lo = q <= lower + atol
+    at_hi = q >= upper - atol
+    held = (at_lo & (g > 0)) | (at_hi & (g < 0)) | (at_lo & at_hi)
+    free = ~held
+    d = np.zeros_like(q)
+    if not free.any():
+        return None
+    Jf = J[:, free]
+    H = Jf.T @ Jf + curvature[np.ix_(free, free)]
+    try:
+        L = np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:
+        return None
+    piv = np.diag(L)
+    if piv.min() ** 2 <= PD_RTOL * max(float(np.max(np.diag(H))), 1e-300):
+        return None
+    y = np.linalg.solve(L, -g[free])
+    d[free] = np.linalg.solve(L.T, y)
+    if g @ d >= 0.0:
+        return None
+    return d
+
+
+def projected_search(f, q: np.ndarray, f0: float, g: np.ndarray, d: np.ndarray, lower, upper):
+    """Armijo search along the projection of ``q + α d`` on the box.
+
+    Returns ``(q_new, f_new)`` or ``None`` when no ``α = 2^-k`` gives sufficient decrease.
+    ``f`` maps a posture to the merit value.
+    """
+    alpha = 1.0
+    for _ in range(MAX_HALVINGS):
+        qn = np.clip(q + alpha * d, lower, upper)
+        fn = f(qn)
+        if fn <= f0 + ARMIJO * float(g @ (qn - q)):
+            return qn, fn
+        alpha *= 0.5
+    return None

@@ -1,0 +1,152 @@
+"""Damped least-squares pseudo-inverse, Inverse Kinetics (eq. 8) and cascaded control.
+
+``J⁺`` is the damped least-squares pseudo-inverse ``V diag(σ / (σ² + λ²)) Uᵀ`` of
+``J = U Σ Vᵀ``; with ``λ = 0`` it is the Moore-Penrose pseudo-inverse with singular
+values at or below ``rank_tol · σ_max`` treated as zero. Projectors on null spaces are
+always exact (undamped, rank-revealing SVD): ``P = I - V_r V_rᵀ``.
+
+Two cascades for a stack of levels ``(J_k, Δx_k)``, then an optional joint-space ``Δz``:
+
+* printed (paper eqs. 9/10, nested): ``Δθ = J₁⁺Δx₁ + P₁(J₂⁺Δx₂ + P₂(… + P_K Δz))``;
+* optimal (Siciliano-Slotine / Nakamura): ``Δθ₁ = J₁⁺Δx₁``,
+  ``Δθ_k = Δθ_{k-1} + (J_k P_{1..k-1})⁺ (Δx_k - J_k Δθ_{k-1})``, then ``+ P_{1..K} Δz``
+  with ``P_{1..k}`` the projector on the null space of ``[J₁; …; J_k]``. A lower level
+  never changes what a higher level achieves.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = [
+    "DEFAULT_RANK_TOL",
+    "dls_pinv",
+    "null_basis",
+    "nullspace_projector",
+    "inverse_kinetics",
+    "cascade_printed",
+    "cascade_optimal",
+    "cascade",
+    "CASCADES",
+]
+
+DEFAULT_RANK_TOL = 1e-12
+CASCADES = ("optimal", "printed")
+
+
+def _rank(s: np.ndarray, rank_tol: float) -> int:
+    if s.size == 0 or s[0] <= 0.0:
+        return 0
+    return int(np.count_nonzero(s > rank_tol * s[0]))
+
+
+def dls_pinv(J: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:
+    """Damped least-squares pseudo-inverse of ``J`` (m, n), shape (n, m).
+
+    Parameters
+    ----------
+    J : (m, n) matrix.
+    damping : λ >= 0, in the units of ``J``; 0 gives the Moore-Penrose pseudo-inverse.
+    rank_tol : relative threshold below which singular values count as zero.
+    """
+    m, n = J.shape
+    if m == 0 or n == 0:
+        return np.zeros((n, m))
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    r = _rank(s, rank_tol)
+    f = np.zeros_like(s)
+    sr = s[:r]
+    f[:r] = sr / (sr * sr + damping * damping) if damping > 0 else 1.0 / sr
+    return (Vt.T * f) @ U.T
+
+
+def null_basis(J: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:
+    """Orthonormal basis (n, n - rank) of the null space of ``J`` (m, n)."""
+    m, n = J.shape
+    if m == 0:
+        return np.eye(n)
+    _, s, Vt = np.linalg.svd(J, full_matrices=True)
+    return Vt[_rank(s, rank_tol) :].T
+
+
+def nullspace_projector(J: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:
+    """Orthogonal projector ``I - J⁺J`` (n, n) on the null space of ``J``."""
+    Z = null_basis(J, rank_tol)
+    return Z @ Z.T
+
+
+def inverse_kinetics(
+    J: np.ndarray,
+    dx: np.ndarray,
+    dz: np.ndarray | None = None,
+    damping: float = 0.0,
+    rank_tol: float = DEFAULT_RANK_TOL,
+) -> np.ndarray:
+    """Paper eq. (8): ``Δθ = J⁺Δx + (I - J⁺J)Δz`` (the projector undamped)."""
+    dq = dls_pinv(J, damping, rank_tol) @ dx
+    if dz is not None:
+        dq = dq + nullspace_projector(J, rank_tol) @ dz
+    return dq
+
+
+def cascade_printed(
+    jacobians: Sequence[np.ndarray],
+    targets: Sequence[np.ndarray],
+    dz: np.ndarray | None = None,
+    damping: float = 0.0,
+    rank_tol: float = DEFAULT_RANK_TOL,
+) -> np.ndarray:
+    """Paper eqs. (9)/(10), nested for any number of levels, first = highest priority."""
+    n = jacobians[0].shape[1]
+    inner = np.zeros(n) if dz is None else np.asarray(dz, dtype=float)
+    for J, dx in zip(reversed(jacobians), reversed(targets)):
+        inner = dls_pinv(J, damping, rank_tol) @ dx + nullspace_projector(J, rank_tol) @ inner
+    return inner
+
+
+def cascade_optimal(
+    jacobians: Sequence[np.ndarray],
+    targets: Sequence[np.ndarray],
+    dz: np.ndarray | None = None,
+    damping: float = 0.0,
+    rank_tol: float = DEFAULT_RANK_TOL,
+) -> np.ndarray:
+    """Optimal cascade for any number of levels (null-space basis form).
+
+    Level ``k`` solves ``min |J_k Z y - (Δx_k - J_k Δθ)|² + λ²|y|²`` with ``Z`` an
+    orthonormal basis of the null space of the levels above; this equals
+    ``(J_k P)⁺ (Δx_k - J_k Δθ)`` with ``P = Z Zᵀ``.
+    """
+    n = jacobians[0].shape[1]
+    dq = np.zeros(n)
+    Z = np.eye(n)
+    stacked = np.zeros((0, n))
+    for k, (J, dx) in enumerate(zip(jacobians, targets)):
+        if Z.shape[1] == 0:
+            break
+        JZ = J @ Z
+        dq = dq + Z @ (dls_pinv(JZ, damping, rank_tol) @ (dx - J @ dq))
+        stacked = np.vstack((stacked, J))
+        if k + 1 < len(jacobians) or dz is not None:
+            Z = null_basis(stacked, rank_tol)
+    if dz is not None and Z.shape[1] > 0:
+        dq = dq + Z @ (Z.T @ (np.asarray(dz, dtype=float) - dq))
+    return dq
+
+
+def cascade(
+    kind: str,
+    jacobians: Sequence[np.ndarray],
+    targets: Sequence[np.ndarray],
+    dz: np.ndarray | None,
+    damping: float,
+    rank_tol: float,
+) -> np.ndarray:
+    """Dispatch to :func:`cascade_optimal` or :func:`cascade_printed` by name."""
+    if len(jacobians) == 1:
+        return inverse_kinetics(jacobians[0], targets[0], dz, damping, rank_tol)
+    if kind == "optimal":
+        return cascade_optimal(jacobians, targets, dz, damping, rank_tol)
+    return cascade_printed(jacobians, targets, dz, damping, rank_tol)

@@ -1,0 +1,191 @@
+"""The paper's scenarios as named constructors, and the same from user parameters.
+
+All are planar chains with the base joint at the origin, the zero posture stretched along
++x, uniform rods (SPEC section 4). Angles below are in degrees where noted; the models
+themselves use radians.
+
+========================  =======  ==========================================================
+name                      paper    figure
+========================  =======  ==========================================================
+``two-link``              Fig. 5   L=(1,1), m=(1,1), θ1 ∈ [90°,180°], θ2 free; tip to (1.8, 0.3)
+``arm3``                  Fig. 6   L=(1,1,1), m=(1,1,1) + 3 at the tip; ±20°, ±40°, ±80°
+``arm20``                 Fig. 7   20 × L=0.05, m=0.05, ±10° each
+``arm20-fixed-end``       Fig. 8   as arm20 with ±15°; tip held (first), CoM (second)
+``chain16``               Fig. 2   16 × L=1/16, m=1/16, ±30° each; CoM through goals
+========================  =======  ==========================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import UnknownNameError
+from .model import PlanarChain, PlanarTree
+from .tasks import CoMTask, EffectorTask, Task, check_tasks
+
+__all__ = ["Scenario", "scenario", "SCENARIOS", "custom_scenario", "chain_scenario"]
+
+
+@dataclass
+class Scenario:
+    """A model, its start posture and its task stack.
+
+    Attributes
+    ----------
+    name : registry name.
+    model : the articulated figure.
+    q0 : (n,) start posture [rad].
+    tasks : priority stack; the CoM task (if any) is the one border tracing moves.
+    description : one line, with the paper's figure.
+    goals : (k, 2) successive goals for scenarios that have them (``chain16``).
+    solve_options : keyword defaults for :func:`qpcom.solve` suited to the scenario.
+    """
+
+    name: str
+    model: PlanarTree
+    q0: np.ndarray
+    tasks: list
+    description: str = ""
+    goals: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    solve_options: dict = field(default_factory=dict)
+
+    @property
+    def com_level(self) -> int:
+        """Index of the CoM task in :attr:`tasks`, or -1."""
+        for i, t in enumerate(self.tasks):
+            if isinstance(t, CoMTask):
+                return i
+        return -1
+
+    def with_com_goal(self, goal) -> list[Task]:
+        """The task stack with the CoM goal moved to ``goal``."""
+        k = self.com_level
+        if k < 0:
+            raise UnknownNameError("task kind", "com", [t.kind for t in self.tasks])
+        tasks = list(self.tasks)
+        tasks[k] = tasks[k].retarget(goal)
+        return tasks
+
+
+def custom_scenario(
+    model: PlanarTree, q0=None, tasks=None, name: str = "custom", description: str = ""
+) -> Scenario:
+    """A scenario from any model: start posture default zero clipped into the limits,
+    tasks default a CoM task at the start CoM."""
+    q = (
+        model.clip(np.zeros(model.n))
+        if q0 is None
+        else model.check_posture(q0, "q0", within_limits=True)
+    )
+    if tasks is None:
+        tasks = [CoMTask(model.com(q))]
+    check_tasks(model, tasks)
+    return Scenario(name, model, np.array(q, dtype=float), list(tasks), description)
+
+
+def chain_scenario(
+    lengths,
+    masses,
+    lower_deg,
+    upper_deg,
+    *,
+    tip_mass: float = 0.0,
+    q0_deg=None,
+    tasks=None,
+    name: str = "chain",
+    description: str = "",
+) -> Scenario:
+    """A chain scenario from user parameters, limits and start posture in degrees."""
+    model = PlanarChain(
+        lengths, masses, np.radians(lower_deg), np.radians(upper_deg), tip_mass=tip_mass
+    )
+    q0 = None if q0_deg is None else np.radians(np.asarray(q0_deg, dtype=float))
+    return custom_scenario(model, q0, tasks, name, description)
+
+
+def _uniform(n: int, limit_deg: float, total: float = 1.0) -> tuple:
+    L = np.full(n, total / n)
+    return L, L.copy(), np.full(n, -limit_deg), np.full(n, limit_deg)
+
+
+def _two_link() -> Scenario:
+    sc = chain_scenario(
+        [1.0, 1.0],
+        [1.0, 1.0],
+        [90.0, -np.inf],
+        [180.0, np.inf],
+        q0_deg=[135.0, -90.0],
+        name="two-link",
+        description="Fig. 5: 2 dofs, θ1 ∈ [90°, 180°], effector to an unreachable target",
+    )
+    sc.tasks = [EffectorTask([1.8, 0.3])]
+    return sc
+
+
+def _arm3() -> Scenario:
+    return chain_scenario(
+        [1.0, 1.0, 1.0],
+        [1.0, 1.0, 1.0],
+        [-20.0, -40.0, -80.0],
+        [20.0, 40.0, 80.0],
+        tip_mass=3.0,
+        name="arm3",
+        description="Fig. 6: 3 dofs, ±20°/±40°/±80°, mass 3 at the tip; CoM border",
+    )
+
+
+def _arm20() -> Scenario:
+    L, m, lo, hi = _uniform(20, 10.0)
+    return chain_scenario(
+        L, m, lo, hi, name="arm20", description="Fig. 7: 20 dofs, ±10° each; CoM border"
+    )
+
+
+def _arm20_fixed_end() -> Scenario:
+    L, m, lo, hi = _uniform(20, 15.0)
+    q0 = np.r_[np.full(10, 10.0), np.full(10, -10.0)]
+    sc = chain_scenario(
+        L,
+        m,
+        lo,
+        hi,
+        q0_deg=q0,
+        name="arm20-fixed-end",
+        description="Fig. 8: 20 dofs, ±15° each; tip held (first priority), CoM border (second)",
+    )
+    sc.tasks = [EffectorTask(sc.model.effector(sc.q0)), CoMTask(sc.model.com(sc.q0))]
+    return sc
+
+
+def _chain16() -> Scenario:
+    L, m, lo, hi = _uniform(16, 30.0)
+    sc = chain_scenario(
+        L,
+        m,
+        lo,
+        hi,
+        name="chain16",
+        description="Fig. 2: 16 dofs, ±30° each; CoM through successive goals",
+    )
+    sc.goals = np.array([[0.30, 0.25], [0.05, 0.35], [-0.15, 0.10]])
+    return sc
+
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "two-link": _two_link,
+    "arm3": _arm3,
+    "arm20": _arm20,
+    "arm20-fixed-end": _arm20_fixed_end,
+    "chain16": _chain16,
+}
+
+
+def scenario(name: str) -> Scenario:
+    """Build a named scenario (a fresh copy every call)."""
+    try:
+        return SCENARIOS[name]()
+    except KeyError:
+        raise UnknownNameError("scenario", name, list(SCENARIOS)) from None

@@ -1,0 +1,268 @@
+"""The step driver shared by every method, and :func:`solve`.
+
+One step: evaluate every task at ``θ``; stop if the stationarity of every task level is
+at most ``tol``; clamp each task error to norm ``max_step`` (the paper's small-movement
+hypothesis); build the :class:`~qpcom.problem.StepProblem`; let the method solve it;
+optionally safeguard it; commit ``θ + Δθ``.
+
+Safeguards are options, off when reproducing the paper (``safeguard=None``):
+``"backtrack"`` halves a step until the merit ``Σ_k ½|e_k|²`` of the task levels does not
+increase, and declares a stall when no halving is accepted.
+
+The finish (``finish="newton"``, the default) is the same for every method: wherever the
+projected Newton step of :mod:`qpcom.newton` applies (one task level, positive-definite
+Hessian on the free joints, Armijo decrease along the box projection) it replaces the
+method's step, from the second step on; elsewhere the method's step is taken. With
+``finish=None`` the result is the raw method's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .cic import CIC_VARIANTS, cic_step
+from .errors import InvalidInputError, UnknownNameError, check_int, check_positive
+from .metrics import LIMIT_ATOL, stationarity_levels
+from .model import PlanarTree
+from .newton import newton_direction, projected_search
+from .problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
+from .pseudoinverse import CASCADES, DEFAULT_RANK_TOL
+from .result import SolveResult, Status
+from .tasks import check_tasks
+
+__all__ = ["solve", "METHODS", "FINISHES", "SAFEGUARDS", "DEFAULTS"]
+
+METHODS = CIC_VARIANTS + ("qp",)
+FINISHES = ("newton", None)
+SAFEGUARDS = ("backtrack", None)
+
+DEFAULTS = {
+    "max_step": 0.05,
+    "damping": 1e-3,
+    "tol": 1e-10,
+    "max_iters": 500,
+    "max_joint_step": math.inf,
+    "rank_tol": DEFAULT_RANK_TOL,
+}
+_MAX_HALVINGS = 30
+
+
+def _clamp(e: np.ndarray, max_norm: float) -> np.ndarray:
+    nrm = float(np.linalg.norm(e))
+    return e * (max_norm / nrm) if nrm > max_norm else e
+
+
+def _method_solver(method: str, qp_options: dict):
+    if method in CIC_VARIANTS:
+        return lambda problem: cic_step(problem, method)
+    from .qp import make_qp_solver  # the QP formulation
+
+    return make_qp_solver(**qp_options)
+
+
+def _commit(q: np.ndarray, sol: StepSolution, lower, upper) -> np.ndarray:
+    """``q + dq`` inside the box; joints the method clamped land on their limit exactly."""
+    qn = np.clip(q + sol.dq, lower, upper)
+    if sol.clamped is not None:
+        lo = (sol.clamped == AT_LOWER) & (np.abs(qn - lower) <= 1e-12 * (1.0 + np.abs(lower)))
+        hi = (sol.clamped == AT_UPPER) & (np.abs(qn - upper) <= 1e-12 * (1.0 + np.abs(upper)))
+        qn[lo] = lower[lo]
+        qn[hi] = upper[hi]
+    return qn
+
+
+def solve(
+    model: PlanarTree,
+    tasks,
+    q0,
+    method: str = "cic-active",
+    *,
+    max_step: float = DEFAULTS["max_step"],
+    damping: float = DEFAULTS["damping"],
+    tol: float = DEFAULTS["tol"],
+    max_iters: int = DEFAULTS["max_iters"],
+    finish: str | None = "newton",
+    safeguard: str | None = "backtrack",
+    cascade: str = "optimal",
+    max_joint_step: float = DEFAULTS["max_joint_step"],
+    rank_tol: float = DEFAULTS["rank_tol"],
+    backend: str | None = None,
+    formulation: str = "prioritized",
+    tolerance: str = "default",
+) -> SolveResult:
+    """Drive a task stack to a stationary posture under joint limits.
+
+    Parameters
+    ----------
+    model : the articulated figure.
+    tasks : Task or list of Task, first = highest priority; an optional
+        :class:`~qpcom.tasks.PostureTask` last.
+    q0 : (n,) start posture [rad], inside the limits.
+    method : ``"naive"``, ``"cic"``, ``"cic-clamp"``, ``"cic-active"`` (pseudo-inverse
+        methods, :mod:`qpcom.cic`) or ``"qp"`` (:mod:`qpcom.qp`).
+    max_step : maximum norm of each task's error per step [task units], > 0.
+    damping : λ >= 0 of the damped least-squares pseudo-inverse (0: undamped).
+    tol : stationarity at which the solve has converged [length²/rad]; 0 runs all steps.
+    max_iters : step budget; 1 performs exactly one step.
+    finish : ``"newton"`` (second-order finish, :mod:`qpcom.newton`) or ``None`` (raw).
+    safeguard : ``"backtrack"`` or ``None`` (always accept the step, as in the paper).
+    cascade : ``"optimal"`` or ``"printed"`` (paper eqs. 9/10) for stacks.
+    max_joint_step : bound on each joint's step [rad] (``inf``: none).
+    rank_tol : relative rank threshold of the SVDs.
+    backend, formulation, tolerance : QP options (``method="qp"`` only): the qpsolvers
+        back end, ``"prioritized"`` or ``"weighted"``, and the tolerance preset.
+
+    Returns
+    -------
+    SolveResult
+    """
+    t_start = time.perf_counter()
+    if method not in METHODS:
+        raise UnknownNameError("method", method, METHODS)
+    if finish not in FINISHES:
+        raise UnknownNameError("finish", finish, [str(f) for f in FINISHES])
+    if safeguard not in SAFEGUARDS:
+        raise UnknownNameError("safeguard", safeguard, [str(s) for s in SAFEGUARDS])
+    if cascade not in CASCADES:
+        raise UnknownNameError("cascade", cascade, CASCADES)
+    if method != "qp" and backend is not None:
+        raise InvalidInputError(
+            f"backend: only used with method='qp', got backend={backend!r} with method={method!r}"
+        )
+    max_step = check_positive("max_step", max_step)
+    damping = check_positive("damping", damping, allow_zero=True)
+    tol = check_positive("tol", tol, allow_zero=True)
+    max_iters = check_int("max_iters", max_iters, minimum=1)
+    rank_tol = check_positive("rank_tol", rank_tol)
+    mjs = float(max_joint_step)
+    if not mjs > 0:
+        raise InvalidInputError(
+            f"max_joint_step: expected a number > 0 or inf, got {max_joint_step!r}"
+        )
+    levels, posture = check_tasks(model, tasks)
+    q = model.check_posture(q0, "q0", within_limits=True).copy()
+    qp_options = {"backend": backend, "formulation": formulation, "tolerance": tolerance}
+    step_solver = _method_solver(method, qp_options)
+    lower, upper = model.lower, model.upper
+
+    finish_note = finish
+    newton_ok = finish == "newton" and len(levels) == 1
+    if finish == "newton" and not newton_ok:
+        finish_note = f"newton not applied: {len(levels)} task levels (scope: one level + posture)"
+
+    def evaluate(qq):
+        fr = model.frames(qq)
+        return fr, [t.evaluate(model, fr) for t in levels]
+
+    def merit_of(evals) -> float:
+        return 0.5 * sum(float(e @ e) for e, _ in evals)
+
+    def merit(qq) -> float:
+        return merit_of(evaluate(qq)[1])
+
+    frames, evals = evaluate(q)
+    passes: list[int] = []
+    step_times: list[float] = []
+    newton_steps = 0
+    status = Status.MAX_ITERS
+    last_info: dict = {}
+    iterations = 0
+    while True:
+        stat = stationarity_levels([J for _, J in evals], [e for e, _ in evals], q, lower, upper)
+        if tol > 0 and max(stat) <= tol:
+            status = Status.CONVERGED
+            break
+        if iterations >= max_iters:
+            break
+        t0 = time.perf_counter()
+        iterations += 1
+        f0 = merit_of(evals)
+        accepted = None
+        if newton_ok and iterations > 1:
+            e, J = evals[0]
+            d = newton_direction(
+                J, e, levels[0].curvature(model, frames, -e), q, lower, upper, LIMIT_ATOL
+            )
+            if d is not None:
+                found = projected_search(merit, q, f0, -(J.T @ e), d, lower, upper)
+                if found is not None:
+                    accepted = found[0]
+                    newton_steps += 1
+                    passes.append(1)
+        if accepted is None:
+            problem = StepProblem(
+                q=q,
+                lower=lower,
+                upper=upper,
+                jacobians=[J for _, J in evals],
+                targets=[_clamp(e, max_step) for e, _ in evals],
+                weights=[t.weight for t in levels],
+                posture=None if posture is None else posture.evaluate(model, frames)[0],
+                damping=damping,
+                rank_tol=rank_tol,
+                max_joint_step=mjs,
+                cascade=cascade,
+            )
+            sol = step_solver(problem)
+            passes.append(sol.passes)
+            last_info = sol.info
+            if not sol.ok:
+                status = Status.FAILED
+                step_times.append(time.perf_counter() - t0)
+                break
+            qn = _commit(q, sol, lower, upper)
+            if safeguard == "backtrack":
+                dq = qn - q
+                fn = merit(qn)
+                halvings = 0
+                slack = 1e-15 * max(f0, 1e-300)
+                while fn > f0 + slack and halvings < _MAX_HALVINGS:
+                    dq = 0.5 * dq
+                    qn = np.clip(q + dq, lower, upper)
+                    fn = merit(qn)
+                    halvings += 1
+                if fn > f0 + slack:
+                    qn = q
+            accepted = qn
+        step_times.append(time.perf_counter() - t0)
+        if np.array_equal(accepted, q):
+            if tol > 0:
+                status = Status.STALLED
+                break
+        q = accepted
+        frames, evals = evaluate(q)
+
+    stat = stationarity_levels([J for _, J in evals], [e for e, _ in evals], q, lower, upper)
+    return SolveResult(
+        q=q,
+        status=status,
+        iterations=iterations,
+        method=method,
+        passes=np.asarray(passes, dtype=int),
+        newton_steps=newton_steps,
+        finish=finish_note,
+        limits=model.limit_state(q, LIMIT_ATOL),
+        errors=[e for e, _ in evals],
+        stationarity=stat,
+        seconds=time.perf_counter() - t_start,
+        step_seconds=np.asarray(step_times),
+        settings={
+            "max_step": max_step,
+            "damping": damping,
+            "tol": tol,
+            "max_iters": max_iters,
+            "finish": finish,
+            "safeguard": safeguard,
+            "cascade": cascade,
+            "max_joint_step": mjs,
+            "rank_tol": rank_tol,
+            **({"qp": qp_options} if method == "qp" else {}),
+        },
+        joint_names=model.names,
+        backend=backend if method == "qp" else None,
+        formulation=formulation if method == "qp" else None,
+        info=last_info,
+    )

@@ -1,0 +1,250 @@
+"""Tasks: each knows its error and its Jacobian, read the same way by every method.
+
+A list of tasks is a priority stack, first = highest. For a task with current value
+``x(q)`` and target ``x*``, :meth:`Task.evaluate` returns the *error* ``e = x* - x(q)``
+(the desired displacement ``Δx`` of paper eq. 8, before the step clamp) and the Jacobian
+``J = dx/dq``. Every method minimises ``½|e|²`` level by level; the gradient of that is
+``-Jᵀ e``.
+
+:class:`PostureTask` is the joint-space secondary task ``Δz`` of eq. (8): its Jacobian is
+the identity and it is always solved last, in the null space of all other levels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InvalidInputError, check_finite_vector, check_positive
+from .jacobians import (
+    com_hessian_contracted,
+    effector_hessian_contracted,
+    effector_jacobian,
+    effector_point,
+    kinetic_jacobian,
+)
+from .model import Frames, PlanarTree
+
+__all__ = ["Task", "CoMTask", "EffectorTask", "OrientationTask", "PostureTask", "check_tasks"]
+
+
+class Task:
+    """Base class of every task.
+
+    Attributes
+    ----------
+    weight : float
+        Weight of the task in the weighted (soft-priority) QP formulation.
+    """
+
+    kind: str = "task"
+    weight: float = 1.0
+
+    def evaluate(self, model: PlanarTree, frames: Frames) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(error, jacobian)``: shapes ``(m,)`` and ``(m, n)``."""
+        raise NotImplementedError
+
+    def value(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+        """Current task value ``x(q)``."""
+        raise NotImplementedError
+
+    def curvature(self, model: PlanarTree, frames: Frames, r: np.ndarray) -> np.ndarray | None:
+        """``sum_d r_d d2x_d/dq dq`` (n, n), or ``None`` where it is not available."""
+        return None
+
+    def validate(self, model: PlanarTree) -> None:
+        """Raise :class:`InvalidInputError` if the task does not fit ``model``."""
+
+    def retarget(self, target) -> Task:
+        """A copy of this task with another target."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class CoMTask(Task):
+    """Place the total centre of mass at ``goal`` (2,) [length]."""
+
+    goal: np.ndarray
+    weight: float = 1.0
+    kind = "com"
+
+    def __post_init__(self):
+        object.__setattr__(self, "goal", check_finite_vector("goal", self.goal, 2))
+        object.__setattr__(self, "weight", check_positive("weight", self.weight))
+
+    @property
+    def target(self) -> np.ndarray:
+        return self.goal
+
+    def value(self, model, frames):
+        return frames.com
+
+    def evaluate(self, model, frames):
+        return self.goal - frames.com, kinetic_jacobian(frames)
+
+    def curvature(self, model, frames, r):
+        return com_hessian_contracted(model, frames, r)
+
+    def retarget(self, target):
+        return CoMTask(target, self.weight)
+
+
+@dataclass(frozen=True)
+class EffectorTask(Task):
+    """Place a point of a body at ``target`` (2,) [length].
+
+    Parameters
+    ----------
+    target : (2,) goal position.
+    body : int, the body carrying the point (default the last one).
+    point : (2,), optional, the point in the body frame (default the body's tip).
+    """
+
+    target: np.ndarray
+    body: int = -1
+    point: tuple | None = None
+    weight: float = 1.0
+    kind = "effector"
+
+    def __post_init__(self):
+        object.__setattr__(self, "target", check_finite_vector("target", self.target, 2))
+        if self.point is not None:
+            p = check_finite_vector("point", self.point, 2)
+            object.__setattr__(self, "point", (float(p[0]), float(p[1])))
+        object.__setattr__(self, "weight", check_positive("weight", self.weight))
+
+    def _resolve(self, model):
+        b = model.body_index(self.body, "EffectorTask.body")
+        return b, model.effector_local(b, self.point)
+
+    def validate(self, model):
+        self._resolve(model)
+
+    def value(self, model, frames):
+        b, p = self._resolve(model)
+        return effector_point(model, frames, b, p)
+
+    def evaluate(self, model, frames):
+        b, p = self._resolve(model)
+        return self.target - effector_point(model, frames, b, p), effector_jacobian(
+            model, frames, b, p
+        )
+
+    def curvature(self, model, frames, r):
+        b, p = self._resolve(model)
+        return effector_hessian_contracted(model, frames, b, p, r)
+
+    def retarget(self, target):
+        return EffectorTask(target, self.body, self.point, self.weight)
+
+
+@dataclass(frozen=True)
+class OrientationTask(Task):
+    """Give ``body`` the absolute angle ``angle`` [rad] (the error is not wrapped)."""
+
+    angle: float
+    body: int = -1
+    weight: float = 1.0
+    kind = "orientation"
+
+    def __post_init__(self):
+        a = check_finite_vector("angle", [self.angle], 1)[0]
+        object.__setattr__(self, "angle", float(a))
+        object.__setattr__(self, "weight", check_positive("weight", self.weight))
+
+    @property
+    def target(self) -> np.ndarray:
+        return np.array([self.angle])
+
+    def validate(self, model):
+        model.body_index(self.body, "OrientationTask.body")
+
+    def value(self, model, frames):
+        return frames.phi[model.body_index(self.body)][None]
+
+    def evaluate(self, model, frames):
+        b = model.body_index(self.body)
+        return np.array([self.angle - frames.phi[b]]), model.ancestors[b][None, :]
+
+    def curvature(self, model, frames, r):
+        return np.zeros((model.n, model.n))
+
+    def retarget(self, target):
+        return OrientationTask(float(np.asarray(target).reshape(-1)[0]), self.body, self.weight)
+
+
+@dataclass(frozen=True)
+class PostureTask(Task):
+    """Joint-space secondary task: ``Δz = gain * (rest - q)``, solved last (eq. 8).
+
+    Parameters
+    ----------
+    rest : (n,) rest posture [rad].
+    gain : float in (0, 1], fraction of the posture error asked for per step.
+    """
+
+    rest: np.ndarray
+    gain: float = 0.1
+    weight: float = 1.0
+    kind = "posture"
+
+    def __post_init__(self):
+        object.__setattr__(self, "rest", check_finite_vector("rest", self.rest))
+        g = check_positive("gain", self.gain)
+        if g > 1.0:
+            raise InvalidInputError(f"gain: expected a value in (0, 1], got {self.gain!r}")
+        object.__setattr__(self, "gain", g)
+        object.__setattr__(self, "weight", check_positive("weight", self.weight))
+
+    @property
+    def target(self) -> np.ndarray:
+        return self.rest
+
+    def validate(self, model):
+        if self.rest.shape[0] != model.n:
+            raise InvalidInputError(
+                f"PostureTask.rest: expected {model.n} angles, got {self.rest.shape[0]}"
+            )
+
+    def value(self, model, frames):
+        return frames.q
+
+    def evaluate(self, model, frames):
+        return self.gain * (self.rest - frames.q), np.eye(model.n)
+
+    def retarget(self, target):
+        return PostureTask(target, self.gain, self.weight)
+
+
+def check_tasks(model: PlanarTree, tasks) -> tuple[list[Task], PostureTask | None]:
+    """Split a priority stack into its task levels and its optional posture level.
+
+    Raises :class:`InvalidInputError` for an empty stack, a non-task entry, a posture
+    task that is not last, or a task that does not fit ``model``.
+    """
+    if isinstance(tasks, Task):
+        tasks = [tasks]
+    try:
+        tasks = list(tasks)
+    except TypeError as e:
+        raise InvalidInputError(
+            f"tasks: expected a list of Task, got {type(tasks).__name__}"
+        ) from e
+    if not tasks:
+        raise InvalidInputError("tasks: expected at least one task, got an empty list")
+    for i, t in enumerate(tasks):
+        if not isinstance(t, Task):
+            raise InvalidInputError(f"tasks[{i}]: expected a Task, got {type(t).__name__}")
+        t.validate(model)
+    posture = None
+    if isinstance(tasks[-1], PostureTask):
+        posture = tasks.pop()
+    for i, t in enumerate(tasks):
+        if isinstance(t, PostureTask):
+            raise InvalidInputError(
+                f"tasks[{i}]: a PostureTask must be the last (lowest-priority) level"
+            )
+    if not tasks:
+        raise InvalidInputError("tasks: expected at least one task besides the posture task")
+    return tasks, posture

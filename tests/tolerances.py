@@ -1,0 +1,23 @@
+"""Every tolerance the tests use, in one place, each with the reason for its size.
+
+Import from here; never write a tolerance inline in a test.
+"""
+
+# Central finite differences with step FD_STEP have truncation error O(h^2 * |x'''|) and
+# rounding error O(eps / h); for unit-scale figures both are below 1e-8.
+FD_STEP = 1e-6
+FD_ATOL = 1e-8
+FD_RTOL = 1e-7
+
+# Two closed forms of the same quantity (e.g. eq. 7 built from augmented bodies and the
+# subtree-sum form) agree to a few ulps of the coordinates.
+EXACT_ATOL = 1e-12
+
+# Converged solves: the stationarity target of the issues (length^2 / rad).
+STATIONARITY = 1e-9
+# Border points, analytic answers: positions after a converged solve.
+POSITION_ATOL = 1e-8
+# Joint limits must hold exactly after every step (the driver clips and snaps).
+LIMIT_SLACK = 0.0
+# A first-order quantity (CoM motion of a null-space step) scales as |dq|^2.
+FIRST_ORDER_FACTOR = 10.0

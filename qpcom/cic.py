@@ -38,6 +38,9 @@ CIC_VARIANTS = ("naive", "cic", "cic-clamp", "cic-active")
 
 # Relative size under which a multiplier counts as zero (indifferent).
 _MULTIPLIER_RTOL = 1e-12
+# A higher level whose residual is below this fraction of its target counts as met, so a
+# lower level decides the release (the residual left by damping is not a multiplier).
+_SATISFIED_RTOL = 1e-3
 
 
 def _solve_free(problem: StepProblem, free: np.ndarray, dq_fixed: np.ndarray) -> np.ndarray:
@@ -57,18 +60,35 @@ def _solve_free(problem: StepProblem, free: np.ndarray, dq_fixed: np.ndarray) ->
     return dq
 
 
-def _release_candidate(problem: StepProblem, dq: np.ndarray, clamped: np.ndarray) -> int:
-    """Index of the clamped joint to release, or -1 when the clamped set is consistent."""
-    idx = np.flatnonzero((clamped == AT_LOWER) | (clamped == AT_UPPER))
+def _release_candidate(
+    problem: StepProblem, dq: np.ndarray, clamped: np.ndarray, tabu: np.ndarray
+) -> int:
+    """Index of the clamped joint to release, or -1 when the clamped set is consistent.
+
+    Joints in ``tabu`` (released once already in this step and straight away pushed back
+    out by the re-solve) are not candidates.
+    """
+    idx = np.flatnonzero(((clamped == AT_LOWER) | (clamped == AT_UPPER)) & ~tabu)
     if idx.size == 0:
         return -1
     undecided = np.ones(idx.size, dtype=bool)
     grad = np.zeros(idx.size)
+    free = clamped == 0
     for k, (J, dx) in enumerate(zip(problem.jacobians, problem.targets)):
         r = dx - J @ dq
-        g = -(J[:, idx].T @ r)
+        g_all = -(J.T @ r)
         if k == 0:
-            g = g + problem.damping**2 * dq[idx]
+            g_all = g_all + problem.damping**2 * dq
+        elif free.any():
+            # Level k moves only along what keeps the higher levels: correct its gradient
+            # by their least-squares multipliers on the free joints.
+            Jh = np.vstack(problem.jacobians[:k])
+            mu, *_ = np.linalg.lstsq(Jh[:, free].T, -g_all[free], rcond=None)
+            g_all = g_all + Jh.T @ mu
+        g = g_all[idx]
+        last = k == len(problem.jacobians) - 1
+        if not last and np.linalg.norm(r) <= _SATISFIED_RTOL * np.linalg.norm(dx):
+            continue  # this level is met up to its damping: let the next level decide
         scale = _MULTIPLIER_RTOL * max(
             1.0, float(np.abs(J).max(initial=0.0)) * float(np.abs(dx).max(initial=0.0))
         )
@@ -131,8 +151,9 @@ def _release(problem, dq, free, clamped, fixed_dq, passes) -> StepSolution:
     """
     lb, ub = problem.lb, problem.ub
     max_passes = passes + 6 * problem.n + 10
+    tabu = np.zeros(problem.n, dtype=bool)
     while passes < max_passes:
-        i = _release_candidate(problem, dq, clamped)
+        i = _release_candidate(problem, dq, clamped, tabu)
         if i < 0:
             return StepSolution(dq, passes, clamped)
         free[i] = True
@@ -152,6 +173,10 @@ def _release(problem, dq, free, clamped, fixed_dq, passes) -> StepSolution:
             alpha = float(np.clip(ratio.min(), 0.0, 1.0))
             dq = dq + alpha * d
             block = (below | above) & (ratio <= alpha + 1e-15)
+            if alpha == 0.0 and block[i]:
+                # With several levels the multiplier test is a first-order guess; a
+                # joint that the re-solve pushes straight back out stays clamped.
+                tabu[i] = True
             blo, bhi = block & below, block & above
             fixed_dq[blo], fixed_dq[bhi] = lb[blo], ub[bhi]
             dq[blo], dq[bhi] = lb[blo], ub[bhi]

@@ -23,6 +23,7 @@ __all__ = ["newton_direction", "projected_search", "PD_RTOL", "ARMIJO"]
 PD_RTOL = 1e-10
 ARMIJO = 1e-4
 MAX_HALVINGS = 30
+ROUNDING = 1e3 * np.finfo(float).eps  # relative size of f below which decreases are noise
 
 
 def newton_direction(
@@ -72,6 +73,15 @@ def projected_search(f, q: np.ndarray, f0: float, g: np.ndarray, d: np.ndarray, 
     ``f`` maps a posture to the merit value.
     """
     alpha = 1.0
+    qn = np.clip(q + d, lower, upper)
+    predicted = -float(g @ (qn - q))
+    if 0.0 <= predicted <= ROUNDING * abs(f0):
+        # The decrease the quadratic model predicts is below what f can resolve: the
+        # Armijo test would compare rounding noise. Take the full step unless f visibly
+        # grows (the step is tiny there, and the model is exact to that order).
+        fn = f(qn)
+        if fn <= f0 + ROUNDING * abs(f0):
+            return qn, fn
     for _ in range(MAX_HALVINGS):
         qn = np.clip(q + alpha * d, lower, upper)
         fn = f(qn)

@@ -157,6 +157,9 @@ def _arm20_fixed_end() -> Scenario:
         description="Fig. 8: 20 dofs, ±15° each; tip held (first priority), CoM border (second)",
     )
     sc.tasks = [EffectorTask(sc.model.effector(sc.q0)), CoMTask(sc.model.com(sc.q0))]
+    # Null-space motion of the CoM under a held tip is ill-conditioned: small joint steps
+    # keep the tip's second-order drift (~ n L dθ²) small.
+    sc.solve_options = {"max_step": 0.01, "max_joint_step": 0.02}
     return sc
 
 

@@ -6,8 +6,10 @@ hypothesis); build the :class:`~qpcom.problem.StepProblem`; let the method solve
 optionally safeguard it; commit ``θ + Δθ``.
 
 Safeguards are options, off when reproducing the paper (``safeguard=None``):
-``"backtrack"`` halves a step until the merit ``Σ_k ½|e_k|²`` of the task levels does not
-increase, and declares a stall when no halving is accepted.
+``"backtrack"`` halves a step until the merit does not increase, and declares a stall when
+no halving is accepted. The merit is ``½|e|²`` for one task level and, for a stack, the
+exact penalty ``½|e_K|² + ρ Σ_{k<K} |e_k|`` with ``ρ = 10 |e_K|`` fixed for the step, so a
+lower level never buys its progress with a higher level's error.
 
 The finish (``finish="newton"``, the default) is the same for every method: wherever the
 projected Newton step of :mod:`qpcom.newton` applies (one task level, positive-definite
@@ -41,7 +43,7 @@ SAFEGUARDS = ("backtrack", None)
 
 DEFAULTS = {
     "max_step": 0.05,
-    "damping": 1e-3,
+    "damping": 1e-2,
     "tol": 1e-10,
     "max_iters": 500,
     "max_joint_step": math.inf,
@@ -157,8 +159,15 @@ def solve(
         fr = model.frames(qq)
         return fr, [t.evaluate(model, fr) for t in levels]
 
+    penalty = [0.0]  # exact-penalty weight of the higher levels, set each step
+
     def merit_of(evals) -> float:
-        return 0.5 * sum(float(e @ e) for e, _ in evals)
+        """½|e|² for one level; for a stack the exact penalty ½|e_K|² + ρ Σ_{k<K} |e_k|."""
+        e_last = evals[-1][0]
+        value = 0.5 * float(e_last @ e_last)
+        for e, _ in evals[:-1]:
+            value += penalty[0] * float(np.linalg.norm(e))
+        return value
 
     def merit(qq) -> float:
         return merit_of(evaluate(qq)[1])
@@ -179,6 +188,10 @@ def solve(
             break
         t0 = time.perf_counter()
         iterations += 1
+        if len(evals) > 1:
+            # ρ above the higher levels' multipliers (|∂½|e_K|²/∂x| <= |e_K| per unit of
+            # lever arm ratio): moving the lower level can never pay for a higher one.
+            penalty[0] = 10.0 * max(float(np.linalg.norm(evals[-1][0])), 1e-12)
         f0 = merit_of(evals)
         accepted = None
         if newton_ok and iterations > 1:

@@ -10,7 +10,11 @@ import qpcom
 
 def random_tree(rng: np.random.Generator, n: int, *, chain: bool = False) -> qpcom.PlanarTree:
     """A random planar tree (or chain) with point masses and some unlimited joints."""
-    parents = np.arange(n) - 1 if chain else np.array([-1] + [int(rng.integers(-1, i)) for i in range(1, n)])
+    parents = (
+        np.arange(n) - 1
+        if chain
+        else np.array([-1] + [int(rng.integers(-1, i)) for i in range(1, n)])
+    )
     lengths = rng.uniform(0.1, 1.0, n)
     masses = rng.uniform(0.1, 2.0, n)
     lower = rng.uniform(-2.0, -0.2, n)
@@ -18,9 +22,20 @@ def random_tree(rng: np.random.Generator, n: int, *, chain: bool = False) -> qpc
     free = rng.random(n) < 0.25
     lower[free], upper[free] = -np.inf, np.inf
     coms = np.column_stack((lengths * rng.uniform(0, 1, n), rng.normal(0, 0.05, n)))
-    pms = [(int(rng.integers(0, n)), tuple(rng.normal(0, 0.5, 2)), float(rng.uniform(0.1, 3.0))) for _ in range(2)]
-    return qpcom.PlanarTree(parents, lengths, masses, lower, upper, coms=coms, point_masses=pms,
-                            base=rng.normal(0, 0.5, 2))
+    pms = [
+        (int(rng.integers(0, n)), tuple(rng.normal(0, 0.5, 2)), float(rng.uniform(0.1, 3.0)))
+        for _ in range(2)
+    ]
+    return qpcom.PlanarTree(
+        parents,
+        lengths,
+        masses,
+        lower,
+        upper,
+        coms=coms,
+        point_masses=pms,
+        base=rng.normal(0, 0.5, 2),
+    )
 
 
 def random_posture(rng: np.random.Generator, model: qpcom.PlanarTree) -> np.ndarray:

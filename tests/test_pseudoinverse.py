@@ -1,0 +1,127 @@
+"""The damped pseudo-inverse, eq. (8) and the two cascades."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import random_posture, random_tree
+from tolerances import EXACT_ATOL, FIRST_ORDER_FACTOR
+
+import qpcom
+from qpcom.pseudoinverse import (
+    cascade_optimal,
+    cascade_printed,
+    dls_pinv,
+    inverse_kinetics,
+    null_basis,
+)
+
+
+def test_undamped_pinv_is_moore_penrose(rng):
+    J = rng.normal(size=(2, 7))
+    np.testing.assert_allclose(dls_pinv(J, 0.0), np.linalg.pinv(J), atol=EXACT_ATOL)
+
+
+def test_undamped_pinv_cuts_a_singular_direction(rng):
+    u = rng.normal(size=(2, 1))
+    J = u @ rng.normal(size=(1, 5))  # rank 1
+    Jp = dls_pinv(J, 0.0)
+    np.testing.assert_allclose(J @ Jp @ J, J, atol=EXACT_ATOL)
+    np.testing.assert_allclose(Jp @ J @ Jp, Jp, atol=EXACT_ATOL)
+
+
+def test_damped_pinv_solves_the_tikhonov_problem(rng):
+    J = rng.normal(size=(2, 6))
+    lam = 0.3
+    dx = rng.normal(size=2)
+    expected = np.linalg.solve(J.T @ J + lam**2 * np.eye(6), J.T @ dx)
+    np.testing.assert_allclose(dls_pinv(J, lam) @ dx, expected, atol=EXACT_ATOL)
+
+
+def test_null_basis_is_orthonormal_and_annihilated(rng):
+    J = rng.normal(size=(3, 8))
+    Z = null_basis(J)
+    assert Z.shape == (8, 5)
+    np.testing.assert_allclose(Z.T @ Z, np.eye(5), atol=EXACT_ATOL)
+    np.testing.assert_allclose(J @ Z, 0.0, atol=EXACT_ATOL)
+
+
+def test_eq8_null_space_step_leaves_com_unchanged_to_first_order(rng):
+    model = random_tree(rng, 8, chain=True)
+    q = random_posture(rng, model)
+    J = model.com_jacobian(q)
+    dz = rng.normal(size=model.n)
+    dq = inverse_kinetics(J, np.zeros(2), dz)  # pure null-space motion
+    np.testing.assert_allclose(J @ dq, 0.0, atol=EXACT_ATOL)
+    moves = []
+    for eps in (1e-2, 1e-3):
+        moves.append(np.linalg.norm(model.com(q + eps * dq) - model.com(q)))
+    # second order: dividing the step by 10 divides the CoM motion by about 100
+    assert moves[1] <= moves[0] / FIRST_ORDER_FACTOR**2 * 1.5
+    assert moves[1] > 0
+
+
+def _random_levels(rng, model, q, k):
+    """k task levels on a random tree: CoM, then effectors on random bodies."""
+    fr = model.frames(q)
+    tasks = [qpcom.CoMTask(rng.normal(size=2))] + [
+        qpcom.EffectorTask(rng.normal(size=2), body=int(rng.integers(model.n)))
+        for _ in range(k - 1)
+    ]
+    evals = [t.evaluate(model, fr) for t in tasks]
+    return [J for _, J in evals], [0.05 * e / np.linalg.norm(e) for e, _ in evals]
+
+
+@pytest.mark.parametrize("levels", [1, 2, 3])
+@pytest.mark.parametrize("damping", [0.0, 0.05])
+def test_lower_levels_never_change_what_higher_levels_achieve(rng, levels, damping):
+    model = random_tree(rng, 9)
+    q = random_posture(rng, model)
+    Js, dxs = _random_levels(rng, model, q, levels)
+    dz = rng.normal(size=model.n)
+    full = cascade_optimal(Js, dxs, dz, damping)
+    for k in range(1, levels + 1):
+        upper_only = cascade_optimal(Js[:k], dxs[:k], None, damping)
+        for J in Js[:k]:
+            np.testing.assert_allclose(J @ full, J @ upper_only, atol=EXACT_ATOL)
+
+
+def test_optimal_cascade_matches_the_projector_formula(rng):
+    """Δθ₂ = Δθ₁ + (J₂P₁)⁺(Δx₂ − J₂Δθ₁) + P₁₂Δz, written with explicit projectors."""
+    model = random_tree(rng, 9)
+    q = random_posture(rng, model)
+    (J1, J2), (x1, x2) = _random_levels(rng, model, q, 2)
+    dz = rng.normal(size=model.n)
+    lam = 0.02
+    d1 = dls_pinv(J1, lam) @ x1
+    P1 = np.eye(model.n) - np.linalg.pinv(J1) @ J1
+    d2 = d1 + dls_pinv(J2 @ P1, lam) @ (x2 - J2 @ d1)
+    J12 = np.vstack((J1, J2))
+    P12 = np.eye(model.n) - np.linalg.pinv(J12) @ J12
+    np.testing.assert_allclose(
+        cascade_optimal([J1, J2], [x1, x2], dz, lam), d2 + P12 @ dz, atol=EXACT_ATOL
+    )
+
+
+def test_printed_cascade_is_eq9(rng):
+    model = random_tree(rng, 9)
+    q = random_posture(rng, model)
+    (Je, JG), (xe, xg) = _random_levels(rng, model, q, 2)
+    dz = rng.normal(size=model.n)
+    Pe = np.eye(model.n) - np.linalg.pinv(Je) @ Je
+    PG = np.eye(model.n) - np.linalg.pinv(JG) @ JG
+    expected = np.linalg.pinv(Je) @ xe + Pe @ (np.linalg.pinv(JG) @ xg + PG @ dz)
+    np.testing.assert_allclose(
+        cascade_printed([Je, JG], [xe, xg], dz, 0.0), expected, atol=1e3 * EXACT_ATOL
+    )
+
+
+def test_printed_cascade_is_not_optimal_when_tasks_conflict(rng):
+    """Eq. (9) does not minimise the second level in the first level's null space."""
+    model = random_tree(rng, 9)
+    q = random_posture(rng, model)
+    Js, dxs = _random_levels(rng, model, q, 2)
+    opt = cascade_optimal(Js, dxs, None, 0.0)
+    printed = cascade_printed(Js, dxs, None, 0.0)
+    np.testing.assert_allclose(Js[0] @ printed, Js[0] @ opt, atol=EXACT_ATOL)  # same first level
+    assert np.linalg.norm(Js[1] @ opt - dxs[1]) < np.linalg.norm(Js[1] @ printed - dxs[1])

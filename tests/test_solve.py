@@ -1,0 +1,138 @@
+"""The step driver: keyword semantics, convergence, results, stacks, scenarios."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from tolerances import EXACT_ATOL, POSITION_ATOL, STATIONARITY
+
+import qpcom
+
+
+@pytest.fixture
+def arm20():
+    return qpcom.scenario("arm20")
+
+
+def test_max_iters_one_performs_exactly_one_step(arm20):
+    res = qpcom.solve(arm20.model, arm20.with_com_goal([0.2, 0.3]), arm20.q0, max_iters=1)
+    assert res.iterations == 1
+    assert res.passes.shape == (1,) and res.step_seconds.shape == (1,)
+    assert not np.array_equal(res.q, arm20.q0)
+
+
+def test_undamped_first_step_is_eq8(arm20):
+    """damping=0: one raw step from a bent posture is J⁺ clamp(Δx) with the undamped J⁺."""
+    q0 = np.full(20, np.radians(2.0))
+    goal = arm20.model.com(q0) + np.array([0.0, 0.01])
+    res = qpcom.solve(
+        arm20.model,
+        [qpcom.CoMTask(goal)],
+        q0,
+        damping=0.0,
+        max_iters=1,
+        finish=None,
+        safeguard=None,
+    )
+    J = arm20.model.com_jacobian(q0)
+    np.testing.assert_allclose(
+        res.q - q0, np.linalg.pinv(J) @ (goal - arm20.model.com(q0)), atol=EXACT_ATOL
+    )
+
+
+def test_tol_zero_runs_every_step(arm20):
+    res = qpcom.solve(arm20.model, arm20.with_com_goal([0.3, 0.1]), arm20.q0, tol=0.0, max_iters=25)
+    assert res.iterations == 25
+    assert res.status is qpcom.Status.MAX_ITERS
+
+
+@pytest.mark.parametrize("method", qpcom.CIC_VARIANTS)
+def test_reachable_goals_are_reached_and_the_error_falls(method):
+    """Fig. 2: the CoM of chain16 reaches each successive goal, the error never rising."""
+    sc = qpcom.scenario("chain16")
+    q = sc.q0
+    for goal in sc.goals:
+        errors = []
+        for _ in range(200):
+            res = qpcom.solve(sc.model, sc.with_com_goal(goal), q, method=method, max_iters=1)
+            errors.append(np.linalg.norm(res.errors[0]))
+            q = res.q
+            if res.max_stationarity <= STATIONARITY and errors[-1] <= POSITION_ATOL:
+                break
+        assert errors[-1] <= POSITION_ATOL
+        assert np.all(np.diff(errors) <= 0.0)
+
+
+def test_result_reports_limits_errors_and_timings(arm20):
+    goal = np.array([0.1, 0.45])
+    res = qpcom.solve(arm20.model, arm20.with_com_goal(goal), arm20.q0)
+    np.testing.assert_array_equal(res.limits, arm20.model.limit_state(res.q))
+    np.testing.assert_allclose(res.errors[0], goal - arm20.model.com(res.q), atol=EXACT_ATOL)
+    assert res.converged and res.max_stationarity <= STATIONARITY
+    assert res.passes.shape == (res.iterations,) and res.step_seconds.shape == (res.iterations,)
+    assert 0 <= res.newton_steps <= res.iterations
+    assert res.seconds >= res.step_seconds.sum()
+    assert set(res.at_limits.values()) <= {"Min", "Max"}
+    assert res.settings["finish"] == "newton"
+
+
+def test_fixed_end_keeps_the_effector_while_the_com_moves():
+    """First priority holds the tip; the CoM moves towards its goal in the null space. The
+    tip drifts only by the second-order effect of a step, bounded by the joint step."""
+    sc = qpcom.scenario("arm20-fixed-end")
+    tip0 = sc.model.effector(sc.q0)
+    com0 = sc.model.com(sc.q0)
+    goal = com0 + np.array([0.0, -0.3])
+    res = qpcom.solve(
+        sc.model,
+        sc.with_com_goal(goal),
+        sc.q0,
+        method="cic-active",
+        max_iters=300,
+        **sc.solve_options,
+    )
+    assert "not applied" in res.finish  # the Newton finish covers one task level
+    drift_bound = sc.model.reach * sc.model.n * sc.solve_options["max_joint_step"] ** 2
+    assert np.linalg.norm(sc.model.effector(res.q) - tip0) < drift_bound
+    assert np.linalg.norm(sc.model.com(res.q) - goal) < np.linalg.norm(com0 - goal) - 0.05
+
+
+def test_posture_task_moves_only_in_the_null_space(arm20):
+    q0 = np.full(20, np.radians(3.0))
+    goal = arm20.model.com(q0)  # already there: the posture task may move, the CoM may not
+    # (the posture level is not part of the convergence test, hence tol=0: take the step)
+    rest = np.zeros(20)
+    res = qpcom.solve(
+        arm20.model,
+        [qpcom.CoMTask(goal), qpcom.PostureTask(rest, gain=0.5)],
+        q0,
+        max_iters=1,
+        finish=None,
+        damping=0.0,
+        tol=0.0,
+    )
+    J = arm20.model.com_jacobian(q0)
+    dq = res.q - q0
+    np.testing.assert_allclose(J @ dq, 0.0, atol=EXACT_ATOL)
+    assert np.linalg.norm(res.q - rest) < np.linalg.norm(q0 - rest)
+
+
+def test_printed_and_optimal_cascades_agree_on_a_single_level(arm20):
+    tasks = arm20.with_com_goal([0.2, 0.35])
+    a = qpcom.solve(arm20.model, tasks, arm20.q0, cascade="printed", max_iters=3, finish=None)
+    b = qpcom.solve(arm20.model, tasks, arm20.q0, cascade="optimal", max_iters=3, finish=None)
+    np.testing.assert_allclose(a.q, b.q, atol=EXACT_ATOL)
+
+
+def test_user_built_chain_and_tree_solve():
+    model = qpcom.PlanarTree(
+        [-1, 0, 0, 1],
+        [1.0, 0.6, 0.6, 0.4],
+        [2.0, 1.0, 1.0, 0.5],
+        np.radians([-45, -60, -60, -90]),
+        np.radians([45, 60, 60, 90]),
+        point_masses=[(3, (0.4, 0.0), 0.7)],
+    )
+    sc = qpcom.custom_scenario(model)
+    res = qpcom.solve(sc.model, sc.with_com_goal([3.0, 2.0]), sc.q0)
+    assert res.converged and res.max_stationarity <= STATIONARITY

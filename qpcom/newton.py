@@ -18,7 +18,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["newton_direction", "projected_search", "PD_RTOL", "ARMIJO"]
+__all__ = [
+    "newton_direction",
+    "negative_curvature_direction",
+    "projected_search",
+    "PD_RTOL",
+    "ARMIJO",
+]
 
 PD_RTOL = 1e-10
 ARMIJO = 1e-4
@@ -89,3 +95,37 @@ def projected_search(f, q: np.ndarray, f0: float, g: np.ndarray, d: np.ndarray, 
             return qn, fn
         alpha *= 0.5
     return None
+
+
+def negative_curvature_direction(
+    J: np.ndarray,
+    curvature: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    atol: float,
+    grad: np.ndarray | None = None,
+) -> np.ndarray | None:
+    """Unit direction of negative curvature of ``f`` on the joints inside their limits.
+
+    At a first-order stationary point that is a maximum or a saddle of ``f`` (the
+    stretched arm pointing away from a goal behind it is one), the Hessian on the free
+    joints has an eigenvalue below ``-NEG_CURVATURE_RTOL · max(1, ‖H‖)``; moving along its
+    eigenvector lowers ``f`` to second order. Returns ``None`` at a local minimum.
+    """
+    free = (q > lower + atol) & (q < upper - atol)
+    if not free.any():
+        return None
+    Jf = J[:, free]
+    H = Jf.T @ Jf + curvature[np.ix_(free, free)]
+    w, V = np.linalg.eigh(H)
+    if w[0] >= -NEG_CURVATURE_RTOL * max(1.0, float(np.abs(w).max())):
+        return None
+    d = np.zeros_like(q)
+    d[free] = V[:, 0]
+    if grad is not None and grad @ d > 0:
+        d = -d
+    return d
+
+
+NEG_CURVATURE_RTOL = 1e-8

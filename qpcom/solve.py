@@ -11,7 +11,10 @@ no halving is accepted. The merit is ``½|e|²`` for one task level and, for a s
 exact penalty ``½|e_K|² + ρ Σ_{k<K} |e_k|`` with ``ρ = 10 |e_K|`` fixed for the step, so a
 lower level never buys its progress with a higher level's error.
 
-The finish (``finish="newton"``, the default) is the same for every method: wherever the
+The finish (``finish="newton"``, the default) is the same for every method. A first-order
+stationary point that is a maximum or saddle of the task error (negative curvature on the
+free joints, e.g. the stretched arm pointing away from a goal behind it) is left along its
+direction of negative curvature instead of being reported as converged. Wherever the
 projected Newton step of :mod:`qpcom.newton` applies (one task level, positive-definite
 Hessian on the free joints, Armijo decrease along the box projection) it replaces the
 method's step, from the second step on; elsewhere the method's step is taken. With
@@ -29,7 +32,7 @@ from .cic import CIC_VARIANTS, cic_step
 from .errors import InvalidInputError, UnknownNameError, check_int, check_positive
 from .metrics import LIMIT_ATOL, stationarity_levels
 from .model import PlanarTree
-from .newton import newton_direction, projected_search
+from .newton import negative_curvature_direction, newton_direction, projected_search
 from .problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
 from .pseudoinverse import CASCADES, DEFAULT_RANK_TOL
 from .result import SolveResult, Status
@@ -50,6 +53,7 @@ DEFAULTS = {
     "rank_tol": DEFAULT_RANK_TOL,
 }
 _MAX_HALVINGS = 30
+_ESCAPE_RTOL = 1e-10  # an escape from a saddle must lower the merit visibly
 
 
 def _clamp(e: np.ndarray, max_norm: float) -> np.ndarray:
@@ -74,6 +78,26 @@ def _commit(q: np.ndarray, sol: StepSolution, lower, upper) -> np.ndarray:
         qn[lo] = lower[lo]
         qn[hi] = upper[hi]
     return qn
+
+
+def _escape_saddle(task, model, frames, evaluated, q, merit):
+    """From a first-order stationary point that is not a minimum, a posture with lower
+    merit along the direction of most negative curvature (projected on the box), or
+    ``None`` at a local minimum."""
+    e, J = evaluated
+    d = negative_curvature_direction(
+        J, task.curvature(model, frames, -e), q, model.lower, model.upper, LIMIT_ATOL, -(J.T @ e)
+    )
+    if d is None:
+        return None
+    f0 = merit(q)
+    alpha = 0.5
+    for _ in range(_MAX_HALVINGS):
+        qn = np.clip(q + alpha * d, model.lower, model.upper)
+        if merit(qn) < f0 - _ESCAPE_RTOL * max(f0, 1e-300):
+            return qn
+        alpha *= 0.5
+    return None
 
 
 def solve(
@@ -182,8 +206,20 @@ def solve(
     while True:
         stat = stationarity_levels([J for _, J in evals], [e for e, _ in evals], q, lower, upper)
         if tol > 0 and max(stat) <= tol:
-            status = Status.CONVERGED
-            break
+            t0 = time.perf_counter()
+            escaped = None
+            if newton_ok and iterations < max_iters:
+                escaped = _escape_saddle(levels[0], model, frames, evals[0], q, merit)
+            if escaped is None:
+                status = Status.CONVERGED
+                break
+            iterations += 1
+            newton_steps += 1
+            passes.append(1)
+            step_times.append(time.perf_counter() - t0)
+            q = escaped
+            frames, evals = evaluate(q)
+            continue
         if iterations >= max_iters:
             break
         t0 = time.perf_counter()

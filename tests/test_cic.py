@@ -166,3 +166,26 @@ def test_cic_active_step_solves_the_box_constrained_least_squares(rng):
     np.testing.assert_allclose(grad[free], 0.0, atol=1e-12)
     assert np.all(grad[at_lo] >= -1e-12) and np.all(grad[at_hi] <= 1e-12)
     assert np.all(sol.dq >= problem.lb) and np.all(sol.dq <= problem.ub)
+
+
+@pytest.mark.parametrize("name", ["arm3", "arm20"])
+def test_finish_leaves_a_maximum_instead_of_reporting_it(name):
+    """The stretched arm pointing away from a goal straight behind it is first-order
+    stationary (a maximum of the distance). The raw method stops there; the finish
+    leaves along negative curvature and ends at a true local minimum."""
+    from qpcom.newton import negative_curvature_direction
+
+    sc = qpcom.scenario(name)
+    tasks = sc.with_com_goal([-3.0 * sc.model.reach, 0.0])
+    raw = qpcom.solve(sc.model, tasks, sc.q0, finish=None)
+    assert raw.iterations == 0 and raw.converged  # first-order test only
+    res = qpcom.solve(sc.model, tasks, sc.q0)
+    assert res.converged and res.max_stationarity <= STATIONARITY
+    assert res.error_norms[0] < raw.error_norms[0]
+    fr = sc.model.frames(res.q)
+    e, J = tasks[0].evaluate(sc.model, fr)
+    curvature = tasks[0].curvature(sc.model, fr, -e)
+    assert (
+        negative_curvature_direction(J, curvature, res.q, sc.model.lower, sc.model.upper, 1e-12)
+        is None
+    )

@@ -14,6 +14,7 @@ from .errors import (
     SolverNotInstalledError,
     UnknownNameError,
 )
+from .interactive import InteractiveSession, launch_interactive
 from .metrics import stationarity
 from .model import Frames, PlanarChain, PlanarTree, PointMass
 from .problem import StepProblem, StepSolution
@@ -39,6 +40,7 @@ __all__ = [
     "CoMTask",
     "EffectorTask",
     "Frames",
+    "InteractiveSession",
     "InvalidInputError",
     "OrientationTask",
     "PlanarChain",
@@ -62,6 +64,7 @@ __all__ = [
     "custom_scenario",
     "dls_pinv",
     "inverse_kinetics",
+    "launch_interactive",
     "null_basis",
     "nullspace_projector",
     "scenario",

@@ -24,7 +24,7 @@ __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE, EXIT_MISSING_SOLVER = 0, 1, 2, 3
 
 # Modules contributing subcommands, in the order they appear in --help.
-COMMAND_MODULES: list[str] = ["qpcom.compare"]
+COMMAND_MODULES: list[str] = ["qpcom.compare", "qpcom.interactive"]
 
 
 def _register_solve(sub) -> None:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -44,9 +45,13 @@ class PointMass:
     mass: float
 
 
-@dataclass(frozen=True)
 class Frames:
     """Forward kinematics of one posture; every array is in world coordinates.
+
+    The quantities the CoM needs (``phi``, ``subtree``, ``com``) are computed at once;
+    the others on first access and then kept, so a hot loop that only needs the CoM and
+    its Jacobian pays for nothing else. Rotations are unit complex numbers
+    ``exp(i phi_k)`` internally; the arrays below are plain float views of them.
 
     Attributes
     ----------
@@ -60,14 +65,52 @@ class Frames:
     com : (2,) total centre of mass ``G`` [length]
     """
 
-    q: np.ndarray
-    phi: np.ndarray
-    cos: np.ndarray
-    sin: np.ndarray
-    origins: np.ndarray
-    u: np.ndarray
-    subtree: np.ndarray
-    com: np.ndarray
+    def __init__(self, model: PlanarTree, q: np.ndarray):
+        self._model = model
+        self.q = q
+        phi = np.cumsum(q) if model.is_chain else model.ancestors @ q
+        self.phi = phi
+        rot = np.exp(1j * phi)
+        self._rot = rot
+        u = model._a_c * rot
+        self._u = u
+        if model.is_chain:
+            sub = np.cumsum(u[::-1])[::-1].copy()
+        else:
+            sub = model.ancestors.T @ u
+        self.subtree = sub.view(float).reshape(-1, 2)
+        g = u.sum()
+        self.com = np.array([model.base[0] + g.real, model.base[1] + g.imag])
+
+    @cached_property
+    def cos(self) -> np.ndarray:
+        return self._rot.real.copy()
+
+    @cached_property
+    def sin(self) -> np.ndarray:
+        return self._rot.imag.copy()
+
+    @cached_property
+    def u(self) -> np.ndarray:
+        return self._u.view(float).reshape(-1, 2)
+
+    @cached_property
+    def origins(self) -> np.ndarray:
+        model = self._model
+        rot = self._rot
+        if model.is_chain:
+            parent_rot = np.empty_like(rot)
+            parent_rot[0] = 1.0
+            parent_rot[1:] = rot[:-1]
+            o = np.cumsum(parent_rot * model._offsets_c)
+        else:
+            parent_rot = np.where(model.parents >= 0, rot[model.parents], 1.0)
+            o = model.ancestors @ (parent_rot * model._offsets_c)
+        o = o + model._base_c
+        return o.view(float).reshape(-1, 2)
+
+    def __repr__(self) -> str:
+        return f"<Frames n={self.q.shape[0]} com={self.com.tolist()}>"
 
 
 def _rotate(cos: np.ndarray, sin: np.ndarray, vec: np.ndarray) -> np.ndarray:
@@ -205,6 +248,10 @@ class PlanarTree:
             if p >= 0:
                 a[p] += self.augmented_mass[c] * self.offsets[c]
         self._a = a / total
+        # Complex forms for the kinematics: a + ib, offset + ib, base + ib.
+        self._a_c = self._a[:, 0] + 1j * self._a[:, 1]
+        self._offsets_c = self.offsets[:, 0] + 1j * self.offsets[:, 1]
+        self._base_c = complex(self.base[0], self.base[1])
         # deeper[i, j] = the deeper of i and j when one is an ancestor of the other, else -1.
         idx = np.arange(n)
         deep = np.maximum.outer(idx, idx)
@@ -302,26 +349,11 @@ class PlanarTree:
 
     # ------------------------------------------------------------------ kinematics
     def frames(self, q) -> Frames:
-        """Forward kinematics of posture ``q``; O(n) for a chain, one matmul for a tree."""
-        q = np.asarray(q, dtype=float)
-        if self.is_chain:
-            phi = np.cumsum(q)
-        else:
-            phi = self.ancestors @ q
-        c, s = np.cos(phi), np.sin(phi)
-        # v_k = R(phi_parent(k)) offset_k; origins O = A v.
-        pc = np.where(self.parents >= 0, c[self.parents], 1.0)
-        ps = np.where(self.parents >= 0, s[self.parents], 0.0)
-        v = _rotate(pc, ps, self.offsets)
-        u = _rotate(c, s, self._a)
-        if self.is_chain:
-            origins = self.base + np.cumsum(v, axis=0)
-            subtree = np.cumsum(u[::-1], axis=0)[::-1]
-        else:
-            origins = self.base + self.ancestors @ v
-            subtree = self.ancestors.T @ u
-        com = self.base + u.sum(axis=0)
-        return Frames(q, phi, c, s, origins, u, subtree, com)
+        """Forward kinematics of posture ``q``; O(n) for a chain, one matmul for a tree.
+
+        No validation (the hot path): callers pass a checked ``(n,)`` float posture.
+        """
+        return Frames(self, np.asarray(q, dtype=float))
 
     def com(self, q) -> np.ndarray:
         """Total centre of mass ``G(q)``, shape (2,) [length]."""

@@ -21,3 +21,12 @@ POSITION_ATOL = 1e-8
 LIMIT_SLACK = 0.0
 # A first-order quantity (CoM motion of a null-space step) scales as |dq|^2.
 FIRST_ORDER_FACTOR = 10.0
+
+# Interactive session (issue 5). A drag far outside ends on the border: the issue's
+# stationarity target for that check (length^2 / rad).
+INTERACTIVE_STATIONARITY = 1e-8
+# A synthetic mouse event at the display pixel of a data point maps back to that point up
+# to the round-off of the axes' affine transform and its inverse (~1e-15 of the span).
+PIXEL_ATOL = 1e-9
+# The trail CSV is written with 12 significant digits (%.12g): relative error <= 5e-13.
+CSV_RTOL = 1e-11

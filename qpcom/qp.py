@@ -1,0 +1,526 @@
+"""The QP formulation of one step (SPEC section 3): the task stack with box joint limits.
+
+Step box: ``lb = max(min - θ, -Δθ_max)``, ``ub = min(max - θ, Δθ_max)`` (``±inf`` allowed),
+hard at every level. Since ``θ`` is inside its limits, ``lb <= 0 <= ub``: the zero step is
+always feasible, at every level.
+
+Formulations
+------------
+``"prioritized"`` (lexicographic, null-space parametrisation)
+    ``Δθ₀ = 0``, ``Z₀ = I``. Level ``k`` (``J_k``, ``Δx_k``) solves, with ``Δθ = Δθ_{k-1} + Z y``::
+
+        min_y ½|J_k Z y - (Δx_k - J_k Δθ_{k-1})|² + ½λ²|y|²
+        s.t.  lb - Δθ_{k-1} <= Z y <= ub - Δθ_{k-1}
+
+    i.e. ``H = (J_k Z)ᵀ(J_k Z) + λ² I``, ``g = -(J_k Z)ᵀ(Δx_k - J_k Δθ_{k-1})``; ``Z`` is an
+    orthonormal basis (rank-revealing SVD, relative threshold ``rank_tol``) of the null
+    space of ``[J_1; …; J_k]``, so no equality constraint, rank-deficient or not, ever
+    reaches a solver. The posture level solves ``min ½|Δθ_K + Z y - Δz|²`` in the last
+    null space. Level 1 is a box QP (``Z = I``); the others have ``n`` general rows. With
+    no bound active this is :func:`qpcom.pseudoinverse.cascade_optimal` exactly (same
+    ``λ``): ``y = (J_k Z)⁺_λ (Δx_k - J_k Δθ_{k-1})``.
+``"weighted"``
+    one box QP ``min ½Σ_k w_k|J_k Δθ - Δx_k|² + ½λ²|Δθ|² + ½w_z|Δθ - Δz|²``, the soft
+    priorities of Pink and mink (``w_z = problem.posture_weight`` if the problem carries
+    one, else 1).
+``"hierarchical"`` (DAQP only)
+    DAQP's native lexicographic mode in one call (its ``break_points``): the box hard
+    (sense 0) at the top, then per level the soft rows ``J_k Σ_{j<=k} Z_{j-1} y_j = Δx_k``
+    and ``λ y_k = 0`` over stacked variables ``u = (y_1, …, y_K, y_z)``,
+    ``Δθ = [Z_0 Z_1 …] u``, so that each level's damping acts on its own increment as in
+    the prioritized form. Its answer is certified like every other (below): where DAQP's
+    hierarchy does not return the lexicographic optimum, the step fails visibly.
+
+Answers are never trusted as returned
+-------------------------------------
+Per level: the back end's ``y`` and multipliers ``z`` (``H y + g + Cᵀz = 0``, ``z < 0`` at a
+lower bound, ``z > 0`` at an upper one). With ``polish`` in the preset, the active set the
+solver found is solved exactly (equality-constrained least squares, ``numpy``) and kept
+only when it is primal feasible and its multipliers have the right signs; otherwise the
+solver's own answer is kept. Then, from the kept answer, :mod:`qpcom.qp` recomputes:
+``primal`` = largest bound violation before projection, ``dual`` = ``|H y + g + Cᵀz|_inf``
+(with ``z`` zeroed where its sign is wrong, so sign errors count), ``complementarity`` =
+``max |z_i| · slack_i``. The step is projected on the box (``np.clip``, then rows within
+``1e-9`` of a bound and with a multiplier pointing outward are set exactly on it), so it is
+inside ``[lb, ub]`` to the last bit; the violation it removed is recorded. ``ok=False``
+when a level's residuals exceed the preset's ``accept_primal`` / ``accept_dual`` (relative
+to ``max(1, |H|_inf, |g|_inf)``) or the solver failed and no certificate holds.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .backends import (
+    PRESETS,
+    Backend,
+    DAQPBackend,
+    LevelQP,
+    QPAnswer,
+    check_preset,
+    make_backend,
+)
+from .errors import InvalidInputError, UnknownNameError
+from .problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
+from .pseudoinverse import null_basis
+
+__all__ = ["FORMULATIONS", "make_qp_solver", "qp_step", "certify_level"]
+
+FORMULATIONS = ("prioritized", "weighted", "hierarchical")
+
+# A row within this distance of a bound (after the solve) counts as on it when its
+# multiplier points outward; also the primal slack below which polish treats a row as active.
+_ACTIVE_ATOL = 1e-9
+_POLISH_ACTIVE_ATOL = 1e-7
+# Residuals (relative to the level's scale) at round-off: such an answer needs no polish.
+_EXACT = 1e-15
+
+
+def _scale(level: LevelQP) -> float:
+    return level.scale
+
+
+def _rows(level: LevelQP, y: np.ndarray) -> np.ndarray:
+    return y if level.C is None else level.C @ y
+
+
+def _polish_candidates(level: LevelQP, ans: QPAnswer):
+    """Exact solves on the active set the solver found: yields ``(y, z)`` candidates.
+
+    First every row within :data:`_POLISH_ACTIVE_ATOL` of a bound whose multiplier does
+    not point inward, then only those with a strictly outward multiplier.
+    """
+    cy = ans.y if level.C is None else level.C @ ans.y
+    z = ans.z if ans.z is not None else np.zeros(level.rows)
+    near_lo = cy - level.lo <= _POLISH_ACTIVE_ATOL
+    near_hi = level.hi - cy <= _POLISH_ACTIVE_ATOL
+    first = (near_lo & (z <= 0), near_hi & (z >= 0))
+    second = (near_lo & (z < 0), near_hi & (z > 0))
+    same = not ((first[0] ^ second[0]).any() or (first[1] ^ second[1]).any())
+    tries = [first] if same else [first, second]
+    for act_lo, act_hi in tries:
+        act_lo = act_lo & ~act_hi
+        act = act_lo | act_hi
+        b = np.where(act_lo, level.lo, level.hi)[act]
+        if level.C is None:
+            y = np.zeros(level.p)
+            y[act] = b
+            free = ~act
+            if free.any():
+                Hf = level.H[free]
+                rhs = -(level.g[free] + Hf[:, act] @ b)
+                try:
+                    y[free] = np.linalg.solve(Hf[:, free], rhs)
+                except np.linalg.LinAlgError:
+                    y[free] = np.linalg.lstsq(Hf[:, free], rhs, rcond=None)[0]
+            zz = np.zeros(level.p)
+            if act.any():
+                zz[act] = -(level.H[act] @ y + level.g[act])
+        else:
+            Ca = level.C[act]
+            m = Ca.shape[0]
+            K = np.block([[level.H, Ca.T], [Ca, np.zeros((m, m))]])
+            sol = np.linalg.lstsq(K, np.concatenate((-level.g, b)), rcond=None)[0]
+            y = sol[: level.p]
+            zz = np.zeros(level.rows)
+            zz[act] = sol[level.p :]
+        yield y, zz
+
+
+def certify_level(level: LevelQP, y: np.ndarray, z: np.ndarray | None) -> dict:
+    """Residuals of ``(y, z)`` for ``level``, recomputed here (see the module docstring).
+
+    Returns ``{"primal", "dual", "complementarity", "scale"}``; without multipliers the
+    dual residual is the projected-gradient violation of a box level (exact) or the
+    least-squares multiplier residual of the active rows (general rows).
+    """
+    box = level.C is None
+    cy = y if box else level.C @ y
+    slack_lo = cy - level.lo
+    slack_hi = level.hi - cy
+    primal = -min(float(slack_lo.min()), float(slack_hi.min()), 0.0)
+    grad = level.H @ y + level.g
+    off_lo = slack_lo > _POLISH_ACTIVE_ATOL
+    off_hi = slack_hi > _POLISH_ACTIVE_ATOL
+    if z is None:
+        act = ~(off_lo & off_hi)
+        z = np.zeros(level.rows)
+        if act.any():
+            if box:
+                z[act] = -grad[act]
+            else:
+                z[act] = np.linalg.lstsq(level.C[act].T, -grad, rcond=None)[0]
+    # A multiplier of the wrong sign (or on a row off its bound) certifies nothing:
+    # drop it, so that it shows in `dual`.
+    zc = np.where(z < 0, z * ~off_lo, z * ~off_hi)
+    stat = grad + zc if box else grad + level.C.T @ zc
+    # zc != 0 only where the slack on its side is <= the active tolerance (finite)
+    comp = np.abs(zc) @ np.maximum(
+        np.minimum(np.minimum(slack_lo, slack_hi), _POLISH_ACTIVE_ATOL), 0.0
+    )
+    return {
+        "primal": primal,
+        "dual": float(np.abs(stat).max()) if stat.size else 0.0,
+        "complementarity": float(comp),
+        "scale": level.scale,
+    }
+
+
+def _within(res: dict, preset: dict, factor: float = 1.0) -> bool:
+    s = res["scale"] * factor
+    return (
+        res["primal"] <= preset["accept_primal"] * s
+        and res["dual"] <= preset["accept_dual"] * s
+        and res["complementarity"] <= preset["accept_dual"] * s
+    )
+
+
+def _solve_level(backend: Backend, level: LevelQP, preset: dict) -> dict:
+    """Solve one level; returns y, z, the residuals and the verdict.
+
+    With ``polish`` on, the exact solve on the solver's active set replaces the solver's
+    answer whenever its own certificate holds: a first-order solver's residual ``ε`` can
+    leave an error ``ε/λ²`` in the step along the nearly singular directions of
+    ``H = JᵀJ + λ²I``, the polish removes it. An answer whose residuals are already at
+    round-off (:data:`_EXACT` times the level's scale; an active-set solver's usually
+    are) is kept as it is.
+    """
+    ans = backend.solve(level)
+    y, z = ans.y, ans.z
+    polished = False
+    if bool(np.isfinite(y).all()):
+        res = certify_level(level, y, z)
+        exact = max(res["primal"], res["dual"], res["complementarity"]) <= _EXACT * res["scale"]
+        if preset["polish"] and not exact:
+            for cy, cz in _polish_candidates(level, ans):
+                cres = certify_level(level, cy, cz)
+                if _within(cres, preset):
+                    y, z, res, polished = cy, cz, cres, True
+                    break
+    else:
+        res = {"primal": np.inf, "dual": np.inf, "complementarity": np.inf}
+        res["scale"] = level.scale
+    ok = _within(res, preset) and (ans.solved or polished)
+    out = {
+        "y": y,
+        "z": z,
+        "ok": ok,
+        "status": ans.status,
+        "solver_solved": ans.solved,
+        "polished": polished,
+        "iterations": ans.iterations,
+        "seconds": ans.seconds,
+        **res,
+    }
+    if ans.extra:
+        out["extra"] = ans.extra
+    return out
+
+
+def _project(dq: np.ndarray, lb: np.ndarray, ub: np.ndarray, z_dq: np.ndarray | None):
+    """Clip ``dq`` into ``[lb, ub]``; snap joints on a bound (multiplier outward)."""
+    below = lb - dq
+    above = dq - ub
+    violation = max(float(below.max()), float(above.max()), 0.0)
+    out = np.minimum(np.maximum(dq, lb), ub)
+    near_lo = below >= -_ACTIVE_ATOL
+    near_hi = above >= -_ACTIVE_ATOL
+    if z_dq is not None:
+        near_lo &= z_dq <= 0
+        near_hi &= z_dq >= 0
+    near_hi &= ~near_lo
+    out[near_lo] = lb[near_lo]
+    out[near_hi] = ub[near_hi]
+    return out, violation
+
+
+def _clamped(dq: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    c = np.zeros(dq.shape[0], dtype=int)
+    c[np.isfinite(lb) & (dq <= lb)] = AT_LOWER
+    c[np.isfinite(ub) & (dq >= ub)] = AT_UPPER
+    return c
+
+
+def _levels_of(problem: StepProblem):
+    levels = [
+        (np.asarray(J, float), np.asarray(dx, float))
+        for J, dx in zip(problem.jacobians, problem.targets)
+    ]
+    if problem.posture is not None:
+        n = problem.n
+        levels.append((np.eye(n), np.asarray(problem.posture, float)))
+    return levels
+
+
+def _prioritized(problem: StepProblem, backend: Backend, preset: dict):
+    n = problem.n
+    lb, ub = problem.lb, problem.ub
+    lam2 = problem.damping**2
+    dq = np.zeros(n)
+    Z = None  # None: the identity (level 1, a box)
+    stacked = []
+    details = []
+    z_dq = None
+    task_levels = list(zip(problem.jacobians, problem.targets))
+    k_total = len(task_levels) + (problem.posture is not None)
+    for k in range(k_total):
+        posture = k == len(task_levels)
+        if posture:
+            r = np.asarray(problem.posture, float) - dq
+            if Z is None:
+                H, g = np.eye(n), -r
+            else:
+                H, g = np.eye(Z.shape[1]), -(Z.T @ r)
+        else:
+            J, dx = (np.asarray(a, float) for a in task_levels[k])
+            r = dx - J @ dq
+            JZ = J if Z is None else J @ Z
+            H = JZ.T @ JZ
+            H.flat[:: H.shape[0] + 1] += lam2
+            g = -(JZ.T @ r)
+        level = LevelQP(H, g, Z, lb - dq, ub - dq)
+        d = _solve_level(backend, level, preset)
+        details.append(d)
+        if not d["ok"]:
+            return dq, details, z_dq, False
+        step = d["y"] if Z is None else Z @ d["y"]
+        z_dq = d["z"]
+        dq, viol = _project(dq + step, lb, ub, z_dq)
+        d["projected_away"] = viol
+        if k + 1 < k_total:
+            if not posture:
+                stacked.append(np.asarray(task_levels[k][0], float))
+            Z = null_basis(np.vstack(stacked), problem.rank_tol)
+            if Z.shape[1] == 0:
+                break
+    return dq, details, z_dq, True
+
+
+def _weighted(problem: StepProblem, backend: Backend, preset: dict):
+    n = problem.n
+    H = np.zeros((n, n))
+    g = np.zeros(n)
+    for J, dx, w in zip(problem.jacobians, problem.targets, problem.weights):
+        J = np.asarray(J, float)
+        H += w * (J.T @ J)
+        g -= w * (J.T @ np.asarray(dx, float))
+    H.flat[:: n + 1] += problem.damping**2
+    if problem.posture is not None:
+        wz = float(getattr(problem, "posture_weight", 1.0))
+        H.flat[:: n + 1] += wz
+        g -= wz * np.asarray(problem.posture, float)
+    level = LevelQP(H, g, None, problem.lb, problem.ub)
+    d = _solve_level(backend, level, preset)
+    if not d["ok"]:
+        return np.zeros(n), [d], None, False
+    dq, viol = _project(d["y"], problem.lb, problem.ub, d["z"])
+    d["projected_away"] = viol
+    return dq, [d], d["z"], True
+
+
+def _hierarchical(problem: StepProblem, backend: DAQPBackend, preset: dict):
+    """DAQP's native hierarchy over stacked null-space variables (one call)."""
+    n = problem.n
+    lb, ub = problem.lb, problem.ub
+    lam = problem.damping
+    task_levels = [
+        (np.asarray(J, float), np.asarray(dx, float))
+        for J, dx in zip(problem.jacobians, problem.targets)
+    ]
+    bases = [np.eye(n)]
+    stacked = []
+    for J, _ in task_levels[:-1] if problem.posture is None else task_levels:
+        stacked.append(J)
+        Zk = null_basis(np.vstack(stacked), problem.rank_tol)
+        if Zk.shape[1] == 0:
+            break
+        bases.append(Zk)
+    nlev = len(bases)
+    sizes = [B.shape[1] for B in bases]
+    offs = np.concatenate(([0], np.cumsum(sizes)))
+    M = np.hstack(bases)  # Δθ = M u
+    nu = M.shape[1]
+    rows, up, lo, sense, breaks = [M], [ub], [lb], [np.zeros(n)], [n]
+    for k in range(nlev):
+        is_posture = k >= len(task_levels)
+        if is_posture:
+            A_k, t_k = M.copy(), np.asarray(problem.posture, float)
+        else:
+            J, dx = task_levels[k]
+            A_k = np.zeros((J.shape[0], nu))
+            A_k[:, : offs[k + 1]] = J @ M[:, : offs[k + 1]]
+            t_k = dx
+        blocks, targets = [A_k], [t_k]
+        if lam > 0 and not is_posture:
+            D = np.zeros((sizes[k], nu))
+            D[:, offs[k] : offs[k + 1]] = lam * np.eye(sizes[k])
+            blocks.append(D)
+            targets.append(np.zeros(sizes[k]))
+        Ak = np.vstack(blocks)
+        tk = np.concatenate(targets)
+        rows.append(Ak)
+        up.append(tk)
+        lo.append(tk)
+        sense.append(np.full(Ak.shape[0], 8.0))
+        breaks.append(breaks[-1] + Ak.shape[0])
+    A = np.vstack(rows)
+    big = 1e30
+    bu = np.clip(np.concatenate(up), -big, big)
+    bl = np.clip(np.concatenate(lo), -big, big)
+    t0 = time.perf_counter()
+    x, _, flag, info = backend._daqp.solve(
+        None,
+        None,
+        A,
+        bu,
+        bl,
+        np.concatenate(sense).astype(np.intc),
+        break_points=np.asarray(breaks, dtype=np.intc),
+        **backend.settings,
+    )
+    seconds = time.perf_counter() - t0
+    x = np.asarray(x, float)
+    dq_raw = M @ x
+    # Certify: re-derive each level's QP at the DAQP answer and check it level by level.
+    details = []
+    dq = np.zeros(n)
+    ok = int(flag) in (1, 2) and bool(np.all(np.isfinite(x)))
+    for k in range(nlev):
+        B = bases[k]
+        yk = x[offs[k] : offs[k + 1]]
+        is_posture = k >= len(task_levels)
+        if is_posture:
+            H, g = np.eye(sizes[k]), -(B.T @ (np.asarray(problem.posture, float) - dq))
+        else:
+            J, dx = task_levels[k]
+            JB = J @ B
+            H = JB.T @ JB + lam**2 * np.eye(sizes[k])
+            g = -(JB.T @ (dx - J @ dq))
+        level = LevelQP(H, g, None if k == 0 else B, lb - dq, ub - dq)
+        res = certify_level(level, yk, None)
+        s = res["scale"]
+        lev_ok = (
+            res["primal"] <= preset["accept_primal"] * s
+            and res["dual"] <= preset["accept_dual"] * s
+        )
+        details.append({"status": f"exitflag {int(flag)}", "ok": lev_ok, **res})
+        ok &= lev_ok
+        dq = dq + B @ yk
+    if not ok:
+        return np.zeros(n), details, None, False, seconds
+    out, viol = _project(dq_raw, lb, ub, None)
+    details[-1]["projected_away"] = viol
+    return out, details, None, True, seconds
+
+
+def qp_step(
+    problem: StepProblem,
+    backend: Backend,
+    formulation: str = "prioritized",
+    tolerance: str = "default",
+) -> StepSolution:
+    """Solve one step as QP(s); see the module docstring for the formulations and checks.
+
+    Returns
+    -------
+    StepSolution
+        ``dq`` inside ``[problem.lb, problem.ub]``, ``passes`` = QP solves, ``clamped`` from
+        the bounds the final step sits on, ``ok`` and ``info`` as described above.
+    """
+    preset = check_preset(tolerance)
+    t0 = time.perf_counter()
+    solver_seconds = None
+    if formulation == "prioritized":
+        dq, details, _, ok = _prioritized(problem, backend, preset)
+        passes = len(details)
+    elif formulation == "weighted":
+        dq, details, _, ok = _weighted(problem, backend, preset)
+        passes = 1
+    else:
+        dq, details, _, ok, solver_seconds = _hierarchical(problem, backend, preset)
+        passes = 1
+    lb, ub = problem.lb, problem.ub
+    info = {
+        "backend": backend.name,
+        "formulation": formulation,
+        "tolerance": tolerance,
+        "tolerance_values": {
+            "accept_primal": preset["accept_primal"],
+            "accept_dual": preset["accept_dual"],
+            "polish": preset["polish"],
+            **{f"{backend.solver}.{k}": v for k, v in backend.settings.items()},
+        },
+        "status": "solved" if ok else "failed",
+        "levels": [{k: v for k, v in d.items() if k not in ("y", "z")} for d in details],
+        "primal_residual": max((d["primal"] for d in details), default=0.0),
+        "dual_residual": max((d["dual"] for d in details), default=0.0),
+        "complementarity": max((d.get("complementarity", 0.0) for d in details), default=0.0),
+        "bound_violation_before_projection": max(
+            (d.get("projected_away", 0.0) for d in details), default=0.0
+        ),
+        "solve_seconds": (
+            solver_seconds
+            if solver_seconds is not None
+            else float(sum(d.get("seconds", 0.0) for d in details))
+        ),
+        "step_seconds": time.perf_counter() - t0,
+    }
+    if not ok:
+        bad = next((i for i, d in enumerate(details) if not d["ok"]), len(details) - 1)
+        d = details[bad] if details else {}
+        info["reason"] = (
+            f"level {bad + 1}: solver status {d.get('status')!r}, primal residual "
+            f"{d.get('primal', float('nan')):.3g}, dual residual {d.get('dual', float('nan')):.3g} "
+            f"(accepted: {preset['accept_primal']:.0e} / {preset['accept_dual']:.0e} x scale "
+            f"{d.get('scale', float('nan')):.3g})"
+        )
+        return StepSolution(
+            np.zeros(problem.n), passes, np.zeros(problem.n, dtype=int), False, info
+        )
+    return StepSolution(dq, passes, _clamped(dq, lb, ub), True, info)
+
+
+def make_qp_solver(
+    backend: str | None = None, formulation: str = "prioritized", tolerance: str = "default"
+):
+    """A step solver ``step(problem: StepProblem) -> StepSolution`` for :func:`qpcom.solve`.
+
+    Parameters
+    ----------
+    backend : ``None`` (ProxSuite's dense API), ``"proxsuite"``, ``"osqp"``, ``"daqp"`` (fast
+        paths), ``"qpsolvers:<name>"`` or any other qpsolvers solver name (generic path).
+    formulation : ``"prioritized"``, ``"weighted"`` or ``"hierarchical"`` (DAQP only).
+    tolerance : a preset of :data:`qpcom.backends.PRESETS` (``"default"``, ``"high"``,
+        ``"raw"``).
+
+    Raises
+    ------
+    UnknownNameError
+        unknown formulation, preset or back end (the message lists the valid names).
+    SolverNotInstalledError
+        the back end is not installed (the message lists the installed ones).
+    InvalidInputError
+        ``"hierarchical"`` with a back end other than DAQP.
+    """
+    if not isinstance(formulation, str) or formulation not in FORMULATIONS:
+        raise UnknownNameError("formulation", formulation, FORMULATIONS)
+    check_preset(tolerance)
+    be = make_backend(backend, tolerance)
+    if formulation == "hierarchical" and not isinstance(be, DAQPBackend):
+        raise InvalidInputError(
+            f"formulation: 'hierarchical' is DAQP's native mode and needs backend='daqp', "
+            f"got backend={backend!r}"
+        )
+
+    def step(problem: StepProblem) -> StepSolution:
+        return qp_step(problem, be, formulation, tolerance)
+
+    step.backend = be  # type: ignore[attr-defined]
+    step.formulation = formulation  # type: ignore[attr-defined]
+    step.tolerance = tolerance  # type: ignore[attr-defined]
+    return step
+
+
+_ = PRESETS  # re-exported through qpcom.backends

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from .problem import AT_LOWER, AT_UPPER, FROZEN, StepProblem, StepSolution
-from .pseudoinverse import cascade
+from .pseudoinverse import cascade, dls_solve_2row
 
 __all__ = ["CIC_VARIANTS", "cic_step"]
 
@@ -104,8 +104,35 @@ def _release_candidate(
     return int(idx[best]) if helps[best] > 0 else -1
 
 
-def cic_step(problem: StepProblem, variant: str = "cic-active") -> StepSolution:
-    """Solve one step with a CIC variant (see the module docstring)."""
+def cic_step(
+    problem: StepProblem,
+    variant: str = "cic-active",
+    *,
+    closed_form: bool = True,
+    warm_start: np.ndarray | None = None,
+) -> StepSolution:
+    """Solve one step with a CIC variant (see the module docstring).
+
+    Parameters
+    ----------
+    problem : the linearised step.
+    variant : one of :data:`CIC_VARIANTS`.
+    closed_form : for the common case of one two-row level (a CoM or effector position
+        task) without a posture level, solve each pass with the closed-form 2x2
+        pseudo-inverse :func:`~qpcom.pseudoinverse.dls_solve_2row` on column-masked
+        Jacobians instead of an SVD of the extracted columns (the same numbers to
+        rounding; ``False`` forces the SVD path, the reference).
+    warm_start : (n,) int, optional, the ``clamped`` array of the previous step. Used
+        only by ``cic-active`` on one level without posture and with damping ``λ > 0``,
+        where the step is the unique minimiser of the strictly convex box-constrained
+        problem ``½|J Δθ - Δx|² + ½λ²|Δθ|²``: the joints clamped last step start clamped
+        at the same bound, and the active-set loop corrects the guess, so only the pass
+        count changes. Ignored elsewhere (there the answer depends on the path).
+    """
+    single = len(problem.jacobians) == 1 and problem.posture is None
+    if closed_form and single and problem.jacobians[0].shape[0] == 2:
+        warm = warm_start if (variant == "cic-active" and problem.damping > 0.0) else None
+        return _cic_single_2row(problem, variant, warm)
     n = problem.n
     lb, ub = problem.lb, problem.ub
     free = np.ones(n, dtype=bool)
@@ -176,6 +203,109 @@ def _release(problem, dq, free, clamped, fixed_dq, passes) -> StepSolution:
             if alpha == 0.0 and block[i]:
                 # With several levels the multiplier test is a first-order guess; a
                 # joint that the re-solve pushes straight back out stays clamped.
+                tabu[i] = True
+            blo, bhi = block & below, block & above
+            fixed_dq[blo], fixed_dq[bhi] = lb[blo], ub[bhi]
+            dq[blo], dq[bhi] = lb[blo], ub[bhi]
+            clamped[blo], clamped[bhi] = AT_LOWER, AT_UPPER
+            free &= ~block
+    return StepSolution(np.clip(dq, lb, ub), passes, clamped, True, {"pass_limit": True})
+
+
+def _cic_single_2row(problem: StepProblem, variant: str, warm: np.ndarray | None) -> StepSolution:
+    """:func:`cic_step` for one two-row level without posture, pass by pass the same loop.
+
+    Each pass solves ``dls_solve_2row(J * free, Δx - J Δθ_fixed) + Δθ_fixed``: masking the
+    columns of the fixed joints is the reduced solve of :func:`_solve_free`. The release
+    rule is :func:`_release_candidate` for one level (multiplier
+    ``-J[:, i]·r + λ²Δθ_i``, indifferent below ``_MULTIPLIER_RTOL`` of the problem scale).
+    """
+    J = problem.jacobians[0]
+    dx = problem.targets[0]
+    lam = problem.damping
+    rank_tol = problem.rank_tol
+    n = J.shape[1]
+    lb, ub = problem.lb, problem.ub
+    clamped = np.zeros(n, dtype=int)
+    fixed_dq = np.zeros(n)
+    if warm is not None:
+        # Only joints still on the same bound (a zero-width side of the step box) start
+        # clamped: a joint that left its bound since would only be released again.
+        lo = (warm == AT_LOWER) & (lb == 0.0)
+        hi = (warm == AT_UPPER) & (ub == 0.0)
+        clamped[lo] = AT_LOWER
+        clamped[hi] = AT_UPPER
+        fixed_dq[lo] = lb[lo]
+        fixed_dq[hi] = ub[hi]
+        free = ~(lo | hi)
+    else:
+        free = np.ones(n, dtype=bool)
+
+    def solve_free() -> np.ndarray:
+        return dls_solve_2row(J * free, dx - J @ fixed_dq, lam, rank_tol) + fixed_dq
+
+    passes = 0
+    while True:
+        passes += 1
+        dq = solve_free()
+        below = free & (dq < lb)
+        above = free & (dq > ub)
+        if variant == "naive":
+            dq = np.clip(dq, lb, ub)
+            clamped[below] = AT_LOWER
+            clamped[above] = AT_UPPER
+            return StepSolution(dq, passes, clamped)
+        violating = below | above
+        if not violating.any():
+            break
+        free &= ~violating
+        if variant == "cic":
+            fixed_dq[violating] = 0.0
+            clamped[violating] = FROZEN
+        else:
+            fixed_dq[below] = lb[below]
+            fixed_dq[above] = ub[above]
+            clamped[below] = AT_LOWER
+            clamped[above] = AT_UPPER
+    if variant != "cic-active":
+        return StepSolution(dq, passes, clamped)
+
+    # Release phase (see _release), one level.
+    scale = _MULTIPLIER_RTOL * max(
+        1.0, float(np.abs(J).max(initial=0.0)) * float(np.abs(dx).max(initial=0.0))
+    )
+    lam2 = lam * lam
+    max_passes = passes + 6 * n + 10
+    tabu = np.zeros(n, dtype=bool)
+    while passes < max_passes:
+        cand = (clamped == AT_LOWER) | (clamped == AT_UPPER)
+        cand &= ~tabu
+        if not cand.any():
+            return StepSolution(dq, passes, clamped)
+        g = lam2 * dq - (dx - J @ dq) @ J
+        helps = np.where(clamped == AT_LOWER, -g, g)
+        helps[~cand | (np.abs(g) <= scale)] = 0.0
+        i = int(np.argmax(helps))
+        if not helps[i] > 0.0:
+            return StepSolution(dq, passes, clamped)
+        free[i] = True
+        clamped[i] = 0
+        fixed_dq[i] = 0.0
+        while passes < max_passes:
+            passes += 1
+            z = solve_free()
+            below = free & (z < lb)
+            above = free & (z > ub)
+            if not (below.any() or above.any()):
+                dq = z
+                break
+            d = z - dq
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(below, (lb - dq) / d, np.where(above, (ub - dq) / d, np.inf))
+            alpha = float(np.clip(ratio.min(), 0.0, 1.0))
+            dq = dq + alpha * d
+            block = (below | above) & (ratio <= alpha + 1e-15)
+            if alpha == 0.0 and block[i]:
                 tabu[i] = True
             blo, bhi = block & below, block & above
             fixed_dq[blo], fixed_dq[bhi] = lb[blo], ub[bhi]

@@ -48,25 +48,35 @@ def newton_direction(
     J : (m, n) task Jacobian; e : (m,) error ``x* - x``; curvature : (n, n) the term
     ``sum_d r_d ∂²x_d`` evaluated at ``r = -e``.
     """
-    g = -(J.T @ e)
+    g = -(e @ J)
     at_lo = q <= lower + atol
     at_hi = q >= upper - atol
     held = (at_lo & (g > 0)) | (at_hi & (g < 0)) | (at_lo & at_hi)
-    free = ~held
-    d = np.zeros_like(q)
-    if not free.any():
+    if held.all():
         return None
-    Jf = J[:, free]
-    H = Jf.T @ Jf + curvature[np.ix_(free, free)]
+    if held.any():
+        free = ~held
+        Jf = J[:, free]
+        H = Jf.T @ Jf + curvature[free][:, free]
+        gf = g[free]
+    else:
+        free = None
+        H = J.T @ J + curvature
+        gf = g
     try:
         L = np.linalg.cholesky(H)
     except np.linalg.LinAlgError:
         return None
-    piv = np.diag(L)
-    if piv.min() ** 2 <= PD_RTOL * max(float(np.max(np.diag(H))), 1e-300):
+    if L.diagonal().min() ** 2 <= PD_RTOL * max(float(H.diagonal().max()), 1e-300):
         return None
-    y = np.linalg.solve(L, -g[free])
-    d[free] = np.linalg.solve(L.T, y)
+    # H is positive definite: one LU solve costs less than two triangular ones through
+    # the generic solver, and agrees with them to rounding.
+    df = np.linalg.solve(H, -gf)
+    if free is None:
+        d = df
+    else:
+        d = np.zeros_like(q)
+        d[free] = df
     if g @ d >= 0.0:
         return None
     return d

@@ -16,6 +16,7 @@ Two cascades for a stack of levels ``(J_k, Δx_k)``, then an optional joint-spac
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -30,6 +31,7 @@ __all__ = [
     "cascade_optimal",
     "cascade",
     "CASCADES",
+    "dls_solve_2row",
 ]
 
 DEFAULT_RANK_TOL = 1e-12
@@ -60,6 +62,62 @@ def dls_pinv(J: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK
     sr = s[:r]
     f[:r] = sr / (sr * sr + damping * damping) if damping > 0 else 1.0 / sr
     return (Vt.T * f) @ U.T
+
+
+def dls_solve_2row(
+    J: np.ndarray, dx: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK_TOL
+) -> np.ndarray:
+    """``dls_pinv(J, damping, rank_tol) @ dx`` for a two-row ``J`` (2, n), in closed form.
+
+    The singular values and left singular vectors of ``J`` are those of the 2x2 Gram
+    matrix ``G = J Jᵀ = [[a, b], [b, c]]``: ``σ₁² = (a + c)/2 + √(((a - c)/2)² + b²)``,
+    ``σ₂² = det G / σ₁²`` and ``u₁ = (cos t, sin t)`` with ``t = ½ atan2(2b, a - c)``.
+    With ``V = Jᵀ U Σ⁻¹`` the damped pseudo-inverse is
+
+        J⁺ dx = Jᵀ Σ_i u_i (u_iᵀ dx) / (σ_i² + λ²)   over the σ_i > rank_tol · σ₁,
+
+    the SVD formula of :func:`dls_pinv` term by term. ``det G = ac - b²`` cancels when the
+    rows are nearly parallel; there it is recomputed as ``a |J₁ - (b/a) J₀|²`` (one
+    Gram-Schmidt step), accurate to rounding of ``J`` itself, so the rank decision is the
+    SVD's. Zero columns of ``J`` give exactly zero steps (how CIC drops a joint).
+
+    Parameters
+    ----------
+    J : (2, n) Jacobian [task units / rad]; dx : (2,) target [task units].
+    damping : λ >= 0; rank_tol : relative rank threshold.
+
+    Returns
+    -------
+    (n,) step [rad].
+    """
+    G = J @ J.T
+    a, b, _, c = G.ravel().tolist()
+    tr = a + c
+    if not tr > 0.0:
+        return np.zeros(J.shape[1])
+    half = 0.5 * (a - c)
+    rad = math.hypot(half, b)
+    s1sq = 0.5 * tr + rad
+    det = a * c - b * b
+    if det <= 1e-3 * a * c:
+        if a >= c:
+            w = J[1] - (b / a) * J[0]
+            det = a * float(w @ w)
+        else:
+            w = J[0] - (b / c) * J[1]
+            det = c * float(w @ w)
+    s2sq = max(det, 0.0) / s1sq
+    lam2 = damping * damping
+    t = 0.5 * math.atan2(b, half)  # u₁ = (cos t, sin t)
+    cos_t, sin_t = math.cos(t), math.sin(t)
+    d0, d1 = float(dx[0]), float(dx[1])
+    p1 = (cos_t * d0 + sin_t * d1) / (s1sq + lam2)
+    y0, y1 = p1 * cos_t, p1 * sin_t
+    if math.sqrt(s2sq) > rank_tol * math.sqrt(s1sq):
+        p2 = (-sin_t * d0 + cos_t * d1) / (s2sq + lam2)
+        y0 -= p2 * sin_t
+        y1 += p2 * cos_t
+    return y0 * J[0] + y1 * J[1]
 
 
 def null_basis(J: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:

@@ -63,7 +63,16 @@ def _clamp(e: np.ndarray, max_norm: float) -> np.ndarray:
 
 def _method_solver(method: str, qp_options: dict):
     if method in CIC_VARIANTS:
-        return lambda problem: cic_step(problem, method)
+        # The previous step's clamped set warm-starts cic-active's active set (only the
+        # pass count changes; see cic_step).
+        last: list = [None]
+
+        def step(problem: StepProblem) -> StepSolution:
+            sol = cic_step(problem, method, warm_start=last[0])
+            last[0] = sol.clamped
+            return sol
+
+        return step
     from .qp import make_qp_solver  # the QP formulation
 
     return make_qp_solver(**qp_options)

@@ -116,11 +116,12 @@ def wedge_vertices(model: PlanarTree, q, width: float | None = None) -> np.ndarr
     return np.stack((fr.origins, tips + normal, tips - normal), axis=1)
 
 
-def make_figure(sc: Scenario, *, figsize=(7.0, 6.0), dpi: int = 100):
+def make_figure(sc: Scenario, *, figsize=(8.0, 6.5), dpi: int = 100):
     """The session's figure without pyplot: one equal-aspect Axes around the figure's reach.
 
     Returns ``(fig, ax)``; the Axes spans the base ± 1.1 · reach and leaves room at the
-    bottom for the status line.
+    bottom for the status line. The default width (800 px) is wider than the Tk toolbar, so
+    the window's canvas keeps the figure's size.
     """
     from .drawing import new_figure
 
@@ -132,6 +133,7 @@ def make_figure(sc: Scenario, *, figsize=(7.0, 6.0), dpi: int = 100):
     ax.set_ylim(base[1] - r, base[1] + r)
     ax.set_autoscale_on(False)
     ax.grid(True, lw=0.3, color="0.85")
+    ax.apply_aspect()  # final Axes box now, so data <-> pixel transforms hold before a draw
     return fig, ax
 
 
@@ -651,8 +653,14 @@ class InteractiveSession:
             return True
         else:
             return False
-        self.frame()
+        self.refresh()
         return True
+
+    def refresh(self) -> None:
+        """Redraw the current state without solving (the timer resumes the solving)."""
+        self.update_artists()
+        if self.autodraw:
+            self.render()
 
     def _on_draw(self, event) -> None:
         """After a full redraw: keep the static background, paint the moving artists."""

@@ -6,6 +6,8 @@ and Conditional Inverse Control; the same task stacks as prioritized QPs; and th
 to find the region the CoM can reach.
 """
 
+from .backends import PRESETS as QP_PRESETS
+from .backends import installed_backends
 from .cic import CIC_VARIANTS, cic_step
 from .errors import (
     InvalidInputError,
@@ -26,6 +28,7 @@ from .pseudoinverse import (
     null_basis,
     nullspace_projector,
 )
+from .qp import FORMULATIONS, make_qp_solver
 from .result import SolveResult, Status
 from .scenarios import SCENARIOS, Scenario, chain_scenario, custom_scenario, scenario
 from .solve import METHODS, solve
@@ -35,6 +38,10 @@ __version__ = "0.1.0"
 
 __all__ = [
     "CIC_VARIANTS",
+    "FORMULATIONS",
+    "QP_PRESETS",
+    "installed_backends",
+    "make_qp_solver",
     "METHODS",
     "SCENARIOS",
     "CoMTask",

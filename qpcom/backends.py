@@ -43,6 +43,7 @@ preset (OSQP 1.x prints to stdout from it whatever ``verbose`` says, and the pol
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 import time
@@ -165,6 +166,7 @@ def native_settings(solver: str, tolerance: str) -> dict:
     return settings
 
 
+@functools.lru_cache(maxsize=1)
 def _osqp_major() -> int:
     try:
         import osqp
@@ -406,7 +408,7 @@ class OSQPBackend(Backend):
             if level.C is not None:
                 kw["Ax"] = level.C.T.ravel()
             solver.update(**kw)
-        res = solver.solve()
+        res = solver.solve(raise_error=False) if _osqp_major() >= 1 else solver.solve()
         status = str(res.info.status)
         solved = int(res.info.status_val) == 1
         x = np.array(res.x, dtype=float) if res.x is not None else np.zeros(level.p)

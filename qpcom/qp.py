@@ -52,6 +52,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.optimize import nnls
 
 from .backends import (
     PRESETS,
@@ -90,7 +91,9 @@ def _polish_candidates(level: LevelQP, ans: QPAnswer):
     """Exact solves on the active set the solver found: yields ``(y, z)`` candidates.
 
     First every row within :data:`_POLISH_ACTIVE_ATOL` of a bound whose multiplier does
-    not point inward, then only those with a strictly outward multiplier.
+    not point inward, then only those with a strictly outward multiplier, then the rows
+    whose multiplier points outward by more than ``1e-6`` times the level's scale, at any
+    distance from their bound.
     """
     cy = ans.y if level.C is None else level.C @ ans.y
     z = ans.z if ans.z is not None else np.zeros(level.rows)
@@ -98,8 +101,16 @@ def _polish_candidates(level: LevelQP, ans: QPAnswer):
     near_hi = level.hi - cy <= _POLISH_ACTIVE_ATOL
     first = (near_lo & (z <= 0), near_hi & (z >= 0))
     second = (near_lo & (z < 0), near_hi & (z > 0))
-    same = not ((first[0] ^ second[0]).any() or (first[1] ^ second[1]).any())
-    tries = [first] if same else [first, second]
+    # last: only clearly outward multipliers (a first-order solver's inactive rows
+    # carry multipliers of either sign at the size of its tolerance)
+    zt = 1e-6 * level.scale
+    # (ProxSuite can stop a few 1e-6 short of a bound whose multiplier is clearly
+    # outward: such rows count as active whatever their distance)
+    third = (z < -zt, z > zt)
+    tries = [first]
+    for cand in (second, third):
+        if any((a ^ b).any() for a, b in zip(cand, tries[-1])):
+            tries.append(cand)
     for act_lo, act_hi in tries:
         act_lo = act_lo & ~act_hi
         act = act_lo | act_hi
@@ -125,7 +136,14 @@ def _polish_candidates(level: LevelQP, ans: QPAnswer):
             sol = np.linalg.lstsq(K, np.concatenate((-level.g, b)), rcond=None)[0]
             y = sol[: level.p]
             zz = np.zeros(level.rows)
-            zz[act] = sol[level.p :]
+            if m:
+                # Degenerate active sets (more active rows than freedom, dependent rows)
+                # are the rule below the first level: take the multipliers of the right
+                # signs by nonnegative least squares, ``z_lo = -s``, ``z_hi = s``, s >= 0.
+                grad = level.H @ y + level.g
+                sign = np.where(act_lo[act], -1.0, 1.0)
+                s, _ = nnls((Ca * sign[:, None]).T, -grad)
+                zz[act] = sign * s
         yield y, zz
 
 

@@ -30,3 +30,17 @@ INTERACTIVE_STATIONARITY = 1e-8
 PIXEL_ATOL = 1e-9
 # The trail CSV is written with 12 significant digits (%.12g): relative error <= 5e-13.
 CSV_RTOL = 1e-11
+
+# QP formulation (issue 3). ProxSuite's answer, polished on its active set, equals the
+# closed-form cascade to round-off amplified by cond(JᵀJ + λ²I) ~ 1e6: 1e-9 is the issue's bound.
+QP_PROXSUITE_ATOL = 1e-9
+# OSQP at the "high" preset (eps 1e-10), polished: the same bound as ProxSuite; unpolished
+# ("raw" preset) the error is eps / λ² along nearly singular directions: 1e-10 / 1e-6.
+QP_OSQP_ATOL = 1e-9
+QP_OSQP_RAW_ATOL = 1e-4
+# Projected steps are inside the box to the issue's bound.
+QP_BOX_ATOL = 1e-12
+# First-level residual of the QP never worse than cic-active's beyond this (both exact).
+QP_RESIDUAL_SLACK = 1e-12
+# qp and cic-active settle at the same border point (issue 3).
+QP_BORDER_ATOL = 1e-6

@@ -306,38 +306,54 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm):
     return dq, passes, clamped
 
 
-def _cholesky_pd(H: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """(K,) bool: which ``H[k]`` pass :func:`qpcom.newton.newton_direction`'s test.
+def _cholesky_lo_nan(H: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factors of a stack ``H`` (K, n, n); a factor is NaN where that
+    matrix is not positive definite (instead of one error for the whole stack)."""
+    try:
+        from numpy.linalg import _umath_linalg
+
+        with np.errstate(all="ignore"):
+            return _umath_linalg.cholesky_lo(H, signature="d->d")
+    except (ImportError, AttributeError, TypeError):  # pragma: no cover - other numpy
+        pass
+    K, n, _ = H.shape  # pragma: no cover - the same, vectorised over the goals
+    L = np.zeros_like(H)
+    for j in range(n):
+        dj = H[:, j, j] - np.einsum("ki,ki->k", L[:, j, :j], L[:, j, :j])
+        ljj = np.sqrt(np.where(dj > 0.0, dj, np.nan))
+        L[:, j, j] = ljj
+        if j + 1 < n:
+            col = H[:, j + 1 :, j] - np.einsum("kij,kj->ki", L[:, j + 1 :, :j], L[:, j, :j])
+            L[:, j + 1 :, j] = col / ljj[:, None]
+    return L
+
+
+def _cholesky_pd(H: np.ndarray, free: np.ndarray):
+    """Which ``H[k]`` pass :func:`qpcom.newton.newton_direction`'s test, and the factors.
 
     The free block is Cholesky-factorised (held rows are identity, which leaves the free
     pivots unchanged) and must have every pivot positive and the smallest squared pivot
-    above ``PD_RTOL`` times the largest free diagonal entry.
+    above ``PD_RTOL`` times the largest free diagonal entry. Returns ``(pd, L)``.
     """
-    K, n = free.shape
+    L = _cholesky_lo_nan(H)
+    piv = np.einsum("kii->ki", L) ** 2
     diag = np.einsum("kii->ki", H)
-    try:
-        L = np.linalg.cholesky(H)
-        piv = np.einsum("kii->ki", L) ** 2
-        fails = np.zeros(K, dtype=bool)
-    except np.linalg.LinAlgError:
-        # Some are not positive definite: the pivots goal by goal, vectorised over goals.
-        L = np.zeros_like(H)
-        piv = np.ones((K, n))
-        fails = np.zeros(K, dtype=bool)
-        for j in range(n):
-            dj = H[:, j, j] - np.einsum("ki,ki->k", L[:, j, :j], L[:, j, :j])
-            bad = ~(dj > 0.0)
-            fails |= bad
-            dj = np.where(bad, 1.0, dj)
-            piv[:, j] = dj
-            ljj = np.sqrt(dj)
-            L[:, j, j] = ljj
-            if j + 1 < n:
-                col = H[:, j + 1 :, j] - np.einsum("kij,kj->ki", L[:, j + 1 :, :j], L[:, j, :j])
-                L[:, j + 1 :, j] = col / ljj[:, None]
+    fails = np.isnan(piv).any(axis=1)
     pmin = np.where(free, piv, np.inf).min(axis=1)
     dmax = np.maximum(np.where(free, diag, -np.inf).max(axis=1), 1e-300)
-    return ~fails & ~(pmin <= PD_RTOL * dmax)
+    return ~fails & ~(pmin <= PD_RTOL * dmax), L
+
+
+def _cholesky_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``x`` with ``L Lᵀ x = b`` for stacks ``L`` (K, n, n), ``b`` (K, n)."""
+    K, n = b.shape
+    y = np.empty_like(b)
+    for i in range(n):
+        y[:, i] = (b[:, i] - np.einsum("kj,kj->k", L[:, i, :i], y[:, :i])) / L[:, i, i]
+    x = np.empty_like(b)
+    for i in range(n - 1, -1, -1):
+        x[:, i] = (y[:, i] - np.einsum("kj,kj->k", L[:, i + 1 :, i], x[:, i + 1 :])) / L[:, i, i]
+    return x
 
 
 def solve_batch(
@@ -418,7 +434,6 @@ def solve_batch(
     gx, gy = G[:, 0], G[:, 1]
     gc = gx + 1j * gy
     newton_ok = finish == "newton"
-    lam2 = damping * damping
     warm_ok = method == "cic-active" and damping > 0.0
     deeper, related = model.deeper, model.related
 
@@ -448,10 +463,20 @@ def solve_batch(
         stat = np.sqrt(np.einsum("ij,ij->i", viol, viol))
         # Converged goals: escape a maximum or saddle (goal by goal, rare), else stop.
         conv = (stat <= tol) if tol > 0 else np.zeros(rows.size, dtype=bool)
+        check = conv & (iterations[rows] < max_iters) if newton_ok else conv & False
+        if check.any():
+            # A positive-definite free Hessian has no negative curvature: only the
+            # others need the goal-by-goal eigen-decomposition of the escape.
+            ic = np.flatnonzero(check)
+            inside = ~(at_lo[ic] | at_hi[ic])
+            s = T[ic].real * ex[ic][:, None] + T[ic].imag * ey[ic][:, None]
+            H = _hessian(J0[ic], J1[ic], s, inside, deeper, related, model.is_chain)
+            pd = ~np.isnan(np.einsum("kii->k", _cholesky_lo_nan(H)))
+            check[ic[pd | ~inside.any(axis=1)]] = False
         for j in np.flatnonzero(conv):
             k = rows[j]
             escaped = None
-            if newton_ok and iterations[k] < max_iters:
+            if check[j]:
                 task = CoMTask(G[k])
                 fr = model.frames(Q[k])
                 escaped = _escape_saddle(
@@ -491,7 +516,7 @@ def solve_batch(
             if tried.size:
                 acc, qn_t = _newton_batch(
                     tried, q, g, ex, ey, J0, J1, T, at_lo, at_hi, deeper, related,
-                    model.is_chain, f0, lower, upper, lambda tr, Qr: merit_rows(rows[tr], Qr),
+                    model.is_chain, f0, lower, upper, lambda tr, Qr, rows=rows: merit_rows(rows[tr], Qr),
                 )  # fmt: skip
                 hit = tried[acc]
                 accepted[hit] = True
@@ -585,6 +610,18 @@ def _scalar_merit(model: PlanarTree, task: CoMTask):
     return merit
 
 
+def _hessian(j0, j1, s, free, deeper, related, chain):
+    """Stack of ``JᵀJ + Σ_d r_d ∂²G_d`` (K, n, n), identity on the rows and columns of
+    joints not in ``free``. ``s`` (K, n) is ``T_j · e`` (``e = g - G``), so the curvature
+    term ``-T_d · r`` with ``r = -e`` is ``s`` at the deeper index of each pair."""
+    C = s[:, deeper]
+    if not chain:
+        C = np.where(related, C, 0.0)
+    H = np.einsum("ki,kj->kij", j0, j0) + np.einsum("ki,kj->kij", j1, j1) + C
+    fm = free[:, :, None] & free[:, None, :]
+    return np.where(fm, H, np.eye(H.shape[1]))
+
+
 def _newton_batch(
     tried, q, g, ex, ey, J0, J1, T, at_lo, at_hi, deeper, related, chain, f0, lower, upper, merit
 ):
@@ -601,23 +638,17 @@ def _newton_batch(
     cand = free.any(axis=1)
     if not cand.any():
         return acc, qn_out
-    j0, j1, Tt = J0[tried], J1[tried], T[tried]
-    # s_j = T_j · r with r = G - g = -e; the curvature term is -s at the deeper index.
+    Tt = T[tried]
     s = Tt.real * ex[tried][:, None] + Tt.imag * ey[tried][:, None]
-    C = s[:, deeper]
-    if not chain:
-        C = np.where(related, C, 0.0)
-    H = np.einsum("ki,kj->kij", j0, j0) + np.einsum("ki,kj->kij", j1, j1) + C
-    fm = free[:, :, None] & free[:, None, :]
-    eye = np.eye(n, dtype=bool)
-    H = np.where(fm, H, np.where(eye, 1.0, 0.0))
-    pd = cand & _cholesky_pd(H, free)
-    if not pd.any():
+    H = _hessian(J0[tried], J1[tried], s, free, deeper, related, chain)
+    pd, L = _cholesky_pd(H, free)
+    pd &= cand
+    ip = np.flatnonzero(pd)
+    if not ip.size:
         return acc, qn_out
-    gf = np.where(free, gt, 0.0)
-    Hs = np.where(pd[:, None, None], H, np.eye(n))
-    d = np.linalg.solve(Hs, -gf[:, :, None])[:, :, 0]
-    d = np.where(free, d, 0.0)
+    gf = np.where(free[ip], gt[ip], 0.0)
+    d = np.zeros((m, n))
+    d[ip] = np.where(free[ip], _cholesky_solve(L[ip], -gf), 0.0)
     ok = pd & ((gt * d).sum(axis=1) < 0.0)
     idx = np.flatnonzero(ok)
     if not idx.size:

@@ -36,7 +36,10 @@ __all__ = [
 
 def _cross_z(v: np.ndarray) -> np.ndarray:
     """``z x v`` for the rows of ``v`` (n, 2), returned as the columns of a (2, n) array."""
-    return np.vstack((-v[:, 1], v[:, 0]))
+    out = np.empty((2, v.shape[0]))
+    np.negative(v[:, 1], out=out[0])
+    out[1] = v[:, 0]
+    return out
 
 
 def kinetic_jacobian(frames: Frames) -> np.ndarray:

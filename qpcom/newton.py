@@ -32,6 +32,29 @@ MAX_HALVINGS = 30
 ROUNDING = 1e3 * np.finfo(float).eps  # relative size of f below which decreases are noise
 
 
+def _cholesky_or_none(H: np.ndarray) -> np.ndarray | None:
+    """Lower Cholesky factor of ``H``, or ``None`` where ``H`` is not positive definite.
+
+    numpy's LAPACK gufunc with its errors silenced returns NaN for a failed factorisation,
+    which avoids the cost of raising and catching :class:`numpy.linalg.LinAlgError` on
+    every indefinite Hessian; :func:`numpy.linalg.cholesky` is the fallback.
+    """
+    if _CHOLESKY_LO is not None:
+        with np.errstate(all="ignore"):
+            L = _CHOLESKY_LO(H, signature="d->d")
+        return None if np.isnan(L[-1, -1]) else L
+    try:  # pragma: no cover - numpy without the private gufunc
+        return np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:  # pragma: no cover
+        return None
+
+
+try:
+    from numpy.linalg._umath_linalg import cholesky_lo as _CHOLESKY_LO
+except ImportError:  # pragma: no cover - other numpy layouts
+    _CHOLESKY_LO = None
+
+
 def newton_direction(
     J: np.ndarray,
     e: np.ndarray,
@@ -63,9 +86,8 @@ def newton_direction(
         free = None
         H = J.T @ J + curvature
         gf = g
-    try:
-        L = np.linalg.cholesky(H)
-    except np.linalg.LinAlgError:
+    L = _cholesky_or_none(H)
+    if L is None:
         return None
     if L.diagonal().min() ** 2 <= PD_RTOL * max(float(H.diagonal().max()), 1e-300):
         return None
@@ -128,6 +150,8 @@ def negative_curvature_direction(
         return None
     Jf = J[:, free]
     H = Jf.T @ Jf + curvature[np.ix_(free, free)]
+    if _cholesky_or_none(H) is not None:
+        return None  # positive definite: no negative eigenvalue (a cheap test first)
     w, V = np.linalg.eigh(H)
     if w[0] >= -NEG_CURVATURE_RTOL * max(1.0, float(np.abs(w).max())):
         return None

@@ -188,9 +188,15 @@ def solve(
     if finish == "newton" and not newton_ok:
         finish_note = f"newton not applied: {len(levels)} task levels (scope: one level + posture)"
 
+    cache: list = [None, None]  # the last posture evaluated and its (frames, evals)
+
     def evaluate(qq):
+        if cache[0] is qq:  # the merit of an accepted trial posture was just computed
+            return cache[1]
         fr = model.frames(qq)
-        return fr, [t.evaluate(model, fr) for t in levels]
+        out = fr, [t.evaluate(model, fr) for t in levels]
+        cache[0], cache[1] = qq, out
+        return out
 
     penalty = [0.0]  # exact-penalty weight of the higher levels, set each step
 

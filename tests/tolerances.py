@@ -44,3 +44,16 @@ QP_BOX_ATOL = 1e-12
 QP_RESIDUAL_SLACK = 1e-12
 # qp and cic-active settle at the same border point (issue 3).
 QP_BORDER_ATOL = 1e-6
+
+# Speed paths (issue 6). The batched mode runs the goal-by-goal algorithm; its points differ
+# only by the rounding of vectorised sums: the issue's bound.
+BATCH_ATOL = 1e-9
+# A few raw (unfinished) steps, batched vs goal by goal, before the wandering raw path
+# amplifies rounding (it roughly doubles a difference per step there).
+RAW_STEPS_ATOL = 1e-11
+# Closed-form 2x2 damped pseudo-inverse vs the SVD: both backward stable, so they differ by
+# at most this many machine epsilons times the condition number sigma_1 / sigma_2.
+CLOSED_FORM_EPS_FACTOR = 1e3
+# One CIC step on random unit-scale trees, closed form vs SVD (same clamped sets): the steps
+# agree to ~1e-13 rad measured; 1e-11 leaves room for conditioning up to ~1e5.
+CIC_KERNEL_ATOL = 1e-11

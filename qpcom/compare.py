@@ -42,8 +42,9 @@ label               ``ok`` (global error within the success tolerance), ``fold``
                     (stationary, goal inside the region: a fold of the posture map),
                     ``local`` (stationary on another border arc: a local minimum),
                     ``not-stationary`` (the solve stopped before a stationary point)
-on_axis             goal on the mirror axis of a symmetric region (two nearest points):
-                    kept out of the accuracy summaries
+on_axis             the goal has two mirror nearest points (the reference says so, or the
+                    goal lies on a mirror-symmetric region's axis): kept out of the
+                    accuracy summaries
 ==================  ==========================================================================
 
 The outline summaries add, per (scenario, method, back end, finish, protocol): the success
@@ -101,6 +102,8 @@ REACH_RTOL = 1e-4
 """A path goal (Fig. 2) is reached when ``|G − g| <= REACH_RTOL × reach``: visibly there."""
 AXIS_RTOL = 1e-9
 """A goal within ``AXIS_RTOL × reach`` of a symmetric region's mirror axis is on the axis."""
+REFERENCE_OPTIONS: dict = {}
+"""Extra keywords of :func:`qpcom.reference.reference_region` used by ``qpcom compare``."""
 EFFECTOR_STARTS = 64
 """Seeded starts of the independent effector-reference optimiser (plus the start posture)."""
 
@@ -136,21 +139,29 @@ def _mirror_symmetric(sc: Scenario) -> bool:
 
 
 def _installed_backends() -> list[str]:
-    try:
-        from . import backends as be
-    except ImportError:
-        import qpsolvers
+    """Default QP back ends: every installed fast path (proxsuite, osqp, daqp, ...)."""
+    from . import backends as be
 
-        return [b for b in ("proxsuite", "osqp") if b in qpsolvers.available_solvers] + [
-            b for b in qpsolvers.available_solvers if b not in ("proxsuite", "osqp", "proxqp")
-        ]
-    for name in ("installed_backends", "available_backends", "installed", "available"):
-        f = getattr(be, name, None)
-        if callable(f):
-            return list(f())
-        if isinstance(f, (list, tuple)):
-            return list(f)
-    return ["proxsuite", "osqp"]
+    return [b for b in be.installed_backends() if ":" not in b]
+
+
+def _check_backends(names) -> list[str]:
+    """Validate back-end names against the registry of :mod:`qpcom.backends`."""
+    from . import backends as be
+    from .errors import SolverNotInstalledError
+
+    known = be.available_backends()
+    installed = set(be.installed_backends())
+    for b in names:
+        if b in installed:
+            continue
+        if b in known or f"qpsolvers:{b}" in known:
+            raise SolverNotInstalledError(
+                f"backend: {b!r} is not installed; installed back ends: "
+                f"{', '.join(sorted(installed)) or 'none'} (pip install {b.split(':')[-1]})"
+            )
+        raise UnknownNameError("backend", b, sorted(known))
+    return list(names)
 
 
 def _runs(methods, backends) -> list[tuple[str, str | None]]:
@@ -205,16 +216,34 @@ class Progress:
 
 
 # --------------------------------------------------------------------------- adapters
-def _reference(sc: Scenario, resolution, cache_dir):
+def _reference(sc: Scenario, resolution, cache_dir, options, progress):
     """The reference region of :mod:`qpcom.reference` (``None`` if not available)."""
     try:
         from .reference import reference_region
     except ImportError:
         return None
-    kw = {"cache_dir": cache_dir}
+    kw = {"cache_dir": cache_dir, **options}
     if resolution is not None:
         kw["resolution"] = resolution
+    if progress is not None:
+
+        def report(stage: str, done: int, total: int) -> None:
+            if progress.isatty() or done >= total:
+                end = "\n" if done >= total else ""
+                progress.write(f"\rreference {sc.name}: {stage} {done}/{total}   {end}")
+                progress.flush()
+
+        kw["progress"] = report
     return reference_region(sc, **kw)
+
+
+def _reference_accuracy(ref) -> float:
+    """The reference's own accuracy [length]: the largest disagreement of its two
+    independent estimates of ``d*`` (0 if it did not measure one)."""
+    acc = getattr(ref, "accuracy", None)
+    if isinstance(acc, dict):
+        return float(acc.get("check_max_abs_difference", 0.0) or 0.0)
+    return float(acc or 0.0)
 
 
 def _local_error(model, tasks, q) -> float | None:
@@ -406,8 +435,15 @@ def _border_records(sc, ref, pts, *, method, backend, finish_label, protocol, su
     goals = np.array([p.goal for p in pts]).reshape(-1, 2)
     dstar = np.full(len(pts), math.nan)
     inside = np.zeros(len(pts), dtype=bool)
+    ambiguous = np.zeros(len(pts), dtype=bool)
     if ref is not None and len(pts):
-        dstar = np.asarray(ref.distance(goals), dtype=float).reshape(-1)
+        query = getattr(ref, "query", None)
+        if query is not None:
+            qr = query(goals)
+            dstar = np.asarray(qr.distance, dtype=float).reshape(-1)
+            ambiguous = np.asarray(qr.ambiguous, dtype=bool).reshape(-1)
+        else:
+            dstar = np.asarray(ref.distance(goals), dtype=float).reshape(-1)
         inside = np.asarray(ref.contains(goals), dtype=bool).reshape(-1)
     recs = []
     for i, p in enumerate(pts):
@@ -419,7 +455,9 @@ def _border_records(sc, ref, pts, *, method, backend, finish_label, protocol, su
         stat = stationarity(model, tasks, p.q)
         limits = model.limit_state(p.q, LIMIT_ATOL)
         gerr = dist - dstar[i] if np.isfinite(dstar[i]) else math.nan
-        on_axis = symmetric and abs(float(p.goal[1] - model.base[1])) <= AXIS_RTOL * model.reach
+        on_axis = bool(ambiguous[i]) or (
+            symmetric and abs(float(p.goal[1] - model.base[1])) <= AXIS_RTOL * model.reach
+        )
         if np.isfinite(gerr) and gerr <= success_tol:
             label = "ok"
         elif stat <= STATIONARY_TOL:
@@ -817,6 +855,7 @@ def compare(
     seed: int = 0,
     resolution=None,
     cache_dir=None,
+    reference_options: dict | None = None,
     progress=None,
     solve_options: dict | None = None,
 ) -> Comparison:
@@ -831,7 +870,8 @@ def compare(
     goals : K, border goals per outline (>= 3).
     finishes : subset of ``("raw", "newton")``.
     seed : seed of every random choice (goal placement, reference sampling).
-    resolution, cache_dir : passed to :func:`qpcom.reference.reference_region`.
+    resolution, cache_dir, reference_options : passed to
+        :func:`qpcom.reference.reference_region` (e.g. ``{"samples": 5000}``).
     progress : a stream (e.g. ``sys.stderr``) for the progress bar, or ``None``.
     solve_options : extra keywords of :func:`qpcom.solve` for every solve.
 
@@ -850,22 +890,13 @@ def compare(
     protos = _as_list(protocols, DEFAULT_PROTOCOLS, "protocol", PROTOCOLS)
     goals = check_int("goals", goals, minimum=3)
     seed = check_int("seed", seed, minimum=0)
-    installed = _installed_backends()
     if backends is None:
-        bks = installed if "qp" in meths else []
+        bks = _installed_backends() if "qp" in meths else []
     else:
-        bks = _as_list(backends, (), "backend", None)
+        bks = _check_backends(_as_list(backends, (), "backend", None))
         if "qp" not in meths:
             raise InvalidInputError(
                 f"backend: only used with method 'qp', got backends {bks} with methods {meths}"
-            )
-        missing = [b for b in bks if b not in installed]
-        if missing:
-            from .errors import SolverNotInstalledError
-
-            raise SolverNotInstalledError(
-                f"backend: {missing[0]!r} is not installed; installed: {', '.join(installed)} "
-                f"(pip install 'qpcom[{missing[0]}]')"
             )
     runs = _runs(meths, bks)
     opts = dict(solve_options or {})
@@ -903,12 +934,9 @@ def compare(
         if kind == "path":
             cmp.paths += _path_records(sc, runs, fins, opts, prog)
             continue
-        if progress is not None:
-            progress.write(f"reference region of {sc.name} ...\n")
-            progress.flush()
-        ref = _reference(sc, resolution, cache_dir)
+        ref = _reference(sc, resolution, cache_dir, dict(reference_options or {}), progress)
         cmp.references[sc.name] = ref
-        acc = float(getattr(ref, "accuracy", 0.0) or 0.0) if ref is not None else 0.0
+        acc = _reference_accuracy(ref) if ref is not None else 0.0
         success_tol = max(SUCCESS_RTOL * sc.model.reach, acc)
         tolerances[f"success tolerance {sc.name}"] = success_tol
         for method, backend in runs:
@@ -1259,6 +1287,18 @@ def _split(values) -> list[str] | None:
     return out
 
 
+_FLAGS = {
+    "scenario": "--scenario",
+    "method": "--method",
+    "backend": "--backend",
+    "protocol": "--protocol",
+    "finish": "--finish",
+    "goals": "--goals",
+    "seed": "--seed",
+    "resolution": "--resolution",
+}
+
+
 def register(subparsers) -> None:
     """Add the ``compare`` subcommand to the ``qpcom`` parser."""
     p = subparsers.add_parser(
@@ -1319,6 +1359,13 @@ def register(subparsers) -> None:
     )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
     p.add_argument(
+        "--resolution",
+        type=int,
+        default=None,
+        metavar="N",
+        help="reference raster pixels along its longer side (default the reference's)",
+    )
+    p.add_argument(
         "--cache",
         default=None,
         metavar="DIR",
@@ -1358,20 +1405,16 @@ def run(args) -> int:
             finishes=_split(args.finish) or ("raw", "newton"),
             seed=args.seed,
             cache_dir=args.cache,
+            resolution=args.resolution,
+            reference_options=REFERENCE_OPTIONS,
             progress=None if args.quiet else sys.stderr,
         )
-    except UnknownNameError as e:
-        flag = {
-            "scenario": "--scenario",
-            "method": "--method",
-            "backend": "--backend",
-            "protocol": "--protocol",
-            "finish": "--finish",
-        }.get(e.kind.split()[0], e.kind)
-        msg = f"argument {flag}: {e}"
-        if parser is not None:
-            parser.error(msg)
-        raise
+    except (UnknownNameError, InvalidInputError) as e:
+        what = e.kind if isinstance(e, UnknownNameError) else str(e).split(":", 1)[0]
+        flag = _FLAGS.get(what.split()[0])
+        if parser is None or flag is None:
+            raise
+        parser.error(f"argument {flag}: {e}")  # exits 2
     if args.out:
         write_outputs(cmp, args.out, figures=not args.no_figures)
     if args.format == "json":

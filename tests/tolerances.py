@@ -57,3 +57,11 @@ CLOSED_FORM_EPS_FACTOR = 1e3
 # One CIC step on random unit-scale trees, closed form vs SVD (same clamped sets): the steps
 # agree to ~1e-13 rad measured; 1e-11 leaves room for conditioning up to ~1e5.
 CIC_KERNEL_ATOL = 1e-11
+
+# Comparison harness (issue 4, compare). Fig. 5: naive's raw end point is visibly worse than
+# the best reachable one (measured 0.031 with the default driver): 1e-2 is "visibly".
+FIG5_NAIVE_GAP = 1e-2
+# A tiny reference region for end-to-end runs: coarse raster, small posture cloud, no
+# self-check (its accuracy is tested in the reference's own tests, not here).
+REFERENCE_TEST_RESOLUTION = 24
+REFERENCE_TEST_OPTIONS = {"samples": 500, "check_goals": 0}

@@ -1,0 +1,290 @@
+"""The comparison harness: an end-to-end run that writes every table and figure, the
+records recomputed from the returned postures, the JSON schema, and the helpers."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+from tolerances import (
+    EXACT_ATOL,
+    FIG5_NAIVE_GAP,
+    LIMIT_SLACK,
+    POSITION_ATOL,
+    REFERENCE_TEST_OPTIONS,
+    REFERENCE_TEST_RESOLUTION,
+)
+
+import qpcom
+from qpcom import compare as cmpmod
+from qpcom.report import csv_text, format_value, json_text, markdown_table
+
+POINT_KEYS = {
+    "scenario",
+    "method",
+    "backend",
+    "protocol",
+    "goal",
+    "q",
+    "point",
+    "status",
+    "steps",
+    "seconds",
+    "stationarity",
+    "reference_distance",
+    "global_error",
+}
+OUTLINE_KEYS = {
+    "scenario",
+    "method",
+    "backend",
+    "finish",
+    "protocol",
+    "points",
+    "success_rate",
+    "global_error_median",
+    "global_error_worst",
+    "hausdorff",
+    "step_seconds_median",
+    "outline_seconds",
+    "passes_hist",
+}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """One small comparison: all three kinds of scenario, two methods, K = 4."""
+    cache = tmp_path_factory.mktemp("refcache")
+    out = tmp_path_factory.mktemp("out")
+    cmp = cmpmod.compare(
+        ["two-link", "arm3", "chain16"],
+        methods=["naive", "cic-active"],
+        goals=4,
+        cache_dir=cache,
+        resolution=REFERENCE_TEST_RESOLUTION,
+        reference_options=REFERENCE_TEST_OPTIONS,
+    )
+    written = cmpmod.write_outputs(cmp, out)
+    return cmp, out, written
+
+
+def test_end_to_end_writes_every_table_and_figure(run):
+    cmp, out, written = run
+    names = {p.name for p in written}
+    tables = {
+        "report.md",
+        "outlines.csv",
+        "points.csv",
+        "effector.csv",
+        "paths.csv",
+        "compare.json",
+    }
+    figures = {"fig5_two_link.png", "fig2_chain16.png", "fig6_arm3.png", "outline_arm3_radial.png"}
+    assert tables | figures <= names
+    for name in figures:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        assert len(data) > 10_000  # a drawn figure, not an empty canvas
+    report = (out / "report.md").read_text()
+    for needle in (
+        "Border outlines",
+        "Fig. 5",
+        "Fig. 2",
+        "CIC inner passes",
+        "Environment",
+        f"numpy {np.__version__}",
+        "cores",
+    ):
+        assert needle in report
+    # 2 methods x 2 finishes x 1 protocol x K=4 goals on the one border scenario
+    assert len(cmp.points) == 16
+    assert len(cmp.outlines) == 4
+    assert len(cmp.effector) == 4
+    assert len(cmp.paths) == 4 * len(qpcom.scenario("chain16").goals)
+
+
+def test_points_are_recomputed_from_the_returned_posture(run):
+    cmp, _, _ = run
+    sc = cmp.scenarios["arm3"]
+    for r in cmp.points:
+        tasks = sc.with_com_goal(r["goal"])
+        np.testing.assert_allclose(r["point"], sc.model.com(r["q"]), atol=EXACT_ATOL, rtol=0)
+        np.testing.assert_allclose(
+            r["distance"], np.linalg.norm(r["point"] - r["goal"]), atol=EXACT_ATOL, rtol=0
+        )
+        np.testing.assert_allclose(
+            r["global_error"], r["distance"] - r["reference_distance"], atol=EXACT_ATOL, rtol=0
+        )
+        np.testing.assert_allclose(
+            r["stationarity"],
+            qpcom.stationarity(sc.model, tasks, r["q"]),
+            atol=EXACT_ATOL,
+            rtol=0,
+        )
+        assert r["limit_violation"] <= LIMIT_SLACK
+        assert r["limits"] == cmpmod.limit_label(sc.model.limit_state(r["q"]), sc.model.names)
+
+
+def test_outline_summaries_match_their_points(run):
+    cmp, _, _ = run
+    for o in cmp.outlines:
+        pts = [
+            r
+            for r in cmp.points
+            if (r["scenario"], r["method"], r["backend"], r["finish"], r["protocol"])
+            == (o["scenario"], o["method"], o["backend"], o["finish"], o["protocol"])
+        ]
+        assert o["points"] == len(pts)
+        acc = [r for r in pts if not r["on_axis"]]
+        np.testing.assert_allclose(
+            o["success_rate"], np.mean([r["label"] == "ok" for r in acc]), atol=0, rtol=0
+        )
+        np.testing.assert_allclose(
+            o["global_error_worst"], max(r["global_error"] for r in acc), atol=0, rtol=0
+        )
+        np.testing.assert_allclose(
+            o["outline_seconds"], sum(r["seconds"] for r in pts), atol=0, rtol=1e-12
+        )
+        assert sum(o["passes_hist"].values()) == sum(r["passes"].size for r in pts)
+
+
+def test_finished_cic_active_reaches_the_reference_on_arm3(run):
+    cmp, _, _ = run
+    fin = [r for r in cmp.points if r["method"] == "cic-active" and r["finish"] == "newton"]
+    for r in fin:
+        if not r["on_axis"]:
+            assert r["label"] == "ok", r
+
+
+def test_two_link_reference_is_the_analytic_best_point():
+    """With θ1 at 90° the best tip is (0,1) + (t-(0,1))/|t-(0,1)|: d* = |t-(0,1)| - 1."""
+    sc = qpcom.scenario("two-link")
+    t = sc.tasks[0].target
+    dstar = cmpmod._task_reference(sc.model, sc.tasks[0], sc.q0, seed=0)
+    np.testing.assert_allclose(dstar, np.linalg.norm(t - [0.0, 1.0]) - 1.0, atol=POSITION_ATOL)
+
+
+def test_fig5_naive_ends_visibly_worse(run):
+    cmp, _, _ = run
+    by = {(r["method"], r["finish"]): r for r in cmp.effector}
+    assert by[("naive", "raw")]["global_error"] > FIG5_NAIVE_GAP
+    assert by[("cic-active", "newton")]["global_error"] <= POSITION_ATOL
+
+
+def test_json_document_schema_and_strictness(run):
+    _, out, _ = run
+
+    def no_constants(name):
+        raise AssertionError(f"non-strict JSON constant {name}")
+
+    doc = json.loads((out / "compare.json").read_text(), parse_constant=no_constants)
+    assert {
+        "environment",
+        "settings",
+        "claims",
+        "outlines",
+        "points",
+        "effector",
+        "paths",
+        "references",
+    } <= set(doc)
+    env = doc["environment"]
+    assert env["qpcom"] == qpcom.__version__
+    assert env["packages"]["numpy"] == np.__version__
+    assert env["packages"]["qpsolvers"] is not None
+    assert {"cpu", "cores", "platform"} <= set(env["machine"])
+    assert env["date"] and env["tolerances"]
+    for p in doc["points"]:
+        assert POINT_KEYS <= set(p)
+        assert len(p["goal"]) == 2 and len(p["point"]) == 2 and len(p["q"]) == 3
+    for o in doc["outlines"]:
+        assert OUTLINE_KEYS <= set(o)
+    assert {"cic_passes", "fig2_paths", "arm20_speed"} <= set(doc["claims"])
+
+
+def test_csv_round_trips_full_precision(run):
+    cmp, out, _ = run
+    rows = list(csv.DictReader(io.StringIO((out / "points.csv").read_text())))
+    assert list(rows[0]) == cmpmod.POINT_COLUMNS
+    assert len(rows) == len(cmp.points)
+    for row, rec in zip(rows, cmp.points):
+        assert float(row["seconds"]) == rec["seconds"]
+        assert float(row["global_error"]) == rec["global_error"]
+        np.testing.assert_array_equal([float(x) for x in row["q"].split()], rec["q"])
+
+
+def test_cic_pass_claim_counts_every_raw_step(run):
+    cmp, _, _ = run
+    rows = {r["method"]: r for r in cmp.claims["cic_passes"]["measured"]}
+    steps = sum(
+        r["passes"].size for r in cmp.points if r["method"] == "cic-active" and r["finish"] == "raw"
+    )
+    assert rows["cic-active"]["steps"] == steps
+    assert sum(rows["cic-active"]["passes_hist"].values()) == steps
+
+
+def test_path_ratio_is_length_over_straight_distance(run):
+    cmp, _, _ = run
+    for r in cmp.paths:
+        if r["finish"] != "raw":
+            continue
+        p = r["path"]
+        length = np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
+        np.testing.assert_allclose(
+            r["path_ratio"], length / np.linalg.norm(p[-1] - p[0]), rtol=1e-12
+        )
+        assert r["path_ratio"] >= 1.0
+
+
+def test_limit_label_uses_the_papers_names():
+    assert cmpmod.limit_label([1, 0, -1]) == "Max1 Min3"
+    assert cmpmod.limit_label([0, 0]) == ""
+    assert cmpmod.limit_label([-1, -1], ("q1", "q2")) == "Min1 Min2"
+
+
+def test_hausdorff_of_a_shifted_square():
+    sq = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    sym, directed = cmpmod._hausdorff(sq + [0.3, 0.0], sq)
+    np.testing.assert_allclose(sym, 0.3, atol=EXACT_ATOL)
+    np.testing.assert_allclose(directed, 0.3, atol=EXACT_ATOL)
+    sym, directed = cmpmod._hausdorff(sq[:1], sq)
+    np.testing.assert_allclose(sym, math.sqrt(2.0), atol=EXACT_ATOL)
+    np.testing.assert_allclose(directed, 0.0, atol=EXACT_ATOL)
+
+
+def test_report_helpers():
+    assert format_value(None) == ""
+    assert format_value(0.0) == "0"
+    assert format_value(1.23456) == "1.23"
+    assert format_value(1.5e-9) == "1.50e-09"
+    assert format_value(float("nan")) == "nan"
+    assert format_value(True) == "yes"
+    table = markdown_table([{"a": 1, "b": "x"}, {"a": 2.5}], ["a", "b"])
+    assert table.splitlines() == ["| a | b |", "|---:|---|", "| 1 | x |", "| 2.5 |  |"]
+    assert csv_text([{"v": [0.1, 2.0]}], ["v"]) == "v\n0.1 2.0\n"
+    assert json.loads(json_text({"x": float("nan"), "y": np.arange(2)})) == {"x": None, "y": [0, 1]}
+
+
+def test_progress_bar_plain_text():
+    buf = io.StringIO()
+    bar = cmpmod.Progress(4, buf, width=8)
+    for i in range(4):
+        bar.advance(f"job{i}")
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 4
+    assert lines[-1].startswith("[########] 4/4") and lines[-1].endswith("job3")
+
+
+def test_bad_arguments_raise_typed_errors():
+    with pytest.raises(qpcom.UnknownNameError, match="scenario 'nope'"):
+        cmpmod.compare(["nope"])
+    with pytest.raises(qpcom.UnknownNameError, match="protocol 'spiral'"):
+        cmpmod.compare(["two-link"], protocols=["spiral"])
+    with pytest.raises(qpcom.InvalidInputError, match="goals"):
+        cmpmod.compare(["two-link"], goals=2)
+    with pytest.raises(qpcom.InvalidInputError, match="backend"):
+        cmpmod.compare(["two-link"], methods=["cic"], backends=["osqp"])

@@ -441,7 +441,6 @@ def solve_batch(
     newton_steps = np.zeros(K, dtype=int)
     status = [Status.MAX_ITERS] * K
     passes: list[list[int]] = [[] for _ in range(K)]
-    last_clamped = np.zeros((K, n), dtype=int)
     active = np.ones(K, dtype=bool)
     step_times: list[float] = []
 
@@ -534,11 +533,11 @@ def solve_batch(
             dx = np.column_stack((ex[cic] * sc, ey[cic] * sc))
             lb = np.maximum(lower - qc, -mjs)
             ub = np.minimum(upper - qc, mjs)
-            warm = last_clamped[rows[cic]] if warm_ok else None
+            warm = np.where(lb == 0.0, AT_LOWER, np.where(ub == 0.0, AT_UPPER, 0))
+            warm = warm if warm_ok else None
             dq, npass, clamped = _cic_batch(
                 J0[cic], J1[cic], dx, lb, ub, damping, rank_tol, method, warm
             )
-            last_clamped[rows[cic]] = clamped
             for k, p in zip(rows[cic], npass.tolist()):
                 passes[k].append(p)
             qn = np.clip(qc + dq, lower, upper)

@@ -122,12 +122,14 @@ def cic_step(
         pseudo-inverse :func:`~qpcom.pseudoinverse.dls_solve_2row` on column-masked
         Jacobians instead of an SVD of the extracted columns (the same numbers to
         rounding; ``False`` forces the SVD path, the reference).
-    warm_start : (n,) int, optional, the ``clamped`` array of the previous step. Used
-        only by ``cic-active`` on one level without posture and with damping ``λ > 0``,
-        where the step is the unique minimiser of the strictly convex box-constrained
-        problem ``½|J Δθ - Δx|² + ½λ²|Δθ|²``: the joints clamped last step start clamped
-        at the same bound, and the active-set loop corrects the guess, so only the pass
-        count changes. Ignored elsewhere (there the answer depends on the path).
+    warm_start : (n,) int or ``"bounds"``, optional: a guess of the clamped set (``-1`` /
+        ``+1`` per joint, e.g. the previous step's ``clamped``); ``"bounds"`` guesses the
+        joints that sit on a bound of the step box (at a joint limit). Only joints still
+        on the guessed bound start clamped there. Used only by ``cic-active`` on one
+        level without posture and with damping ``λ > 0``, where the step is the unique
+        minimiser of the strictly convex box-constrained problem
+        ``½|J Δθ - Δx|² + ½λ²|Δθ|²`` and the active-set loop corrects any guess, so only
+        the pass count changes. Ignored elsewhere (there the answer depends on the path).
     """
     single = len(problem.jacobians) == 1 and problem.posture is None
     if closed_form and single and problem.jacobians[0].shape[0] == 2:
@@ -212,13 +214,14 @@ def _release(problem, dq, free, clamped, fixed_dq, passes) -> StepSolution:
     return StepSolution(np.clip(dq, lb, ub), passes, clamped, True, {"pass_limit": True})
 
 
-def _cic_single_2row(problem: StepProblem, variant: str, warm: np.ndarray | None) -> StepSolution:
+def _cic_single_2row(problem: StepProblem, variant: str, warm) -> StepSolution:
     """:func:`cic_step` for one two-row level without posture, pass by pass the same loop.
 
     Each pass solves ``dls_solve_2row(J * free, Δx - J Δθ_fixed) + Δθ_fixed``: masking the
     columns of the fixed joints is the reduced solve of :func:`_solve_free`. The release
-    rule is :func:`_release_candidate` for one level (multiplier
-    ``-J[:, i]·r + λ²Δθ_i``, indifferent below ``_MULTIPLIER_RTOL`` of the problem scale).
+    rule is :func:`_release_candidate` for one level: with the multiplier
+    ``g_i = -J[:, i]·r + λ²Δθ_i``, releasing a joint clamped at ``s_i = ∓1`` helps by
+    ``s_i g_i``, and counts only above ``_MULTIPLIER_RTOL`` of the problem scale.
     """
     J = problem.jacobians[0]
     dx = problem.targets[0]
@@ -226,20 +229,20 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm: np.ndarray | None
     rank_tol = problem.rank_tol
     n = J.shape[1]
     lb, ub = problem.lb, problem.ub
-    clamped = np.zeros(n, dtype=int)
-    fixed_dq = np.zeros(n)
-    if warm is not None:
-        # Only joints still on the same bound (a zero-width side of the step box) start
-        # clamped: a joint that left its bound since would only be released again.
-        lo = (warm == AT_LOWER) & (lb == 0.0)
-        hi = (warm == AT_UPPER) & (ub == 0.0)
-        clamped[lo] = AT_LOWER
-        clamped[hi] = AT_UPPER
-        fixed_dq[lo] = lb[lo]
-        fixed_dq[hi] = ub[hi]
-        free = ~(lo | hi)
-    else:
+    if warm is None:
         free = np.ones(n, dtype=bool)
+        clamped = np.zeros(n, dtype=int)
+        fixed_dq = np.zeros(n)
+    else:
+        lo = lb == 0.0
+        hi = ub == 0.0
+        if not (isinstance(warm, str) and warm == "bounds"):
+            lo &= warm == AT_LOWER
+            hi &= warm == AT_UPPER
+        hi &= ~lo
+        free = ~(lo | hi)
+        clamped = hi.astype(int) - lo
+        fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
 
     def solve_free() -> np.ndarray:
         return dls_solve_2row(J * free, dx - J @ fixed_dq, lam, rank_tol) + fixed_dq
@@ -248,8 +251,8 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm: np.ndarray | None
     while True:
         passes += 1
         dq = solve_free()
-        below = free & (dq < lb)
-        above = free & (dq > ub)
+        below = (dq < lb) & free
+        above = (dq > ub) & free
         if variant == "naive":
             dq = np.clip(dq, lb, ub)
             clamped[below] = AT_LOWER
@@ -267,26 +270,22 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm: np.ndarray | None
             fixed_dq[above] = ub[above]
             clamped[below] = AT_LOWER
             clamped[above] = AT_UPPER
-    if variant != "cic-active":
+    if variant != "cic-active" or free.all():
         return StepSolution(dq, passes, clamped)
 
-    # Release phase (see _release), one level.
+    # Release phase (see _release), one level; clamped is -1 / +1 / 0 here.
     scale = _MULTIPLIER_RTOL * max(
-        1.0, float(np.abs(J).max(initial=0.0)) * float(np.abs(dx).max(initial=0.0))
+        1.0, float(np.abs(J).max(initial=0.0)) * max(abs(float(dx[0])), abs(float(dx[1])))
     )
     lam2 = lam * lam
     max_passes = passes + 6 * n + 10
-    tabu = np.zeros(n, dtype=bool)
+    tabu = None
     while passes < max_passes:
-        cand = (clamped == AT_LOWER) | (clamped == AT_UPPER)
-        cand &= ~tabu
-        if not cand.any():
-            return StepSolution(dq, passes, clamped)
-        g = lam2 * dq - (dx - J @ dq) @ J
-        helps = np.where(clamped == AT_LOWER, -g, g)
-        helps[~cand | (np.abs(g) <= scale)] = 0.0
+        helps = (lam2 * dq - (dx - J @ dq) @ J) * clamped
+        if tabu is not None:
+            helps[tabu] = 0.0
         i = int(np.argmax(helps))
-        if not helps[i] > 0.0:
+        if not helps[i] > scale:
             return StepSolution(dq, passes, clamped)
         free[i] = True
         clamped[i] = 0
@@ -294,8 +293,8 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm: np.ndarray | None
         while passes < max_passes:
             passes += 1
             z = solve_free()
-            below = free & (z < lb)
-            above = free & (z > ub)
+            below = (z < lb) & free
+            above = (z > ub) & free
             if not (below.any() or above.any()):
                 dq = z
                 break
@@ -306,6 +305,8 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm: np.ndarray | None
             dq = dq + alpha * d
             block = (below | above) & (ratio <= alpha + 1e-15)
             if alpha == 0.0 and block[i]:
+                if tabu is None:
+                    tabu = np.zeros(n, dtype=bool)
                 tabu[i] = True
             blo, bhi = block & below, block & above
             fixed_dq[blo], fixed_dq[bhi] = lb[blo], ub[bhi]

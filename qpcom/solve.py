@@ -63,14 +63,11 @@ def _clamp(e: np.ndarray, max_norm: float) -> np.ndarray:
 
 def _method_solver(method: str, qp_options: dict):
     if method in CIC_VARIANTS:
-        # The previous step's clamped set warm-starts cic-active's active set (only the
-        # pass count changes; see cic_step).
-        last: list = [None]
+        # Joints on a bound of the step box (at a joint limit) warm-start cic-active's
+        # active set clamped there (only the pass count changes; see cic_step).
 
         def step(problem: StepProblem) -> StepSolution:
-            sol = cic_step(problem, method, warm_start=last[0])
-            last[0] = sol.clamped
-            return sol
+            return cic_step(problem, method, warm_start="bounds")
 
         return step
     from .qp import make_qp_solver  # the QP formulation
@@ -87,6 +84,18 @@ def _commit(q: np.ndarray, sol: StepSolution, lower, upper) -> np.ndarray:
         qn[lo] = lower[lo]
         qn[hi] = upper[hi]
     return qn
+
+
+def _stationarity_one(J, e, q, lo_atol, hi_atol) -> float:
+    """:func:`~qpcom.metrics.stationarity_levels` for one level, in fewer operations.
+
+    With ``g = -Jᵀe``, the violation is ``g`` on a free joint, ``min(g, 0)`` at a lower
+    limit, ``max(g, 0)`` at an upper limit and 0 on a locked joint: ``clip(g, A, B)`` with
+    ``A = 0`` at an upper and ``B = 0`` at a lower limit (else ``∓inf``).
+    """
+    g = -(e @ J)
+    v = np.clip(g, np.where(q >= hi_atol, 0.0, -np.inf), np.where(q <= lo_atol, 0.0, np.inf))
+    return math.sqrt(float(v @ v))
 
 
 def _escape_saddle(task, model, frames, evaluated, q, merit):
@@ -218,8 +227,14 @@ def solve(
     status = Status.MAX_ITERS
     last_info: dict = {}
     iterations = 0
+    lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
     while True:
-        stat = stationarity_levels([J for _, J in evals], [e for e, _ in evals], q, lower, upper)
+        if len(evals) == 1:
+            stat = [_stationarity_one(evals[0][1], evals[0][0], q, lo_atol, hi_atol)]
+        else:
+            stat = stationarity_levels(
+                [J for _, J in evals], [e for e, _ in evals], q, lower, upper
+            )
         if tol > 0 and max(stat) <= tol:
             t0 = time.perf_counter()
             escaped = None
@@ -292,7 +307,7 @@ def solve(
                     qn = q
             accepted = qn
         step_times.append(time.perf_counter() - t0)
-        if np.array_equal(accepted, q):
+        if not (accepted != q).any():
             if tol > 0:
                 status = Status.STALLED
                 break

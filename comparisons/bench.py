@@ -1,0 +1,454 @@
+"""Speed benchmark of issue 6 (and the step times issue 2 asks for).
+
+Prints, with the versions, settings, tolerances and the machine:
+
+1. one raw ``cic-active`` step (``finish=None``) and one finishing Newton step on
+   ``arm20`` against a bare numpy damped-least-squares step written here (error, kinetic
+   Jacobian, 2x2 solve), as ratios measured in the same run; the same for ``arm3``;
+   the median CIC inner passes per step on the radial border runs;
+2. (the QP step is ``comparisons/bench_qp.py``'s);
+3. a 360-goal radial outline of ``arm20``, every point converged (stationarity at most
+   1e-9), goal by goal and in the batched mode, and the largest distance between the two;
+4. the per-step time for chains of 3 to 200 joints with the fitted growth exponent;
+5. Pink (``solve_ik`` with a CoM task and a configuration limit) on the same goals, if
+   the optional ``peers`` extra is installed (``pip install -e ".[peers]"``).
+
+Usage::
+
+    python comparisons/bench.py                    # prints the table
+    python comparisons/bench.py --markdown comparisons/results/bench.md
+
+Times are medians over repeated runs (wall clock, ``time.perf_counter``); CPU time is
+printed beside the outline times because the machine may be shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import qpcom  # noqa: E402
+from qpcom.batch import radial_goals, solve_batch  # noqa: E402
+from qpcom.solve import DEFAULTS  # noqa: E402
+
+STATIONARITY_BOUND = 1e-9  # the issue's convergence bound [length²/rad]
+LINES: list[str] = []
+
+
+def out(line: str = "") -> None:
+    print(line, flush=True)
+    LINES.append(line)
+
+
+def median_per_call(fn, number: int, repeat: int) -> float:
+    """Median over ``repeat`` runs of the mean time of ``number`` calls [s]."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        times.append((time.perf_counter() - t0) / number)
+    return float(np.median(times))
+
+
+# ---------------------------------------------------------------- the bare numpy step
+def make_bare_step(model: qpcom.PlanarChain, goal: np.ndarray, damping: float, max_step: float):
+    """A plain numpy damped-least-squares CoM step, no limits: what a user writes.
+
+    ``phi = cumsum(q)``; per-body CoM vectors ``u_k = R(phi_k) a_k``; the kinetic Jacobian
+    ``J = z x suffix-sums(u)``; ``dq = Jᵀ (J Jᵀ + λ² I)⁻¹ e`` with ``e = g - G`` clamped.
+    """
+    a = model._a
+    ax, ay = a[:, 0], a[:, 1]
+    lam2 = damping * damping
+    eye = np.eye(2)
+
+    def step(q):
+        phi = np.cumsum(q)
+        c, s = np.cos(phi), np.sin(phi)
+        u = np.stack((c * ax - s * ay, s * ax + c * ay), axis=1)
+        T = np.cumsum(u[::-1], axis=0)[::-1]
+        com = model.base + u.sum(axis=0)
+        J = np.vstack((-T[:, 1], T[:, 0]))
+        e = goal - com
+        nrm = np.linalg.norm(e)
+        if nrm > max_step:
+            e = e * (max_step / nrm)
+        y = np.linalg.solve(J @ J.T + lam2 * eye, e)
+        return q + J.T @ y
+
+    return step
+
+
+def per_step(model, goal, q, method_opts: dict, steps: int, repeat: int) -> tuple[float, object]:
+    """Median wall time of one driver step: a ``steps``-step solve with ``tol=0``."""
+    tasks = [qpcom.CoMTask(goal)]
+    res = None
+
+    def run():
+        nonlocal res
+        res = qpcom.solve(model, tasks, q, tol=0.0, max_iters=steps, **method_opts)
+
+    t = median_per_call(run, 1, repeat) / steps
+    return t, res
+
+
+def bench_steps(name: str, repeat: int) -> dict:
+    sc = qpcom.scenario(name)
+    m = sc.model
+    goals = radial_goals(sc, 36)
+    goal = goals[5]
+    border = qpcom.solve(m, [qpcom.CoMTask(goal)], sc.q0)
+    bare = make_bare_step(m, goal, DEFAULTS["damping"], DEFAULTS["max_step"])
+    qb = border.q.copy()
+    t_bare = median_per_call(lambda: bare(qb), 2000, repeat)
+    # Raw step at the border (the steady state of tracking it: limits active, set known).
+    t_raw, r_raw = per_step(m, goal, border.q, {"finish": None}, 300, repeat)
+    # Newton finishing step at the border (each of these steps is a Newton step).
+    t_newton, r_newton = per_step(m, goal, border.q, {"finish": "newton"}, 300, repeat)
+    # The driver's first step is always the method's; every later one is a Newton step.
+    newton_share = r_newton.newton_steps / r_newton.iterations
+    # Raw steps from the zero posture, radial goals (the approach, passes as they come).
+    raw_runs = []
+    t0 = time.perf_counter()
+    for g in goals:
+        raw_runs.append(qpcom.solve(m, [qpcom.CoMTask(g)], sc.q0, finish=None, max_iters=100))
+    t_approach = (time.perf_counter() - t0) / sum(r.iterations for r in raw_runs)
+    passes_raw = np.concatenate([r.passes for r in raw_runs])
+    fin_runs = [qpcom.solve(m, [qpcom.CoMTask(g)], sc.q0) for g in goals]
+    passes_fin = np.concatenate([r.passes for r in fin_runs])
+    return {
+        "name": name,
+        "bare": t_bare,
+        "raw": t_raw,
+        "raw_passes": float(np.median(r_raw.passes)),
+        "newton": t_newton,
+        "newton_share": newton_share,
+        "approach": t_approach,
+        "passes_raw_median": float(np.median(passes_raw)),
+        "passes_raw_mean": float(np.mean(passes_raw)),
+        "passes_fin_median": float(np.median(passes_fin)),
+        "passes_fin_mean": float(np.mean(passes_fin)),
+    }
+
+
+# ---------------------------------------------------------------- the outline
+def bench_outline(K: int, repeat: int) -> dict:
+    sc = qpcom.scenario("arm20")
+    m = sc.model
+    goals = radial_goals(sc, K)
+    walls, cpus = [], []
+    for _ in range(repeat):
+        c0, t0 = time.process_time(), time.perf_counter()
+        seq = [qpcom.solve(m, [qpcom.CoMTask(g)], sc.q0) for g in goals]
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    bwalls, bcpus = [], []
+    for _ in range(repeat):
+        c0, t0 = time.process_time(), time.perf_counter()
+        batch = solve_batch(m, goals, sc.q0)
+        bwalls.append(time.perf_counter() - t0)
+        bcpus.append(time.process_time() - c0)
+    stat_seq = np.array(
+        [qpcom.stationarity(m, [qpcom.CoMTask(g)], r.q) for g, r in zip(goals, seq)]
+    )
+    stat_batch = np.array(
+        [qpcom.stationarity(m, [qpcom.CoMTask(g)], q) for g, q in zip(goals, batch.q)]
+    )
+    p_seq = np.array([m.com(r.q) for r in seq])
+    return {
+        "K": K,
+        "seq_wall": float(np.median(walls)),
+        "seq_cpu": float(np.median(cpus)),
+        "batch_wall": float(np.median(bwalls)),
+        "batch_cpu": float(np.median(bcpus)),
+        "seq_converged": int(sum(r.converged for r in seq)),
+        "seq_max_stat": float(stat_seq.max()),
+        "seq_ok": int(np.sum(stat_seq <= STATIONARITY_BOUND)),
+        "batch_converged": int(batch.converged.sum()),
+        "batch_max_stat": float(stat_batch.max()),
+        "batch_ok": int(np.sum(stat_batch <= STATIONARITY_BOUND)),
+        "max_point_diff": float(np.abs(p_seq - batch.com).max()),
+        "steps_median": float(np.median([r.iterations for r in seq])),
+        "batched_steps": int(batch.step_seconds.size),
+    }
+
+
+# ---------------------------------------------------------------- growth with n
+def bench_growth(sizes, repeat: int) -> dict:
+    rows = []
+    for n in sizes:
+        L = np.full(n, 1.0 / n)
+        lim = np.full(n, np.radians(10.0))
+        m = qpcom.PlanarChain(L, L.copy(), -lim, lim)
+        sc = qpcom.custom_scenario(m, name=f"chain{n}")
+        goal = radial_goals(sc, 36)[5]
+        border = qpcom.solve(m, [qpcom.CoMTask(goal)], sc.q0, max_iters=2000)
+        bare = make_bare_step(m, goal, DEFAULTS["damping"], DEFAULTS["max_step"])
+        qb = border.q.copy()
+        t_bare = median_per_call(lambda qb=qb, bare=bare: bare(qb), 500, repeat)
+        t_raw, _ = per_step(m, goal, border.q, {"finish": None}, 100, repeat)
+        t_newton, r = per_step(m, goal, border.q, {"finish": "newton"}, 100, repeat)
+        rows.append((n, t_bare, t_raw, t_newton, r.newton_steps >= r.iterations - 1))
+    arr = np.array([r[:4] for r in rows])
+    logn = np.log(arr[:, 0])
+    fits = {
+        key: float(np.polyfit(logn, np.log(arr[:, col]), 1)[0])
+        for key, col in (("bare", 1), ("raw", 2), ("newton", 3))
+    }
+    return {"rows": rows, "fits": fits}
+
+
+# ---------------------------------------------------------------- peers (Pink)
+def pink_arm20():
+    """arm20 as a Pinocchio model: 20 revolute-z joints, uniform rods along x."""
+    import pinocchio as pin
+
+    sc = qpcom.scenario("arm20")
+    m = sc.model
+    model = pin.Model()
+    parent = 0
+    for i in range(m.n):
+        L, mass = float(m.lengths[i]), float(m.masses[i])
+        placement = pin.SE3(np.eye(3), np.array([float(m.offsets[i, 0]), 0.0, 0.0]))
+        jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"j{i + 1}")
+        rod = pin.Inertia(
+            mass, np.array([L / 2, 0.0, 0.0]), np.diag([1e-9, mass * L * L / 12, mass * L * L / 12])
+        )
+        model.appendBodyToJoint(jid, rod, pin.SE3.Identity())
+        parent = jid
+    model.lowerPositionLimit = m.lower.copy()
+    model.upperPositionLimit = m.upper.copy()
+    return sc, model
+
+
+def bench_pink(K: int, steps: int, solvers) -> dict | None:
+    try:
+        pin = importlib.import_module("pinocchio")
+        pink = importlib.import_module("pink")
+    except ImportError:
+        return None
+    from pink.exceptions import NoSolutionFound
+    from pink.limits import ConfigurationLimit
+
+    logging.getLogger().setLevel(logging.ERROR)  # Pink warns on every limit overshoot
+    from pink.tasks import ComTask
+
+    sc, model = pink_arm20()
+    m = sc.model
+    data = model.createData()
+    # The two models agree: the CoM of a random posture.
+    q = np.random.default_rng(0).uniform(m.lower, m.upper)
+    pin.centerOfMass(model, data, q)
+    model_gap = float(np.abs(data.com[0][:2] - m.com(q)).max())
+    goals = radial_goals(sc, K)
+    limit = ConfigurationLimit(model)
+    res = {
+        "versions": {"pin": pin.__version__, "pink": getattr(pink, "__version__", "?")},
+        "model_gap": model_gap,
+        "solvers": {},
+    }
+    for solver in solvers:
+        step_times, converged, failed = [], 0, 0
+        for g in goals:
+            task = ComTask(cost=1.0)
+            task.set_target(np.array([g[0], g[1], 0.0]))
+            conf = pink.Configuration(model, data, sc.q0.copy())
+            for _ in range(steps):
+                t0 = time.perf_counter()
+                try:
+                    v = pink.solve_ik(
+                        conf, [task], 1.0, solver=solver, damping=DEFAULTS["damping"] ** 2,
+                        limits=[limit], safety_break=False,
+                    )  # fmt: skip
+                except NoSolutionFound:
+                    failed += 1  # the QP became infeasible (a joint drifted past a limit)
+                    break
+                conf.integrate_inplace(v, 1.0)
+                step_times.append(time.perf_counter() - t0)
+                qq = np.clip(conf.q, m.lower, m.upper)
+                if qpcom.stationarity(m, [qpcom.CoMTask(g)], qq) <= STATIONARITY_BOUND:
+                    converged += 1
+                    break
+        res["solvers"][solver] = {
+            "step": float(np.median(step_times)),
+            "converged": converged,
+            "failed": failed,
+            "seconds": float(np.sum(step_times)),  # solve_ik + integrate, no checks
+        }
+    # qpcom on the same goals, goal by goal (default finish, cic-active).
+    t0 = time.perf_counter()
+    ours = [qpcom.solve(m, [qpcom.CoMTask(g)], sc.q0) for g in goals]
+    res["qpcom_seconds"] = time.perf_counter() - t0
+    res["qpcom_step"] = float(np.median(np.concatenate([r.step_seconds for r in ours])))
+    res["qpcom_converged"] = int(
+        sum(
+            qpcom.stationarity(m, [qpcom.CoMTask(g)], r.q) <= STATIONARITY_BOUND
+            for g, r in zip(goals, ours)
+        )
+    )
+    res["K"], res["steps"] = K, steps
+    return res
+
+
+# ---------------------------------------------------------------- report
+def header() -> None:
+    mods = ["numpy", "scipy", "qpsolvers", "osqp", "proxsuite", "daqp", "pinocchio", "pink"]
+    vers = []
+    for name in mods:
+        try:
+            mod = importlib.import_module(name)
+            vers.append(f"{name} {getattr(mod, '__version__', '?')}")
+        except ImportError:
+            vers.append(f"{name} (not installed)")
+    out(f"qpcom {qpcom.__version__}, Python {platform.python_version()}; " + ", ".join(vers))
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",)
+    out(
+        f"machine: {platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, "
+        f"load average {', '.join(f'{x:.2f}' for x in load)} at start"
+    )
+    blas = {k: os.environ[k] for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE") if k in os.environ}
+    out(f"BLAS environment: {blas or 'OPENBLAS_CORETYPE/OPENBLAS_L2_SIZE unset'}")
+    out(
+        f"driver settings (qpcom.solve defaults): max_step {DEFAULTS['max_step']}, damping "
+        f"{DEFAULTS['damping']}, tol {DEFAULTS['tol']} (stationarity, length²/rad), "
+        f"max_iters {DEFAULTS['max_iters']}, safeguard backtrack, finish newton unless said"
+    )
+    out(f"convergence bound of the issue: stationarity <= {STATIONARITY_BOUND:g}")
+
+
+def us(t: float) -> str:
+    return f"{t * 1e6:.1f} µs"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7, help="repeats per median")
+    ap.add_argument("--goals", type=int, default=360, help="goals of the radial outline")
+    ap.add_argument("--peer-goals", type=int, default=360, help="goals for the Pink run")
+    ap.add_argument("--peer-steps", type=int, default=200, help="step budget per goal, Pink")
+    ap.add_argument("--sizes", default="3,20,50,100,200", help="chain sizes for target 4")
+    ap.add_argument("--no-peers", action="store_true", help="skip the Pink comparison")
+    ap.add_argument("--markdown", type=Path, default=None, help="also write the table here")
+    args = ap.parse_args(argv)
+
+    header()
+    out()
+    out("## Target 1: one step on arm20 (and arm3) against a bare numpy DLS step")
+    out(
+        "| model | bare DLS step | raw cic-active step (ratio, bound 1.5) | Newton finish step (ratio, bound 3) | raw step on the approach (ratio) | CIC passes/step raw: median (mean) | with finish: median (mean) |"
+    )
+    out("|---|---|---|---|---|---|---|")
+    for name in ("arm20", "arm3"):
+        r = bench_steps(name, args.repeat)
+        out(
+            f"| {name} | {us(r['bare'])} | {us(r['raw'])} ({r['raw'] / r['bare']:.2f}) | "
+            f"{us(r['newton'])} ({r['newton'] / r['bare']:.2f}) | {us(r['approach'])} "
+            f"({r['approach'] / r['bare']:.2f}) | {r['passes_raw_median']:g} "
+            f"({r['passes_raw_mean']:.2f}) | {r['passes_fin_median']:g} ({r['passes_fin_mean']:.2f}) |"
+        )
+    out(
+        "raw/Newton step: a full driver step (evaluation, stationarity test, step, commit, "
+        "safeguard) at a border posture, median over repeats of 300-step solves with tol=0; "
+        "approach: mean step of raw solves (100 steps) from the zero posture to 36 radial "
+        "goals; passes on those 36 radial runs, raw (100 steps) and finished (to convergence)."
+    )
+    out()
+    out(
+        f"## Target 3: {args.goals}-goal radial outline of arm20 (radius 2 x reach around the start CoM)"
+    )
+    o = bench_outline(args.goals, max(3, args.repeat // 2))
+    out(
+        "| mode | wall time (bound) | CPU time | converged | stationarity <= 1e-9 | max stationarity |"
+    )
+    out("|---|---|---|---|---|---|")
+    out(
+        f"| goal by goal, cic-active + Newton finish | {o['seq_wall']:.3f} s (0.5 s) | "
+        f"{o['seq_cpu']:.3f} s | {o['seq_converged']}/{o['K']} | {o['seq_ok']}/{o['K']} | "
+        f"{o['seq_max_stat']:.1e} |"
+    )
+    out(
+        f"| batched (solve_batch) | {o['batch_wall']:.3f} s (0.1 s) | {o['batch_cpu']:.3f} s | "
+        f"{o['batch_converged']}/{o['K']} | {o['batch_ok']}/{o['K']} | {o['batch_max_stat']:.1e} |"
+    )
+    out(
+        f"largest distance between the batched and goal-by-goal points: "
+        f"{o['max_point_diff']:.1e} (bound 1e-9); median steps per goal {o['steps_median']:g}, "
+        f"batched steps {o['batched_steps']}"
+    )
+    out()
+    sizes = [int(s) for s in args.sizes.split(",")]
+    out(
+        "## Target 4: per-step time against the number of joints (chain, ±10°, at a border posture)"
+    )
+    gr = bench_growth(sizes, args.repeat)
+    out("| n | bare DLS step | raw cic-active step | Newton finish step |")
+    out("|---|---|---|---|")
+    for n, tb, tr, tn, all_newton in gr["rows"]:
+        note = "" if all_newton else " (not all Newton)"
+        out(f"| {n} | {us(tb)} | {us(tr)} | {us(tn)}{note} |")
+    f = gr["fits"]
+    out(
+        f"fitted exponent t ~ n^p: bare p = {f['bare']:.2f}, raw cic-active p = {f['raw']:.2f}, "
+        f"Newton p = {f['newton']:.2f} (dense n x n Cholesky; O(n^3) asymptotically)"
+    )
+    out()
+    out("## Target 5: peers side by side (Pink solve_ik, CoM task + configuration limit)")
+    pk = None
+    if not args.no_peers:
+        solvers = [s for s in ("proxqp", "daqp") if importlib.util.find_spec(
+            {"proxqp": "proxsuite", "daqp": "daqp"}[s]) is not None]  # fmt: skip
+        pk = bench_pink(args.peer_goals, args.peer_steps, solvers)
+    if pk is None:
+        out('skipped: the optional "peers" extra is not installed (pip install -e ".[peers]")')
+    else:
+        out(
+            f"pin {pk['versions']['pin']}, pink {pk['versions']['pink']}; models agree to "
+            f"{pk['model_gap']:.1e} (CoM of a random posture); {pk['K']} radial goals, "
+            f"{pk['steps']} steps each at most, dt = 1, damping λ² = {DEFAULTS['damping'] ** 2:g}"
+        )
+        out(
+            "| solver | median step | ratio to qpcom cic-active step | converged (stationarity <= 1e-9) | total time |"
+        )
+        out("|---|---|---|---|---|")
+        for solver, s in pk["solvers"].items():
+            out(
+                f"| Pink + {solver} | {us(s['step'])} | {s['step'] / pk['qpcom_step']:.1f} | "
+                f"{s['converged']}/{pk['K']} | {s['failed']} | {s['seconds']:.2f} s |"
+            )
+        out(
+            f"| qpcom cic-active (+ Newton finish) | {us(pk['qpcom_step'])} | 1.0 | "
+            f"{pk['qpcom_converged']}/{pk['K']} | 0 | {pk['qpcom_seconds']:.2f} s |"
+        )
+        out("qpcom's step time here is the driver's own per-step timer (median).")
+    if args.markdown is not None:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(
+            "# Speed benchmark (issue 6)\n\n"
+            "Made by `python comparisons/bench.py --markdown comparisons/results/bench.md`.\n\n"
+            + "\n".join(LINES)
+            + "\n"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -75,12 +75,19 @@ def _method_solver(method: str, qp_options: dict):
     return make_qp_solver(**qp_options)
 
 
-def _commit(q: np.ndarray, sol: StepSolution, lower, upper) -> np.ndarray:
-    """``q + dq`` inside the box; joints the method clamped land on their limit exactly."""
+def _commit(q: np.ndarray, sol: StepSolution, lower, upper, snap=None) -> np.ndarray:
+    """``q + dq`` inside the box; joints the method clamped land on their limit exactly.
+
+    ``snap`` is ``(1e-12 (1 + |lower|), 1e-12 (1 + |upper|))``, the distance under which a
+    clamped joint is put on its limit (computed here when not given).
+    """
     qn = np.clip(q + sol.dq, lower, upper)
-    if sol.clamped is not None:
-        lo = (sol.clamped == AT_LOWER) & (np.abs(qn - lower) <= 1e-12 * (1.0 + np.abs(lower)))
-        hi = (sol.clamped == AT_UPPER) & (np.abs(qn - upper) <= 1e-12 * (1.0 + np.abs(upper)))
+    c = sol.clamped
+    if c is not None and c.any():
+        if snap is None:
+            snap = (1e-12 * (1.0 + np.abs(lower)), 1e-12 * (1.0 + np.abs(upper)))
+        lo = (c == AT_LOWER) & (np.abs(qn - lower) <= snap[0])
+        hi = (c == AT_UPPER) & (np.abs(qn - upper) <= snap[1])
         qn[lo] = lower[lo]
         qn[hi] = upper[hi]
     return qn
@@ -94,8 +101,11 @@ def _stationarity_one(J, e, q, lo_atol, hi_atol) -> float:
     ``A = 0`` at an upper and ``B = 0`` at a lower limit (else ``∓inf``).
     """
     g = -(e @ J)
-    v = np.clip(g, np.where(q >= hi_atol, 0.0, -np.inf), np.where(q <= lo_atol, 0.0, np.inf))
-    return math.sqrt(float(v @ v))
+    at_lo = q <= lo_atol
+    at_hi = q >= hi_atol
+    if at_lo.any() or at_hi.any():
+        g = np.clip(g, np.where(at_hi, 0.0, -np.inf), np.where(at_lo, 0.0, np.inf))
+    return math.sqrt(float(g @ g))
 
 
 def _escape_saddle(task, model, frames, evaluated, q, merit):
@@ -228,6 +238,7 @@ def solve(
     last_info: dict = {}
     iterations = 0
     lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
+    snap = (1e-12 * (1.0 + np.abs(lower)), 1e-12 * (1.0 + np.abs(upper)))
     while True:
         if len(evals) == 1:
             stat = [_stationarity_one(evals[0][1], evals[0][0], q, lo_atol, hi_atol)]
@@ -292,7 +303,7 @@ def solve(
                 status = Status.FAILED
                 step_times.append(time.perf_counter() - t0)
                 break
-            qn = _commit(q, sol, lower, upper)
+            qn = _commit(q, sol, lower, upper, snap)
             if safeguard == "backtrack":
                 dq = qn - q
                 fn = merit(qn)

@@ -1,0 +1,537 @@
+"""Border tracing: where the solvers settle when the CoM goal is outside the region.
+
+Protocols (SPEC section 5):
+
+``radial``
+    ``K`` goals on a circle well outside the region, each solved from the start posture:
+    the outer outline. The angles are ``2π (k + ½ + phase) / K`` with a default phase
+    that keeps every goal off the symmetry axes through the centre (a goal on the axis of
+    a symmetric region has two mirror nearest points).
+``continuation``
+    The paper's interactive dragging: the goal moves in ``K`` steps around a closed path
+    at distance ``offset`` outside the reference region (a level curve of the distance
+    to the raster, counter-clockwise), and each solve starts from the previous final
+    posture. Warm starts follow one branch of postures, which reveals inner borders,
+    folds and separate lobes.
+``concave``
+    Goals in the concavities and holes of the region (outside pixels inside its convex
+    hull, at least ``offset / 2`` away from it, spread by farthest-point sampling), half
+    of them solved from the start posture and half warm-started in sequence from a
+    doubly curved posture (first half of the joints at Max, second half at Min, the
+    paper's Fig. 7a), which outlines the paper's Fig. 7b-c inner border. Points where a
+    solver stops on a fold are labelled later by :func:`qpcom.metrics.measure_point`.
+
+Every :class:`BorderPoint` records the solver's status honestly, and its point, errors,
+stationarity and limit state are recomputed here from the returned posture.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InvalidInputError, UnknownNameError, check_int, check_positive
+from .metrics import LIMIT_ATOL, stationarity
+from .tasks import CoMTask, EffectorTask, PostureTask
+
+__all__ = [
+    "PROTOCOLS",
+    "BorderPoint",
+    "Outline",
+    "trace",
+    "limit_state_label",
+    "radial_goals",
+    "continuation_goals",
+    "concave_goals",
+    "doubly_curved_posture",
+    "moved_level",
+]
+
+PROTOCOLS = ("radial", "continuation", "concave")
+DEFAULT_PHASE = 0.1234
+"""Fraction of the angular step added to the radial angles (keeps goals off the axes)."""
+
+
+def limit_state_label(limits, names=None) -> str:
+    """The paper's name of a limit state, e.g. ``"Max1 Min2"`` (joints 1-based).
+
+    Parameters
+    ----------
+    limits : (n,) int, -1 at the lower limit, +1 at the upper, 0 free.
+    names : optional joint names used instead of the 1-based index.
+
+    Returns ``"free"`` when no joint is at a limit.
+    """
+    lim = np.asarray(limits).reshape(-1)
+    parts = []
+    for i, s in enumerate(lim):
+        if s == 0:
+            continue
+        tag = names[i] if names is not None else str(i + 1)
+        parts.append(("Min" if s < 0 else "Max") + tag)
+    return " ".join(parts) if parts else "free"
+
+
+@dataclass
+class BorderPoint:
+    """One solve of a border trace.
+
+    Attributes
+    ----------
+    goal : (2,) the goal of the moved task [length].
+    q : (n,) final posture [rad].
+    point : (2,) task point ``x(q)`` (the CoM), recomputed from ``q``.
+    status : the solver's status (``"converged"``, ``"max_iters"``, ``"stalled"``,
+        ``"failed"``).
+    steps : steps taken; newton_steps : how many were second-order finish steps.
+    seconds : wall time of the solve [s]; step_seconds : (steps,) per step.
+    passes : (steps,) inner passes per step (CIC passes, QP solves).
+    limits : (n,) -1 / 0 / +1 limit state of ``q``.
+    stationarity : SPEC-5 stationarity at ``q`` [length²/rad], recomputed.
+    errors : per task level, ``|x* - x(q)|`` recomputed.
+    method, backend, protocol, start : what produced it; ``start`` is ``"q0"``,
+        ``"warm"`` (previous posture) or ``"doubly-curved"``.
+    index : position in the outline.
+    label : filled by :func:`qpcom.metrics.measure_point` (e.g. ``"border"``, ``"fold"``).
+    """
+
+    goal: np.ndarray
+    q: np.ndarray
+    point: np.ndarray
+    status: str
+    steps: int
+    seconds: float
+    passes: np.ndarray
+    limits: np.ndarray
+    stationarity: float
+    newton_steps: int
+    method: str
+    backend: str | None
+    protocol: str = "radial"
+    start: str = "q0"
+    index: int = 0
+    errors: list = field(default_factory=list)
+    step_seconds: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    label: str | None = None
+    info: dict = field(default_factory=dict)
+
+    @property
+    def limit_label(self) -> str:
+        return limit_state_label(self.limits)
+
+    @property
+    def distance_to_goal(self) -> float:
+        return float(np.linalg.norm(self.point - self.goal))
+
+
+@dataclass
+class Outline:
+    """A traced outline: the border points of one method on one scenario.
+
+    Attributes
+    ----------
+    scenario, method, backend, protocol, finish : what was traced.
+    points : list of :class:`BorderPoint` in goal order.
+    seconds : wall time of the whole trace [s] (solves only, goal placement excluded).
+    settings : the solve options and protocol parameters.
+    """
+
+    scenario: str
+    method: str
+    backend: str | None
+    protocol: str
+    finish: str | None
+    points: list
+    seconds: float
+    settings: dict = field(default_factory=dict)
+
+    def points_xy(self) -> np.ndarray:
+        """(k, 2) border points."""
+        return np.array([p.point for p in self.points]).reshape(-1, 2)
+
+    def goals(self) -> np.ndarray:
+        """(k, 2) goals."""
+        return np.array([p.goal for p in self.points]).reshape(-1, 2)
+
+    def statuses(self) -> list[str]:
+        return [p.status for p in self.points]
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+# --------------------------------------------------------------------------- goals
+def moved_level(tasks) -> int:
+    """Index of the moved task: the CoM task, else the last non-posture effector task."""
+    for i, t in enumerate(tasks):
+        if isinstance(t, CoMTask):
+            return i
+    for i in range(len(tasks) - 1, -1, -1):
+        if isinstance(tasks[i], PostureTask):
+            continue
+        if isinstance(tasks[i], EffectorTask):
+            return i
+        break
+    raise InvalidInputError(
+        "scenario.tasks: border tracing needs a CoMTask, or a last EffectorTask, to move; "
+        f"got {[type(t).__name__ for t in tasks]}"
+    )
+
+
+def _sample_centre(scenario, seed: int) -> tuple[np.ndarray, float]:
+    """Centre and radius of a seeded sample of reachable points (no reference needed)."""
+    model = scenario.model
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(model.lower), model.lower, -np.pi)
+    hi = np.where(np.isfinite(model.upper), model.upper, np.pi)
+    k = moved_level(scenario.tasks)
+    task = scenario.tasks[k]
+    pts = []
+    for q in rng.uniform(lo, hi, (400, model.n)):
+        fr = model.frames(q)
+        pts.append(task.value(model, fr))
+    for s in (lo, hi):  # the stretched extremes
+        pts.append(task.value(model, model.frames(s)))
+    pts = np.array(pts)
+    c = pts.mean(axis=0)
+    return c, float(np.linalg.norm(pts - c, axis=1).max())
+
+
+def radial_goals(
+    scenario, k: int, *, radius=None, centre=None, phase=DEFAULT_PHASE, reference=None, seed=0
+) -> np.ndarray:
+    """``k`` goals on a circle well outside the region (see the module docstring).
+
+    Default centre: the reference's centroid if given, else the mean of a seeded sample of
+    reachable points; default radius: the larger of twice the region's radius around the
+    centre and its radius plus a quarter of the model's reach.
+    """
+    k = check_int("goals", k, minimum=1)
+    if reference is not None:
+        c = reference.centroid
+        pts = reference.outline_points()
+        rr = float(np.linalg.norm(pts - c, axis=1).max()) if len(pts) else 0.0
+    else:
+        c, rr = _sample_centre(scenario, seed)
+    if centre is not None:
+        c = np.asarray(centre, float)
+    if radius is None:
+        radius = max(2.0 * rr, rr + 0.25 * float(scenario.model.reach))
+    radius = check_positive("radius", radius)
+    a = 2 * np.pi * (np.arange(k) + 0.5 + float(phase)) / k
+    return c + radius * np.column_stack((np.cos(a), np.sin(a)))
+
+
+def _level_curves(field_: np.ndarray, level: float, x0: float, y0: float, px: float):
+    """Closed level curves ``field == level`` of a grid sampled at pixel centres."""
+    F = field_
+    ny, nx = F.shape
+    segs: dict = {}
+
+    def add(a, b):
+        segs.setdefault(a, []).append(b)
+        segs.setdefault(b, []).append(a)
+
+    inside = F < level
+    for iy in range(ny - 1):
+        for ix in range(nx - 1):
+            c = (
+                int(inside[iy, ix])
+                | int(inside[iy, ix + 1]) << 1
+                | int(inside[iy + 1, ix + 1]) << 2
+                | int(inside[iy + 1, ix]) << 3
+            )
+            if c in (0, 15):
+                continue
+            n00, n01, n11, n10 = (iy, ix), (iy, ix + 1), (iy + 1, ix + 1), (iy + 1, ix)
+            eb, er, et, el = (n00, n01), (n01, n11), (n10, n11), (n00, n10)
+            table = {
+                1: [(el, eb)], 2: [(eb, er)], 3: [(el, er)], 4: [(er, et)],
+                5: [(el, et), (eb, er)], 6: [(eb, et)], 7: [(el, et)], 8: [(et, el)],
+                9: [(et, eb)], 10: [(et, er), (el, eb)], 11: [(et, er)], 12: [(er, el)],
+                13: [(er, eb)], 14: [(eb, el)],
+            }  # fmt: skip
+            for a, b in table[c]:
+                add(a, b)
+
+    def pos(e):
+        (ay, ax), (by, bx) = e
+        fa, fb = F[ay, ax], F[by, bx]
+        t = (level - fa) / (fb - fa) if fb != fa else 0.5
+        return np.array(
+            [x0 + (ax + 0.5 + t * (bx - ax)) * px, y0 + (ay + 0.5 + t * (by - ay)) * px]
+        )
+
+    curves, seen = [], set()
+    for s in list(segs):
+        if s in seen:
+            continue
+        path, prev, cur = [s], None, s
+        seen.add(s)
+        while True:
+            nxt = [e for e in segs[cur] if e != prev and e not in seen]
+            if not nxt:
+                break
+            prev, cur = cur, nxt[0]
+            seen.add(cur)
+            path.append(cur)
+        curves.append(np.array([pos(e) for e in path]))
+    return curves
+
+
+def _outside_distance(reference, pad: int):
+    """Distance of each (padded) pixel centre to the nearest inside centre [length]."""
+    from scipy import ndimage
+
+    R = np.pad(reference.raster, pad, constant_values=False)
+    D = ndimage.distance_transform_edt(~R) * reference.pixel
+    x0 = reference.extent[0] - pad * reference.pixel
+    y0 = reference.extent[2] - pad * reference.pixel
+    return R, D, x0, y0
+
+
+def _resample_closed(curve: np.ndarray, k: int, start_angle: float, centre) -> np.ndarray:
+    """``k`` points equally spaced by arc length on a closed curve, counter-clockwise."""
+    P = curve
+    if np.linalg.norm(P[0] - P[-1]) > 0:
+        P = np.vstack((P, P[:1]))
+    area = 0.5 * np.sum(P[:-1, 0] * P[1:, 1] - P[1:, 0] * P[:-1, 1])
+    if area < 0:
+        P = P[::-1]
+    ang = np.arctan2(P[:, 1] - centre[1], P[:, 0] - centre[0])
+    i0 = int(np.argmin(np.abs(np.angle(np.exp(1j * (ang - start_angle))))))
+    P = np.vstack((P[i0:-1], P[:i0], P[i0 : i0 + 1]))
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    t = (np.arange(k) + 0.5) / k * s[-1]
+    return np.column_stack((np.interp(t, s, P[:, 0]), np.interp(t, s, P[:, 1])))
+
+
+def _default_offset(reference) -> float:
+    ext = reference.extent
+    size = max(ext[1] - ext[0], ext[3] - ext[2])
+    return max(0.03 * size, 3.0 * reference.pixel)
+
+
+def continuation_goals(reference, k: int, *, offset=None, phase=DEFAULT_PHASE) -> np.ndarray:
+    """``k`` goals along the outer closed curve at distance ``offset`` outside the region."""
+    k = check_int("goals", k, minimum=1)
+    offset = _default_offset(reference) if offset is None else check_positive("offset", offset)
+    pad = int(math.ceil(offset / reference.pixel)) + 3
+    _, D, x0, y0 = _outside_distance(reference, pad)
+    curves = _level_curves(D, offset, x0, y0, reference.pixel)
+    if not curves:
+        raise InvalidInputError(f"offset: no closed curve at distance {offset} outside the region")
+    curve = max(curves, key=lambda c: float(np.ptp(c, axis=0).prod()))
+    c = reference.centroid
+    return _resample_closed(curve, k, 2 * np.pi * (0.5 + phase) / k, c)
+
+
+def concave_goals(reference, k: int, *, offset=None, seed: int = 0) -> np.ndarray:
+    """Up to ``k`` goals in concavities and holes: outside centres in the convex hull,
+    at least ``offset / 2`` from the region, spread by farthest-point sampling."""
+    from matplotlib.path import Path
+    from scipy.spatial import ConvexHull
+
+    k = check_int("goals", k, minimum=1)
+    offset = _default_offset(reference) if offset is None else check_positive("offset", offset)
+    R, D, x0, y0 = _outside_distance(reference, 1)
+    ny, nx = R.shape
+    xs = x0 + (np.arange(nx) + 0.5) * reference.pixel
+    ys = y0 + (np.arange(ny) + 0.5) * reference.pixel
+    iy, ix = np.nonzero(R)
+    inside_pts = np.column_stack((xs[ix], ys[iy]))
+    if len(inside_pts) < 3:
+        return np.zeros((0, 2))
+    hull = ConvexHull(inside_pts)
+    path = Path(inside_pts[hull.vertices])
+    oy, ox = np.nonzero(~R & (D >= 0.5 * offset))
+    cand = np.column_stack((xs[ox], ys[oy]))
+    cand = cand[path.contains_points(cand)]
+    if len(cand) == 0:
+        return cand
+    rng = np.random.default_rng(seed)
+    chosen = [int(rng.integers(len(cand)))]
+    dmin = np.linalg.norm(cand - cand[chosen[0]], axis=1)
+    while len(chosen) < min(k, len(cand)):
+        j = int(np.argmax(dmin))
+        if dmin[j] <= 0:
+            break
+        chosen.append(j)
+        dmin = np.minimum(dmin, np.linalg.norm(cand - cand[j], axis=1))
+    goals = cand[chosen]
+    c = reference.centroid
+    order = np.argsort(np.arctan2(goals[:, 1] - c[1], goals[:, 0] - c[0]))
+    return goals[order]
+
+
+def doubly_curved_posture(model) -> np.ndarray:
+    """First half of the joints at Max, the second half at Min (the paper's Fig. 7a);
+    unlimited joints at ±π/4."""
+    n = model.n
+    hi = np.where(np.isfinite(model.upper), model.upper, np.pi / 4)
+    lo = np.where(np.isfinite(model.lower), model.lower, -np.pi / 4)
+    h = (n + 1) // 2
+    return np.r_[hi[:h], lo[h:]]
+
+
+# --------------------------------------------------------------------------- tracing
+def _border_point(scenario, tasks, level, res, goal, method, backend, protocol, start, idx):
+    model = scenario.model
+    q = np.asarray(res.q, float)
+    fr = model.frames(q)
+    point = np.asarray(tasks[level].value(model, fr), float)
+    errs = [
+        float(np.linalg.norm(t.evaluate(model, fr)[0]))
+        for t in tasks
+        if not isinstance(t, PostureTask)
+    ]
+    return BorderPoint(
+        goal=np.asarray(goal, float).copy(),
+        q=q.copy(),
+        point=point,
+        status=str(res.status.value if hasattr(res.status, "value") else res.status),
+        steps=int(res.iterations),
+        seconds=float(res.seconds),
+        passes=np.asarray(res.passes, dtype=int),
+        limits=model.limit_state(q, LIMIT_ATOL),
+        stationarity=float(stationarity(model, tasks, q)),
+        newton_steps=int(res.newton_steps),
+        method=method,
+        backend=backend,
+        protocol=protocol,
+        start=start,
+        index=idx,
+        errors=errs,
+        step_seconds=np.asarray(res.step_seconds, float),
+        info={"finish": res.finish},
+    )
+
+
+def trace(
+    scenario,
+    *,
+    method: str = "cic-active",
+    protocol: str = "radial",
+    goals: int = 32,
+    radius: float | None = None,
+    finish: str | None = "newton",
+    backend: str | None = None,
+    seed: int = 0,
+    reference=None,
+    offset: float | None = None,
+    phase: float = DEFAULT_PHASE,
+    goal_points=None,
+    progress=None,
+    **solve_options,
+) -> Outline:
+    """Trace a border of ``scenario`` with one method.
+
+    Parameters
+    ----------
+    scenario : a :class:`qpcom.scenarios.Scenario`; its CoM task (or last effector task)
+        is moved, the other levels keep their targets.
+    method, finish, backend, **solve_options : passed to :func:`qpcom.solve`.
+    protocol : ``"radial"``, ``"continuation"`` or ``"concave"`` (module docstring).
+    goals : ``K``, the number of goals (``concave``: at most ``K``).
+    radius : radial circle radius [length]; default well outside (see :func:`radial_goals`).
+    seed : seeds the goal placement where it is random.
+    reference : a :class:`qpcom.reference.ReferenceRegion`; required by ``continuation``
+        and ``concave`` (built with default settings when None), used by ``radial`` for
+        the centre if given.
+    offset : distance outside the region of the continuation path / least depth of the
+        concave goals [length]; default 3 % of the raster's size (at least 3 pixels).
+    phase : radial/continuation angle offset as a fraction of the angular step.
+    goal_points : (K, 2) explicit goals instead of the protocol's placement.
+    progress : optional ``callback(done, total)``.
+
+    Returns
+    -------
+    Outline
+    """
+    from .solve import solve
+
+    if protocol not in PROTOCOLS:
+        raise UnknownNameError("protocol", protocol, PROTOCOLS)
+    k = check_int("goals", goals, minimum=1)
+    seed = check_int("seed", seed, minimum=0)
+    tasks0 = list(scenario.tasks)
+    level = moved_level(tasks0)
+    model = scenario.model
+    if goal_points is None and protocol in ("continuation", "concave") and reference is None:
+        from .reference import reference_region
+
+        reference = reference_region(scenario)
+    plan: list[tuple[np.ndarray, str]] = []  # (goal, start)
+    if goal_points is not None:
+        G = np.asarray(goal_points, float)
+        if G.ndim != 2 or G.shape[1] != 2 or not np.all(np.isfinite(G)):
+            raise InvalidInputError(f"goal_points: expected finite (K, 2), got shape {G.shape}")
+        start = "warm" if protocol == "continuation" else "q0"
+        plan = [(g, start) for g in G]
+    elif protocol == "radial":
+        G = radial_goals(scenario, k, radius=radius, phase=phase, reference=reference, seed=seed)
+        plan = [(g, "q0") for g in G]
+    elif protocol == "continuation":
+        G = continuation_goals(reference, k, offset=offset, phase=phase)
+        plan = [(g, "warm") for g in G]
+    else:
+        G = concave_goals(reference, max(1, k // 2), offset=offset, seed=seed)
+        if len(G) == 0:  # convex region: the inner part uses the continuation path
+            G = continuation_goals(reference, max(1, k // 2), offset=offset, phase=phase)
+        plan = [(g, "q0") for g in G] + [(g, "doubly-curved") for g in G]
+    q_dc = model.clip(doubly_curved_posture(model))
+    points: list[BorderPoint] = []
+    t0 = time.perf_counter()
+    q_prev = np.asarray(scenario.q0, float)
+    q_dc_prev = q_dc
+    options = dict(getattr(scenario, "solve_options", {}) or {})
+    options.update(solve_options)
+    for i, (g, start) in enumerate(plan):
+        tasks = list(tasks0)
+        tasks[level] = tasks[level].retarget(g)
+        if start == "q0":
+            qs = scenario.q0
+        elif start == "warm":
+            qs = q_prev
+        else:
+            qs = q_dc_prev
+        res = solve(
+            model,
+            tasks,
+            qs,
+            method=method,
+            finish=finish,
+            backend=backend,
+            **options,
+        )
+        bp = _border_point(scenario, tasks, level, res, g, method, backend, protocol, start, i)
+        points.append(bp)
+        if start == "warm":
+            q_prev = bp.q
+        elif start == "doubly-curved":
+            q_dc_prev = bp.q
+        if progress is not None:
+            progress(i + 1, len(plan))
+    seconds = time.perf_counter() - t0
+    return Outline(
+        scenario=getattr(scenario, "name", "custom"),
+        method=method,
+        backend=backend,
+        protocol=protocol,
+        finish=finish,
+        points=points,
+        seconds=seconds,
+        settings={
+            "goals": k,
+            "radius": radius,
+            "seed": seed,
+            "offset": offset,
+            "phase": phase,
+            "solve_options": options,
+            "doubly_curved": q_dc.tolist() if protocol == "concave" else None,
+        },
+    )

@@ -181,7 +181,7 @@ def test_single_level_kernel_equals_svd_reference(variant):
 
 def test_warm_start_changes_only_the_pass_count():
     rng = np.random.default_rng(9)
-    for trial in range(40):
+    for _ in range(40):
         model = random_tree(rng, int(rng.integers(2, 9)), chain=True)
         problem = random_step(rng, model, 1e-2)
         cold = cic_step(problem, "cic-active")
@@ -196,3 +196,24 @@ def test_warm_start_changes_only_the_pass_count():
         for warm in (cold.clamped, hint):
             got = cic_step(p2, "cic-active", warm_start=warm)
             np.testing.assert_allclose(got.dq, ref.dq, atol=CIC_KERNEL_ATOL)
+
+
+def test_one_level_stationarity_of_the_driver_equals_the_metric():
+    from qpcom.metrics import LIMIT_ATOL, stationarity_levels
+    from qpcom.solve import _stationarity_one
+
+    rng = np.random.default_rng(2)
+    for trial in range(30):
+        model = random_tree(rng, 5, chain=trial % 2 == 0)
+        q = random_posture(rng, model)
+        at = rng.random(model.n)
+        q = np.where(at < 0.3, model.lower, np.where(at > 0.7, model.upper, q))
+        q = np.clip(q, np.where(np.isfinite(model.lower), model.lower, -3), 3)
+        e, J = qpcom.CoMTask(rng.normal(size=2)).evaluate(model, model.frames(q))
+        lo, hi = model.lower + LIMIT_ATOL, model.upper - LIMIT_ATOL
+        np.testing.assert_allclose(
+            _stationarity_one(J, e, q, lo, hi),
+            stationarity_levels([J], [e], q, model.lower, model.upper)[0],
+            rtol=0,
+            atol=EXACT_ATOL,
+        )

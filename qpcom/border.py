@@ -411,6 +411,36 @@ def _border_point(scenario, tasks, level, res, goal, method, backend, protocol, 
     )
 
 
+def _trace_batched(scenario, plan, tasks0, level, method, backend, finish, protocol, options,
+                   progress):  # fmt: skip
+    """The goals of ``plan`` in one :func:`qpcom.batch.solve_batch` (issue 6)."""
+    from .batch import solve_batch
+    from .tasks import CoMTask
+
+    if any(start != "q0" for _, start in plan):
+        raise InvalidInputError(
+            f"batched: expected goals solved from the start posture (radial), got protocol "
+            f"{protocol!r} with warm starts"
+        )
+    if len(tasks0) != 1 or not isinstance(tasks0[0], CoMTask) or backend is not None:
+        raise InvalidInputError(
+            "batched: expected a single CoM task and a CIC method, got tasks "
+            f"{[t.kind for t in tasks0]} with backend {backend!r}"
+        )
+    G = np.array([g for g, _ in plan], float).reshape(-1, 2)
+    out = solve_batch(scenario.model, G, scenario.q0, method, finish=finish, **options)
+    points = []
+    for i in range(len(G)):
+        res = out.result(i, scenario.model.names)
+        tasks = [tasks0[0].retarget(G[i])]
+        points.append(
+            _border_point(scenario, tasks, level, res, G[i], method, None, protocol, "q0", i)
+        )
+    if progress is not None:
+        progress(len(G), len(G))
+    return points
+
+
 def trace(
     scenario,
     *,
@@ -426,6 +456,7 @@ def trace(
     phase: float = DEFAULT_PHASE,
     goal_points=None,
     progress=None,
+    batched: bool = False,
     **solve_options,
 ) -> Outline:
     """Trace a border of ``scenario`` with one method.
@@ -447,6 +478,9 @@ def trace(
     phase : radial/continuation angle offset as a fraction of the angular step.
     goal_points : (K, 2) explicit goals instead of the protocol's placement.
     progress : optional ``callback(done, total)``.
+    batched : solve all goals together with :func:`qpcom.batch.solve_batch` (vectorised,
+        the same points to rounding): goals solved from the start posture (``radial``,
+        or ``goal_points`` outside ``continuation``), a single CoM task, a CIC method.
 
     Returns
     -------
@@ -490,6 +524,10 @@ def trace(
     q_dc_prev = q_dc
     options = dict(getattr(scenario, "solve_options", {}) or {})
     options.update(solve_options)
+    if batched:
+        points = _trace_batched(scenario, plan, tasks0, level, method, backend, finish,
+                                protocol, options, progress)  # fmt: skip
+        plan = []  # done
     for i, (g, start) in enumerate(plan):
         tasks = list(tasks0)
         tasks[level] = tasks[level].retarget(g)

@@ -217,3 +217,20 @@ def test_one_level_stationarity_of_the_driver_equals_the_metric():
             rtol=0,
             atol=EXACT_ATOL,
         )
+
+
+def test_border_trace_batched_equals_goal_by_goal():
+    from qpcom.border import trace
+
+    sc = qpcom.scenario("arm3")
+    seq = trace(sc, goals=6)
+    bat = trace(sc, goals=6, batched=True)
+    np.testing.assert_allclose(
+        [p.point for p in bat.points], [p.point for p in seq.points], atol=BATCH_ATOL
+    )
+    assert [p.status for p in bat.points] == [p.status for p in seq.points]
+    assert max(p.stationarity for p in bat.points) <= STATIONARITY
+    with pytest.raises(qpcom.InvalidInputError, match="batched"):
+        trace(sc, protocol="continuation", goal_points=[[5.0, 0.0]], batched=True)
+    with pytest.raises(qpcom.InvalidInputError, match="batched"):
+        trace(qpcom.scenario("arm20-fixed-end"), goals=2, batched=True)

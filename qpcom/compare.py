@@ -90,7 +90,7 @@ __all__ = [
 DEFAULT_SCENARIOS = tuple(SCENARIOS)
 DEFAULT_PROTOCOLS = ("radial",)
 PROTOCOLS = ("radial", "continuation", "concave")
-DEFAULT_GOALS = 24
+DEFAULT_GOALS = 16
 FINISH_LABELS = {"raw": None, "newton": "newton"}
 
 SUCCESS_RTOL = 1e-6
@@ -303,6 +303,7 @@ class _Point:
     passes: np.ndarray
     step_seconds: np.ndarray
     newton_steps: int
+    start: str = "q0"
 
 
 def _as_point(bp) -> _Point:
@@ -329,10 +330,11 @@ def _as_point(bp) -> _Point:
         passes=np.asarray(pick("passes", default=np.zeros(0)), dtype=int),
         step_seconds=np.asarray(pick("step_seconds", default=np.zeros(0)), dtype=float),
         newton_steps=int(pick("newton_steps", default=0)),
+        start=str(pick("start", default="q0")),
     )
 
 
-def _trace(sc, method, backend, protocol, goals, finish, seed, solve_options):
+def _trace(sc, method, backend, protocol, goals, finish, seed, solve_options, reference=None):
     """Border points from :func:`qpcom.border.trace`, or a radial fallback."""
     try:
         from .border import trace
@@ -347,6 +349,7 @@ def _trace(sc, method, backend, protocol, goals, finish, seed, solve_options):
             finish=finish,
             backend=backend,
             seed=seed,
+            reference=reference,
             **solve_options,
         )
         pts = getattr(out, "points", out)
@@ -497,6 +500,7 @@ def _border_records(sc, ref, pts, *, method, backend, finish_label, protocol, su
                 "label": label,
                 "on_axis": bool(on_axis),
                 "goal_inside": bool(inside[i]),
+                "start": p.start,
             }
         )
     return recs
@@ -944,7 +948,15 @@ def compare(
                 for proto in protos:
                     t0 = time.perf_counter()
                     pts = _trace(
-                        sc, method, backend, proto, goals, FINISH_LABELS[flabel], seed, opts
+                        sc,
+                        method,
+                        backend,
+                        proto,
+                        goals,
+                        FINISH_LABELS[flabel],
+                        seed,
+                        opts,
+                        reference=ref,
                     )
                     wall = time.perf_counter() - t0
                     recs = _border_records(

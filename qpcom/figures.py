@@ -23,13 +23,13 @@ Border arcs are labelled by their limit state in the paper's names (``"Max1 Min2
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 
 from .compare import FINISH_LABELS, Comparison, _run_name, _trace, limit_label
 from .drawing import draw_posture
+from .errors import QpcomError
 
 __all__ = [
     "fig2",
@@ -353,16 +353,25 @@ def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
     if not np.all(np.isfinite(q_dc)):
         return None
     k = goals or int(cmp.settings.get("goals", 24))
-    sc_dc = dataclasses.replace(sc, q0=q_dc, tasks=sc.with_com_goal(m.com(q_dc)))
     method = next((r["method"] for r in _pick(cmp, scenario)), "cic-active")
     backend = next((r["backend"] for r in _pick(cmp, scenario)), None)
-    inner = []
-    for proto in ("concave", "continuation"):
+    inner = [
+        r
+        for r in cmp.points
+        if r["scenario"] == scenario
+        and r["protocol"] == "concave"
+        and r["finish"] == "newton"
+        and r["start"] == "doubly-curved"
+        and (r["method"], r["backend"]) == (method, backend)
+    ]
+    if inner:
+        inner_q = [r["q"] for r in inner]
+    else:  # the comparison did not run the concave protocol: trace it for the figure
         try:
-            inner = _trace(sc_dc, method, backend, proto, k, "newton", 0, {})
-            break
-        except Exception:  # noqa: BLE001 - a protocol the border module lacks: next one
-            continue
+            pts = _trace(sc, method, backend, "concave", 2 * k, "newton", 0, {}, reference=ref)
+        except (ImportError, QpcomError):
+            pts = []
+        inner_q = [p.q for p in pts if p.start == "doubly-curved"]
     fig, axes = _figure(2, 2, size=(4.6, 3.6))
     (a, b), (c, d) = axes
     for ax in axes.flat:
@@ -371,12 +380,14 @@ def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
     a.set_title(
         "(a) doubly curved: " + limit_label(m.limit_state(q_dc), m.names)[:40] + " ...", fontsize=8
     )
-    if inner:
-        pts = np.array([m.com(p.q) for p in inner])
+    if inner_q:
+        pts = np.array([m.com(q) for q in inner_q])
         b.plot(pts[:, 0], pts[:, 1], "o", ms=3, color="C1", label="inner border points", zorder=3)
-        draw_posture(b, m, inner[len(inner) // 2].q, alpha=0.8)
+        draw_posture(b, m, inner_q[len(inner_q) // 2], alpha=0.8)
         b.legend(fontsize=6)
-    b.set_title(f"(b) inner border from (a), {method} finished", fontsize=8)
+    b.set_title(
+        f"(b) inner border, warm-started from (a): {_run_name(method, backend)}", fontsize=8
+    )
     draw_posture(c, m, m.lower.copy())
     c.set_title("(c) all Min: singly curved", fontsize=8)
     outer = _pick(cmp, scenario)

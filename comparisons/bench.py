@@ -24,16 +24,23 @@ printed beside the outline times because the machine may be shared.
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import logging
 import os
-import platform
-import sys
-import time
-from pathlib import Path
 
-import numpy as np
+# One BLAS thread: on this shared two-core machine a threaded OpenBLAS made the 200 x 200
+# Cholesky of the Newton step 15 times slower (11.7 ms against 0.78 ms). Set the variable
+# before running to override.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import logging  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -325,8 +332,9 @@ def header() -> None:
         f"machine: {platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, "
         f"load average {', '.join(f'{x:.2f}' for x in load)} at start"
     )
-    blas = {k: os.environ[k] for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE") if k in os.environ}
-    out(f"BLAS environment: {blas or 'OPENBLAS_CORETYPE/OPENBLAS_L2_SIZE unset'}")
+    keys = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+    blas = {k: os.environ[k] for k in keys if k in os.environ}
+    out(f"BLAS environment: {blas} (OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE unset unless listed)")
     out(
         f"driver settings (qpcom.solve defaults): max_step {DEFAULTS['max_step']}, damping "
         f"{DEFAULTS['damping']}, tol {DEFAULTS['tol']} (stationarity, length²/rad), "
@@ -426,9 +434,10 @@ def main(argv=None) -> int:
             f"{pk['steps']} steps each at most, dt = 1, damping λ² = {DEFAULTS['damping'] ** 2:g}"
         )
         out(
-            "| solver | median step | ratio to qpcom cic-active step | converged (stationarity <= 1e-9) | total time |"
+            "| solver | median step | ratio to qpcom cic-active step | converged (stationarity <= 1e-9) "
+            "| QP infeasible | total step time |"
         )
-        out("|---|---|---|---|---|")
+        out("|---|---|---|---|---|---|")
         for solver, s in pk["solvers"].items():
             out(
                 f"| Pink + {solver} | {us(s['step'])} | {s['step'] / pk['qpcom_step']:.1f} | "

@@ -9,6 +9,8 @@ to find the region the CoM can reach.
 from .backends import PRESETS as QP_PRESETS
 from .backends import installed_backends
 from .cic import CIC_VARIANTS, cic_step
+from .compare import Comparison
+from .compare import compare as run_comparison
 from .errors import (
     InvalidInputError,
     QpcomError,
@@ -37,6 +39,8 @@ from .tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
 __version__ = "0.1.0"
 
 __all__ = [
+    "Comparison",
+    "run_comparison",
     "CIC_VARIANTS",
     "FORMULATIONS",
     "QP_PRESETS",

@@ -8,6 +8,7 @@ to find the region the CoM can reach.
 
 from .backends import PRESETS as QP_PRESETS
 from .backends import installed_backends
+from .border import BorderPoint, Outline, limit_state_label, trace
 from .cic import CIC_VARIANTS, cic_step
 from .compare import Comparison
 from .compare import compare as run_comparison
@@ -19,7 +20,7 @@ from .errors import (
     UnknownNameError,
 )
 from .interactive import InteractiveSession, launch_interactive
-from .metrics import stationarity
+from .metrics import global_error, hausdorff, local_error, measure_point, stationarity
 from .model import Frames, PlanarChain, PlanarTree, PointMass
 from .problem import StepProblem, StepSolution
 from .pseudoinverse import (
@@ -31,6 +32,7 @@ from .pseudoinverse import (
     nullspace_projector,
 )
 from .qp import FORMULATIONS, make_qp_solver
+from .reference import ReferenceRegion, reference_region
 from .result import SolveResult, Status
 from .scenarios import SCENARIOS, Scenario, chain_scenario, custom_scenario, scenario
 from .solve import METHODS, solve
@@ -81,4 +83,14 @@ __all__ = [
     "scenario",
     "solve",
     "stationarity",
+    "BorderPoint",
+    "Outline",
+    "ReferenceRegion",
+    "global_error",
+    "hausdorff",
+    "limit_state_label",
+    "local_error",
+    "measure_point",
+    "reference_region",
+    "trace",
 ]

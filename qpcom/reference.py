@@ -32,7 +32,8 @@ How it is computed (also stored in :attr:`ReferenceRegion.method`)
    gets its exact ``d*`` and nearest point by polishing; a nearest point that falls in an
    untested place re-opens the fill there.
 3. **Polishing** ``min ½|x(θ) - g|²`` over the box: scipy L-BFGS-B (``ftol=1e-30``,
-   ``gtol=1e-14``), then ``least_squares`` when the residual is small; with constraints,
+   ``gtol=1e-11`` on ``f / scale²``, ``maxcor=30``: ``d*`` is second order in the posture
+   error), then ``least_squares`` when the residual is small; with constraints,
    SLSQP (``ftol=1e-16``). Starts: the nearest postures of the cloud and of the boundary
    points found so far, chosen diverse (different point or posture), pruned to those
    within a few pixels of the best.
@@ -423,7 +424,13 @@ class RegionProblem:
                 jac=True,
                 method="L-BFGS-B",
                 bounds=bounds,
-                options={"ftol": 1e-30, "gtol": 1e-14, "maxiter": 5000, "maxls": 60},
+                options={
+                    "ftol": 1e-30,
+                    "gtol": 1e-11,
+                    "maxiter": 5000,
+                    "maxls": 60,
+                    "maxcor": 30,
+                },
             )
             qb = self.clip(out.x)
         else:
@@ -881,7 +888,7 @@ def _stderr_progress(stage: str, done: int, total: int) -> None:
 def reference_region(
     scenario,
     *,
-    resolution: int = 300,
+    resolution: int = 200,
     samples: int | None = None,
     seed: int = 0,
     cache_dir: str | os.PathLike | None = None,

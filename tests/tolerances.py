@@ -65,3 +65,16 @@ FIG5_NAIVE_GAP = 1e-2
 # self-check (its accuracy is tested in the reference's own tests, not here).
 REFERENCE_TEST_RESOLUTION = 24
 REFERENCE_TEST_OPTIONS = {"samples": 500, "check_goals": 0}
+
+# Reference region (issue 4, reference/border/metrics). Two optimum distances found by
+# different starts or optimisers agree to rounding of |G - g| (d* is second order in θ).
+DISTANCE_ATOL = 1e-10
+# A reference built from a coarse raster: grid/outline agreement is judged in pixels; a
+# boundary crossing placed on the tangent line lies within this many pixels of the border.
+OUTLINE_PIXELS = 1.0
+# Polished or solved points vs an analytic optimum (two-link): measured within 1e-11; the
+# polish stops at scaled stationarity 1e-11, which allows ~1e-9 on a flatter optimum.
+POLISH_ATOL = 1e-9
+# A reachable point on a singular border is found again by the reference's zero-residual
+# polish only to ~1e-10 (Gauss-Newton converges linearly at a rank-deficient solution).
+SINGULAR_BORDER_ATOL = 1e-9

@@ -50,8 +50,8 @@ on_axis             the goal has two mirror nearest points (the reference says s
 The outline summaries add, per (scenario, method, back end, finish, protocol): the success
 rate (share of the points off the axis labelled ``ok``), the median and worst global and
 local errors, the worst stationarity, the Hausdorff distance between the traced points and
-the reference outline (and the directed distance from the points to it), the reference
-pixel, median steps per point, mean inner passes per step, median time per step and per
+the reference's nearest points of the same goals (and ``to_outline``, the largest distance
+from a traced point to the whole reference outline), the reference pixel, median steps per point, mean inner passes per step, median time per step and per
 point, the whole outline's time and border points per second.
 """
 
@@ -439,14 +439,17 @@ def _border_records(sc, ref, pts, *, method, backend, finish_label, protocol, su
     dstar = np.full(len(pts), math.nan)
     inside = np.zeros(len(pts), dtype=bool)
     ambiguous = np.zeros(len(pts), dtype=bool)
+    nearest = np.full((len(pts), 2), math.nan)
     if ref is not None and len(pts):
         query = getattr(ref, "query", None)
         if query is not None:
             qr = query(goals)
             dstar = np.asarray(qr.distance, dtype=float).reshape(-1)
             ambiguous = np.asarray(qr.ambiguous, dtype=bool).reshape(-1)
+            nearest = np.asarray(qr.nearest, dtype=float).reshape(-1, 2)
         else:
             dstar = np.asarray(ref.distance(goals), dtype=float).reshape(-1)
+            nearest = np.asarray(ref.nearest(goals), dtype=float).reshape(-1, 2)
         inside = np.asarray(ref.contains(goals), dtype=bool).reshape(-1)
     recs = []
     for i, p in enumerate(pts):
@@ -492,6 +495,7 @@ def _border_records(sc, ref, pts, *, method, backend, finish_label, protocol, su
                 "stationarity": stat,
                 "local_error": _local_error(model, tasks, p.q),
                 "reference_distance": float(dstar[i]),
+                "reference_point": nearest[i],
                 "distance": dist,
                 "global_error": gerr,
                 "limits": limit_label(limits, model.names),
@@ -522,8 +526,11 @@ def _outline_summary(recs, ref, wall, success_tol):
     pts = np.array([r["point"] for r in recs]).reshape(-1, 2)
     haus, directed = math.nan, math.nan
     if ref is not None:
+        mine = np.array([r["point"] for r in acc]).reshape(-1, 2)
+        theirs = np.array([r["reference_point"] for r in acc]).reshape(-1, 2)
+        haus = _hausdorff(mine, theirs)[0]
         outline = np.asarray(ref.outline_points(), dtype=float).reshape(-1, 2)
-        haus, directed = _hausdorff(pts, outline)
+        directed = _hausdorff(pts, outline)[1]
     steps_all = np.concatenate([r["_step_seconds"] for r in recs]) if recs else np.zeros(0)
     passes_all = np.concatenate([r["passes"] for r in recs]) if recs else np.zeros(0)
     seconds = float(sum(r["seconds"] for r in recs))
@@ -548,7 +555,7 @@ def _outline_summary(recs, ref, wall, success_tol):
         "stationarity_worst": _worst([r["stationarity"] for r in recs]),
         "limit_violation_worst": _worst([r["limit_violation"] for r in recs]),
         "hausdorff": haus,
-        "to_reference": directed,
+        "to_outline": directed,
         "pixel": getattr(ref, "pixel", None) if ref is not None else None,
         "steps_median": _median([r["steps"] for r in recs]),
         "steps_worst": int(max(r["steps"] for r in recs)),
@@ -1014,6 +1021,7 @@ POINT_COLUMNS = [
     "stationarity",
     "local_error",
     "reference_distance",
+    "reference_point",
     "distance",
     "global_error",
     "limits",
@@ -1036,7 +1044,7 @@ OUTLINE_COLUMNS = [
     "local_error_median",
     "stationarity_worst",
     "hausdorff",
-    "to_reference",
+    "to_outline",
     "pixel",
     "steps_median",
     "passes_mean",
@@ -1108,8 +1116,10 @@ columns of the outline table (one row per scenario, method, back end, finish, pr
                  success tolerance: max(1e-6 x reach, the reference's stated accuracy)
   glob.err       global error |p - g| - d*(g) [length]: median and worst; d*(g) is the
                  distance from the goal to the independent reference region
-  Hausdorff      Hausdorff distance between the traced points and the reference outline
-                 [length] (its pixel size is in the CSV/JSON)
+  Hausdorff      Hausdorff distance between the traced outline (the points p) and the
+                 reference outline of the same goals (their nearest points p*) [length];
+                 the CSV/JSON add to_outline, the largest distance from a traced point to
+                 the whole reference outline (inner borders included), and the pixel
   stat. max      worst stationarity (projected gradient of 1/2|G - g|^2) [length^2/rad]
   steps med      median steps (simulation steps of the driver) per border point
   passes/step    mean inner solves per step (CIC passes; QP solves)

@@ -112,7 +112,7 @@ def _label_arcs(ax, recs, *, fontsize: float = 7.0) -> None:
     """
     if not recs:
         return
-    labels = [r["limits"] or "none" for r in recs]
+    labels = [r["limits"] or "free" for r in recs]
     names = sorted(set(labels))
     from matplotlib import colormaps
 
@@ -332,7 +332,7 @@ def fig6(cmp: Comparison, scenario: str = "arm3"):
                 xytext=p + 0.25 * (g - p) / np.linalg.norm(g - p),
                 arrowprops={"arrowstyle": "<-", "color": "0.4"},
             )
-        lab = limit_label(m.limit_state(q), m.names) or "none"
+        lab = limit_label(m.limit_state(q), m.names) or "free"
         ax.set_title(f"{what}: {lab}", fontsize=9)
         ext = np.asarray(ref.extent, dtype=float)
         ax.set_xlim(min(ext[0], -0.2), max(ext[1], m.reach))

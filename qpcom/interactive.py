@@ -167,14 +167,13 @@ def _backend_names() -> list[str]:
     return [rename.get(s, s) for s in qpsolvers.available_solvers]
 
 
-def _reference_outlines(sc: Scenario) -> list[np.ndarray]:
-    """Polylines (m, 2) of the reference region's border, or raise ImportError/QpcomError.
+def _reference_outlines(mod, sc: Scenario) -> list[np.ndarray]:
+    """Polylines (m, 2) of the reference region's border.
 
-    Uses ``qpcom.reference.reference_region(scenario).outline()`` (written separately,
-    computed without the solvers under test); a plain (m, 2) array or a list of them is
-    accepted as well.
+    Uses ``mod.reference_region(scenario).outline()`` (:mod:`qpcom.reference`, computed
+    without the solvers under test and cached on disk); a plain (m, 2) array or a list of
+    them is accepted as well. Raises :class:`InvalidInputError` for anything else.
     """
-    mod = importlib.import_module("qpcom.reference")
     region = mod.reference_region(sc)
     out = region.outline() if hasattr(region, "outline") else region
     if isinstance(out, np.ndarray) and out.ndim == 2:
@@ -284,11 +283,15 @@ class InteractiveSession:
         self._t0 = time.perf_counter()
         self._trail: list[np.ndarray] = []
         self._background = None
+        self._text_dirty = True
+        self._text_time = -np.inf
         self._saving = False
         self.use_blit = False
         self._frame_times: deque[float] = deque(maxlen=40)
         self._step_ms = float("nan")
         self._ref_lines = None
+        self._ref_future = None
+        self._push = None
         self._cids: list[int] = []
         self._timer = None
         self.reset()
@@ -459,27 +462,63 @@ class InteractiveSession:
         return True
 
     def toggle_reference(self) -> bool:
-        """Show or hide the reference region's outline (:mod:`qpcom.reference`)."""
+        """Show or hide the reference region's outline (:mod:`qpcom.reference`).
+
+        The first time, the region is computed in a background thread (it can take a
+        while before it is cached); the overlay appears at the first frame after it is
+        ready (:meth:`poll_reference`), and the window stays responsive meanwhile.
+        """
         if self.show_reference:
             self.show_reference = False
             self._say("reference region hidden")
             self._set_reference_visible()
             return True
-        if self._ref_lines is None:
+        if self._ref_lines is None and self._ref_future is None:
             try:
-                outlines = _reference_outlines(self.scenario)
+                mod = importlib.import_module("qpcom.reference")
             except ImportError:
                 self._say("reference region unavailable: qpcom.reference is not installed")
                 return False
-            except (QpcomError, ValueError, TypeError, AttributeError) as e:
-                self._say(f"reference region unavailable: {e}")
-                return False
-            self._ref_lines = [
-                self.ax.plot(p[:, 0], p[:, 1], "-", lw=1.2, color=_REF_COLOR, zorder=1.5)[0]
-                for p in outlines
-            ]
+            from concurrent.futures import ThreadPoolExecutor
+
+            pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="qpcom-reference")
+            self._ref_future = pool.submit(_reference_outlines, mod, self.scenario)
+            pool.shutdown(wait=False)
+            self.show_reference = True
+            self._say("computing the reference region (cached after the first time)...")
+            self.poll_reference()
+            return True
         self.show_reference = True
-        self._say("reference region shown (green)")
+        if self._ref_lines is not None:
+            self._say("reference region shown (green)")
+            self._set_reference_visible()
+        return True
+
+    def poll_reference(self, timeout: float = 0.0) -> bool:
+        """Add the reference overlay once its computation has finished.
+
+        Returns True when the overlay exists. ``timeout`` [s] waits for it (0: just look).
+        """
+        fut = self._ref_future
+        if self._ref_lines is not None or fut is None:
+            return self._ref_lines is not None
+        from concurrent.futures import TimeoutError as FutureTimeout
+
+        try:
+            outlines = fut.result(timeout=timeout)
+        except FutureTimeout:
+            return False
+        except Exception as e:  # noqa: BLE001  (any failure of the other module becomes a message)
+            self._ref_future = None
+            self.show_reference = False
+            self._say(f"reference region unavailable: {type(e).__name__}: {e}")
+            return False
+        self._ref_future = None
+        self._ref_lines = [
+            self.ax.plot(p[:, 0], p[:, 1], "-", lw=1.2, color=_REF_COLOR, zorder=1.5)[0]
+            for p in outlines
+        ]
+        self._say("reference region shown (green)" if self.show_reference else self.message)
         self._set_reference_visible()
         return True
 
@@ -490,7 +529,11 @@ class InteractiveSession:
             self.redraw()
 
     def toggle_help(self) -> None:
+        """Show or hide the key help (drawn in the static layer: a full redraw)."""
         self.show_help = not self.show_help
+        self._help.set_visible(self.show_help)
+        if self._cids:
+            self.redraw()
 
     def toggle_drag_target(self) -> None:
         if self.effector_level < 0 or self.com_level < 0:
@@ -524,11 +567,11 @@ class InteractiveSession:
                 f.write(f"{t:.6f},{kind},{x:.12g},{y:.12g},{target}\n")
         self._saving = True
         try:
-            for a in self._dynamic:
+            for a in self._dynamic + self._texts:
                 a.set_animated(False)
             self.fig.savefig(png_path, dpi=self.fig.dpi)
         finally:
-            for a in self._dynamic:
+            for a in self._dynamic + self._texts:
                 a.set_animated(True)
             self._saving = False
         if self.use_blit:
@@ -543,6 +586,19 @@ class InteractiveSession:
         self.disconnect()
         self._canvas = canvas
         self.use_blit = bool(canvas.supports_blit)
+        self._push = None
+        if (
+            not self.use_blit
+            and hasattr(canvas, "get_diff_image")
+            and hasattr(canvas, "_png_is_old")
+        ):
+            # WebAgg cannot blit to a screen, but it sends the browser the pixels that
+            # changed in its Agg buffer: paint the moving artists there and push the diff
+            self.use_blit = True
+            self._push = lambda: (
+                setattr(canvas, "_png_is_old", True),
+                canvas.manager.refresh_all(),
+            )
         self._background = None
         self._cids = [
             canvas.mpl_connect("button_press_event", self.on_press),
@@ -565,7 +621,11 @@ class InteractiveSession:
         self._timer.start()
 
     def idle(self) -> None:
-        """Timer callback: one more frame while the solve has not settled."""
+        """Timer callback: one more frame while the solve has not settled; pick up the
+        reference overlay when its computation finishes."""
+        if self._ref_future is not None and self._ref_future.done():
+            self.poll_reference()
+            self.refresh()
         if not self.settled:
             self.frame()
 
@@ -658,7 +718,7 @@ class InteractiveSession:
 
     def refresh(self) -> None:
         """Redraw the current state without solving (the timer resumes the solving)."""
-        self.update_artists()
+        self.update_artists(force_text=True)
         if self.autodraw:
             self.render()
 
@@ -668,23 +728,42 @@ class InteractiveSession:
         if self._saving or not self.use_blit or event.canvas is not canvas:
             return
         self._background = canvas.copy_from_bbox(self.fig.bbox)
-        for a in self._dynamic:
+        for a in self._dynamic + self._texts:
             self.fig.draw_artist(a)
+        self._text_dirty = False
 
     def render(self) -> None:
-        """Show the current state: blit the moving artists over the saved background
-        where the canvas can blit (Agg, TkAgg), else a full redraw (``draw_idle``)."""
+        """Show the current state.
+
+        Where the canvas can blit (Agg, TkAgg): restore the Axes from the saved background,
+        paint the moving artists and blit the Axes; the status strip below is repainted
+        only when its text changed. Elsewhere (WebAgg): a full redraw (``draw_idle``).
+        """
         canvas = self.fig.canvas
-        if self.use_blit and self._background is not None:
-            canvas.restore_region(self._background)
-            for a in self._dynamic:
-                self.fig.draw_artist(a)
-            canvas.blit(self.fig.bbox)
-        else:
+        if not (self.use_blit and self._background is not None):
             canvas.draw_idle()
+            return
+        box = self.ax.bbox
+        canvas.restore_region(self._background, bbox=box.extents)
+        for a in self._dynamic:
+            self.fig.draw_artist(a)
+        if self._push is None:
+            canvas.blit(box)
+        if self._text_dirty:
+            from matplotlib.transforms import Bbox
+
+            strip = Bbox([[0.0, 0.0], [self.fig.bbox.x1, box.y0]])
+            canvas.restore_region(self._background, bbox=strip.extents)
+            for a in self._texts:
+                self.fig.draw_artist(a)
+            if self._push is None:
+                canvas.blit(strip)
+            self._text_dirty = False
+        if self._push is not None:
+            self._push()
 
     def redraw(self) -> None:
-        """Full redraw (after a change of the static layer, e.g. the reference overlay)."""
+        """Full redraw (after a change of the static layer: help, reference overlay)."""
         self._background = None
         self.fig.canvas.draw_idle()
 
@@ -736,16 +815,18 @@ class InteractiveSession:
             *([self._goal_sq] if self._goal_sq is not None else []),
             self._com_sq,
             self._eff_mark,
-            self._status,
-            self._msg,
-            self._help,
         ]
-        for a in self._dynamic:
+        self._texts = [self._status, self._msg]
+        for a in self._dynamic + self._texts:
             a.set_animated(True)
-        self.update_artists()
+        self.update_artists(force_text=True)
 
-    def update_artists(self) -> None:
-        """Move the existing artists to the current state (no patch is added or removed)."""
+    def update_artists(self, force_text: bool = False) -> None:
+        """Move the existing artists to the current state (no patch is added or removed).
+
+        The status line is rewritten at most every 0.25 s (its glyphs cost more to render
+        than the posture), or at once with ``force_text`` or a new message.
+        """
         from .drawing import LIMIT_COLOR
 
         verts = wedge_vertices(self.model, self.q)
@@ -762,9 +843,12 @@ class InteractiveSession:
         self._eff_mark.set_data([] if eff is None else [eff[0]], [] if eff is None else [eff[1]])
         tr = self.trail
         self._trail_line.set_data(tr[:, 0], tr[:, 1])
-        self._help.set_visible(self.show_help)
-        self._status.set_text(self.status_line())
-        self._msg.set_text(self.message)
+        now = time.perf_counter()
+        if force_text or self.message != self._msg.get_text() or now - self._text_time >= 0.25:
+            self._status.set_text(self.status_line())
+            self._msg.set_text(self.message)
+            self._text_time = now
+            self._text_dirty = True
 
     def fps(self) -> float:
         """Frames per second over the recent frames (pauses longer than 0.5 s left out)."""
@@ -1039,10 +1123,17 @@ def _run_webagg(
     import tornado.ioloop
 
     async def main() -> None:
-        server = app.listen(port, address)
-        sockets = list(server._sockets.values()) if hasattr(server, "_sockets") else []
-        real_port = sockets[0].getsockname()[1] if sockets else port
-        url = f"http://{address}:{real_port}/"
+        from tornado.httpserver import HTTPServer
+        from tornado.netutil import bind_sockets
+
+        try:
+            sockets = bind_sockets(port, address)
+        except OSError as e:
+            raise QpcomError(
+                f"port: could not listen on {address}:{port} ({e}); try another --port"
+            ) from e
+        HTTPServer(app).add_sockets(sockets)
+        url = f"http://{address}:{sockets[0].getsockname()[1]}/"
         print(f"qpcom interactive ({sc.name}): open {url}  (Ctrl+C stops the server)", flush=True)
         if open_browser:
             import webbrowser

@@ -208,11 +208,25 @@ def test_key_r_toggles_the_reference_overlay(monkeypatch):
     s = _session()
     _key(s, "r")
     assert s.show_reference
+    assert s.poll_reference(timeout=10.0)
     (line,) = s._ref_lines
     assert line.get_visible()
     np.testing.assert_array_equal(np.column_stack(line.get_data()), outline)
     _key(s, "r")
     assert not s.show_reference and not line.get_visible()
+
+
+def test_key_r_reports_a_failing_reference_computation(monkeypatch):
+    def broken(sc):
+        raise RuntimeError("no reference for you")
+
+    monkeypatch.setitem(
+        sys.modules, "qpcom.reference", types.SimpleNamespace(reference_region=broken)
+    )
+    s = _session()
+    _key(s, "r")
+    assert not s.poll_reference(timeout=10.0)
+    assert not s.show_reference and "no reference for you" in s.message
 
 
 def test_key_r_without_the_reference_module_leaves_a_message(monkeypatch):
@@ -365,6 +379,8 @@ def test_cli_registers_the_subcommand():
 def test_webagg_page_and_socket_drive_the_session():
     pytest.importorskip("tornado")
     import tornado.httpclient
+    import tornado.httpserver
+    import tornado.netutil
     import tornado.websocket
 
     s = InteractiveSession(qpcom.scenario("arm20"))
@@ -374,12 +390,15 @@ def test_webagg_page_and_socket_drive_the_session():
     height = s.fig.canvas.get_renderer().height
 
     async def main():
-        server = app.listen(0, "127.0.0.1")
-        port = next(iter(server._sockets.values())).getsockname()[1]
+        sockets = tornado.netutil.bind_sockets(0, "127.0.0.1")
+        server = tornado.httpserver.HTTPServer(app)
+        server.add_sockets(sockets)
+        port = sockets[0].getsockname()[1]
         client = tornado.httpclient.AsyncHTTPClient()
         page = await client.fetch(f"http://127.0.0.1:{port}/")
         js = await client.fetch(f"http://127.0.0.1:{port}/mpl.js")
         ws = await tornado.websocket.websocket_connect(f"ws://127.0.0.1:{port}/ws")
+        await ws.write_message(json.dumps({"type": "draw"}))  # as the page does on load
         base = {"x": float(x), "y": float(height - y), "modifiers": [], "guiEvent": None}
         for kind, buttons in (("button_press", 1), ("motion_notify", 1), ("button_release", 0)):
             await ws.write_message(
@@ -388,16 +407,23 @@ def test_webagg_page_and_socket_drive_the_session():
         await ws.write_message(
             json.dumps({"type": "key_press", "key": "kh", "guiEvent": None})
         )  # "k" + key, as mpl.js
-        for _ in range(100):
-            if s.show_help:
+        binary = 0
+        for _ in range(200):
+            try:
+                msg = await asyncio.wait_for(ws.read_message(), timeout=0.05)
+            except asyncio.TimeoutError:
+                msg = None
+            binary += isinstance(msg, bytes)
+            if s.show_help and binary >= 2:
                 break
-            await asyncio.sleep(0.01)
         ws.close()
         server.stop()
-        return page.body.decode(), js.code
+        return page.body.decode(), js.code, binary
 
-    body, js_code = asyncio.run(main())
+    body, js_code, binary = asyncio.run(main())
     assert "mpl.figure" in body and js_code == 200
+    assert binary >= 2  # the full draw, then frames pushed as image diffs (no full redraw)
+    assert s.use_blit and s._push is not None
     np.testing.assert_allclose(s.goal, target, atol=PIXEL_ATOL)
     assert s.show_help and len(s.trail) > 0
 

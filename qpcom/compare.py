@@ -67,7 +67,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InvalidInputError, UnknownNameError, check_int
+from .errors import InvalidInputError, SolverError, UnknownNameError, check_int
 from .metrics import LIMIT_ATOL, stationarity
 from .scenarios import SCENARIOS, Scenario, scenario
 from .solve import METHODS, solve
@@ -251,12 +251,13 @@ def _local_error(model, tasks, q) -> float | None:
     from . import metrics
 
     f = getattr(metrics, "local_error", None)
-    if f is not None:
-        try:
-            return float(f(model, tasks, q))
-        except TypeError:
-            pass
-    return _polish_error(model, tasks, q)
+    if f is None:
+        return _polish_error(model, tasks, q)
+    try:
+        out = f(model, tasks, q)
+    except SolverError:
+        return math.nan  # the polish could not hold the constraints: no number, not a fake one
+    return float(out[0] if isinstance(out, tuple) else out)
 
 
 def _polish_error(model, tasks, q) -> float | None:

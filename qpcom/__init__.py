@@ -8,6 +8,7 @@ to find the region the CoM can reach.
 
 from .backends import PRESETS as QP_PRESETS
 from .backends import installed_backends
+from .batch import BatchResult, solve_batch, trace_radial_batched
 from .border import BorderPoint, Outline, limit_state_label, trace
 from .cic import CIC_VARIANTS, cic_step
 from .compare import Comparison
@@ -41,6 +42,7 @@ from .tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
 __version__ = "0.1.0"
 
 __all__ = [
+    "BatchResult",
     "Comparison",
     "run_comparison",
     "CIC_VARIANTS",
@@ -82,7 +84,9 @@ __all__ = [
     "nullspace_projector",
     "scenario",
     "solve",
+    "solve_batch",
     "stationarity",
+    "trace_radial_batched",
     "BorderPoint",
     "Outline",
     "ReferenceRegion",

@@ -219,6 +219,7 @@ class InteractiveSession:
     q : (n,) current posture [rad]; tasks : current stack; trail : (k, 2) CoM positions;
     method, backend : current solver; last : the last :class:`~qpcom.result.SolveResult`;
     settled : True when the last solve converged, stalled or failed (no more idle frames);
+    frame_seconds : wall time of the last frame [s] (solve, artists, render);
     message : the last message shown under the status line; recording : mouse events
     ``(t [s], kind, x, y, target)`` since the start (saved with ``s``).
     """
@@ -285,10 +286,12 @@ class InteractiveSession:
         self._background = None
         self._text_dirty = True
         self._text_time = -np.inf
+        self._shown_message = ""
         self._saving = False
         self.use_blit = False
         self._frame_times: deque[float] = deque(maxlen=40)
         self._step_ms = float("nan")
+        self.frame_seconds = float("nan")
         self._ref_lines = None
         self._ref_future = None
         self._push = None
@@ -390,7 +393,7 @@ class InteractiveSession:
         if self.autodraw:
             self.render()
         self._frame_times.append(time.perf_counter())
-        self._frame_seconds = time.perf_counter() - t0
+        self.frame_seconds = time.perf_counter() - t0
         return res
 
     def _solve(self) -> SolveResult | None:
@@ -844,9 +847,11 @@ class InteractiveSession:
         tr = self.trail
         self._trail_line.set_data(tr[:, 0], tr[:, 1])
         now = time.perf_counter()
-        if force_text or self.message != self._msg.get_text() or now - self._text_time >= 0.25:
+        if force_text or self.message != self._shown_message or now - self._text_time >= 0.25:
             self._status.set_text(self.status_line())
-            self._msg.set_text(self.message)
+            self._shown_message = self.message
+            msg = self.message
+            self._msg.set_text(msg if len(msg) <= 140 else msg[:139] + "…")
             self._text_time = now
             self._text_dirty = True
 

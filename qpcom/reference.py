@@ -30,7 +30,10 @@ How it is computed (also stored in :attr:`ReferenceRegion.method`)
    to a residual below ``INSIDE_TOL × scale``. The set is grown by flood fill from the
    pixels the cloud hits: every pixel next to an inside pixel is tested; an outside one
    gets its exact ``d*`` and nearest point by polishing; a nearest point that falls in an
-   untested place re-opens the fill there.
+   untested place re-opens the fill there. Then enclosed outside pixels (holes) are
+   re-checked with the full multi-start, and since ``d*`` is 1-Lipschitz an outside centre
+   whose ``d*`` exceeds a neighbour's plus their spacing is re-polished from the
+   neighbour's nearest posture.
 3. **Polishing** ``min ½|x(θ) - g|²`` over the box: scipy L-BFGS-B (``ftol=1e-30``,
    ``gtol=1e-11`` on ``f / scale²``, ``maxcor=30``: ``d*`` is second order in the posture
    error), then ``least_squares`` when the residual is small; with constraints,
@@ -76,7 +79,7 @@ __all__ = [
     "blas_single_thread",
 ]
 
-REFERENCE_VERSION = 1
+REFERENCE_VERSION = 2
 """Bumped when the algorithm changes: part of the cache key."""
 
 INSIDE_TOL = 1e-11
@@ -1116,6 +1119,52 @@ def _build(problem, q0, name, key, settings, progress) -> ReferenceRegion:
                         inside_q[(ny_, nx_)] = q1[0]
         report("raster", int((state != 0).sum()), int((state != 0).sum() + band.sum()))
     report("raster", 1, 1)
+    # 3b. consistency: holes are re-checked with the full multi-start; d* is 1-Lipschitz,
+    # so an outside centre farther than a neighbour's d* plus their spacing is re-polished
+    # from the neighbour's nearest posture.
+    keys_in = list(inside_q)
+    pts = np.concatenate(
+        (
+            centre_of(np.array([k[0] for k in keys_in]), np.array([k[1] for k in keys_in])),
+            np.array(extra_x).reshape(-1, 2),
+        )
+    )
+    qs = np.concatenate(
+        (np.array([inside_q[k] for k in keys_in]), np.array(extra_q).reshape(-1, problem.n))
+    )
+    pack = (cKDTree(pts), pts, qs)
+    holes = ndimage.binary_fill_holes(state == 1) & (state != 1)
+    for y, x_ in zip(*np.nonzero(holes)):
+        c = centre_of(np.array([y]), np.array([x_]))[0]
+        d, p, q, _, _ = _nearest_point(problem, pack, c, pixel)
+        total_polish += 1
+        if d <= tol_in:
+            state[y, x_] = 1
+            dist[y, x_] = 0.0
+            near[y, x_] = np.nan
+            inside_q[(y, x_)] = q
+            bq.pop((y, x_), None)
+        elif d < dist[y, x_]:
+            dist[y, x_], near[y, x_], bq[(y, x_)] = d, p, q
+    for _ in range(3):
+        changed = 0
+        for (y, x_), _q in list(bq.items()):
+            if state[y, x_] != -1:
+                continue
+            c = centre_of(np.array([y]), np.array([x_]))[0]
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    k2 = (y + dy, x_ + dx)
+                    if (dy or dx) and k2 in bq and state[k2] == -1:
+                        lim = dist[k2] + pixel * math.hypot(dy, dx)
+                        if dist[y, x_] > lim + 1e-12 * scale:
+                            d, p, q, ok = problem.polish(bq[k2], c)
+                            total_polish += 1
+                            if ok and d < dist[y, x_]:
+                                dist[y, x_], near[y, x_], bq[(y, x_)] = d, p, q
+                                changed += 1
+        if not changed:
+            break
     raster = state == 1
     if not raster.any():
         raise SolverError("reference: no pixel centre could be shown inside the region")

@@ -24,7 +24,11 @@ from qpcom.reference import reference_region
 def arm3(tmp_path_factory):
     sc = qpcom.scenario("arm3")
     ref = reference_region(
-        sc, resolution=48, samples=8000, check_goals=0, cache_dir=tmp_path_factory.mktemp("c")
+        sc,
+        resolution=40,
+        samples=8000,
+        check_goals=8,
+        cache_dir=tmp_path_factory.getbasetemp() / "qpcom-arm3-ref",
     )
     return sc, ref
 

@@ -126,7 +126,11 @@ def _bp(goal, q):
 def arm3_ref(tmp_path_factory):
     sc = qpcom.scenario("arm3")
     return sc, reference_region(
-        sc, resolution=40, samples=8000, check_goals=0, cache_dir=tmp_path_factory.mktemp("c")
+        sc,
+        resolution=40,
+        samples=8000,
+        check_goals=8,
+        cache_dir=tmp_path_factory.getbasetemp() / "qpcom-arm3-ref",
     )
 
 

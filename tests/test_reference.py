@@ -19,7 +19,11 @@ GRID = 41  # per joint: 68921 postures
 def arm3(tmp_path_factory):
     sc = qpcom.scenario("arm3")
     ref = reference_region(
-        sc, resolution=48, samples=8000, check_goals=8, cache_dir=tmp_path_factory.mktemp("c")
+        sc,
+        resolution=40,
+        samples=8000,
+        check_goals=8,
+        cache_dir=tmp_path_factory.getbasetemp() / "qpcom-arm3-ref",
     )
     m = sc.model
     axes = [np.linspace(m.lower[i], m.upper[i], GRID) for i in range(3)]

@@ -229,39 +229,43 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm) -> StepSolution:
     rank_tol = problem.rank_tol
     n = J.shape[1]
     lb, ub = problem.lb, problem.ub
+    fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
     if warm is None:
         free = np.ones(n, dtype=bool)
         clamped = np.zeros(n, dtype=int)
-        fixed_dq = np.zeros(n)
     else:
         lo = lb == 0.0
-        hi = ub == 0.0
-        if not (isinstance(warm, str) and warm == "bounds"):
+        if isinstance(warm, str) and warm == "bounds":
+            clamped = np.where(lo, AT_LOWER, (ub == 0.0).astype(int))
+        else:
             lo &= warm == AT_LOWER
-            hi &= warm == AT_UPPER
-        hi &= ~lo
-        free = ~(lo | hi)
-        clamped = hi.astype(int) - lo
-        fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
+            clamped = np.where(lo, AT_LOWER, ((ub == 0.0) & (warm == AT_UPPER)).astype(int))
+        free = clamped == 0
+    moved = [False]  # whether a fixed joint has a non-zero step (else no target shift)
 
     def solve_free() -> np.ndarray:
+        if not moved[0]:
+            return dls_solve_2row(J * free, dx, lam, rank_tol)
         return dls_solve_2row(J * free, dx - J @ fixed_dq, lam, rank_tol) + fixed_dq
 
     passes = 0
     while True:
         passes += 1
         dq = solve_free()
-        below = (dq < lb) & free
-        above = (dq > ub) & free
+        violating = ((dq < lb) | (dq > ub)) & free
         if variant == "naive":
+            below = violating & (dq < lb)
+            above = violating & ~below
             dq = np.clip(dq, lb, ub)
             clamped[below] = AT_LOWER
             clamped[above] = AT_UPPER
             return StepSolution(dq, passes, clamped)
-        violating = below | above
         if not violating.any():
             break
+        below = violating & (dq < lb)
+        above = violating & ~below
         free &= ~violating
+        moved[0] = moved[0] or variant != "cic"
         if variant == "cic":
             fixed_dq[violating] = 0.0
             clamped[violating] = FROZEN
@@ -313,4 +317,5 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm) -> StepSolution:
             dq[blo], dq[bhi] = lb[blo], ub[bhi]
             clamped[blo], clamped[bhi] = AT_LOWER, AT_UPPER
             free &= ~block
+            moved[0] = True
     return StepSolution(np.clip(dq, lb, ub), passes, clamped, True, {"pass_limit": True})

@@ -117,7 +117,7 @@ def dls_solve_2row(
         p2 = (-sin_t * d0 + cos_t * d1) / (s2sq + lam2)
         y0 -= p2 * sin_t
         y1 += p2 * cos_t
-    return y0 * J[0] + y1 * J[1]
+    return np.array([y0, y1]) @ J
 
 
 def null_basis(J: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:

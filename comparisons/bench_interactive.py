@@ -218,7 +218,8 @@ def main(argv=None) -> int:
         "",
         "Command: `python comparisons/bench_interactive.py"
         + (f" --path {args.path}" if args.path else "")
-        + f" --repeats {args.repeats} --steps-per-frame {args.steps_per_frame}`",
+        + f" --repeats {args.repeats} --steps-per-frame {args.steps_per_frame}"
+        + (" --tk` (under Xvfb: `xvfb-run -a ...`)" if args.tk else "`"),
         "",
         f"- path: {source}; each point is one `motion_notify_event` → one frame "
         f"(up to {args.steps_per_frame} solver steps, trail, in-place artists, render); "

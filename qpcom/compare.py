@@ -395,6 +395,7 @@ class Comparison:
     references : scenario name -> reference region (not serialised).
     scenarios : scenario name -> :class:`~qpcom.scenarios.Scenario` (not serialised).
     seconds : wall time of the comparison [s].
+    notes : what could not be measured and why (e.g. a reference that failed).
     """
 
     points: list = field(default_factory=list)
@@ -407,6 +408,7 @@ class Comparison:
     references: dict = field(default_factory=dict)
     scenarios: dict = field(default_factory=dict)
     seconds: float = 0.0
+    notes: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """The JSON document: environment, settings, claims, outlines, points, ..."""
@@ -426,6 +428,7 @@ class Comparison:
             "seconds": self.seconds,
             "references": refs,
             "claims": self.claims,
+            "notes": self.notes,
             "outlines": self.outlines,
             "effector": self.effector,
             "paths": [{k: v for k, v in r.items() if k != "path"} for r in self.paths],
@@ -465,7 +468,9 @@ def _border_records(sc, ref, pts, *, method, backend, finish_label, protocol, su
         on_axis = bool(ambiguous[i]) or (
             symmetric and abs(float(p.goal[1] - model.base[1])) <= AXIS_RTOL * model.reach
         )
-        if np.isfinite(gerr) and gerr <= success_tol:
+        if not np.isfinite(gerr):
+            label = "no-reference"
+        elif gerr <= success_tol:
             label = "ok"
         elif stat <= STATIONARY_TOL:
             label = "fold" if inside[i] else "local"
@@ -546,7 +551,9 @@ def _outline_summary(recs, ref, wall, success_tol):
         "on_axis": len(recs) - len(acc),
         "success_rate": (sum(r["label"] == "ok" for r in acc) / len(acc)) if acc else math.nan,
         "success_tol": success_tol,
-        "labels": {k: labels.count(k) for k in ("ok", "fold", "local", "not-stationary")},
+        "labels": {
+            k: labels.count(k) for k in ("ok", "fold", "local", "not-stationary", "no-reference")
+        },
         "converged": sum(r["status"] == "converged" for r in recs) / len(recs),
         "global_error_median": _median([r["global_error"] for r in acc]),
         "global_error_worst": _worst([r["global_error"] for r in acc]),
@@ -946,7 +953,14 @@ def compare(
         if kind == "path":
             cmp.paths += _path_records(sc, runs, fins, opts, prog)
             continue
-        ref = _reference(sc, resolution, cache_dir, dict(reference_options or {}), progress)
+        try:
+            ref = _reference(sc, resolution, cache_dir, dict(reference_options or {}), progress)
+        except SolverError as e:
+            # No reference, no reference measures: the records carry NaN, the report says so.
+            ref = None
+            cmp.notes.append(f"reference region of {sc.name} failed: {e}")
+            if progress is not None:
+                progress.write(f"\nqpcom compare: {cmp.notes[-1]}\n")
         cmp.references[sc.name] = ref
         acc = _reference_accuracy(ref) if ref is not None else 0.0
         success_tol = max(SUCCESS_RTOL * sc.model.reach, acc)
@@ -1188,6 +1202,8 @@ def tables_markdown(cmp: Comparison) -> str:
             "error",
         ]
         out += [markdown_table(cmp.paths, cols), ""]
+    if cmp.notes:
+        out += ["## Not measured", ""] + [f"- {n}" for n in cmp.notes] + [""]
     out += ["## The paper's claims", ""]
     c = cmp.claims.get("cic_passes")
     if c and c["measured"]:
@@ -1448,7 +1464,9 @@ def run(args) -> int:
         sys.stdout.write(tables_markdown(cmp))
     bad = [r for r in cmp.points + cmp.effector if r["limit_violation"] > 0]
     failed = [r for r in cmp.points + cmp.effector if r["status"] == "failed"]
-    if bad or failed:
+    for n in cmp.notes:
+        print(f"qpcom compare: {n}", file=sys.stderr)
+    if bad or failed or cmp.notes:
         print(
             f"qpcom compare: {len(bad)} results violate a joint limit, {len(failed)} solves failed",
             file=sys.stderr,

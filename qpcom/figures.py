@@ -295,7 +295,7 @@ def _named_states(n: int) -> list[tuple[str, str]]:
 
 def fig6(cmp: Comparison, scenario: str = "arm3"):
     """Arm3 (paper Fig. 6): the region, arcs by limit state and the named postures."""
-    if scenario not in cmp.scenarios or scenario not in cmp.references:
+    if scenario not in cmp.scenarios or cmp.references.get(scenario) is None:
         return None
     sc, ref = cmp.scenarios[scenario], cmp.references[scenario]
     recs = _pick(cmp, scenario)
@@ -344,7 +344,7 @@ def fig6(cmp: Comparison, scenario: str = "arm3"):
 def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
     """Arm20 (paper Fig. 7): doubly curved posture (a), inner border traced from it (b),
     the all-Min posture (c), outer border (d)."""
-    if scenario not in cmp.scenarios or scenario not in cmp.references:
+    if scenario not in cmp.scenarios or cmp.references.get(scenario) is None:
         return None
     sc, ref = cmp.scenarios[scenario], cmp.references[scenario]
     m = sc.model
@@ -401,7 +401,7 @@ def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
 
 def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
     """Arm20-fixed-end (paper Fig. 8): region under the effector constraint, postures."""
-    if scenario not in cmp.scenarios or scenario not in cmp.references:
+    if scenario not in cmp.scenarios or cmp.references.get(scenario) is None:
         return None
     sc, ref = cmp.scenarios[scenario], cmp.references[scenario]
     m = sc.model

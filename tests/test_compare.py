@@ -288,3 +288,15 @@ def test_bad_arguments_raise_typed_errors():
         cmpmod.compare(["two-link"], goals=2)
     with pytest.raises(qpcom.InvalidInputError, match="backend"):
         cmpmod.compare(["two-link"], methods=["cic"], backends=["osqp"])
+
+
+def test_a_failed_reference_is_reported_not_hidden(monkeypatch):
+    def fail(*args, **kwargs):
+        raise qpcom.SolverError("reference: no polished start satisfied the constraints")
+
+    monkeypatch.setattr(cmpmod, "_reference", fail)
+    cmp = cmpmod.compare(["arm3"], methods=["cic-active"], goals=3, finishes=["newton"])
+    assert cmp.notes and "arm3" in cmp.notes[0]
+    assert {r["label"] for r in cmp.points} == {"no-reference"}
+    assert all(math.isnan(r["global_error"]) for r in cmp.points)
+    assert "Not measured" in cmpmod.tables_markdown(cmp)

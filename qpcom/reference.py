@@ -484,12 +484,13 @@ class RegionProblem:
                 ls = least_squares(
                     fun, qb, jac=jac, bounds=(lo, hi), xtol=1e-15, ftol=1e-15, gtol=1e-15
                 )
-                r = ls.fun
-                if np.linalg.norm(r) < max(d, hn):
-                    qb = self.clip(ls.x)
-                    x, _, h, _ = self.evaluate(qb[None], jac=False)
-                    d = float(np.linalg.norm(x[0] - goal))
-                    hn = float(np.linalg.norm(h[0])) if self.mc else 0.0
+                qn = self.clip(ls.x)
+                xn, _, hh, _ = self.evaluate(qn[None], jac=False)
+                dn = float(np.linalg.norm(xn[0] - goal))
+                hnn = float(np.linalg.norm(hh[0])) if self.mc else 0.0
+                # only a point that still satisfies the constraints may replace the result
+                if dn < d and hnn <= max(hn, _CONSTRAINT_TOL * self.scale):
+                    qb, x, d, hn = qn, xn, dn, hnn
             except ValueError:
                 pass
         ok = hn <= 1e3 * _CONSTRAINT_TOL * self.scale

@@ -20,12 +20,16 @@ Routes (the ``backend`` keyword of :func:`qpcom.solve`):
     OSQP's own API, one workspace per shape, updated in place (``update(Px=, q=, l=,
     u=, Ax=)``) with a fixed dense sparsity pattern, so nothing is rebuilt per call.
 ``"daqp"``
-    DAQP's ``daqp.solve``, the box passed as simple bounds.
+    DAQP's ``daqp.solve``, the box passed as simple bounds; also DAQP's hierarchical mode
+    (:meth:`DAQPBackend.solve_hierarchy`, ``daqp.Model`` with per-row soft weights) for
+    the ``"hierarchical"`` formulation of :mod:`qpcom.qp`.
 ``"qpsolvers:<name>"`` or any other solver name qpsolvers knows (``"quadprog"``,
 ``"clarabel"``, ``"piqp"``, ...)
     the generic path through ``qpsolvers.solve_problem``; a box level uses qpsolvers'
     ``lb``/``ub``, general rows are written as ``G = [C; -C]``, ``h = [hi; -lo]``
-    (qpsolvers has no two-sided rows), infinite rows dropped.
+    (qpsolvers has no two-sided rows), infinite rows dropped. Solvers that take only
+    sparse matrices get ``P`` and ``G`` as CSC, and OSQP 1.x gets ``raise_error=False``
+    (no foreign warnings).
 
 Infinite bounds (unlimited joints): DAQP takes ``±inf`` as it is; OSQP's infinity is
 ``1e30`` and ProxSuite's ``1e20``: bounds beyond those are replaced by them
@@ -102,12 +106,27 @@ _PIP = {
 # before projection, ``accept_dual`` the stationarity residual |H y + g + Cᵀz|_inf, both
 # relative to max(1, |H|_inf, |g|_inf); ``polish`` turns on the active-set polish of
 # qpcom.qp. Solver entries are in each solver's own parameter names.
+#
+# ProxSuite's infeasibility detection (``eps_primal_inf = eps_dual_inf = 1e-4`` by
+# default, relative: |Cᵀdz| <= ε|dz| plus the bound condition) is switched down to 1e-12:
+# every level QP of qpcom.qp is feasible by construction (lo <= 0 <= hi, the zero step)
+# and bounded (H ⪰ 0, a least-squares objective), so a certificate can never be genuine.
+# Below the first level the rows ``Z y`` are linearly dependent (n rows, n - r columns,
+# Cᵀ has an exact null space), and the 1e-4 test fired on feasible arm20-fixed-end steps
+# with the zero step strictly inside (13 of 16 radial goals ended "primal infeasible").
+# Same iterations otherwise: the check only ends a solve early.
+_PROXSUITE_NO_FALSE_INFEASIBLE = {"eps_primal_inf": 1e-12, "eps_dual_inf": 1e-12}
 PRESETS: dict[str, dict] = {
     "default": {
         "accept_primal": 1e-9,
         "accept_dual": 1e-8,
         "polish": True,
-        "proxsuite": {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10_000},
+        "proxsuite": {
+            "eps_abs": 1e-9,
+            "eps_rel": 0.0,
+            "max_iter": 10_000,
+            **_PROXSUITE_NO_FALSE_INFEASIBLE,
+        },
         "osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "polish": False, "max_iter": 40_000},
         "daqp": {"primal_tol": 1e-10, "dual_tol": 1e-12},
         "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10_000},
@@ -120,7 +139,12 @@ PRESETS: dict[str, dict] = {
         "accept_primal": 1e-11,
         "accept_dual": 1e-10,
         "polish": True,
-        "proxsuite": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100_000},
+        "proxsuite": {
+            "eps_abs": 1e-12,
+            "eps_rel": 0.0,
+            "max_iter": 100_000,
+            **_PROXSUITE_NO_FALSE_INFEASIBLE,
+        },
         "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": False, "max_iter": 200_000},
         "daqp": {"primal_tol": 1e-12, "dual_tol": 1e-14},
         "proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100_000},
@@ -134,7 +158,12 @@ PRESETS: dict[str, dict] = {
         "accept_primal": 1e-7,
         "accept_dual": 1e-6,
         "polish": False,
-        "proxsuite": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100_000},
+        "proxsuite": {
+            "eps_abs": 1e-12,
+            "eps_rel": 0.0,
+            "max_iter": 100_000,
+            **_PROXSUITE_NO_FALSE_INFEASIBLE,
+        },
         "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": False, "max_iter": 200_000},
         "daqp": {"primal_tol": 1e-12, "dual_tol": 1e-14},
         "proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100_000},
@@ -426,6 +455,10 @@ class OSQPBackend(Backend):
         )
 
 
+# DAQP's constraint sense flag of a soft row.
+_DAQP_SOFT = 8
+
+
 class DAQPBackend(Backend):
     """DAQP's ``daqp.solve``, the box as simple bounds."""
 
@@ -459,6 +492,57 @@ class DAQPBackend(Backend):
             time.perf_counter() - t0,
         )
 
+    @property
+    def has_hierarchy(self) -> bool:
+        """Whether this daqp has per-constraint soft weights (``daqp.Model.soft_weights``),
+        which :func:`qpcom.qp` needs to pose its hierarchy in the problem's own units."""
+        return hasattr(getattr(self._daqp, "Model", None), "soft_weights")
+
+    def solve_hierarchy(
+        self,
+        A: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        break_points: np.ndarray,
+        rho: np.ndarray,
+    ) -> tuple[np.ndarray, int, dict, float]:
+        """DAQP's hierarchical least-distance mode in one call.
+
+        Rows ``lo <= A u <= hi`` (A: (m, p)); ``break_points`` (increasing, last = m) end
+        the levels. Level 0 is hard; every later level is solved as soft rows whose
+        violations ``s_i`` (in the rows' own units) minimise ``Σ s_i² / rho_i`` (rho: (m,),
+        one value per row, entries of level 0 unused) without increasing those of the
+        levels above; the remaining freedom is taken by ``min ½|u|²``. Returns ``(u,
+        exitflag, info, seconds)``. ``H = I``, ``f = 0`` is passed explicitly (the same
+        least-distance objective as ``H = None``, which ``daqp.Model.setup`` 0.11 rejects).
+        """
+        p = A.shape[1]
+        big = INFINITY["daqp"]
+        # The rows below level 0 are marked soft from the start (the hierarchy softens
+        # them anyway): a zero row with a nonzero target (a task Jacobian row at a
+        # singular posture) is otherwise "infeasible" to DAQP's setup.
+        sense = np.zeros(A.shape[0], dtype=np.intc)
+        sense[int(break_points[0]) :] = _DAQP_SOFT
+        t0 = time.perf_counter()
+        model = self._daqp.Model()
+        model.settings = dict(self.settings)
+        setup_flag, _ = model.setup(
+            np.eye(p),
+            np.zeros(p),
+            np.ascontiguousarray(A, dtype=float),
+            np.clip(hi, -big, big).astype(float),
+            np.clip(lo, -big, big).astype(float),
+            sense,
+            np.ascontiguousarray(break_points, dtype=np.intc),
+        )
+        if int(setup_flag) < 0:
+            return np.full(p, np.nan), int(setup_flag), {}, time.perf_counter() - t0
+        model.settings = dict(self.settings)
+        r = np.ascontiguousarray(rho, dtype=float)
+        model.soft_weights(rho_l=r, rho_u=r)
+        x, _, flag, info = model.solve()
+        return np.array(x, dtype=float), int(flag), dict(info), time.perf_counter() - t0
+
 
 class QpsolversBackend(Backend):
     """The generic path: ``qpsolvers.solve_problem`` with the solver named."""
@@ -470,22 +554,39 @@ class QpsolversBackend(Backend):
         import qpsolvers
 
         self._qps = qpsolvers
+        # A solver that only takes sparse matrices gets them as CSC (qpsolvers would convert
+        # them itself, with a SparseConversionWarning per call).
+        self._sparse = solver in getattr(qpsolvers, "sparse_solvers", []) and solver not in (
+            getattr(qpsolvers, "dense_solvers", [])
+        )
+        self._call_settings = dict(self.settings)
+        if solver == "osqp" and _osqp_major() >= 1:
+            # OSQP 1.x warns (PendingDeprecationWarning) when solve() gets no raise_error;
+            # a failed solve is reported by the status, as on the fast path.
+            self._call_settings["raise_error"] = False
+
+    def _matrix(self, M: np.ndarray):
+        if not self._sparse:
+            return M
+        import scipy.sparse as sp
+
+        return sp.csc_matrix(M)
 
     def solve(self, level: LevelQP) -> QPAnswer:
         t0 = time.perf_counter()
         big = INFINITY["qpsolvers"]
-        P, q = level.H, level.g
+        P, q = self._matrix(level.H), level.g
         if level.C is None:
             lb = np.where(np.isfinite(level.lo), level.lo, -big)
             ub = np.where(np.isfinite(level.hi), level.hi, big)
             prob = self._qps.Problem(P, q, lb=lb, ub=ub)
         else:
             up, dn = np.isfinite(level.hi), np.isfinite(level.lo)
-            G = np.vstack((level.C[up], -level.C[dn]))
+            G = self._matrix(np.vstack((level.C[up], -level.C[dn])))
             h = np.concatenate((level.hi[up], -level.lo[dn]))
             prob = self._qps.Problem(P, q, G=G, h=h)
         try:
-            sol = self._qps.solve_problem(prob, solver=self.solver, **self.settings)
+            sol = self._qps.solve_problem(prob, solver=self.solver, **self._call_settings)
         except Exception as e:  # noqa: BLE001 - any solver crash is a failed level
             return QPAnswer(
                 np.zeros(level.p),

@@ -24,12 +24,44 @@ Formulations
     priorities of Pink and mink (``w_z = problem.posture_weight`` if the problem carries
     one, else 1).
 ``"hierarchical"`` (DAQP only)
-    DAQP's native lexicographic mode in one call (its ``break_points``): the box hard
-    (sense 0) at the top, then per level the soft rows ``J_k Σ_{j<=k} Z_{j-1} y_j = Δx_k``
-    and ``λ y_k = 0`` over stacked variables ``u = (y_1, …, y_K, y_z)``,
-    ``Δθ = [Z_0 Z_1 …] u``, so that each level's damping acts on its own increment as in
-    the prioritized form. Its answer is certified like every other (below): where DAQP's
-    hierarchy does not return the lexicographic optimum, the step fails visibly.
+    the prioritized step through DAQP's native hierarchy (``break_points``) in one call.
+    DAQP solves a hierarchical least-distance problem: level 0 hard; each later level's
+    rows soft, their violations minimised in least squares without increasing those of
+    the levels above, then frozen; the remaining freedom by ``min ½|u|²``. Over stacked
+    increments ``u = (y_1, …, y_L)``, ``Δθ = [Z_0 Z_1 …] u`` (``Z_0 = I``), with ``P_k u =
+    Δθ_k`` the partial sum of the first ``k`` blocks, the DAQP levels are: the box on
+    ``P_1 u`` (hard), then per level ``k`` the box on ``P_k u`` (``k > 1``; soft with zero
+    optimal violation, hence hard from then on) and the rows ``J_k P_k u = Δx_k`` with the
+    damping rows ``λ V_kᵀ y_k = 0`` (``V_k``: right singular vectors of ``J_k Z_{k-1}``),
+    the posture level as ``Z_Kᵀ M u = Z_Kᵀ Δz``. Level ``k`` is then exactly the
+    prioritized level ``min |J_k Z_{k-1} y - r|² + λ²|y|²`` over ``Δθ_{k-1} + Z_{k-1} y``
+    in the box, damping included, provided three things, all measured with daqp 0.11.0:
+
+    * per-row soft weights in the rows' own units (``daqp.Model.soft_weights``). With the
+      uniform ``rho_soft`` DAQP weighs the violations of the *normalised* rows, so a
+      damping row ``λ v`` counts with weight 1 instead of ``λ²`` and each task row with
+      ``1/|row|²``: the level-1 stationarity residual of the prioritized QP is then
+      2e-4 to 8e-4 with no bound active (the earlier version of this route; it failed
+      visibly on every problem). ``rho`` is ``1e-4·max(λ², 1e-6)`` for task levels,
+      ``1e-4`` for the (orthonormal) posture rows, ``1e-6`` for the box levels: DAQP
+      re-centres each level until its slacks settle, contracting the error by ``rho /
+      (rho + σ²)`` per pass (``σ² >= λ²``); ``rho <= 1e-12`` makes DAQP's dual cycle.
+    * the box on every partial sum, each in its own level just above the level it
+      constrains. With the box only on the full sum a level may leave the box for a lower
+      level to come back (a different problem: 4e-8 to 2e-7 from the prioritized step on
+      limited problems); with all partial-sum boxes hard at level 0 they are degenerate
+      (they coincide while the lower increments are zero) and DAQP cycles (exit -2).
+    * damping rows and posture rows not parallel to box rows (hence ``V_k`` and ``Z_Kᵀ``):
+      a soft row parallel to an active box row is a near-singular working set.
+
+    DAQP's exit flags 1 and 2 are accepted, and 3 ("constrained point": a level cycled on
+    a degenerate active set, the box leaving it no freedom, and DAQP returned the point of
+    the levels above), each only if every level certifies as below; DAQP's increments are
+    the answers that each level's certificate (and polish) starts from. Measured against
+    ProxSuite's prioritized step on 146 random trees (1 to 3 levels, with and without
+    posture, λ in {1e-3, 1e-2, 0.1}, steps up to 0.8, joint steps bounded or not): 145
+    certified, max difference 1.6e-12 polished, 5.6e-7 with the ``"raw"`` preset (DAQP's
+    numbers alone); 1 visible failure (exit 3 on a level that did have freedom).
 
 Answers are never trusted as returned
 -------------------------------------
@@ -62,8 +94,9 @@ from .backends import (
     QPAnswer,
     check_preset,
     make_backend,
+    versions,
 )
-from .errors import InvalidInputError, UnknownNameError
+from .errors import InvalidInputError, SolverNotInstalledError, UnknownNameError
 from .problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
 from .pseudoinverse import null_basis
 
@@ -338,11 +371,72 @@ def _weighted(problem: StepProblem, backend: Backend, preset: dict):
     return dq, [d], d["z"], True
 
 
+# Soft weights of the hierarchy (DAQP's reciprocal weights ``rho``, in the rows' own units).
+# A level is the exact least-squares problem whatever ``rho`` (DAQP re-centres it until the
+# slacks settle); a re-centring contracts the error by ``rho / (rho + σ²)`` along a
+# direction of curvature ``σ²`` of the level, ``σ² >= λ²`` with the damping rows, so
+# ``rho = 1e-4 λ²`` gains 4 digits per pass, while a larger ``rho`` keeps DAQP's dual
+# well conditioned (1e-12 and below: cycling, measured). Orthonormal posture rows: σ = 1.
+_HQ_TASK_RHO = 1e-4
+_HQ_TASK_RHO_FLOOR = 1e-6  # stands in for λ² when λ = 0
+_HQ_POSTURE_RHO = 1e-4
+_HQ_BOX_RHO = 1e-6
+# DAQP exit flags kept (then only if every level certifies): 1 optimal, 2 optimal with
+# soft rows violated (always, here), 3 "constrained point" (a level's least-distance
+# problem cycled on a degenerate active set and DAQP returned the point of the levels
+# above, which is that level's optimum when the box leaves it no freedom).
+_HQ_FLAGS = (1, 2, 3)
+
+
+def _hq_rho(lam: float, kind: str) -> float:
+    if kind == "posture":
+        return _HQ_POSTURE_RHO
+    if kind == "box":
+        return _HQ_BOX_RHO
+    return _HQ_TASK_RHO * max(lam * lam, _HQ_TASK_RHO_FLOOR)
+
+
+def _hq_multipliers(level: LevelQP, y: np.ndarray) -> np.ndarray:
+    """Multipliers of ``y`` with the right signs on the rows within
+    :data:`_POLISH_ACTIVE_ATOL` of a bound: ``-∇`` on a box, nonnegative least squares on
+    general rows (degenerate active sets, more active rows than freedom, are the rule at
+    the lower levels of a limited step)."""
+    cy = _rows(level, y)
+    act_lo = cy - level.lo <= _POLISH_ACTIVE_ATOL
+    act_hi = (level.hi - cy <= _POLISH_ACTIVE_ATOL) & ~act_lo
+    act = act_lo | act_hi
+    grad = level.H @ y + level.g
+    z = np.zeros(level.rows)
+    if not act.any():
+        return z
+    if level.C is None:
+        z[act] = -grad[act]
+        return z
+    sign = np.where(act_lo[act], -1.0, 1.0)
+    s, _ = nnls((level.C[act] * sign[:, None]).T, -grad)
+    z[act] = sign * s
+    return z
+
+
 def _hierarchical(problem: StepProblem, backend: DAQPBackend, preset: dict):
-    """DAQP's native hierarchy over stacked null-space variables (one call)."""
+    """The prioritized step through DAQP's native hierarchy, in one call.
+
+    Variables ``u = (y_1, …, y_L)`` (the levels' null-space increments), ``Δθ = M u`` with
+    ``M = [Z_0 Z_1 … Z_{L-1}]``; ``P_k`` keeps the first ``k`` blocks (``P_k u = Δθ_k``).
+    DAQP levels, in order::
+
+        hard:  lb <= P_1 u <= ub
+        for k = 1..L:   [k > 1: lb <= P_k u <= ub  (soft, zero violation: then hard)]
+                        J_k P_k u = Δx_k,  λ V_kᵀ y_k = 0      (task k)
+                        or  Z_Kᵀ M u = Z_Kᵀ Δz                  (posture, last)
+
+    with ``V_k`` the right singular vectors of ``J_k Z_{k-1}`` and per-row soft weights in
+    the rows' own units, so level ``k`` is ``min |J_k Z_{k-1} y_k - r_k|² + λ²|y_k|²``
+    over ``Δθ_{k-1} + Z_{k-1} y_k`` in the box: the prioritized level exactly.
+    """
     n = problem.n
     lb, ub = problem.lb, problem.ub
-    lam = problem.damping
+    lam = float(problem.damping)
     task_levels = [
         (np.asarray(J, float), np.asarray(dx, float))
         for J, dx in zip(problem.jacobians, problem.targets)
@@ -360,77 +454,86 @@ def _hierarchical(problem: StepProblem, backend: DAQPBackend, preset: dict):
     offs = np.concatenate(([0], np.cumsum(sizes)))
     M = np.hstack(bases)  # Δθ = M u
     nu = M.shape[1]
-    rows, up, lo, sense, breaks = [M], [ub], [lb], [np.zeros(n)], [n]
+    limited = np.isfinite(lb) | np.isfinite(ub)
+    rows, lo, hi, rho, breaks = [], [], [], [], []
+
+    def level(A_k, lo_k, hi_k, rho_k):
+        rows.append(A_k)
+        lo.append(lo_k)
+        hi.append(hi_k)
+        rho.append(np.full(A_k.shape[0], rho_k))
+        breaks.append((breaks[-1] if breaks else 0) + A_k.shape[0])
+
     for k in range(nlev):
         is_posture = k >= len(task_levels)
+        if limited.any():
+            P = np.zeros((n, nu))
+            P[:, : offs[k + 1]] = M[:, : offs[k + 1]]
+            level(P[limited], lb[limited], ub[limited], 0.0 if k == 0 else _hq_rho(lam, "box"))
+        elif k == 0:
+            level(np.zeros((0, nu)), np.zeros(0), np.zeros(0), 0.0)
         if is_posture:
-            A_k, t_k = M.copy(), np.asarray(problem.posture, float)
-        else:
-            J, dx = task_levels[k]
-            A_k = np.zeros((J.shape[0], nu))
-            A_k[:, : offs[k + 1]] = J @ M[:, : offs[k + 1]]
-            t_k = dx
-        blocks, targets = [A_k], [t_k]
-        if lam > 0 and not is_posture:
+            B = bases[k]
+            A_k = np.zeros((sizes[k], nu))
+            A_k[:, : offs[k + 1]] = B.T @ M[:, : offs[k + 1]]
+            t_k = B.T @ np.asarray(problem.posture, float)
+            level(A_k, t_k, t_k, _hq_rho(lam, "posture"))
+            continue
+        J, dx = task_levels[k]
+        A_k = np.zeros((J.shape[0], nu))
+        A_k[:, : offs[k + 1]] = J @ M[:, : offs[k + 1]]
+        t_k = dx
+        if lam > 0:
+            # damping rows along the singular directions of J_k Z_{k-1} (rows along
+            # coordinate axes would be parallel to box rows: a degenerate working set)
+            Vt = np.linalg.svd(J @ bases[k])[2]
             D = np.zeros((sizes[k], nu))
-            D[:, offs[k] : offs[k + 1]] = lam * np.eye(sizes[k])
-            blocks.append(D)
-            targets.append(np.zeros(sizes[k]))
-        Ak = np.vstack(blocks)
-        tk = np.concatenate(targets)
-        rows.append(Ak)
-        up.append(tk)
-        lo.append(tk)
-        sense.append(np.full(Ak.shape[0], 8.0))
-        breaks.append(breaks[-1] + Ak.shape[0])
-    A = np.vstack(rows)
-    big = 1e30
-    bu = np.clip(np.concatenate(up), -big, big)
-    bl = np.clip(np.concatenate(lo), -big, big)
-    t0 = time.perf_counter()
-    x, _, flag, info = backend._daqp.solve(
-        None,
-        None,
-        A,
-        bu,
-        bl,
-        np.concatenate(sense).astype(np.intc),
-        break_points=np.asarray(breaks, dtype=np.intc),
-        **backend.settings,
+            D[:, offs[k] : offs[k + 1]] = lam * Vt
+            A_k = np.vstack((A_k, D))
+            t_k = np.concatenate((dx, np.zeros(sizes[k])))
+        level(A_k, t_k, t_k, _hq_rho(lam, "task"))
+    x, flag, _, seconds = backend.solve_hierarchy(
+        np.vstack(rows),
+        np.concatenate(lo),
+        np.concatenate(hi),
+        np.asarray(breaks),
+        np.concatenate(rho),
     )
-    seconds = time.perf_counter() - t0
-    x = np.asarray(x, float)
-    dq_raw = M @ x
-    # Certify: re-derive each level's QP at the DAQP answer and check it level by level.
+    # Certify: each level's QP of the prioritized route, re-derived at the steps kept so
+    # far, with DAQP's increment as the solver's answer (polished on its active set like
+    # every back end's, see _solve_level), then projected like the prioritized route.
     details = []
     dq = np.zeros(n)
-    ok = int(flag) in (1, 2) and bool(np.all(np.isfinite(x)))
+    solved = flag in _HQ_FLAGS and bool(np.all(np.isfinite(x)))
     for k in range(nlev):
         B = bases[k]
-        yk = x[offs[k] : offs[k + 1]]
-        is_posture = k >= len(task_levels)
-        if is_posture:
+        yk = x[offs[k] : offs[k + 1]] if solved else np.zeros(sizes[k])
+        if k >= len(task_levels):
             H, g = np.eye(sizes[k]), -(B.T @ (np.asarray(problem.posture, float) - dq))
         else:
             J, dx = task_levels[k]
             JB = J @ B
             H = JB.T @ JB + lam**2 * np.eye(sizes[k])
             g = -(JB.T @ (dx - J @ dq))
-        level = LevelQP(H, g, None if k == 0 else B, lb - dq, ub - dq)
-        res = certify_level(level, yk, None)
-        s = res["scale"]
-        lev_ok = (
-            res["primal"] <= preset["accept_primal"] * s
-            and res["dual"] <= preset["accept_dual"] * s
-        )
-        details.append({"status": f"exitflag {int(flag)}", "ok": lev_ok, **res})
-        ok &= lev_ok
-        dq = dq + B @ yk
-    if not ok:
-        return np.zeros(n), details, None, False, seconds
-    out, viol = _project(dq_raw, lb, ub, None)
-    details[-1]["projected_away"] = viol
-    return out, details, None, True, seconds
+        lev = LevelQP(H, g, None if k == 0 else B, lb - dq, ub - dq)
+        ans = QPAnswer(yk, _hq_multipliers(lev, yk), solved, f"exitflag {flag}")
+        d = _solve_level(_Answered(ans), lev, preset)
+        details.append(d)
+        if not d["ok"]:
+            return np.zeros(n), details, None, False, seconds
+        dq, viol = _project(dq + (d["y"] if k == 0 else B @ d["y"]), lb, ub, d["z"])
+        d["projected_away"] = viol
+    return dq, details, None, True, seconds
+
+
+class _Answered:
+    """A stand-in back end whose ``solve`` hands back an answer already computed."""
+
+    def __init__(self, ans: QPAnswer):
+        self._ans = ans
+
+    def solve(self, level: LevelQP) -> QPAnswer:
+        return self._ans
 
 
 def qp_step(
@@ -530,6 +633,13 @@ def make_qp_solver(
         raise InvalidInputError(
             f"formulation: 'hierarchical' is DAQP's native mode and needs backend='daqp', "
             f"got backend={backend!r}"
+        )
+    if formulation == "hierarchical" and not be.has_hierarchy:
+        raise SolverNotInstalledError(
+            "formulation: 'hierarchical' needs per-constraint soft weights "
+            "(daqp.Model.soft_weights), which the installed daqp "
+            f"{versions().get('daqp', '?')} lacks; install a newer one with "
+            "`pip install -U daqp`"
         )
 
     def step(problem: StepProblem) -> StepSolution:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from tolerances import QP_PROXSUITE_ATOL
@@ -63,3 +65,18 @@ def test_every_backend_solves_a_box_qp_with_infinite_bounds(name):
     step = qpcom.qp._solve_level(make_backend(name, "default"), level, backends.PRESETS["default"])
     assert step["ok"]
     np.testing.assert_allclose(step["y"], np.clip(c, lo, hi), rtol=0, atol=QP_PROXSUITE_ATOL)
+
+
+@pytest.mark.parametrize("name", backends.installed_backends())
+def test_no_foreign_warnings(name):
+    """OSQP's raise_error PendingDeprecationWarning and qpsolvers' SparseConversionWarning
+    are avoided in the library (raise_error passed, CSC matrices for sparse solvers):
+    any warning during a box level and a general-rows level fails here."""
+    box = LevelQP(np.eye(3), -np.array([2.0, -3.0, 0.1]), None, -np.ones(3), np.ones(3))
+    C = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, -1.0]])
+    rows = LevelQP(np.eye(3), -np.array([2.0, -3.0, 0.1]), C, -np.ones(2), np.ones(2))
+    be = make_backend(name, "default")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for level in (box, rows):
+            assert be.solve(level).solved

@@ -9,6 +9,8 @@ from tolerances import (
     POSITION_ATOL,
     QP_BORDER_ATOL,
     QP_BOX_ATOL,
+    QP_DAQP_HIERARCHY_ATOL,
+    QP_DAQP_HIERARCHY_RAW_ATOL,
     QP_OSQP_ATOL,
     QP_PROXSUITE_ATOL,
     QP_RESIDUAL_SLACK,
@@ -263,25 +265,84 @@ def test_weighted_approaches_prioritized_and_differs_when_tasks_conflict(fixed_e
 
 @pytest.mark.skipif(not HAVE_DAQP, reason="daqp (optional extra) not installed")
 def test_daqp_checked_against_the_other_two():
-    """DAQP, prioritized through its fast path, equals ProxSuite and OSQP; its native
-    hierarchy either equals them or fails visibly (ok=False with the residuals, zero
-    step) -- never an uncertified step. (With daqp 0.11.0 the hierarchy does not reach
-    the damped lexicographic optimum on these problems and fails visibly: see the
-    issue note.)"""
-    problems = [_free_problem(s, lv, True)[0] for s in range(2) for lv in (1, 2)] + LIMITED
+    """DAQP through its fast path (prioritized, one QP per level) and through its native
+    hierarchy (formulation="hierarchical", one call) both give the prioritized step of
+    ProxSuite and OSQP, with no bound active and with many bounds active."""
+    problems = [_free_problem(s, lv, ch)[0] for s, lv, ch in CASES[::2]] + LIMITED
     for p in problems:
         d = make_qp_solver("daqp")(p)
         h = make_qp_solver("daqp", "hierarchical")(p)
         a = make_qp_solver("proxsuite", tolerance="high")(p)
         b = make_qp_solver("osqp", tolerance="high")(p)
-        assert a.ok and b.ok and d.ok
+        assert a.ok and b.ok and d.ok, (a.info, b.info, d.info)
+        assert h.ok, h.info
+        assert h.passes == 1
         np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=QP_OSQP_ATOL)
         np.testing.assert_allclose(d.dq, a.dq, rtol=0, atol=QP_PROXSUITE_ATOL)
-        if h.ok:
-            np.testing.assert_allclose(h.dq, a.dq, rtol=0, atol=QP_OSQP_ATOL)
-        else:
-            assert "reason" in h.info and h.info["levels"]
-            np.testing.assert_array_equal(h.dq, 0.0)
+        np.testing.assert_allclose(h.dq, a.dq, rtol=0, atol=QP_DAQP_HIERARCHY_ATOL)
+        np.testing.assert_array_equal(h.clamped, a.clamped)
+        assert np.all(h.dq >= p.lb) and np.all(h.dq <= p.ub)
+        # DAQP's own numbers, not polished on their active set
+        r = make_qp_solver("daqp", "hierarchical", tolerance="raw")(p)
+        assert r.ok, r.info
+        np.testing.assert_allclose(r.dq, a.dq, rtol=0, atol=QP_DAQP_HIERARCHY_RAW_ATOL)
+
+
+@pytest.mark.skipif(not HAVE_DAQP, reason="daqp (optional extra) not installed")
+@pytest.mark.parametrize("damping", [0.0, 1e-2])
+def test_daqp_hierarchy_equals_optimal_cascade_without_limits(damping):
+    """No bound active: the hierarchy's step is the optimal cascade's, undamped (where the
+    step is unique: posture level last) and with a damping other than the default."""
+    for s, lv, ch in CASES[1::2]:
+        p, _ = _free_problem(s, lv, ch)
+        p.damping = damping
+        ref = cascade_optimal(p.jacobians, p.targets, p.posture, damping, p.rank_tol)
+        h = make_qp_solver("daqp", "hierarchical")(p)
+        assert h.ok, h.info
+        np.testing.assert_allclose(h.dq, ref, rtol=0, atol=QP_DAQP_HIERARCHY_ATOL)
+        assert not h.clamped.any()
+
+
+@pytest.mark.skipif(not HAVE_DAQP, reason="daqp (optional extra) not installed")
+def test_daqp_hierarchy_in_normalised_units_fails_visibly(monkeypatch):
+    """Without the per-row soft weights DAQP weighs each level's rows after normalising
+    them (the damping rows λ·v then count with weight 1, not λ²): that is a different
+    problem, and the level-by-level certificate must reject DAQP's answer, not hand it
+    back ("raw" preset: with polish, the exact solve on the active set DAQP found, empty
+    here, would give the right step whatever DAQP's numbers)."""
+    real = qpcom.backends.DAQPBackend.solve_hierarchy
+
+    def uniform(self, A, lo, hi, break_points, rho):
+        return real(self, A, lo, hi, break_points, np.zeros_like(rho))
+
+    monkeypatch.setattr(qpcom.backends.DAQPBackend, "solve_hierarchy", uniform)
+    p, _ = _free_problem(0, 2, True)
+    h = make_qp_solver("daqp", "hierarchical", tolerance="raw")(p)
+    assert not h.ok
+    assert "level 1" in h.info["reason"]
+    np.testing.assert_array_equal(h.dq, 0.0)
+
+
+@pytest.mark.skipif(not HAVE_DAQP, reason="daqp (optional extra) not installed")
+def test_daqp_hierarchy_settles_at_the_same_border_point():
+    for name in ("arm3", "arm20"):
+        sc = qpcom.scenario(name)
+        tasks = sc.with_com_goal(np.array([2.6, 1.2]) if name == "arm3" else np.array([0.3, 0.8]))
+        r_h = qpcom.solve(sc.model, tasks, sc.q0, "qp", backend="daqp", formulation="hierarchical")
+        r_p = qpcom.solve(sc.model, tasks, sc.q0, "qp", backend="proxsuite")
+        assert r_h.converged and r_p.converged, (r_h, r_p)
+        assert r_h.max_stationarity <= STATIONARITY
+        np.testing.assert_allclose(
+            sc.model.com(r_h.q), sc.model.com(r_p.q), rtol=0, atol=QP_BORDER_ATOL
+        )
+        assert r_h.error_norms[0] > 0.1  # the goal was outside: a border point
+
+
+@pytest.mark.skipif(not HAVE_DAQP, reason="daqp (optional extra) not installed")
+def test_daqp_hierarchy_needs_soft_weights(monkeypatch):
+    monkeypatch.setattr(qpcom.backends.DAQPBackend, "has_hierarchy", property(lambda self: False))
+    with pytest.raises(qpcom.SolverNotInstalledError, match="pip install -U daqp"):
+        make_qp_solver("daqp", "hierarchical")
 
 
 def test_failure_is_visible_not_silent(monkeypatch):

@@ -78,3 +78,10 @@ POLISH_ATOL = 1e-9
 # A reachable point on a singular border is found again by the reference's zero-residual
 # polish only to ~1e-10 (Gauss-Newton converges linearly at a rank-deficient solution).
 SINGULAR_BORDER_ATOL = 1e-9
+# DAQP's native hierarchy (one call) vs the prioritized route, each level polished on the
+# active set DAQP found: measured <= 1.6e-12 over 145 certified random trees (limits
+# active or not), <= 1e-16 undamped without limits; 1e-9 is the ProxSuite bound.
+QP_DAQP_HIERARCHY_ATOL = 1e-9
+# The same, DAQP's own numbers ("raw" preset, no polish): measured <= 1.2e-12 on the test
+# problems, worst 5.6e-7 over those 145 random trees (the raw preset accepts 1e-6 dual).
+QP_DAQP_HIERARCHY_RAW_ATOL = 1e-6

@@ -388,7 +388,7 @@ def solve_batch(
         Goal ``k`` ends where ``qpcom.solve(model, [CoMTask(goals[k])], q0[k], method,
         ...)`` ends, to rounding.
     """
-    from .solve import DEFAULTS, FINISHES, SAFEGUARDS, _escape_saddle
+    from .solve import DEFAULTS, FINISHES, SAFEGUARDS, _escape_saddle, snap_distances
 
     t_start = time.perf_counter()
     if method not in CIC_VARIANTS:
@@ -428,8 +428,7 @@ def solve_batch(
 
     lower, upper = model.lower, model.upper
     lo_a, hi_a = lower + LIMIT_ATOL, upper - LIMIT_ATOL
-    snap_lo = 1e-12 * (1.0 + np.abs(lower))
-    snap_hi = 1e-12 * (1.0 + np.abs(upper))
+    snap_lo, snap_hi = snap_distances(lower, upper)
     kin = _Kin(model)
     gx, gy = G[:, 0], G[:, 1]
     gc = gx + 1j * gy

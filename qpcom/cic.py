@@ -32,7 +32,7 @@ import numpy as np
 from .problem import AT_LOWER, AT_UPPER, FROZEN, StepProblem, StepSolution
 from .pseudoinverse import cascade, dls_solve_2row
 
-__all__ = ["CIC_VARIANTS", "cic_step"]
+__all__ = ["CIC_VARIANTS", "cic_step", "cic_2row"]
 
 CIC_VARIANTS = ("naive", "cic", "cic-clamp", "cic-active")
 
@@ -215,20 +215,53 @@ def _release(problem, dq, free, clamped, fixed_dq, passes) -> StepSolution:
 
 
 def _cic_single_2row(problem: StepProblem, variant: str, warm) -> StepSolution:
-    """:func:`cic_step` for one two-row level without posture, pass by pass the same loop.
+    """:func:`cic_step` for one two-row level without posture: :func:`cic_2row` on the
+    problem's arrays."""
+    dq, passes, clamped, limit = cic_2row(
+        problem.jacobians[0],
+        problem.targets[0],
+        problem.lb,
+        problem.ub,
+        problem.damping,
+        problem.rank_tol,
+        variant,
+        warm,
+    )
+    return StepSolution(dq, passes, clamped, True, {"pass_limit": True} if limit else {})
+
+
+def cic_2row(
+    J: np.ndarray,
+    dx: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    lam: float,
+    rank_tol: float,
+    variant: str,
+    warm=None,
+) -> tuple[np.ndarray, int, np.ndarray, bool]:
+    """The CIC loop of :func:`cic_step` for one two-row level without posture.
 
     Each pass solves ``dls_solve_2row(J * free, Δx - J Δθ_fixed) + Δθ_fixed``: masking the
     columns of the fixed joints is the reduced solve of :func:`_solve_free`. The release
     rule is :func:`_release_candidate` for one level: with the multiplier
     ``g_i = -J[:, i]·r + λ²Δθ_i``, releasing a joint clamped at ``s_i = ∓1`` helps by
     ``s_i g_i``, and counts only above ``_MULTIPLIER_RTOL`` of the problem scale.
+
+    Parameters
+    ----------
+    J : (2, n) Jacobian; dx : (2,) clamped target; lb, ub : (n,) step box [rad].
+    lam, rank_tol : damping λ and relative rank threshold.
+    variant : one of :data:`CIC_VARIANTS`.
+    warm : ``None``, ``"bounds"`` or (n,) int guess of the clamped set (see
+        :func:`cic_step`; the caller decides where a guess is allowed).
+
+    Returns
+    -------
+    dq : (n,) step [rad]; passes : inner solves; clamped : (n,) int (-1, +1, 2 or 0);
+    pass_limit : whether the release phase hit its pass limit.
     """
-    J = problem.jacobians[0]
-    dx = problem.targets[0]
-    lam = problem.damping
-    rank_tol = problem.rank_tol
     n = J.shape[1]
-    lb, ub = problem.lb, problem.ub
     fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
     if warm is None:
         free = np.ones(n, dtype=bool)
@@ -236,46 +269,48 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm) -> StepSolution:
     else:
         lo = lb == 0.0
         if isinstance(warm, str) and warm == "bounds":
-            clamped = np.where(lo, AT_LOWER, (ub == 0.0).astype(int))
+            clamped = (ub == 0.0).astype(int)
         else:
             lo &= warm == AT_LOWER
-            clamped = np.where(lo, AT_LOWER, ((ub == 0.0) & (warm == AT_UPPER)).astype(int))
+            clamped = ((ub == 0.0) & (warm == AT_UPPER)).astype(int)
+        clamped[lo] = AT_LOWER
         free = clamped == 0
-    moved = [False]  # whether a fixed joint has a non-zero step (else no target shift)
-
-    def solve_free() -> np.ndarray:
-        if not moved[0]:
-            return dls_solve_2row(J * free, dx, lam, rank_tol)
-        return dls_solve_2row(J * free, dx - J @ fixed_dq, lam, rank_tol) + fixed_dq
+    moved = False  # whether a fixed joint has a non-zero step (else no target shift)
+    count = np.count_nonzero  # much cheaper than ndarray.any() on small arrays
 
     passes = 0
     while True:
         passes += 1
-        dq = solve_free()
-        violating = ((dq < lb) | (dq > ub)) & free
+        if moved:
+            dq = dls_solve_2row(J * free, dx - J @ fixed_dq, lam, rank_tol) + fixed_dq
+        else:
+            dq = dls_solve_2row(J * free, dx, lam, rank_tol)
+        below = dq < lb
+        above = dq > ub
+        violating = (below | above) & free
         if variant == "naive":
-            below = violating & (dq < lb)
+            below &= violating
             above = violating & ~below
             dq = np.clip(dq, lb, ub)
             clamped[below] = AT_LOWER
             clamped[above] = AT_UPPER
-            return StepSolution(dq, passes, clamped)
-        if not violating.any():
+            return dq, passes, clamped, False
+        if not count(violating):
             break
-        below = violating & (dq < lb)
+        below &= violating
         above = violating & ~below
         free &= ~violating
-        moved[0] = moved[0] or variant != "cic"
         if variant == "cic":
             fixed_dq[violating] = 0.0
             clamped[violating] = FROZEN
         else:
+            moved = True
             fixed_dq[below] = lb[below]
             fixed_dq[above] = ub[above]
             clamped[below] = AT_LOWER
             clamped[above] = AT_UPPER
-    if variant != "cic-active" or free.all():
-        return StepSolution(dq, passes, clamped)
+    if variant != "cic-active" or count(free) == n:
+        return dq, passes, clamped, False
 
     # Release phase (see _release), one level; clamped is -1 / +1 / 0 here.
     scale = _MULTIPLIER_RTOL * max(
@@ -288,18 +323,21 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm) -> StepSolution:
         helps = (lam2 * dq - (dx - J @ dq) @ J) * clamped
         if tabu is not None:
             helps[tabu] = 0.0
-        i = int(np.argmax(helps))
+        i = int(helps.argmax())
         if not helps[i] > scale:
-            return StepSolution(dq, passes, clamped)
+            return dq, passes, clamped, False
         free[i] = True
         clamped[i] = 0
         fixed_dq[i] = 0.0
         while passes < max_passes:
             passes += 1
-            z = solve_free()
+            if moved:
+                z = dls_solve_2row(J * free, dx - J @ fixed_dq, lam, rank_tol) + fixed_dq
+            else:
+                z = dls_solve_2row(J * free, dx, lam, rank_tol)
             below = (z < lb) & free
             above = (z > ub) & free
-            if not (below.any() or above.any()):
+            if not (count(below) or count(above)):
                 dq = z
                 break
             d = z - dq
@@ -317,5 +355,5 @@ def _cic_single_2row(problem: StepProblem, variant: str, warm) -> StepSolution:
             dq[blo], dq[bhi] = lb[blo], ub[bhi]
             clamped[blo], clamped[bhi] = AT_LOWER, AT_UPPER
             free &= ~block
-            moved[0] = True
-    return StepSolution(np.clip(dq, lb, ub), passes, clamped, True, {"pass_limit": True})
+            moved = True
+    return np.clip(dq, lb, ub), passes, clamped, True

@@ -20,6 +20,7 @@ import numpy as np
 
 __all__ = [
     "newton_direction",
+    "newton_direction_from",
     "negative_curvature_direction",
     "projected_search",
     "PD_RTOL",
@@ -51,8 +52,9 @@ def _cholesky_or_none(H: np.ndarray) -> np.ndarray | None:
 
 try:
     from numpy.linalg._umath_linalg import cholesky_lo as _CHOLESKY_LO
+    from numpy.linalg._umath_linalg import solve1 as _SOLVE1
 except ImportError:  # pragma: no cover - other numpy layouts
-    _CHOLESKY_LO = None
+    _CHOLESKY_LO = _SOLVE1 = None
 
 
 def newton_direction(
@@ -74,17 +76,32 @@ def newton_direction(
     g = -(e @ J)
     at_lo = q <= lower + atol
     at_hi = q >= upper - atol
+    return newton_direction_from(
+        J, g, at_lo, at_hi, lambda free: curvature if free is None else curvature[free][:, free]
+    )
+
+
+def newton_direction_from(
+    J: np.ndarray, g: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray, curvature_block
+) -> np.ndarray | None:
+    """:func:`newton_direction` from the gradient ``g = Jᵀr`` (n,) and the limit masks.
+
+    ``curvature_block(free)`` returns the curvature term on the free joints: the whole
+    (n, n) matrix for ``free=None`` (no joint held), else its ``(free, free)`` block, so a
+    caller that builds the curvature itself builds only the block it needs.
+    """
     held = (at_lo & (g > 0)) | (at_hi & (g < 0)) | (at_lo & at_hi)
-    if held.all():
+    nheld = np.count_nonzero(held)
+    if nheld == held.shape[0]:
         return None
-    if held.any():
+    if nheld:
         free = ~held
         Jf = J[:, free]
-        H = Jf.T @ Jf + curvature[free][:, free]
+        H = Jf.T @ Jf + curvature_block(free)
         gf = g[free]
     else:
         free = None
-        H = J.T @ J + curvature
+        H = J.T @ J + curvature_block(None)
         gf = g
     L = _cholesky_or_none(H)
     if L is None:
@@ -93,15 +110,26 @@ def newton_direction(
         return None
     # H is positive definite: one LU solve costs less than two triangular ones through
     # the generic solver, and agrees with them to rounding.
-    df = np.linalg.solve(H, -gf)
+    df = _solve(H, -gf)
     if free is None:
         d = df
     else:
-        d = np.zeros_like(q)
+        d = np.zeros(g.shape[0])
         d[free] = df
     if g @ d >= 0.0:
         return None
     return d
+
+
+def _solve(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(H, b)`` for a positive-definite ``H`` (n, n) and ``b`` (n,).
+
+    The LAPACK gufunc that :func:`numpy.linalg.solve` calls, without its Python wrapper
+    (the same numbers; ``H`` is already known to be non-singular here).
+    """
+    if _SOLVE1 is not None:
+        return _SOLVE1(H, b, signature="dd->d")
+    return np.linalg.solve(H, b)  # pragma: no cover - numpy without the private gufunc
 
 
 def projected_search(f, q: np.ndarray, f0: float, g: np.ndarray, d: np.ndarray, lower, upper):

@@ -28,15 +28,15 @@ import time
 
 import numpy as np
 
-from .cic import CIC_VARIANTS, cic_step
+from .cic import CIC_VARIANTS, cic_2row, cic_step
 from .errors import InvalidInputError, UnknownNameError, check_int, check_positive
 from .metrics import LIMIT_ATOL, stationarity_levels
 from .model import PlanarTree
-from .newton import negative_curvature_direction, newton_direction, projected_search
+from .newton import negative_curvature_direction, newton_direction_from, projected_search
 from .problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
 from .pseudoinverse import CASCADES, DEFAULT_RANK_TOL
 from .result import SolveResult, Status
-from .tasks import check_tasks
+from .tasks import CoMTask, check_tasks
 
 __all__ = ["solve", "METHODS", "FINISHES", "SAFEGUARDS", "DEFAULTS"]
 
@@ -78,14 +78,31 @@ def _method_solver(method: str, qp_options: dict):
 def _commit(q: np.ndarray, sol: StepSolution, lower, upper, snap=None) -> np.ndarray:
     """``q + dq`` inside the box; joints the method clamped land on their limit exactly.
 
-    ``snap`` is ``(1e-12 (1 + |lower|), 1e-12 (1 + |upper|))``, the distance under which a
-    clamped joint is put on its limit (computed here when not given).
+    ``snap`` is :func:`snap_distances` ``(lower, upper)`` (computed here when not given).
     """
-    qn = np.clip(q + sol.dq, lower, upper)
-    c = sol.clamped
-    if c is not None and c.any():
-        if snap is None:
-            snap = (1e-12 * (1.0 + np.abs(lower)), 1e-12 * (1.0 + np.abs(upper)))
+    if snap is None:
+        snap = snap_distances(lower, upper)
+    return _commit_step(q, sol.dq, sol.clamped, lower, upper, snap)
+
+
+def snap_distances(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distances ``1e-12 (1 + |limit|)`` under which a clamped joint is put on its limit,
+    ``-1`` (never) for an infinite limit: a joint without that limit can only have been
+    clamped by the joint step bound, and ``|q - inf| <= inf`` must not put it at infinity.
+    """
+    with np.errstate(invalid="ignore"):
+        return (
+            np.where(np.isfinite(lower), 1e-12 * (1.0 + np.abs(lower)), -1.0),
+            np.where(np.isfinite(upper), 1e-12 * (1.0 + np.abs(upper)), -1.0),
+        )
+
+
+def _commit_step(q, dq, clamped, lower, upper, snap) -> np.ndarray:
+    """:func:`_commit` on arrays: ``clip(q + dq)``, then the clamped joints within
+    ``snap`` of their limit put on it (``np.clip`` is ``minimum(maximum(·))``)."""
+    qn = np.minimum(np.maximum(q + dq, lower), upper)
+    c = clamped
+    if c is not None and np.count_nonzero(c):
         lo = (c == AT_LOWER) & (np.abs(qn - lower) <= snap[0])
         hi = (c == AT_UPPER) & (np.abs(qn - upper) <= snap[1])
         qn[lo] = lower[lo]
@@ -97,14 +114,21 @@ def _stationarity_one(J, e, q, lo_atol, hi_atol) -> float:
     """:func:`~qpcom.metrics.stationarity_levels` for one level, in fewer operations.
 
     With ``g = -Jᵀe``, the violation is ``g`` on a free joint, ``min(g, 0)`` at a lower
-    limit, ``max(g, 0)`` at an upper limit and 0 on a locked joint: ``clip(g, A, B)`` with
-    ``A = 0`` at an upper and ``B = 0`` at a lower limit (else ``∓inf``).
+    limit, ``max(g, 0)`` at an upper limit and 0 on a locked joint (see
+    :func:`_stationarity_from`).
     """
-    g = -(e @ J)
-    at_lo = q <= lo_atol
-    at_hi = q >= hi_atol
-    if at_lo.any() or at_hi.any():
-        g = np.clip(g, np.where(at_hi, 0.0, -np.inf), np.where(at_lo, 0.0, np.inf))
+    return _stationarity_from(-(e @ J), q <= lo_atol, q >= hi_atol)
+
+
+def _stationarity_from(g: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray) -> float:
+    """Norm of the projected-gradient violation of ``g`` (n,) given the limit masks:
+    ``clip(g, A, B)`` with ``A = 0`` at an upper and ``B = 0`` at a lower limit (else
+    ``∓inf``), computed as ``min(g, 0)`` where at a lower and ``max(·, 0)`` where at an
+    upper limit (the same values)."""
+    if np.count_nonzero(at_lo) or np.count_nonzero(at_hi):
+        g = g.copy()
+        np.minimum(g, 0.0, out=g, where=at_lo)
+        np.maximum(g, 0.0, out=g, where=at_hi)
     return math.sqrt(float(g @ g))
 
 
@@ -128,6 +152,159 @@ def _escape_saddle(task, model, frames, evaluated, q, merit):
     return None
 
 
+def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton_ok,
+               safeguard, mjs, rank_tol):  # fmt: skip
+    """The driver loop of :func:`solve` for its common case, in fewer operations.
+
+    Scope: one :class:`~qpcom.tasks.CoMTask` level, no posture level, a CIC method. It is
+    the general loop of :func:`solve` step for step (the convergence test, the saddle
+    escape, the Newton finish and its search, the error clamp, the CIC step of
+    :func:`~qpcom.cic.cic_2row`, the commit, the backtracking safeguard), with the same
+    numpy operations on the same numbers, so it returns the same iterates to the bit;
+    what it leaves out is plumbing: the :class:`~qpcom.model.Frames` and
+    :class:`~qpcom.problem.StepProblem` objects, the list-of-levels bookkeeping, a
+    kinematics evaluation of each rejected trial posture beyond its CoM (the subtree
+    sums and the Jacobian are formed only for the posture accepted), and the curvature
+    outside the free block of the Newton step. ``solve(..., fast_path=False)`` runs the
+    general loop (the reference; tested equal).
+
+    Returns ``(q, status, iterations, passes, step_times, newton_steps, info, e, J)``.
+    """
+    n = model.n
+    lower, upper = model.lower, model.upper
+    lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
+    snap = snap_distances(lower, upper)
+    chain = model.is_chain
+    anc = model.ancestors
+    ancT = anc.T
+    a_c = model._a_c
+    b0, b1 = float(model.base[0]), float(model.base[1])
+    goal = task.goal
+    gx, gy = float(goal[0]), float(goal[1])
+    deeper, related = model.deeper, model.related
+    warm = "bounds" if (method == "cic-active" and damping > 0.0) else None
+    box = math.isfinite(mjs)
+    backtrack = safeguard == "backtrack"
+    count = np.count_nonzero
+    exp, cumsum, minimum, maximum = np.exp, np.cumsum, np.minimum, np.maximum
+    perf = time.perf_counter
+
+    # The last posture whose CoM was evaluated: (posture, u, e) (see merit).
+    last = [None, None, None]
+
+    def merit(qq) -> float:
+        """½|e|² at ``qq``; keeps ``u`` and ``e`` for the posture accepted."""
+        phi = cumsum(qq) if chain else anc @ qq
+        u = a_c * exp(1j * phi)
+        c = complex(u.sum())
+        e = np.array((gx - (b0 + c.real), gy - (b1 + c.imag)))
+        last[0], last[1], last[2] = qq, u, e
+        return 0.5 * float(e @ e)
+
+    def jacobian(u):
+        """Subtree sums (n, 2) and kinetic Jacobian (2, n) from the body vectors ``u``."""
+        sub = cumsum(u[::-1])[::-1].copy() if chain else ancT @ u
+        J = np.empty((2, n))
+        np.negative(sub.imag, out=J[0])
+        J[1] = sub.real
+        return sub.view(float).reshape(-1, 2), J
+
+    def curvature_block(sub, e):
+        s = sub @ -e  # T_j · r with r = -e: the curvature is -s at the deeper index
+
+        def block(free):
+            if free is None:
+                return -s[deeper] if chain else np.where(related, -s[deeper], 0.0)
+            idx = deeper[free][:, free]
+            if chain:
+                return -s[idx]
+            return np.where(related[free][:, free], -s[idx], 0.0)
+
+        return block
+
+    merit(q)
+    e = last[2]
+    sub, J = jacobian(last[1])
+    passes: list[int] = []
+    step_times: list[float] = []
+    newton_steps = 0
+    status = Status.MAX_ITERS
+    info: dict = {}
+    iterations = 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        while True:
+            grad = -(e @ J)
+            at_lo, at_hi = q <= lo_atol, q >= hi_atol
+            if tol > 0 and _stationarity_from(grad, at_lo, at_hi) <= tol:
+                t0 = perf()
+                escaped = None
+                if newton_ok and iterations < max_iters:
+                    escaped = _escape_saddle(task, model, model.frames(q), (e, J), q, merit)
+                if escaped is None:
+                    status = Status.CONVERGED
+                    break
+                iterations += 1
+                newton_steps += 1
+                passes.append(1)
+                step_times.append(perf() - t0)
+                q = escaped
+                merit(q)
+                e = last[2]
+                sub, J = jacobian(last[1])
+                continue
+            if iterations >= max_iters:
+                break
+            t0 = perf()
+            iterations += 1
+            ee = float(e @ e)
+            f0 = 0.5 * ee
+            accepted = None
+            if newton_ok and iterations > 1:
+                d = newton_direction_from(J, grad, at_lo, at_hi, curvature_block(sub, e))
+                if d is not None:
+                    found = projected_search(merit, q, f0, grad, d, lower, upper)
+                    if found is not None:
+                        accepted = found[0]
+                        newton_steps += 1
+                        passes.append(1)
+            if accepted is None:
+                nrm = math.sqrt(ee)  # np.linalg.norm(e) is sqrt(e.dot(e))
+                dx = e * (max_step / nrm) if nrm > max_step else e
+                lb = lower - q
+                ub = upper - q
+                if box:
+                    lb = maximum(lb, -mjs)
+                    ub = minimum(ub, mjs)
+                dq, npass, clamped, limit = cic_2row(J, dx, lb, ub, damping, rank_tol, method, warm)
+                passes.append(npass)
+                info = {"pass_limit": True} if limit else {}
+                qn = _commit_step(q, dq, clamped, lower, upper, snap)
+                if backtrack:
+                    dq = qn - q
+                    fn = merit(qn)
+                    halvings = 0
+                    slack = 1e-15 * max(f0, 1e-300)
+                    while fn > f0 + slack and halvings < _MAX_HALVINGS:
+                        dq = 0.5 * dq
+                        qn = minimum(maximum(q + dq, lower), upper)
+                        fn = merit(qn)
+                        halvings += 1
+                    if fn > f0 + slack:
+                        qn = q
+                accepted = qn
+            step_times.append(perf() - t0)
+            if not count(accepted != q):
+                if tol > 0:
+                    status = Status.STALLED
+                    break
+            q = accepted
+            if last[0] is not q:
+                merit(q)
+            e = last[2]
+            sub, J = jacobian(last[1])
+    return q, status, iterations, passes, step_times, newton_steps, info, e, J
+
+
 def solve(
     model: PlanarTree,
     tasks,
@@ -146,6 +323,7 @@ def solve(
     backend: str | None = None,
     formulation: str = "prioritized",
     tolerance: str = "default",
+    fast_path: bool = True,
 ) -> SolveResult:
     """Drive a task stack to a stationary posture under joint limits.
 
@@ -168,6 +346,10 @@ def solve(
     rank_tol : relative rank threshold of the SVDs.
     backend, formulation, tolerance : QP options (``method="qp"`` only): the qpsolvers
         back end, ``"prioritized"`` or ``"weighted"``, and the tolerance preset.
+    fast_path : for the common case (one :class:`~qpcom.tasks.CoMTask`, no posture
+        level, a CIC method) run the same loop with less per-step overhead
+        (:func:`_drive_com`, the same iterates to the bit); ``False`` forces the general
+        loop, the reference.
 
     Returns
     -------
@@ -207,6 +389,23 @@ def solve(
     if finish == "newton" and not newton_ok:
         finish_note = f"newton not applied: {len(levels)} task levels (scope: one level + posture)"
 
+    if (
+        fast_path
+        and method in CIC_VARIANTS
+        and posture is None
+        and len(levels) == 1
+        and type(levels[0]) is CoMTask
+    ):
+        q, status, iterations, passes, step_times, newton_steps, last_info, e, J = _drive_com(
+            model, levels[0], q, method, max_step, damping, tol, max_iters, newton_ok,
+            safeguard, mjs, rank_tol,
+        )  # fmt: skip
+        return _result(
+            model, q, status, iterations, method, passes, newton_steps, finish_note,
+            [(e, J)], t_start, step_times, last_info, max_step, damping, tol, max_iters,
+            finish, safeguard, cascade, mjs, rank_tol, qp_options, backend, formulation,
+        )  # fmt: skip
+
     cache: list = [None, None]  # the last posture evaluated and its (frames, evals)
 
     def evaluate(qq):
@@ -238,10 +437,14 @@ def solve(
     last_info: dict = {}
     iterations = 0
     lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
-    snap = (1e-12 * (1.0 + np.abs(lower)), 1e-12 * (1.0 + np.abs(upper)))
+    snap = snap_distances(lower, upper)
     while True:
         if len(evals) == 1:
-            stat = [_stationarity_one(evals[0][1], evals[0][0], q, lo_atol, hi_atol)]
+            # One level: the gradient g = -Jᵀe and the limit masks serve the convergence
+            # test, the Newton direction and its search.
+            grad = -(evals[0][0] @ evals[0][1])
+            at_lo, at_hi = q <= lo_atol, q >= hi_atol
+            stat = [_stationarity_from(grad, at_lo, at_hi)]
         else:
             stat = stationarity_levels(
                 [J for _, J in evals], [e for e, _ in evals], q, lower, upper
@@ -273,11 +476,16 @@ def solve(
         accepted = None
         if newton_ok and iterations > 1:
             e, J = evals[0]
-            d = newton_direction(
-                J, e, levels[0].curvature(model, frames, -e), q, lower, upper, LIMIT_ATOL
+            curvature = levels[0].curvature(model, frames, -e)
+            d = newton_direction_from(
+                J,
+                grad,
+                at_lo,
+                at_hi,
+                lambda free, C=curvature: C if free is None else C[free][:, free],
             )
             if d is not None:
-                found = projected_search(merit, q, f0, -(J.T @ e), d, lower, upper)
+                found = projected_search(merit, q, f0, grad, d, lower, upper)
                 if found is not None:
                     accepted = found[0]
                     newton_steps += 1
@@ -325,6 +533,20 @@ def solve(
         q = accepted
         frames, evals = evaluate(q)
 
+    return _result(
+        model, q, status, iterations, method, passes, newton_steps, finish_note, evals,
+        t_start, step_times, last_info, max_step, damping, tol, max_iters, finish,
+        safeguard, cascade, mjs, rank_tol, qp_options, backend, formulation,
+    )  # fmt: skip
+
+
+def _result(
+    model, q, status, iterations, method, passes, newton_steps, finish_note, evals,
+    t_start, step_times, last_info, max_step, damping, tol, max_iters, finish,
+    safeguard, cascade, mjs, rank_tol, qp_options, backend, formulation,
+) -> SolveResult:  # fmt: skip
+    """The :class:`SolveResult` of a finished solve (``evals``: final ``(e, J)`` per level)."""
+    lower, upper = model.lower, model.upper
     stat = stationarity_levels([J for _, J in evals], [e for e, _ in evals], q, lower, upper)
     return SolveResult(
         q=q,

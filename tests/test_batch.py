@@ -11,6 +11,7 @@ from tolerances import (
     CIC_KERNEL_ATOL,
     CLOSED_FORM_EPS_FACTOR,
     EXACT_ATOL,
+    FAST_PATH_ATOL,
     RAW_STEPS_ATOL,
     STATIONARITY,
 )
@@ -234,3 +235,69 @@ def test_border_trace_batched_equals_goal_by_goal():
         trace(sc, protocol="continuation", goal_points=[[5.0, 0.0]], batched=True)
     with pytest.raises(qpcom.InvalidInputError, match="batched"):
         trace(qpcom.scenario("arm20-fixed-end"), goals=2, batched=True)
+
+
+# --- the driver's fast path (one CoM task, a CIC method) against the general loop ------
+
+FAST_PATH_OPTIONS = [
+    {},
+    {"finish": None, "max_iters": 80},
+    {"method": "cic", "finish": None, "safeguard": None, "max_iters": 80},
+    {"method": "cic-clamp"},
+    {"method": "naive", "finish": None},
+    {"damping": 0.0},
+    {"max_joint_step": 0.05},
+    {"tol": 0.0, "max_iters": 25},
+]
+
+
+def assert_same_solve(a, b):
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=FAST_PATH_ATOL)
+    assert a.status == b.status
+    assert a.iterations == b.iterations
+    assert a.newton_steps == b.newton_steps
+    np.testing.assert_array_equal(a.passes, b.passes)
+    np.testing.assert_array_equal(a.limits, b.limits)
+    np.testing.assert_allclose(a.stationarity, b.stationarity, rtol=0, atol=FAST_PATH_ATOL)
+
+
+@pytest.mark.parametrize("options", FAST_PATH_OPTIONS, ids=lambda o: str(o) or "defaults")
+def test_fast_path_equals_general_loop_on_random_figures(options):
+    rng = np.random.default_rng(13)
+    for trial in range(16):
+        model = random_tree(rng, int(rng.integers(1, 10)), chain=trial % 2 == 0)
+        q0 = random_posture(rng, model)
+        tasks = [qpcom.CoMTask(model.com(q0) + rng.normal(size=2) * model.reach)]
+        fast = qpcom.solve(model, tasks, q0, **options)
+        ref = qpcom.solve(model, tasks, q0, fast_path=False, **options)
+        assert_same_solve(fast, ref)
+
+
+@pytest.mark.parametrize("name", ["arm3", "arm20", "chain16"])
+@pytest.mark.parametrize(
+    "options", [{}, {"finish": None, "max_iters": 60}], ids=["finished", "raw"]
+)
+def test_fast_path_equals_general_loop_on_the_paper_arms(name, options):
+    sc = qpcom.scenario(name)
+    for goal in radial_goals(sc, 6):
+        tasks = [qpcom.CoMTask(goal)]
+        fast = qpcom.solve(sc.model, tasks, sc.q0, **options)
+        ref = qpcom.solve(sc.model, tasks, sc.q0, fast_path=False, **options)
+        assert_same_solve(fast, ref)
+
+
+def test_joint_step_bound_on_unlimited_joints_is_not_snapped_to_infinity():
+    # A joint without limits clamped by max_joint_step used to be "snapped" to its
+    # infinite limit (|q - inf| <= 1e-12 (1 + inf)), which turned the posture into NaNs.
+    model = qpcom.PlanarChain([1.0, 1.0, 1.0], [1.0, 1.0, 1.0], [-np.inf, -0.5, -np.inf],
+                              [np.inf, 0.5, np.inf])  # fmt: skip
+    goals = [[-3.0, 1.0], [0.5, -3.0]]
+    batch = solve_batch(model, goals, np.zeros(3), max_joint_step=0.05)
+    for k, goal in enumerate(goals):
+        for fast_path in (True, False):
+            res = qpcom.solve(model, [qpcom.CoMTask(goal)], np.zeros(3), max_joint_step=0.05,
+                              fast_path=fast_path)  # fmt: skip
+            assert np.all(np.isfinite(res.q))
+            assert res.converged
+            assert res.stationarity[0] <= STATIONARITY
+            np.testing.assert_allclose(batch.q[k], res.q, atol=BATCH_ATOL)

@@ -85,3 +85,6 @@ QP_DAQP_HIERARCHY_ATOL = 1e-9
 # The same, DAQP's own numbers ("raw" preset, no polish): measured <= 1.2e-12 on the test
 # problems, worst 5.6e-7 over those 145 random trees (the raw preset accepts 1e-6 dual).
 QP_DAQP_HIERARCHY_RAW_ATOL = 1e-6
+# The driver's fast path (one CoM task, a CIC method) runs the general loop's operations on
+# the same numbers (bitwise equal, measured); the bound for "the same iterates".
+FAST_PATH_ATOL = 1e-12

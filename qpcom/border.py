@@ -55,23 +55,39 @@ DEFAULT_PHASE = 0.1234
 """Fraction of the angular step added to the radial angles (keeps goals off the axes)."""
 
 
-def limit_state_label(limits, names=None) -> str:
+def limit_state_label(limits, names=None, *, compact: bool = False) -> str:
     """The paper's name of a limit state, e.g. ``"Max1 Min2"`` (joints 1-based).
 
     Parameters
     ----------
     limits : (n,) int, -1 at the lower limit, +1 at the upper, 0 free.
     names : optional joint names used instead of the 1-based index.
+    compact : write a run of three or more consecutive joints at the same limit as a
+        range, the way a reader names it: ``[+1] * 18 + [0, 0]`` -> ``"Max1–18"``,
+        ``[-1] * 9 + [0, 0, +1]`` -> ``"Min1–9 Max12"`` (en dash); runs of one or two
+        joints keep the paper's names (``"Min1 Min2"``).
 
     Returns ``"free"`` when no joint is at a limit.
     """
-    lim = np.asarray(limits).reshape(-1)
+    lim = np.sign(np.asarray(limits, dtype=float).reshape(-1)).astype(int)
+
+    def tag(i: int) -> str:
+        return names[i] if names is not None else str(i + 1)
+
     parts = []
-    for i, s in enumerate(lim):
-        if s == 0:
-            continue
-        tag = names[i] if names is not None else str(i + 1)
-        parts.append(("Min" if s < 0 else "Max") + tag)
+    i = 0
+    while i < len(lim):
+        s = lim[i]
+        j = i
+        while j + 1 < len(lim) and lim[j + 1] == s:
+            j += 1
+        if s != 0:
+            word = "Min" if s < 0 else "Max"
+            if compact and j - i >= 2:
+                parts.append(f"{word}{tag(i)}\u2013{tag(j)}")
+            else:
+                parts.extend(f"{word}{tag(k)}" for k in range(i, j + 1))
+        i = j + 1
     return " ".join(parts) if parts else "free"
 
 

@@ -431,7 +431,7 @@ class Comparison:
             "notes": self.notes,
             "outlines": self.outlines,
             "effector": self.effector,
-            "paths": [{k: v for k, v in r.items() if k != "path"} for r in self.paths],
+            "paths": self.paths,  # with each goal's step-by-step CoM "path" (figures)
             "points": self.points,
         }
 

@@ -11,9 +11,11 @@ import numpy as np
 
 from .model import PlanarTree
 
-__all__ = ["draw_posture", "new_figure", "LIMIT_COLOR"]
+__all__ = ["draw_posture", "new_figure", "wedge_vertices", "LIMIT_COLOR", "WEDGE_RATIO"]
 
 LIMIT_COLOR = "#c0392b"
+WEDGE_RATIO = 0.3
+"""Default largest wedge width over segment length (see :func:`draw_posture`)."""
 
 
 def new_figure(*, figsize=(6.0, 5.0), dpi: int = 100):
@@ -24,6 +26,42 @@ def new_figure(*, figsize=(6.0, 5.0), dpi: int = 100):
     ax = fig.add_subplot(1, 1, 1)
     ax.set_aspect("equal")
     return fig, ax
+
+
+def wedge_vertices(model: PlanarTree, q, width: float | None = None) -> np.ndarray:
+    """Vertices of every segment's wedge (paper section 5 drawing convention).
+
+    Segment ``i`` is the triangle ``(O_i, T_i + h_i ν_i, T_i − h_i ν_i)`` with ``O_i`` its
+    joint, ``T_i`` its tip, ``ν_i = (−sin φ_i, cos φ_i)`` its normal and half-width
+    ``h_i = ½ max(s ρ_i, 0.15 W)``, ``ρ_i = m_i / L_i`` [mass/length]. The scale ``s``
+    [length²/mass] is ``W / max ρ`` when ``width = W`` is given, otherwise the largest with
+    ``s ρ_i <= WEDGE_RATIO · L_i`` for every segment (``W = s max ρ``).
+
+    Parameters
+    ----------
+    model : the figure; q : (n,) posture [rad]; width : ``W`` [length], optional.
+
+    Returns
+    -------
+    (n, 3, 2) array [length].
+    """
+    q = model.check_posture(q)
+    fr = model.frames(q)
+    lengths = np.asarray(model.lengths, dtype=float)
+    tips = fr.origins + np.column_stack((lengths * fr.cos, lengths * fr.sin))
+    density = np.divide(model.masses, lengths, out=np.zeros(model.n), where=lengths > 0)
+    ok = (density > 0) & (lengths > 0)
+    if width is not None:
+        wmax = float(width)
+        scale = wmax / density.max() if ok.any() else 0.0
+    elif ok.any():
+        scale = WEDGE_RATIO * float(np.min(lengths[ok] / density[ok]))
+        wmax = scale * float(density.max())
+    else:
+        wmax, scale = WEDGE_RATIO * float(np.max(lengths, initial=0.0)), 0.0
+    half = 0.5 * np.maximum(density * scale, 0.15 * wmax)
+    normal = np.column_stack((-fr.sin, fr.cos)) * half[:, None]
+    return np.stack((fr.origins, tips + normal, tips - normal), axis=1)
 
 
 def draw_posture(
@@ -47,7 +85,10 @@ def draw_posture(
     ax : matplotlib Axes.
     model : the figure; q : (n,) posture [rad].
     goal : (2,), optional, the CoM goal, drawn as a light grey square.
-    width : width [data units] of the widest segment; default 6% of the figure's reach.
+    width : width [length] of the segment of largest ``m_i / L_i``; by default the wedge
+        widths ``s m_i / L_i`` use the largest scale ``s`` keeping every wedge at most
+        :data:`WEDGE_RATIO` times its length, so 20 short segments stay wedges and 3 long
+        ones stay visible (see :func:`wedge_vertices`).
     color, alpha : segment colour; segments of joints at a limit are drawn in
         :data:`LIMIT_COLOR` when ``highlight_limits``.
     show_com : draw the CoM as a black square.
@@ -56,18 +97,13 @@ def draw_posture(
 
     q = model.check_posture(q)
     fr = model.frames(q)
-    tips = model.tips(q)
-    density = np.divide(model.masses, model.lengths, out=np.zeros(model.n), where=model.lengths > 0)
-    wmax = width if width is not None else 0.06 * model.reach
-    scale = wmax / density.max() if density.max() > 0 else 0.0
+    verts = wedge_vertices(model, q, width)
     state = model.limit_state(q)
     artists = []
     for i in range(model.n):
-        o, t = fr.origins[i], tips[i]
-        normal = np.array([-fr.sin[i], fr.cos[i]]) * 0.5 * max(density[i] * scale, 0.15 * wmax)
         c = LIMIT_COLOR if (highlight_limits and state[i] != 0) else color
         poly = Polygon(
-            [o, t + normal, t - normal],
+            verts[i],
             closed=True,
             fc=c,
             ec="k",
@@ -78,7 +114,12 @@ def draw_posture(
         ax.add_patch(poly)
         artists.append(poly)
     joints = ax.plot(
-        fr.origins[:, 0], fr.origins[:, 1], "o", ms=2.5, color="k", zorder=zorder + 0.1
+        fr.origins[:, 0],
+        fr.origins[:, 1],
+        "o",
+        ms=2.5 if model.n <= 8 else 1.5,
+        color="k",
+        zorder=zorder + 0.1,
     )
     artists += joints
     side = 0.05 * model.reach
@@ -96,6 +137,6 @@ def draw_posture(
         )
         ax.add_patch(sq)
         artists.append(sq)
-    ax.update_datalim(np.vstack((fr.origins, tips)))
+    ax.update_datalim(verts.reshape(-1, 2))
     ax.autoscale_view()
     return artists

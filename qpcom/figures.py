@@ -1,35 +1,53 @@
 """The paper's figures, regenerated from a comparison, and each method's outline.
 
 Every function returns a :class:`matplotlib.figure.Figure` built without pyplot (safe
-headless, Agg); :func:`save_figures` writes them as PNG.
+headless, Agg); :func:`save_figures` writes them as PNG. :func:`load_comparison` rebuilds a
+:class:`~qpcom.compare.Comparison` from a saved ``compare.json`` (references from the
+on-disk cache), so the figures can be redrawn without re-running the harness::
+
+    python -m qpcom.figures comparisons/results        # redraw every PNG in place
 
 =====================  ==================================================================
 function               figure
 =====================  ==================================================================
-:func:`fig5`           two-link (paper Fig. 5): each method's final posture, raw
+:func:`fig5`           two-link (paper Fig. 5): each method's final posture (raw) against
+                       the best reachable point (the Fig. 5c construction)
 :func:`fig6`           arm3 (Fig. 6): region, border arcs by limit state, the postures
                        at the named states (Max1; entering Min1; Min1 entering Min2;
                        Min1 Min2 Min3; Max1 Max2 Max3)
 :func:`fig7`           arm20 (Fig. 7): doubly curved posture, inner border traced from
-                       it, the all-Min posture, outer border
-:func:`fig8`           arm20-fixed-end (Fig. 8): region under the effector constraint
-                       with successive border postures
-:func:`fig2`           chain16 (Fig. 2): CoM paths through the successive goals
-:func:`outline_figure` any border scenario: each method's points over the reference region
+                       it, the all-Min posture, outer border arcs by limit state
+:func:`fig8`           arm20-fixed-end (Fig. 8): region under the effector constraint,
+                       border arcs, successive postures towards the lower part
+:func:`fig2`           chain16 (Fig. 2): postures at the successive goals, each method's
+                       CoM path
+:func:`outline_figure` any border scenario: each method's points over the reference
+                       region, raw and finished (small multiples)
 =====================  ==================================================================
 
-Border arcs are labelled by their limit state in the paper's names (``"Max1 Min2"``).
+Border arcs (consecutive border points with the same limit state) are labelled once, at
+the arc's middle, by the paper's names compressed the way a reader says them
+(``"Max1–18"``, ``"Min1–9 Max12"``; :func:`qpcom.border.limit_state_label` with
+``compact=True``). Labels are placed after the layout is fixed: outward from the region
+(towards the border point's goal), at the first candidate position that overlaps no other
+label, no border point and stays in the axes, with a leader line when pushed away.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import math
+import re
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from .compare import FINISH_LABELS, Comparison, _run_name, _trace, limit_label
-from .drawing import draw_posture
-from .errors import QpcomError
+from .border import limit_state_label
+from .compare import FINISH_LABELS, Comparison, _run_name, _trace
+from .drawing import LIMIT_COLOR, draw_posture
+from .errors import InvalidInputError, QpcomError
 
 __all__ = [
     "fig2",
@@ -39,63 +57,201 @@ __all__ = [
     "fig8",
     "outline_figure",
     "save_figures",
+    "load_comparison",
+    "compact_label",
+    "arcs",
+    "LABEL_STYLES",
     "LABEL_COLORS",
 ]
 
-LABEL_COLORS = {"ok": "#1a9850", "local": "#fdae61", "fold": "#7b3294", "not-stationary": "#d73027"}
+LABEL_STYLES = {
+    "ok": ("#1a9850", "o", "ok (global error within tolerance)"),
+    "local": ("#e08214", "s", "local (stationary, not the nearest)"),
+    "fold": ("#7b3294", "D", "fold (stationary on a fold)"),
+    "not-stationary": ("#d73027", "X", "not stationary"),
+    "no-reference": ("#2166ac", "o", "no reference (not measured)"),
+}
+"""Per-point label of :func:`qpcom.metrics.measure_point`: colour, marker, legend text."""
+LABEL_COLORS = {k: v[0] for k, v in LABEL_STYLES.items()}
 _PREFERRED = ("cic-active", "qp", "cic-clamp", "cic", "naive")
+_ARC_COLORS = (
+    "#1f77b4",
+    "#d62728",
+    "#2ca02c",
+    "#9467bd",
+    "#ff7f0e",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#bcbd22",
+    "#393b79",
+    "#ad494a",
+    "#637939",
+)
+_FREE_COLOR = "0.45"
+_GOAL_ARROW = "#1f6fb4"
+_REACH_SHADE = "#dfe8f3"
+_REGION_CMAP = "Greys"
+_DPI = 110
+_MAX_WIDTH = 16.0  # inches
+_TOKEN = re.compile(r"^(Min|Max)(\d+)$")
 
 
-def _figure(nrows: int, ncols: int, *, size=(4.2, 3.8), dpi: int = 110):
+# --------------------------------------------------------------------------- labels
+def compact_label(limits, n: int | None = None) -> str:
+    """The compressed name of a limit state: ``"Max1–18"``, ``"Min1–9 Max12"``, ``"free"``.
+
+    Parameters
+    ----------
+    limits : (n,) int state (-1 Min, +1 Max, 0 free) or a record's label string in the
+        paper's names (``"Max1 Max2 Min5"``; ``""`` or ``"free"`` for no limit).
+    n : number of joints (only for a string; default its largest index).
+
+    Returns
+    -------
+    str, see :func:`qpcom.border.limit_state_label` with ``compact=True``.
+    """
+    if isinstance(limits, str):
+        toks = limits.split()
+        if not toks or toks == ["free"]:
+            return "free"
+        state: dict[int, int] = {}
+        for t in toks:
+            m = _TOKEN.match(t)
+            if m is None:
+                raise InvalidInputError(
+                    f"limits: expected tokens like 'Max3' or 'Min12', got {t!r} in {limits!r}"
+                )
+            state[int(m.group(2)) - 1] = -1 if m.group(1) == "Min" else 1
+        size = max(state) + 1 if n is None else int(n)
+        if max(state) >= size:
+            raise InvalidInputError(
+                f"limits: joint {max(state) + 1} named in {limits!r}, expected at most n={size}"
+            )
+        vec = np.zeros(size, dtype=int)
+        for i, s in state.items():
+            vec[i] = s
+        return limit_state_label(vec, compact=True)
+    return limit_state_label(limits, compact=True)
+
+
+def arcs(labels, *, closed: bool = True) -> list[tuple[str, list[int]]]:
+    """Runs of consecutive equal labels: ``[(label, [indices]), ...]`` in order.
+
+    With ``closed`` (an outline traced all around) a run at the end that continues the
+    first run is merged into it (its indices wrap: ``[k-2, k-1, 0, 1]``).
+    """
+    labels = list(labels)
+    out: list[tuple[str, list[int]]] = []
+    for i, lab in enumerate(labels):
+        if out and out[-1][0] == lab:
+            out[-1][1].append(i)
+        else:
+            out.append((lab, [i]))
+    if closed and len(out) > 1 and out[0][0] == out[-1][0]:
+        last = out.pop()
+        out[0] = (last[0], last[1] + out[0][1])
+    return out
+
+
+# --------------------------------------------------------------------------- figure plumbing
+def _figure(size):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(size[0] * ncols, size[1] * nrows), dpi=dpi, layout="constrained")
-    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).reshape(nrows, ncols)
-    for ax in axes.flat:
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [length]")
-        ax.set_ylabel("y [length]")
-    return fig, axes
+    fig = Figure(figsize=size, dpi=_DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    fig._qpcom_labels = []  # (ax, specs) placed by _finish once the layout is fixed
+    return fig
 
 
-def _draw_region(ax, ref, *, outline: bool = True) -> None:
-    """The reference raster (light) and its outline (thin black)."""
+def _style(ax, title: str | None = None, *, fontsize: float = 9.0) -> None:
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [length]", fontsize=8)
+    ax.set_ylabel("y [length]", fontsize=8)
+    ax.tick_params(labelsize=7)
+    if title:
+        ax.set_title(title, fontsize=fontsize)
+
+
+def _draw_region(ax, ref, *, shade: str = "0.86") -> None:
+    """The reference raster (light grey) and its outline (thin black lines)."""
     if ref is None:
         return
+    from matplotlib.colors import ListedColormap
+
     raster = np.asarray(ref.raster, dtype=float)
-    ext = list(np.asarray(ref.extent, dtype=float).reshape(-1))
+    ext = [float(v) for v in np.asarray(ref.extent, dtype=float).reshape(-1)]
     ax.imshow(
         np.ma.masked_where(raster == 0, raster),
         origin="lower",
         extent=ext,
-        cmap="Greys",
-        vmin=0,
-        vmax=4,
+        cmap=ListedColormap([shade]),
         interpolation="nearest",
         zorder=0,
+        aspect="equal",
     )
-    if outline:
-        pts = np.asarray(ref.outline_points(), dtype=float).reshape(-1, 2)
-        ax.plot(
-            pts[:, 0],
-            pts[:, 1],
-            ".",
-            ms=0.8,
-            color="k",
-            zorder=0.5,
-            label=f"reference outline (pixel {float(ref.pixel):.2g})",
-        )
-    ax.set_xlim(ext[0], ext[1])
-    ax.set_ylim(ext[2], ext[3])
+    for line in ref.outline():
+        line = np.asarray(line, dtype=float).reshape(-1, 2)
+        ax.plot(line[:, 0], line[:, 1], "-", lw=0.7, color="k", zorder=0.5)
+
+
+def _region_box(ref, pts=None, *, pad: float = 0.08):
+    """(xmin, xmax, ymin, ymax) around the reference (or the points), padded."""
+    boxes = []
+    if ref is not None:
+        boxes.append(np.asarray(ref.extent, dtype=float).reshape(-1))
+    if pts is not None and len(pts):
+        p = np.asarray(pts, dtype=float).reshape(-1, 2)
+        boxes.append(np.array([p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max()]))
+    if not boxes:
+        return (-1.0, 1.0, -1.0, 1.0)
+    b = np.array(boxes)
+    x0, x1, y0, y1 = b[:, 0].min(), b[:, 1].max(), b[:, 2].min(), b[:, 3].max()
+    s = max(x1 - x0, y1 - y0, 1e-9)
+    return (x0 - pad * s, x1 + pad * s, y0 - pad * s, y1 + pad * s)
+
+
+def _set_box(ax, box) -> None:
+    ax.set_xlim(box[0], box[1])
+    ax.set_ylim(box[2], box[3])
+    ax.set_autoscale_on(False)
+
+
+def _full_box(model, ref, qs=(), *, pad: float = 0.06):
+    """A box holding the whole figure at the postures ``qs`` and the region."""
+    pts = [np.zeros((1, 2))]
+    for q in qs:
+        if q is not None and np.all(np.isfinite(q)):
+            fr = model.frames(q)
+            pts.append(fr.origins)
+            pts.append(model.tips(q))
+    if ref is not None:
+        e = np.asarray(ref.extent, dtype=float)
+        pts.append(np.array([[e[0], e[2]], [e[1], e[3]]]))
+    return _region_box(None, np.vstack(pts), pad=pad)
+
+
+def _sorted(recs):
+    return sorted(recs, key=lambda r: r.get("index", 0))
+
+
+def _records(
+    cmp: Comparison, scenario, *, method=None, backend=None, finish="newton", protocol="radial"
+):
+    return _sorted(
+        r
+        for r in cmp.points
+        if r["scenario"] == scenario
+        and r["finish"] == finish
+        and r["protocol"] == protocol
+        and (method is None or (r["method"], r["backend"]) == (method, backend))
+    )
 
 
 def _pick(cmp: Comparison, scenario: str, *, finish="newton", protocol="radial"):
     """Border records of one run of ``scenario``: the preferred method available."""
-    recs = [
-        r
-        for r in cmp.points
-        if r["scenario"] == scenario and r["finish"] == finish and r["protocol"] == protocol
-    ]
+    recs = _records(cmp, scenario, finish=finish, protocol=protocol)
     for m in _PREFERRED:
         sel = [r for r in recs if r["method"] == m]
         if sel:
@@ -104,355 +260,988 @@ def _pick(cmp: Comparison, scenario: str, *, finish="newton", protocol="radial")
     return recs
 
 
-def _label_arcs(ax, recs, *, fontsize: float = 7.0) -> None:
-    """Colour border points by limit state and write each arc's state beside it.
+def _label_of(r, n: int) -> str:
+    return compact_label(r.get("limits") or "", n)
 
-    Points are taken in goal order (around the outline); consecutive points with the same
-    limit state form an arc, labelled at its middle point.
-    """
+
+def _draw_arcs(
+    fig,
+    ax,
+    recs,
+    n: int,
+    *,
+    closed: bool = True,
+    fontsize: float = 7.5,
+    ms: float = 4.0,
+    centre=None,
+) -> None:
+    """Border points coloured by limit state, each arc joined by a line and queued for one
+    label at its middle (placed by :func:`_finish`)."""
     if not recs:
         return
-    labels = [r["limits"] or "free" for r in recs]
-    names = sorted(set(labels))
-    from matplotlib import colormaps
-
-    cmap = colormaps["tab10" if len(names) <= 10 else "tab20"]
-    color = {nm: cmap(i % cmap.N) for i, nm in enumerate(names)}
-    pts = np.array([r["point"] for r in recs])
-    for nm in names:
-        sel = np.array([lab == nm for lab in labels])
-        ax.plot(pts[sel, 0], pts[sel, 1], "o", ms=3.5, color=color[nm], zorder=3, label=nm)
-    start = 0
-    centre = pts.mean(axis=0)
-    for i in range(1, len(recs) + 1):
-        if i == len(recs) or labels[i] != labels[start]:
-            mid = pts[(start + i - 1) // 2]
-            d = mid - centre
-            d = d / (np.linalg.norm(d) or 1.0)
-            ax.annotate(
-                labels[start],
-                mid,
-                xytext=(12 * d[0], 12 * d[1]),
-                textcoords="offset points",
-                fontsize=fontsize,
-                ha="center",
-                va="center",
-                color=color[labels[start]],
-                zorder=4,
+    pts = np.array([r["point"] for r in recs], dtype=float)
+    goals = np.array([r["goal"] for r in recs], dtype=float)
+    labels = [_label_of(r, n) for r in recs]
+    colour: dict[str, str] = {}
+    for lab in labels:
+        if lab not in colour:
+            colour[lab] = (
+                _FREE_COLOR if lab == "free" else _ARC_COLORS[len(colour) % len(_ARC_COLORS)]
             )
-            start = i
+    centre = pts.mean(axis=0) if centre is None else np.asarray(centre, dtype=float)
+    specs = []
+    for lab, idx in arcs(labels, closed=closed):
+        c = colour[lab]
+        seg = pts[idx]
+        if len(idx) > 1:
+            ax.plot(seg[:, 0], seg[:, 1], "-", lw=2.2, color=c, alpha=0.8, zorder=3)
+        ax.plot(seg[:, 0], seg[:, 1], "o", ms=ms, color=c, mec="k", mew=0.4, zorder=3.5)
+        mid = idx[len(idx) // 2]
+        anchor = pts[mid] if len(idx) % 2 else 0.5 * (pts[idx[len(idx) // 2 - 1]] + pts[mid])
+        d = goals[mid] - pts[mid]
+        if not np.linalg.norm(d) > 1e-12 or _goal_inside(recs[mid]):
+            d = anchor - centre
+        d = d / (np.linalg.norm(d) or 1.0)
+        specs.append(
+            {"text": lab, "xy": anchor, "dir": d, "color": c, "size": fontsize, "n": len(idx)}
+        )
+    fig._qpcom_labels.append((ax, specs, pts))
 
 
-def outline_figure(cmp: Comparison, scenario: str, *, protocol: str = "radial"):
-    """Each run's border points over the reference region; rows raw / newton.
+def _goal_inside(rec) -> bool:
+    """Whether a record's goal was inside the region (its direction says nothing)."""
+    return bool(rec.get("goal_inside"))
 
-    The first column shows the reference with the border arcs labelled by limit state
-    (from the preferred method's finished points); the others colour each method's points
-    by their label (ok, local, fold, not-stationary).
-    """
-    ref = cmp.references.get(scenario)
-    recs = [r for r in cmp.points if r["scenario"] == scenario and r["protocol"] == protocol]
-    runs = []
+
+def _finish(fig):
+    """Fix the layout, then place the queued arc labels without overlaps."""
+    if not getattr(fig, "_qpcom_labels", None):
+        return fig
+    fig.canvas.draw()
+    fig.set_layout_engine("none")
+    renderer = fig.canvas.get_renderer()
+    for ax, specs, pts in fig._qpcom_labels:
+        _place(ax, specs, pts, renderer)
+    fig._qpcom_labels = []
+    return fig
+
+
+def _overlaps(b, boxes) -> bool:
+    return any(b.overlaps(o) for o in boxes)
+
+
+def _place(ax, specs, pts, renderer) -> None:
+    from matplotlib.transforms import Bbox
+
+    to_disp = ax.transData.transform
+    to_data = ax.transData.inverted().transform
+    abox = ax.get_window_extent(renderer)
+    scale = ax.figure.dpi / 72.0
+    r_pt = 3.5 * scale
+    point_boxes = [
+        Bbox.from_extents(x - r_pt, y - r_pt, x + r_pt, y + r_pt) for x, y in to_disp(pts)
+    ]
+    placed: list = []
+    # longest arcs first: they name most of the outline
+    for spec in sorted(specs, key=lambda s: -s["n"]):
+        a = to_disp(spec["xy"])
+        d = np.array(spec["dir"], dtype=float)
+        d = d * np.array([1.0, 1.0])
+        chosen = None
+        fallback = None
+        for rad in (7, 12, 18, 26, 36, 48, 62, 80, 100):
+            for turn in (0, 20, -20, 40, -40, 65, -65, 90, -90):
+                c, s = math.cos(math.radians(turn)), math.sin(math.radians(turn))
+                u = np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
+                pos = a + rad * scale * u
+                ha = "left" if u[0] > 0.35 else ("right" if u[0] < -0.35 else "center")
+                va = "bottom" if u[1] > 0.35 else ("top" if u[1] < -0.35 else "center")
+                t = ax.text(
+                    *to_data(pos),
+                    spec["text"],
+                    fontsize=spec["size"],
+                    color=spec["color"],
+                    ha=ha,
+                    va=va,
+                    zorder=6,
+                    bbox={"boxstyle": "round,pad=0.12", "fc": "white", "ec": "none", "alpha": 0.75},
+                )
+                b = t.get_window_extent(renderer).expanded(1.04, 1.1)
+                inside = b.x0 >= abox.x0 and b.x1 <= abox.x1 and b.y0 >= abox.y0 and b.y1 <= abox.y1
+                free = inside and not _overlaps(b, placed) and not _overlaps(b, point_boxes)
+                if free:
+                    chosen = (t, b, pos, rad)
+                    break
+                if fallback is None and inside and not _overlaps(b, placed):
+                    fallback = (t, b, pos, rad)
+                else:
+                    t.remove()
+            if chosen:
+                break
+        if chosen is None:
+            chosen = fallback
+        if chosen is None:  # nowhere free in the axes: the nearest candidate, clipped
+            continue
+        if fallback is not None and fallback is not chosen:
+            fallback[0].remove()
+        t, b, pos, rad = chosen
+        placed.append(b)
+        if rad > 12:
+            end = to_data(pos)
+            ax.plot(
+                [spec["xy"][0], end[0]],
+                [spec["xy"][1], end[1]],
+                "-",
+                lw=0.6,
+                color=spec["color"],
+                zorder=5,
+            )
+
+
+def _method_runs(recs) -> list[tuple[str, str | None]]:
+    runs: list[tuple[str, str | None]] = []
     for r in recs:
         key = (r["method"], r["backend"])
         if key not in runs:
             runs.append(key)
+    return runs
+
+
+def _fmt(v, spec: str = ".1e") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return format(float(v), spec)
+
+
+# --------------------------------------------------------------------------- outlines
+def outline_figure(cmp: Comparison, scenario: str, *, protocol: str = "radial"):
+    """Each run's border points over the reference region: one panel per method and back
+    end (columns), raw and finished (rows); points coloured and shaped by their label (see
+    :data:`LABEL_STYLES`), joined to their reference nearest point by a thin segment."""
+    ref = cmp.references.get(scenario)
+    recs = [r for r in cmp.points if r["scenario"] == scenario and r["protocol"] == protocol]
+    if not recs:
+        return None
+    runs = _method_runs(recs)
     finishes = [f for f in FINISH_LABELS if any(r["finish"] == f for r in recs)]
-    fig, axes = _figure(max(len(finishes), 1), len(runs) + 1, size=(3.4, 3.2))
-    ax0 = axes[0, 0]
-    _draw_region(ax0, ref)
-    _label_arcs(ax0, _pick(cmp, scenario, protocol=protocol))
-    ax0.set_title(f"{scenario}: reference, arcs by limit state", fontsize=9)
-    ax0.legend(fontsize=6, loc="best", markerscale=1.5)
-    for ax in axes[1:, 0]:
-        ax.set_visible(False)
+    box = _region_box(ref, [r["point"] for r in recs], pad=0.06)
+    aspect = (box[1] - box[0]) / (box[3] - box[2])
+    ph = 3.1
+    pw = max(1.7, min(4.0, ph * aspect + 0.55))
+    if pw * len(runs) > _MAX_WIDTH:  # keep the figure readable at its printed size
+        ph *= _MAX_WIDTH / (pw * len(runs))
+        pw = _MAX_WIDTH / len(runs)
+    fig = _figure((pw * len(runs), ph * len(finishes) + 1.0))
+    axes = np.atleast_2d(fig.subplots(len(finishes), len(runs), squeeze=False))
+    summaries = {
+        (o["method"], o["backend"], o["finish"]): o
+        for o in cmp.outlines
+        if o["scenario"] == scenario and o["protocol"] == protocol
+    }
+    used = set()
     for i, f in enumerate(finishes):
         for j, (m, b) in enumerate(runs):
-            ax = axes[i, j + 1]
+            ax = axes[i, j]
             _draw_region(ax, ref)
-            sel = [r for r in recs if r["method"] == m and r["backend"] == b and r["finish"] == f]
-            for lab, col in LABEL_COLORS.items():
+            sel = _sorted(r for r in recs if (r["method"], r["backend"], r["finish"]) == (m, b, f))
+            if ref is None and len(sel) > 1:  # no region to show: sketch the outline
+                P = np.array([r["point"] for r in sel] + [sel[0]["point"]], dtype=float)
+                ax.plot(P[:, 0], P[:, 1], "-", lw=0.7, color="0.6", zorder=2)
+            for r in sel:
+                rp = r.get("reference_point")
+                if rp is not None and np.all(np.isfinite(np.asarray(rp, dtype=float))):
+                    col = LABEL_STYLES.get(r["label"], ("k",))[0]
+                    ax.plot(
+                        [r["point"][0], rp[0]],
+                        [r["point"][1], rp[1]],
+                        "-",
+                        lw=0.8,
+                        color=col,
+                        zorder=2.5,
+                    )
+            for lab, (col, mk, _text) in LABEL_STYLES.items():
                 pts = np.array([r["point"] for r in sel if r["label"] == lab]).reshape(-1, 2)
                 if len(pts):
-                    ax.plot(
-                        pts[:, 0],
-                        pts[:, 1],
-                        "o",
-                        ms=3.5,
-                        color=col,
-                        zorder=3,
-                        label=f"{lab} ({len(pts)})",
-                    )
+                    used.add(lab)
+                    ax.plot(pts[:, 0], pts[:, 1], mk, ms=4.2, color=col, mec="k", mew=0.3, zorder=3)
+            s = summaries.get((m, b, f), {})
             ok = sum(r["label"] == "ok" for r in sel)
-            ax.set_title(f"{_run_name(m, b)}, {f}: {ok}/{len(sel)} ok", fontsize=9)
-            ax.legend(fontsize=6, loc="best")
+            _style(ax, None)
+            measured = (
+                f"{ok}/{len(sel)} ok, Hausdorff {_fmt(s.get('hausdorff'), '.1e')}"
+                if ref is not None
+                else f"{len(sel)} points, not measured"
+            )
+            ax.set_title(f"{_run_name(m, b)}, {f}\n{measured}", fontsize=8)
+            _set_box(ax, box)
+            if j:
+                ax.set_ylabel("")
+            if i + 1 < len(finishes):
+                ax.set_xlabel("")
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D(
+            [],
+            [],
+            ls="",
+            marker=LABEL_STYLES[k][1],
+            color=LABEL_STYLES[k][0],
+            mec="k",
+            mew=0.3,
+            ms=6,
+            label=LABEL_STYLES[k][2],
+        )
+        for k in LABEL_STYLES
+        if k in used
+    ]
+    if ref is not None:
+        from matplotlib.patches import Patch
+
+        handles.append(
+            Patch(
+                fc="0.86", ec="k", lw=0.7, label=f"reference region (pixel {float(ref.pixel):.2g})"
+            )
+        )
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color="0.3",
+                lw=0.8,
+                label="segment to the best reachable point of the same goal",
+            )
+        )
+    else:
+        handles.append(Line2D([], [], color="0.6", lw=0.7, label="points joined in goal order"))
+    fig.legend(
+        handles=handles,
+        loc="outside lower center",
+        ncol=min(len(handles), 4),
+        fontsize=8,
+        frameon=False,
+    )
+    note = "" if ref is not None else " (no reference region: points only, not measured)"
     fig.suptitle(
-        f"{scenario}: border points of every method ({protocol} protocol) over the reference "
-        "region",
+        f"{scenario}: border points of every method, {protocol} protocol, K = "
+        f"{len(sel)} goals; rows raw / with the second-order finish{note}",
         fontsize=10,
     )
     return fig
 
 
+# --------------------------------------------------------------------------- Fig. 5
+def _best_point(sc, box):
+    """The reachable set of the moved task point and its best point for the target.
+
+    Dense grid over the joint box (unlimited joints over ``[-π, π]``), task points by the
+    batched kinematics of :class:`qpcom.reference.RegionProblem` (independent of the
+    solvers), rasterised on ``box``; then L-BFGS-B from the five best samples. Returns
+    ``(point, q, distance)`` and the raster ``(mask, extent)``; ``None`` for ``n > 3``.
+    """
+    from scipy.optimize import minimize
+
+    from .reference import RegionProblem
+
+    model = sc.model
+    n = model.n
+    if n > 3 or len(sc.tasks) != 1:
+        return None
+    problem = RegionProblem(model, sc.tasks)
+    lo = np.where(np.isfinite(model.lower), model.lower, -np.pi)
+    hi = np.where(np.isfinite(model.upper), model.upper, np.pi)
+    per = {1: 4001, 2: 700, 3: 80}[n]
+    grids = np.meshgrid(*[np.linspace(lo[i], hi[i], per) for i in range(n)], indexing="ij")
+    Q = np.column_stack([g.ravel() for g in grids])
+    P = problem.values(Q)
+    target = np.asarray(sc.tasks[-1].target, dtype=float)
+    dist = np.linalg.norm(P - target, axis=1)
+    best = None
+    for k in np.argsort(dist)[:5]:
+        res = minimize(
+            lambda q: float(np.sum((problem.values(q)[0] - target) ** 2)),
+            Q[k],
+            method="L-BFGS-B",
+            bounds=list(zip(lo, hi)),
+            options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 500},
+        )
+        x = problem.values(res.x)[0]
+        d = float(np.linalg.norm(x - target))
+        if best is None or d < best[2]:
+            best = (x, res.x, d)
+    bins = 220
+    H, _, _ = np.histogram2d(
+        P[:, 0], P[:, 1], bins=bins, range=[[box[0], box[1]], [box[2], box[3]]]
+    )
+    return best, (H.T > 0, box)
+
+
 def fig5(cmp: Comparison):
-    """Two-link (paper Fig. 5): start posture, target, each method's raw final posture."""
+    """Two-link (paper Fig. 5): start posture, target, each method's raw final posture, and
+    the best reachable point (Fig. 5c) found independently of the solvers."""
     recs = [r for r in cmp.effector if r["finish"] == "raw"]
     if not recs:
         return None
     sc = cmp.scenarios[recs[0]["scenario"]]
-    fig, axes = _figure(1, len(recs), size=(3.3, 3.3))
-    for ax, r in zip(axes[0], recs):
-        target = np.asarray(r["target"])
-        draw_posture(ax, sc.model, sc.q0, color="0.8", alpha=0.6, show_com=False)
-        draw_posture(ax, sc.model, r["q"], show_com=False)
-        ax.plot(*target, "s", ms=7, color="k", label="target")
-        ax.plot(*r["point"], "o", ms=5, color="C3", label="end effector")
-        ax.plot(
-            [r["point"][0], target[0]],
-            [r["point"][1], target[1]],
-            "--",
-            color="C3",
-            lw=1,
-            label=f"task error {r['distance']:.4f}",
+    model = sc.model
+    target = np.asarray(recs[0]["target"], dtype=float)
+    panels = len(recs) + 1
+    ncol = min(4, panels)
+    nrow = math.ceil(panels / ncol)
+    qs = [sc.q0] + [np.asarray(r["q"]) for r in recs]
+    box = _full_box(model, None, qs, pad=0.05)
+    box = _region_box(None, np.array([[box[0], box[2]], [box[1], box[3]], target]), pad=0.05)
+    found = _best_point(sc, box)
+    best, cloud = found if found is not None else (None, None)
+    aspect = (box[1] - box[0]) / (box[3] - box[2])
+    pw = min(2.7 * aspect + 0.45, _MAX_WIDTH / ncol)
+    ph = (pw - 0.45) / aspect + 0.75  # room for the two-line titles
+    fig = _figure((pw * ncol, nrow * ph + 1.0))
+    axes = np.atleast_2d(fig.subplots(nrow, ncol, squeeze=False))
+    circle = np.linspace(0, 2 * np.pi, 300)
+    d_star = recs[0]["reference_distance"]
+
+    def common(ax):
+        if cloud is not None:
+            from matplotlib.colors import ListedColormap
+
+            mask, ext = cloud
+            ax.imshow(
+                np.ma.masked_where(~mask, mask.astype(float)),
+                origin="lower",
+                extent=ext,
+                cmap=ListedColormap([_REACH_SHADE]),
+                interpolation="nearest",
+                zorder=0,
+                aspect="equal",
+            )
+        ax.plot(*target, "s", ms=8, color="k", zorder=5)
+        if d_star is not None:
+            ax.plot(
+                target[0] + d_star * np.cos(circle),
+                target[1] + d_star * np.sin(circle),
+                ":",
+                color="C0",
+                lw=1.0,
+                zorder=1,
+            )
+        if best is not None:
+            ax.plot(*best[0], "*", ms=13, color="gold", mec="k", mew=0.6, zorder=5.5)
+
+    for ax, r in zip(axes.flat, recs):
+        common(ax)
+        draw_posture(
+            ax,
+            model,
+            sc.q0,
+            color="0.8",
+            alpha=0.5,
+            show_com=False,
+            highlight_limits=False,
+            zorder=1.5,
         )
-        circle = np.linspace(0, 2 * np.pi, 200)
-        d = r["reference_distance"]
-        ax.plot(
-            target[0] + d * np.cos(circle),
-            target[1] + d * np.sin(circle),
-            ":",
-            color="C0",
-            lw=1,
-            label=f"best reachable d* = {d:.4f}",
-        )
+        draw_posture(ax, model, r["q"], show_com=False)
+        p = np.asarray(r["point"], dtype=float)
+        ax.plot(*p, "o", ms=4, color="C3", mec="k", mew=0.4, zorder=6)
+        ax.plot([p[0], target[0]], [p[1], target[1]], "--", color="C3", lw=1)
+        _style(ax)
         ax.set_title(
-            f"{_run_name(r['method'], r['backend'])} (raw): {r['status']}\n"
-            f"error - d* = {r['global_error']:.2e}; {r['limits'] or 'no limit'}",
-            fontsize=9,
+            f"{_run_name(r['method'], r['backend'])} (raw): {r['status']}, "
+            f"{r['limits'] or 'no limit'}\nerror {r['distance']:.4f}, error − d* = "
+            f"{_fmt(r['global_error'], '.1e')}",
+            fontsize=8,
         )
-        ax.legend(fontsize=6, loc="lower left")
-        ax.set_xlim(-1.2, 2.2)
-        ax.set_ylim(-0.9, 2.2)
-    fig.suptitle(f"Fig. 5, {sc.name}: {sc.description}", fontsize=10)
+        _set_box(ax, box)
+    k = len(recs)
+    if best is not None:
+        ax = axes.flat[k]
+        common(ax)
+        draw_posture(ax, model, best[1], show_com=False)
+        ax.plot([best[0][0], target[0]], [best[0][1], target[1]], "--", color="C3", lw=1)
+        _style(ax)
+        ax.set_title(
+            f"best reachable point (Fig. 5c): {compact_label(model.limit_state(best[1]))}\n"
+            f"error {best[2]:.4f} (grid + L-BFGS-B; d* = {_fmt(d_star, '.4f')})",
+            fontsize=8,
+        )
+        _set_box(ax, box)
+        k += 1
+    for ax in axes.flat[k:]:
+        ax.set_visible(False)
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [
+        Line2D([], [], ls="", marker="s", color="k", ms=7, label="target (unreachable)"),
+        Line2D([], [], ls="", marker="o", color="C3", ms=5, label="end effector"),
+        Line2D([], [], ls="--", color="C3", label="task error"),
+        Line2D([], [], ls=":", color="C0", label="circle of radius d* (reference distance)"),
+        Line2D(
+            [], [], ls="", marker="*", color="gold", mec="k", ms=10, label="best reachable point"
+        ),
+        Patch(fc="0.8", alpha=0.5, ec="k", label="start posture"),
+        Patch(fc=LIMIT_COLOR, ec="k", label="segment of a joint at its limit"),
+        Patch(fc=_REACH_SHADE, ec="none", label="reachable effector positions (joint grid)"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
+    fig.suptitle(f"{sc.name}: {sc.description}", fontsize=10)
     return fig
 
 
+# --------------------------------------------------------------------------- Fig. 2
 def fig2(cmp: Comparison):
-    """Chain16 (paper Fig. 2): CoM paths through the goals, postures at each goal."""
+    """Chain16 (paper Fig. 2): postures at the goals (preferred method) and each method's
+    CoM path, one small panel per method with steps per goal and path/straight ratios."""
     recs = [r for r in cmp.paths if r["finish"] == "raw"]
-    if not recs:
+    if not recs or any(r.get("path") is None for r in recs):
         return None
     sc = cmp.scenarios[recs[0]["scenario"]]
-    runs = []
-    for r in recs:
-        if (r["method"], r["backend"]) not in runs:
-            runs.append((r["method"], r["backend"]))
-    fig, axes = _figure(1, 2, size=(5.0, 4.6))
-    ax, axp = axes[0]
-    for j, (m, b) in enumerate(runs):
-        sel = [r for r in recs if (r["method"], r["backend"]) == (m, b)]
-        path = np.vstack([r["path"] for r in sel])
-        axp.plot(
-            path[:, 0],
-            path[:, 1],
-            "-",
-            marker=".",
-            ms=3,
-            lw=1,
-            color=f"C{j}",
-            label=_run_name(m, b),
-        )
+    model = sc.model
+    runs = _method_runs(recs)
     best = next((k for k in _PREFERRED for (m, _b) in runs if m == k), runs[0][0])
-    sel = [r for r in recs if r["method"] == best]
+    bsel = [r for r in recs if r["method"] == best]
+    bsel = [r for r in bsel if r["backend"] == bsel[0]["backend"]]
+    qs = [sc.q0] + [np.asarray(r["q"]) for r in bsel]
+    box = _full_box(model, None, qs, pad=0.05)
+    goals = np.asarray(sc.goals, dtype=float)
+    allpath = np.vstack([np.asarray(r["path"]).reshape(-1, 2) for r in recs] + [goals])
+    pbox = _region_box(None, allpath, pad=0.08)
+    ncol = math.ceil(len(runs) / 2)
+    fig = _figure((5.6 + 2.6 * ncol, 4.9))
+    gs = fig.add_gridspec(2, 2 + ncol, width_ratios=[1.1, 1.1] + [1.0] * ncol)
+    ax = fig.add_subplot(gs[:, :2])
     letters = "abcdefghijklmnopqrstuvwxyz"
-    draw_posture(ax, sc.model, sc.q0, color="0.75", label="(a) start")
-    ax.annotate("(a)", sc.model.com(sc.q0), xytext=(4, -12), textcoords="offset points")
-    for k, r in enumerate(sel):
-        draw_posture(ax, sc.model, r["q"], goal=r["goal"], color=f"C{k + 1}", alpha=0.8)
-        ax.annotate(f"({letters[k + 1]})", r["point"], xytext=(6, 6), textcoords="offset points")
-        ax.plot(r["path"][:, 0], r["path"][:, 1], "-", color="k", lw=0.8)
-    ax.set_title(f"{best} (raw): postures at the goals", fontsize=9)
-    for axx in (ax, axp):
-        axx.plot(sc.goals[:, 0], sc.goals[:, 1], "s", ms=6, color="0.6", label="goals")
-    axp.set_title("CoM paths, every method (raw): steps as dots", fontsize=9)
-    axp.legend(fontsize=7)
-    ratio = max((r["path_ratio"] or 0) for r in sel)
+    draw_posture(ax, model, sc.q0, color="0.75", goal=None)
+    ax.annotate("(a)", model.com(sc.q0), xytext=(5, -13), textcoords="offset points", fontsize=9)
+    for k, r in enumerate(bsel):
+        draw_posture(ax, model, r["q"], goal=r["goal"], color=f"C{k}", alpha=0.85)
+        ax.annotate(
+            f"({letters[k + 1]})", r["point"], xytext=(7, 7), textcoords="offset points", fontsize=9
+        )
+        path = np.asarray(r["path"]).reshape(-1, 2)
+        ax.plot(path[:, 0], path[:, 1], "-", marker=".", ms=3, color="k", lw=0.8, zorder=4)
+    _style(
+        ax,
+        f"{_run_name(best, bsel[0]['backend'])} (raw): start (a), postures at the goals "
+        f"(b)–({letters[len(bsel)]})\nblack: the CoM path, one dot per step",
+        fontsize=8.5,
+    )
+    _set_box(ax, box)
+    for j, (m, b) in enumerate(runs):
+        axp = fig.add_subplot(gs[j % 2, 2 + j // 2])
+        sel = [r for r in recs if (r["method"], r["backend"]) == (m, b)]
+        for gi, r in enumerate(sel):
+            path = np.asarray(r["path"]).reshape(-1, 2)
+            axp.plot(path[:, 0], path[:, 1], "-", marker=".", ms=3.5, lw=1.0, color=f"C{gi}")
+            axp.plot(*np.asarray(r["start"]), "o", ms=3, color="k")
+        axp.plot(goals[:, 0], goals[:, 1], "s", ms=6, mfc="0.8", mec="0.4", zorder=0.5)
+        steps = "/".join(
+            str(r["steps_to_reach"] if r["steps_to_reach"] is not None else "–") for r in sel
+        )
+        ratio = max((r["path_ratio"] or 0.0) for r in sel)
+        _style(axp, f"{_run_name(m, b)}: steps {steps}\npath/straight ≤ {ratio:.3f}", fontsize=8)
+        _set_box(axp, pbox)
     fig.suptitle(
-        f"Fig. 2, {sc.name}: {sc.description}; {best} path/straight <= {ratio:.3f}", fontsize=10
+        f"{sc.name}: {sc.description}; right: every method's CoM path (raw), one colour per "
+        "goal, grey squares the goals, steps to reach each goal",
+        fontsize=10,
     )
     return fig
 
 
+# --------------------------------------------------------------------------- Fig. 6
 def _named_states(n: int) -> list[tuple[str, str]]:
     return [
-        ("Max1", "Max1 and a singular rest (6a)"),
-        ("Min1", "entering Min1 (6b)"),
-        ("Min1 Min2", "Min1, entering Min2 (6c)"),
-        (" ".join(f"Min{i + 1}" for i in range(n)), "all at Min (6d)"),
-        (" ".join(f"Max{i + 1}" for i in range(n)), "all at Max (6e)"),
+        ("Max1", "(6a) Max1 and a singular rest"),
+        ("Min1", "(6b) entering Min1"),
+        ("Min1 Min2", "(6c) Min1, entering Min2"),
+        (" ".join(f"Min{i + 1}" for i in range(n)), "(6d) all at Min"),
+        (" ".join(f"Max{i + 1}" for i in range(n)), "(6e) all at Max"),
     ]
 
 
+def _conventions(ax) -> None:
+    """A panel explaining the drawing convention (paper section 5)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    ax.set_axis_off()
+    handles = [
+        Patch(fc="0.86", ec="k", lw=0.7, label="reference region (independent)"),
+        Patch(fc="0.35", ec="k", label="segment, width ∝ m/L at its effector side"),
+        Patch(fc=LIMIT_COLOR, ec="k", label="segment whose joint is at a limit"),
+        Line2D([], [], ls="", marker="s", color="k", ms=8, label="centre of mass"),
+        Line2D([], [], ls="", marker="s", mfc="0.78", mec="0.5", ms=6, label="CoM goal"),
+        Line2D(
+            [],
+            [],
+            color=_GOAL_ARROW,
+            marker=">",
+            ms=5,
+            lw=1.6,
+            label="direction to the border point's goal",
+        ),
+    ]
+    ax.legend(handles=handles, loc="center", fontsize=8, frameon=False)
+
+
 def fig6(cmp: Comparison, scenario: str = "arm3"):
-    """Arm3 (paper Fig. 6): the region, arcs by limit state and the named postures."""
+    """Arm3 (paper Fig. 6): the region with the border arcs by limit state, and the
+    postures at the named limit states."""
     if scenario not in cmp.scenarios or cmp.references.get(scenario) is None:
         return None
     sc, ref = cmp.scenarios[scenario], cmp.references[scenario]
-    recs = _pick(cmp, scenario)
-    fig, axes = _figure(2, 3, size=(4.0, 3.6))
-    ax0 = axes[0, 0]
-    _draw_region(ax0, ref)
-    _label_arcs(ax0, recs)
-    ax0.set_title("border points by limit state", fontsize=9)
-    ax0.legend(fontsize=6)
     m = sc.model
-    for ax, (state, what) in zip(axes.flat[1:], _named_states(m.n)):
-        _draw_region(ax, ref)
-        if state == " ".join(f"Min{i + 1}" for i in range(m.n)):
-            q, goal = m.lower.copy(), None
-        elif state == " ".join(f"Max{i + 1}" for i in range(m.n)):
-            q, goal = m.upper.copy(), None
+    recs = _pick(cmp, scenario)
+    fig = _figure((13.0, 7.0))
+    gs = fig.add_gridspec(2, 4, width_ratios=[1.9, 1, 1, 1])
+    ax0 = fig.add_subplot(gs[:, 0])
+    _draw_region(ax0, ref)
+    _draw_arcs(fig, ax0, recs, m.n, centre=ref.centroid, fontsize=8.5, ms=5)
+    run = _run_name(recs[0]["method"], recs[0]["backend"]) if recs else "none"
+    _style(ax0, f"border points by limit state\n({run}, finished, {len(recs)} radial goals)")
+    box = _region_box(ref, [r["point"] for r in recs], pad=0.06)
+    cx, w = 0.5 * (box[0] + box[1]), box[1] - box[0]
+    _set_box(ax0, (cx - 0.8 * w, cx + 0.8 * w, box[2], box[3]))
+    names = _named_states(m.n)
+    spots = [(0, 1), (0, 2), (0, 3), (1, 1), (1, 2)]
+    shown = []
+    for state, what in names:
+        goal = None
+        if state == names[3][0]:
+            q = m.lower.copy()
+        elif state == names[4][0]:
+            q = m.upper.copy()
         else:
-            cand = [r for r in recs if r["limits"] == state]
-            if not cand:
-                ax.set_title(f"{what}: no border point in state {state}", fontsize=8)
-                continue
-            r = cand[len(cand) // 2]
-            q, goal = r["q"], r["goal"]
-        if not (np.all(np.isfinite(q))):
-            ax.set_title(f"{what}: unlimited joints", fontsize=8)
+            cand = [r for r in recs if (r["limits"] or "free") == state]
+            q = None
+            if cand:
+                r = cand[len(cand) // 2]
+                q, goal = np.asarray(r["q"]), np.asarray(r["goal"])
+        shown.append((what, state, q, goal))
+    full = _full_box(
+        m, ref, [q for _w, _s, q, _g in shown if q is not None] + [np.zeros(m.n)], pad=0.04
+    )
+    for (row, col), (what, state, q, goal) in zip(spots, shown):
+        ax = fig.add_subplot(gs[row, col])
+        _draw_region(ax, ref)
+        if q is None:
+            _style(ax, f"{what}:\nno border point in state {state}", fontsize=8)
+            continue
+        if not np.all(np.isfinite(q)):
+            _style(ax, f"{what}: unlimited joints", fontsize=8)
             continue
         draw_posture(ax, m, q)
         if goal is not None:
-            g = np.asarray(goal)
             p = m.com(q)
+            u = (goal - p) / np.linalg.norm(goal - p)
             ax.annotate(
                 "",
-                xy=p,
-                xytext=p + 0.25 * (g - p) / np.linalg.norm(g - p),
-                arrowprops={"arrowstyle": "<-", "color": "0.4"},
+                xy=p + 0.3 * m.reach * u,
+                xytext=p,
+                arrowprops={"arrowstyle": "-|>", "color": _GOAL_ARROW, "lw": 1.6},
+                zorder=7,
             )
-        lab = limit_label(m.limit_state(q), m.names) or "free"
-        ax.set_title(f"{what}: {lab}", fontsize=9)
-        ext = np.asarray(ref.extent, dtype=float)
-        ax.set_xlim(min(ext[0], -0.2), max(ext[1], m.reach))
-        ax.set_ylim(min(ext[2], -m.reach * 0.6), max(ext[3], m.reach * 0.6))
-    fig.suptitle(f"Fig. 6, {sc.name}: {sc.description}", fontsize=10)
-    return fig
+        lab = compact_label(m.limit_state(q))
+        _style(ax, f"{what}:\n{lab}", fontsize=8.5)
+        _set_box(ax, full)
+    _conventions(fig.add_subplot(gs[1, 3]))
+    fig.suptitle(f"{sc.name}: {sc.description}", fontsize=11)
+    return _finish(fig)
 
 
+# --------------------------------------------------------------------------- Fig. 7
 def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
     """Arm20 (paper Fig. 7): doubly curved posture (a), inner border traced from it (b),
-    the all-Min posture (c), outer border (d)."""
+    the all-Min posture (c), outer border arcs by limit state (d)."""
+    from .border import doubly_curved_posture
+
     if scenario not in cmp.scenarios or cmp.references.get(scenario) is None:
         return None
     sc, ref = cmp.scenarios[scenario], cmp.references[scenario]
     m = sc.model
-    half = m.n // 2
-    q_dc = np.r_[m.upper[:half], m.lower[half:]]
-    if not np.all(np.isfinite(q_dc)):
+    q_dc = doubly_curved_posture(m)
+    if not (np.all(np.isfinite(m.lower)) and np.all(np.isfinite(m.upper))):
         return None
     k = goals or int(cmp.settings.get("goals", 24))
-    method = next((r["method"] for r in _pick(cmp, scenario)), "cic-active")
-    backend = next((r["backend"] for r in _pick(cmp, scenario)), None)
+    outer = _pick(cmp, scenario)
+    method = outer[0]["method"] if outer else "cic-active"
+    backend = outer[0]["backend"] if outer else None
     inner = [
         r
         for r in cmp.points
         if r["scenario"] == scenario
         and r["protocol"] == "concave"
         and r["finish"] == "newton"
-        and r["start"] == "doubly-curved"
+        and r.get("start") == "doubly-curved"
         and (r["method"], r["backend"]) == (method, backend)
     ]
     if inner:
-        inner_q = [r["q"] for r in inner]
+        inner_q = [np.asarray(r["q"]) for r in inner]
+        inner_goals = [np.asarray(r["goal"]) for r in inner]
+        traced = "from the comparison's concave protocol"
     else:  # the comparison did not run the concave protocol: trace it for the figure
         try:
             pts = _trace(sc, method, backend, "concave", 2 * k, "newton", 0, {}, reference=ref)
         except (ImportError, QpcomError):
             pts = []
-        inner_q = [p.q for p in pts if p.start == "doubly-curved"]
-    fig, axes = _figure(2, 2, size=(4.6, 3.6))
-    (a, b), (c, d) = axes
-    for ax in axes.flat:
+        pts = [p for p in pts if p.start == "doubly-curved"]
+        inner_q = [p.q for p in pts]
+        inner_goals = [p.goal for p in pts]
+        traced = f"traced for the figure ({2 * k} concave goals)"
+    full = _full_box(m, ref, [q_dc, m.lower, m.upper], pad=0.03)
+    zoom = _region_box(ref, [r["point"] for r in outer], pad=0.05)
+    zw = zoom[1] - zoom[0]
+    dbox = (zoom[0] - 0.35 * zw, zoom[1] + 0.35 * zw, zoom[2], zoom[3])
+
+    def ratio(bx):
+        return (bx[1] - bx[0]) / (bx[3] - bx[2])
+
+    widths = [ratio(full), ratio(zoom), ratio(full), ratio(dbox)]
+    height = 6.2
+    fig = _figure((min(sum(widths) * (height - 1.3) + 2.4, _MAX_WIDTH), height))
+    gs = fig.add_gridspec(1, 4, width_ratios=widths)
+    a, b, c, d = (fig.add_subplot(gs[0, i]) for i in range(4))
+    for ax in (a, b, c, d):
         _draw_region(ax, ref)
     draw_posture(a, m, q_dc)
-    a.set_title(
-        "(a) doubly curved: " + limit_label(m.limit_state(q_dc), m.names)[:40] + " ...", fontsize=8
-    )
-    if inner_q:
-        pts = np.array([m.com(q) for q in inner_q])
-        b.plot(pts[:, 0], pts[:, 1], "o", ms=3, color="C1", label="inner border points", zorder=3)
-        draw_posture(b, m, inner_q[len(inner_q) // 2], alpha=0.8)
-        b.legend(fontsize=6)
-    b.set_title(
-        f"(b) inner border, warm-started from (a): {_run_name(method, backend)}", fontsize=8
-    )
+    _style(a, f"(a) doubly curved:\n{compact_label(m.limit_state(q_dc))}", fontsize=9)
+    _set_box(a, full)
     draw_posture(c, m, m.lower.copy())
-    c.set_title("(c) all Min: singly curved", fontsize=8)
-    outer = _pick(cmp, scenario)
-    _label_arcs(d, outer, fontsize=5)
-    if outer:
-        draw_posture(d, m, outer[0]["q"], alpha=0.8)
-    d.set_title("(d) outer border: limits with a singular rest", fontsize=8)
-    fig.suptitle(f"Fig. 7, {sc.name}: {sc.description}", fontsize=10)
-    return fig
-
-
-def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
-    """Arm20-fixed-end (paper Fig. 8): region under the effector constraint, postures."""
-    if scenario not in cmp.scenarios or cmp.references.get(scenario) is None:
-        return None
-    sc, ref = cmp.scenarios[scenario], cmp.references[scenario]
-    m = sc.model
-    recs = _pick(cmp, scenario)
-    fig, axes = _figure(1, 2, size=(4.8, 4.2))
-    a, b = axes[0]
-    for ax in (a, b):
-        _draw_region(ax, ref)
-    _label_arcs(a, recs, fontsize=5)
-    a.set_title("border points by limit state", fontsize=9)
-    draw_posture(b, m, sc.q0, color="0.75")
-    for j, r in enumerate(recs[:: max(len(recs) // 4, 1)][:4]):
-        draw_posture(
-            b,
-            m,
-            r["q"],
-            goal=r["goal"] if np.linalg.norm(r["goal"]) < 2 else None,
-            color=f"C{j}",
-            alpha=0.7,
+    _style(c, f"(c) all Min, singly curved:\n{compact_label(m.limit_state(m.lower))}", fontsize=9)
+    _set_box(c, full)
+    b.plot(*m.com(q_dc), "s", ms=7, color="k", zorder=4, label="CoM of (a), the start")
+    if inner_q:
+        P = np.array([m.com(q) for q in inner_q])
+        G = np.array(inner_goals, dtype=float).reshape(-1, 2)
+        # on the region's outline (within 1.5 pixels of an exact boundary point) or inside
+        bnd = np.asarray(ref.outline_points(), dtype=float).reshape(-1, 2)
+        near = np.array([np.min(np.linalg.norm(bnd - x, axis=1)) for x in P])
+        on = near <= 1.5 * float(ref.pixel)
+        for x, g in zip(P, G):
+            b.plot([x[0], g[0]], [x[1], g[1]], "-", lw=0.5, color="0.55", zorder=2)
+        b.plot(
+            G[:, 0],
+            G[:, 1],
+            "s",
+            ms=3.5,
+            mfc="0.8",
+            mec="0.4",
+            zorder=2.5,
+            label=f"concave goals ({len(G)})",
         )
-    for ax in (a, b):
-        eff = sc.tasks[0].target if sc.com_level > 0 else None
-        if eff is not None:
-            ax.plot(*eff, "x", color="k", ms=8, mew=2, label="fixed end effector")
-            ax.legend(fontsize=6)
-    b.set_title("start posture (grey) and border postures", fontsize=9)
-    fig.suptitle(f"Fig. 8, {sc.name}: {sc.description}", fontsize=10)
-    return fig
+        if on.any():
+            b.plot(
+                P[on, 0],
+                P[on, 1],
+                "o",
+                ms=5,
+                color="C1",
+                mec="k",
+                mew=0.4,
+                zorder=3,
+                label=f"end on the region's border ({int(on.sum())})",
+            )
+        if (~on).any():
+            b.plot(
+                P[~on, 0],
+                P[~on, 1],
+                "D",
+                ms=5,
+                color="C4",
+                mec="k",
+                mew=0.4,
+                zorder=3,
+                label=f"end inside the region ({int((~on).sum())})",
+            )
+    b.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, frameon=False)
+    _style(
+        b,
+        f"(b) inner border, warm-started from (a)\n{_run_name(method, backend)}, {traced}",
+        fontsize=8.5,
+    )
+    _set_box(
+        b,
+        _region_box(
+            ref,
+            np.vstack([[zoom[0], zoom[2]], [zoom[1], zoom[3]]] + ([G] if inner_q else [])),
+            pad=0.03,
+        ),
+    )
+    _draw_arcs(fig, d, outer, m.n, centre=ref.centroid, fontsize=8, ms=4.5)
+    _style(
+        d,
+        f"(d) outer border: limits with a singular rest\n"
+        f"{_run_name(method, backend)}, finished, {len(outer)} radial goals",
+        fontsize=8.5,
+    )
+    _set_box(d, dbox)
+    fig.suptitle(f"{sc.name}: {sc.description}", fontsize=11)
+    return _finish(fig)
 
 
+# --------------------------------------------------------------------------- Fig. 8
+def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
+    """Arm20-fixed-end (paper Fig. 8): border arcs by limit state over the region under the
+    effector constraint, and successive postures taking the CoM to the lower part.
+
+    Drawn from the border points alone (and said so) when the reference is missing."""
+    if scenario not in cmp.scenarios:
+        return None
+    recs = _pick(cmp, scenario)
+    if not recs:
+        return None
+    sc, ref = cmp.scenarios[scenario], cmp.references.get(scenario)
+    m = sc.model
+    pts = np.array([r["point"] for r in recs], dtype=float)
+    fig = _figure((13.0, 6.4))
+    gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.15])
+    a = fig.add_subplot(gs[0, 0])
+    b = fig.add_subplot(gs[0, 1])
+    _draw_region(a, ref)
+    _draw_region(b, ref)
+    eff = None
+    if sc.com_level > 0:
+        t0 = sc.tasks[0]
+        eff = np.asarray(getattr(t0, "target", None), dtype=float)
+    # successive postures: the CoM from its start down to the lowest border points
+    c0 = m.com(sc.q0)
+    lower = sorted((r for r in recs if r["point"][1] < c0[1]), key=lambda r: -r["point"][1])
+    gap = 0.055 * m.reach  # CoM squares (side 0.05 reach) apart
+    picks: list = []
+    last = c0
+    for r in lower:  # going down, each posture's CoM clearly apart from the previous one
+        if np.linalg.norm(np.asarray(r["point"]) - last) >= gap:
+            picks.append(r)
+            last = np.asarray(r["point"])
+    if lower and (not picks or picks[-1] is not lower[-1]):
+        if picks and np.linalg.norm(np.asarray(picks[-1]["point"]) - lower[-1]["point"]) < gap:
+            picks[-1] = lower[-1]
+        else:
+            picks.append(lower[-1])
+    picks = picks[-3:]
+    draw_posture(a, m, sc.q0, color="0.75", highlight_limits=False)
+    for j, r in enumerate(picks):
+        draw_posture(
+            a,
+            m,
+            np.asarray(r["q"]),
+            color=f"C{j}",
+            alpha=0.75,
+            highlight_limits=False,
+            zorder=2.0 + 0.5 * j,
+        )
+        a.annotate(
+            f"{j + 1}",
+            r["point"],
+            xytext=(6, -10),
+            textcoords="offset points",
+            fontsize=8,
+            color=f"C{j}",
+        )
+    if eff is not None:
+        for ax in (a, b):
+            ax.plot(*eff, "x", color="k", ms=9, mew=2, zorder=8, label="fixed end effector")
+        a.legend(fontsize=8, loc="upper left")
+    full = _full_box(m, ref, [sc.q0] + [np.asarray(r["q"]) for r in picks], pad=0.04)
+    _style(
+        a,
+        "start posture (grey) and successive border postures 1–"
+        f"{len(picks)} towards the lower part",
+        fontsize=9,
+    )
+    _set_box(a, full)
+    if ref is None and len(pts) > 1:
+        P = np.vstack([pts, pts[:1]])
+        b.plot(
+            P[:, 0],
+            P[:, 1],
+            "--",
+            lw=0.7,
+            color="0.6",
+            zorder=2,
+            label="border points joined in goal order",
+        )
+        b.legend(fontsize=7.5, loc="lower left")
+    _draw_arcs(
+        fig, b, recs, m.n, centre=ref.centroid if ref is not None else None, fontsize=8, ms=4.5
+    )
+    zoom = _region_box(ref, pts, pad=0.05)
+    w = zoom[1] - zoom[0]
+    _set_box(b, (zoom[0] - 0.45 * w, zoom[1] + 0.45 * w, zoom[2], zoom[3]))
+    run = _run_name(recs[0]["method"], recs[0]["backend"])
+    note = "" if ref is not None else "\nreference region not available: border points only"
+    _style(
+        b,
+        f"border points by limit state ({run}, finished, {len(recs)} radial goals){note}",
+        fontsize=9,
+    )
+    fig.suptitle(f"{sc.name}: {sc.description}", fontsize=11)
+    return _finish(fig)
+
+
+# --------------------------------------------------------------------------- output
 def save_figures(cmp: Comparison, out_dir) -> list[Path]:
     """Draw every figure the comparison supports and write them as PNG into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    figs = {
-        "fig5_two_link.png": fig5(cmp),
-        "fig2_chain16.png": fig2(cmp),
-        "fig6_arm3.png": fig6(cmp),
-        "fig7_arm20.png": fig7(cmp),
-        "fig8_arm20_fixed_end.png": fig8(cmp),
+    makers = {
+        "fig5_two_link.png": lambda: fig5(cmp),
+        "fig2_chain16.png": lambda: fig2(cmp),
+        "fig6_arm3.png": lambda: fig6(cmp),
+        "fig7_arm20.png": lambda: fig7(cmp),
+        "fig8_arm20_fixed_end.png": lambda: fig8(cmp),
     }
     protocols = sorted({r["protocol"] for r in cmp.points})
-    for name in cmp.references:
+    names = sorted({r["scenario"] for r in cmp.points})
+    for name in names:
         for proto in protocols:
             if any(r["scenario"] == name and r["protocol"] == proto for r in cmp.points):
-                figs[f"outline_{name}_{proto}.png"] = outline_figure(cmp, name, protocol=proto)
+                makers[f"outline_{name}_{proto}.png"] = lambda name=name, proto=proto: (
+                    outline_figure(cmp, name, protocol=proto)
+                )
     written = []
-    for fname, fig in figs.items():
+    for fname, make in makers.items():
+        fig = make()
         if fig is None:
             continue
         path = out / fname
         fig.savefig(path)
         written.append(path)
     return written
+
+
+# --------------------------------------------------------------------------- loading
+def _cached_reference(sc, resolution, cache_dir, options):
+    """The cached reference region of ``sc`` as ``qpcom compare`` builds it, or None."""
+    from . import reference as refmod
+
+    problem = refmod.RegionProblem(sc.model, sc.tasks)
+    q0 = sc.model.check_posture(sc.q0, "scenario.q0")
+    settings = {"resolution": 200, "samples": 60000, "seed": 0, "check_goals": 24}
+    settings.update({k: v for k, v in options.items() if k in settings})
+    if resolution is not None:
+        settings["resolution"] = int(resolution)
+    key = refmod._cache_key(problem, q0, settings)
+    cdir = Path(cache_dir) if cache_dir is not None else refmod.default_cache_dir()
+    path = cdir / f"reference-{refmod._safe(sc.name)}-{key}.npz"
+    if not (path.exists() and path.with_suffix(".json").exists()):
+        return None
+    return refmod.ReferenceRegion.load(path, problem)
+
+
+def load_comparison(source, *, cache_dir=None, reference_options=None) -> Comparison:
+    """A :class:`~qpcom.compare.Comparison` rebuilt from a saved ``compare.json``.
+
+    Parameters
+    ----------
+    source : the ``compare.json`` file or the directory holding it.
+    cache_dir : the reference cache (default ``$QPCOM_CACHE`` or ``~/.cache/qpcom``).
+    reference_options : the ``reference_options`` the run was made with (default
+        :data:`qpcom.compare.REFERENCE_OPTIONS`, those of ``qpcom compare``).
+
+    The scenarios are rebuilt by name; each border scenario's reference region is taken
+    from the cache only (never rebuilt here; missing ones are ``None`` with a note, and
+    the figures say so). Records of CoM paths saved without their step-by-step ``path``
+    (older files) get it by replaying the same deterministic solves; a replay whose final
+    points differ from the saved ones is noted and not used.
+
+    Raises
+    ------
+    InvalidInputError : no readable ``compare.json`` at ``source``.
+    """
+    from .compare import REFERENCE_OPTIONS, Progress, _path_records
+    from .scenarios import scenario
+
+    p = Path(source)
+    if p.is_dir():
+        p = p / "compare.json"
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        raise InvalidInputError(
+            f"source: expected a readable compare.json (or its directory), got {str(p)!r}: {e}"
+        ) from e
+    settings = doc.get("settings", {})
+    cmp = Comparison(
+        points=doc.get("points", []),
+        outlines=doc.get("outlines", []),
+        effector=doc.get("effector", []),
+        paths=doc.get("paths", []),
+        claims=doc.get("claims", {}),
+        environment=doc.get("environment", {}),
+        settings=settings,
+        seconds=float(doc.get("seconds") or 0.0),
+        notes=list(doc.get("notes", [])),
+    )
+    names = list(settings.get("scenarios", []))
+    for r in cmp.points + cmp.effector + cmp.paths:
+        if r["scenario"] not in names:
+            names.append(r["scenario"])
+    for name in names:
+        cmp.scenarios[name] = scenario(name)
+    for name in sorted({r["scenario"] for r in cmp.points}):
+        ref = _cached_reference(
+            cmp.scenarios[name],
+            settings.get("resolution"),
+            cache_dir,
+            dict(REFERENCE_OPTIONS if reference_options is None else reference_options),
+        )
+        if ref is not None and "references" in doc and name in doc["references"]:
+            saved = np.asarray(doc["references"][name].get("extent"), dtype=float)
+            if saved.shape != (4,) or not np.allclose(saved, np.asarray(ref.extent), rtol=1e-12):
+                cmp.notes.append(f"figures: the cached reference of {name} is not the run's")
+                ref = None
+        elif ref is None:
+            cmp.notes.append(f"figures: no cached reference region of {name}")
+        cmp.references[name] = ref
+    missing = sorted({r["scenario"] for r in cmp.paths if r.get("path") is None})
+    opts = {k: v for k, v in settings.get("solve", {}).items() if v is not None}
+    for name in missing:
+        sc = cmp.scenarios[name]
+        saved = [r for r in cmp.paths if r["scenario"] == name]
+        runs = _method_runs(saved)
+        fins = [f for f in FINISH_LABELS if any(r["finish"] == f for r in saved)]
+        replay = _path_records(sc, runs, fins, opts, Progress(1, None))
+        index = {(r["method"], r["backend"], r["finish"], r["goal_index"]): r for r in replay}
+        tol = 1e-9 * sc.model.reach
+        for r in saved:
+            got = index.get((r["method"], r["backend"], r["finish"], r["goal_index"]))
+            if got is not None and np.allclose(got["point"], r["point"], rtol=0, atol=tol):
+                r["path"] = np.asarray(got["path"], dtype=float)
+            else:
+                cmp.notes.append(
+                    f"figures: replayed path of {name} {r['method']} {r['finish']} goal "
+                    f"{r['goal_index']} does not end at the saved point"
+                )
+    return cmp
+
+
+def main(argv=None) -> int:
+    """``python -m qpcom.figures RESULTS [--out DIR]``: redraw the PNGs of a saved run."""
+    ap = argparse.ArgumentParser(
+        prog="python -m qpcom.figures",
+        description="Redraw the figures of a saved qpcom compare run (compare.json) "
+        "without re-running it; references are read from the cache.",
+    )
+    ap.add_argument("source", help="compare.json or the directory holding it")
+    ap.add_argument("--out", help="where to write the PNGs (default: next to compare.json)")
+    ap.add_argument("--cache", help="reference cache directory (default ~/.cache/qpcom)")
+    args = ap.parse_args(argv)
+    try:
+        cmp = load_comparison(args.source, cache_dir=args.cache)
+        src = Path(args.source)
+        out = Path(args.out) if args.out else (src if src.is_dir() else src.parent)
+        written = save_figures(cmp, out)
+    except QpcomError as e:
+        print(f"qpcom.figures: {e}", file=sys.stderr)
+        return 2
+    for note in cmp.notes:
+        print(f"note: {note}", file=sys.stderr)
+    for path in written:
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -91,29 +91,16 @@ _EFFECTOR_COLOR = "#7b3fa0"
 
 # ----------------------------------------------------------------------------- geometry
 def wedge_vertices(model: PlanarTree, q, width: float | None = None) -> np.ndarray:
-    """Vertices of every segment's wedge, the same geometry as :func:`qpcom.drawing.draw_posture`.
-
-    Segment ``i`` is the triangle ``(O_i, T_i + w_i ν_i, T_i − w_i ν_i)`` with ``T_i`` its
-    tip, ``ν_i = (−sin φ_i, cos φ_i)`` its normal and half-width
-    ``w_i = ½ max(ρ_i s, 0.15 W)``, where ``ρ_i = m_i / L_i``, ``W`` the widest segment's
-    width (default ``0.06 · reach``) and ``s = W / max ρ``.
-
-    Parameters
-    ----------
-    model : the figure; q : (n,) posture [rad]; width : ``W`` [length].
+    """Vertices of every segment's wedge: :func:`qpcom.drawing.wedge_vertices` (one
+    geometry for the static and the interactive drawing).
 
     Returns
     -------
     (n, 3, 2) array [length].
     """
-    fr = model.frames(q)
-    tips = fr.origins + np.column_stack((model.lengths * fr.cos, model.lengths * fr.sin))
-    density = np.divide(model.masses, model.lengths, out=np.zeros(model.n), where=model.lengths > 0)
-    wmax = width if width is not None else 0.06 * model.reach
-    scale = wmax / density.max() if density.max() > 0 else 0.0
-    half = 0.5 * np.maximum(density * scale, 0.15 * wmax)
-    normal = np.column_stack((-fr.sin, fr.cos)) * half[:, None]
-    return np.stack((fr.origins, tips + normal, tips - normal), axis=1)
+    from .drawing import wedge_vertices as _wedges
+
+    return _wedges(model, q, width)
 
 
 def make_figure(sc: Scenario, *, figsize=(8.0, 6.5), dpi: int = 100):

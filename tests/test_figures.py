@@ -1,0 +1,208 @@
+"""The figures: compressed limit-state names, arcs, wedge widths, label placement without
+overlaps, redrawing from a saved compare.json, and Fig. 8 with and without a region."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from tolerances import EXACT_ATOL, REFERENCE_TEST_OPTIONS, REFERENCE_TEST_RESOLUTION
+
+import qpcom
+from qpcom import compare as cmpmod
+from qpcom import figures
+from qpcom.border import limit_state_label
+from qpcom.drawing import WEDGE_RATIO, draw_posture, new_figure, wedge_vertices
+from qpcom.errors import InvalidInputError
+
+
+def test_compact_limit_state_label_names_runs_as_ranges():
+    assert limit_state_label([1] * 18 + [0, 0], compact=True) == "Max1\u201318"
+    assert limit_state_label([-1] * 9 + [0, 0, 1], compact=True) == "Min1\u20139 Max12"
+    assert limit_state_label([1, 1, 0, -1], compact=True) == "Max1 Max2 Min4"
+    assert limit_state_label([1, 1, 1, -1, -1, -1], compact=True) == "Max1\u20133 Min4\u20136"
+    assert limit_state_label([0, 0, 0], compact=True) == "free"
+    # the default keeps the paper's spelled-out names
+    assert limit_state_label([1, 1, 1]) == "Max1 Max2 Max3"
+
+
+def test_compact_label_reads_record_strings():
+    assert figures.compact_label("Max1 Max2 Max3 Max4 Min7") == "Max1\u20134 Min7"
+    assert figures.compact_label("") == "free"
+    assert figures.compact_label("free") == "free"
+    assert figures.compact_label([-1, -1, -1, 0]) == "Min1\u20133"
+    with pytest.raises(InvalidInputError, match="Max3"):
+        figures.compact_label("Max3 sideways")
+    with pytest.raises(InvalidInputError, match="n=2"):
+        figures.compact_label("Max3", n=2)
+
+
+def test_arcs_group_consecutive_states_and_wrap_a_closed_outline():
+    labs = ["a", "a", "b", "b", "c", "a"]
+    assert figures.arcs(labs) == [("a", [5, 0, 1]), ("b", [2, 3]), ("c", [4])]
+    assert figures.arcs(labs, closed=False) == [
+        ("a", [0, 1]),
+        ("b", [2, 3]),
+        ("c", [4]),
+        ("a", [5]),
+    ]
+    assert figures.arcs(["x", "x"]) == [("x", [0, 1])]
+
+
+def test_wedge_width_is_proportional_to_mass_over_length_at_the_effector_side():
+    model = qpcom.PlanarChain([1.0, 0.5, 0.25], [1.0, 2.0, 0.5], [-1, -1, -1], [1, 1, 1])
+    q = np.array([0.3, -0.2, 0.5])
+    v = wedge_vertices(model, q)
+    fr = model.frames(q)
+    tips = model.tips(q)
+    np.testing.assert_allclose(v[:, 0], fr.origins, atol=EXACT_ATOL)  # apex at the joint
+    np.testing.assert_allclose(0.5 * (v[:, 1] + v[:, 2]), tips, atol=EXACT_ATOL)
+    w = np.linalg.norm(v[:, 1] - v[:, 2], axis=1)
+    rho = np.array([1.0, 4.0, 2.0])  # m / L
+    np.testing.assert_allclose(w / rho, w[0] / rho[0], rtol=1e-12)
+    # the default scale makes the widest wedge relative to its length exactly WEDGE_RATIO
+    np.testing.assert_allclose(np.max(w / model.lengths), WEDGE_RATIO, rtol=1e-12)
+    wide = np.linalg.norm(np.diff(wedge_vertices(model, q, width=0.8)[:, 1:], axis=1), axis=-1)
+    np.testing.assert_allclose(wide.max(), 0.8, rtol=1e-12)
+
+
+def test_arm20_wedges_stay_thinner_than_their_segments():
+    sc = qpcom.scenario("arm20")
+    v = wedge_vertices(sc.model, sc.q0)
+    w = np.linalg.norm(v[:, 1] - v[:, 2], axis=1)
+    np.testing.assert_allclose(w, WEDGE_RATIO * sc.model.lengths, rtol=1e-12)
+    fig, ax = new_figure()
+    arts = draw_posture(ax, sc.model, sc.q0)
+    np.testing.assert_allclose(arts[3].get_xy()[:3], v[3], atol=EXACT_ATOL)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A small comparison with every kind of scenario, saved as the CLI saves it."""
+    cache = tmp_path_factory.mktemp("figref")
+    out = tmp_path_factory.mktemp("figout")
+    cmp = cmpmod.compare(
+        ["two-link", "arm3", "chain16"],
+        methods=["cic-active"],
+        goals=8,
+        cache_dir=cache,
+        resolution=REFERENCE_TEST_RESOLUTION,
+        reference_options=REFERENCE_TEST_OPTIONS,
+    )
+    cmpmod.write_outputs(cmp, out, figures=False)
+    return cmp, cache, out
+
+
+def _arc_texts(ax):
+    return [t for t in ax.texts if t.get_text()]
+
+
+def test_fig6_labels_each_arc_once_inside_the_axes_without_overlaps(run):
+    cmp = run[0]
+    fig = figures.fig6(cmp)
+    ax0 = fig.axes[0]
+    recs = figures._pick(cmp, "arm3")
+    n = cmp.scenarios["arm3"].model.n
+    want = sorted(lab for lab, _ in figures.arcs([figures._label_of(r, n) for r in recs]))
+    texts = _arc_texts(ax0)
+    assert sorted(t.get_text() for t in texts) == want
+    renderer = fig.canvas.get_renderer()
+    boxes = [t.get_window_extent(renderer) for t in texts]
+    frame = ax0.get_window_extent(renderer)
+    for i, b in enumerate(boxes):
+        assert frame.x0 <= b.x0 and b.x1 <= frame.x1 and frame.y0 <= b.y0 and b.y1 <= frame.y1
+        for o in boxes[i + 1 :]:
+            assert not b.overlaps(o)
+    # the figure is saved with the layout the labels were placed in
+    before = [b.bounds for b in boxes]
+    fig.savefig(run[2] / "fig6_check.png")
+    np.testing.assert_allclose(
+        [t.get_window_extent(renderer).bounds for t in texts], before, atol=1e-6
+    )
+
+
+def test_redraw_from_the_saved_json(run, tmp_path):
+    cmp, cache, out = run
+    loaded = figures.load_comparison(out, cache_dir=cache, reference_options=REFERENCE_TEST_OPTIONS)
+    assert loaded.references["arm3"] is not None
+    assert loaded.references["arm3"].key == cmp.references["arm3"].key
+    assert len(loaded.points) == len(cmp.points)
+    for a, b in zip(loaded.paths, cmp.paths):
+        np.testing.assert_allclose(np.asarray(a["path"]), b["path"], atol=EXACT_ATOL)
+    # an older file without the step-by-step paths: they are replayed, identically
+    doc = json.loads((out / "compare.json").read_text())
+    for r in doc["paths"]:
+        del r["path"]
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(doc))
+    replayed = figures.load_comparison(
+        old, cache_dir=cache, reference_options=REFERENCE_TEST_OPTIONS
+    )
+    assert not any("replayed path" in note for note in replayed.notes)
+    for a, b in zip(replayed.paths, cmp.paths):
+        np.testing.assert_allclose(a["path"], b["path"], atol=EXACT_ATOL)
+    written = {p.name for p in figures.save_figures(replayed, tmp_path / "png")}
+    assert {
+        "fig5_two_link.png",
+        "fig2_chain16.png",
+        "fig6_arm3.png",
+        "outline_arm3_radial.png",
+    } <= written
+    for name in written:
+        assert (tmp_path / "png" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_redraw_cli_reports_a_missing_file(tmp_path, capsys):
+    assert figures.main([str(tmp_path / "nowhere")]) == 2
+    assert "compare.json" in capsys.readouterr().err
+
+
+def _fake_fixed_end(goals: int = 6):
+    """Border records of arm20-fixed-end from a real trace; a disc as stand-in region."""
+    sc = qpcom.scenario("arm20-fixed-end")
+    pts = cmpmod._trace(sc, "cic-active", None, "radial", goals, "newton", 0, {})
+    recs = cmpmod._border_records(
+        sc,
+        None,
+        pts,
+        method="cic-active",
+        backend=None,
+        finish_label="newton",
+        protocol="radial",
+        success_tol=1e-6,
+    )
+    P = np.array([r["point"] for r in recs])
+    c, rad = P.mean(axis=0), np.linalg.norm(P - P.mean(axis=0), axis=1).max()
+    nx = 40
+    pix = 2.4 * rad / nx
+    x0, y0 = c - 1.2 * rad
+    xs = x0 + (np.arange(nx) + 0.5) * pix
+    X, Y = np.meshgrid(xs, y0 + (np.arange(nx) + 0.5) * pix)
+    t = np.linspace(0, 2 * np.pi, 60)
+    disc = SimpleNamespace(
+        raster=(X - c[0]) ** 2 + (Y - c[1]) ** 2 <= rad**2,
+        extent=(x0, x0 + nx * pix, y0, y0 + nx * pix),
+        pixel=pix,
+        centroid=c,
+        outline=lambda: [np.column_stack((c[0] + rad * np.cos(t), c[1] + rad * np.sin(t)))],
+        outline_points=lambda: np.column_stack((c[0] + rad * np.cos(t), c[1] + rad * np.sin(t))),
+    )
+    return sc, recs, disc
+
+
+def test_fig8_draws_with_a_region_and_says_so_without_one():
+    sc, recs, disc = _fake_fixed_end()
+    for ref in (disc, None):
+        cmp = cmpmod.Comparison(points=recs, scenarios={sc.name: sc}, references={sc.name: ref})
+        fig = figures.fig8(cmp)
+        left, right = fig.axes[:2]
+        assert len(left.patches) >= 2 * sc.model.n  # the start and at least one border posture
+        assert ("not available" in right.get_title()) == (ref is None)
+        want = sorted(
+            lab for lab, _ in figures.arcs([figures._label_of(r, sc.model.n) for r in recs])
+        )
+        assert sorted(t.get_text() for t in _arc_texts(right)) == want
+        out = figures.outline_figure(cmp, sc.name)
+        assert len(out.axes) == 1  # one method, one finish

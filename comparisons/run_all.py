@@ -2,6 +2,7 @@
 
     python comparisons/run_all.py            # default run + protocols run, into results/
     python comparisons/run_all.py --cold     # also time a first run (references rebuilt)
+    python comparisons/run_all.py --figures-only  # redraw the PNGs from the saved results
 
 What it does:
 
@@ -59,7 +60,19 @@ def main() -> int:
         help="also time a first run with the references rebuilt (slow)",
     )
     ap.add_argument("--skip-protocols", action="store_true", help="only the default run")
+    ap.add_argument(
+        "--figures-only",
+        action="store_true",
+        help="only redraw the figures from the saved compare.json (references from the cache)",
+    )
     args = ap.parse_args()
+    if args.figures_only:
+        from qpcom.figures import main as redraw
+
+        code = redraw([args.out])
+        if code == 0 and (Path(args.out) / "protocols" / "compare.json").exists():
+            code = redraw([str(Path(args.out) / "protocols")])
+        return code
 
     from qpcom.report import environment
 

@@ -1034,10 +1034,14 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
         a.annotate(
             f"{j + 1}",
             r["point"],
-            xytext=(6, -10),
+            xytext=(11, 0),
             textcoords="offset points",
-            fontsize=8,
+            fontsize=9,
+            fontweight="bold",
             color=f"C{j}",
+            ha="left",
+            va="center",
+            zorder=9,
         )
     if eff is not None:
         for ax in (a, b):

@@ -15,7 +15,9 @@ Routes (the ``backend`` keyword of :func:`qpcom.solve`):
 ``"proxsuite"``
     ProxSuite's dense API (``proxsuite.proxqp.dense.QP``), box constraints passed as a
     box (``box_constraints=True``), one workspace per problem shape reused with
-    ``update``; a failed solve is retried once in a fresh workspace.
+    ``update``; a failed solve is retried once in a fresh workspace. The objective is
+    divided by ``max(|H|_max, |g|_max)`` before the call (:meth:`ProxSuiteBackend.objective_scale`),
+    so ``eps_abs`` is relative to the level's size, and the multipliers are scaled back.
 ``"osqp"``
     OSQP's own API, one workspace per shape, updated in place (``update(Px=, q=, l=,
     u=, Ax=)``) with a fixed dense sparsity pattern, so nothing is rebuilt per call.
@@ -350,14 +352,29 @@ class ProxSuiteBackend(Backend):
         qp.settings.verbose = False
         return qp
 
-    def _run(self, qp, level: LevelQP, fresh: bool):
+    @staticmethod
+    def objective_scale(level: LevelQP) -> float:
+        """``s = max(|H|_max, |g|_max)`` (1 if that is 0 or not finite): ProxSuite gets
+        ``H / s``, ``g / s`` (same minimiser, multipliers ``z / s``), so that its absolute
+        ``eps_abs`` is relative to the level's own size, and the answer does not depend on
+        the size of the objective. Measured on the 1054 level QPs of 7 arm20-fixed-end
+        solves (lower level ``H`` ~ 1e-2, ``g`` ~ 1e-4), ProxSuite's own answer against the
+        exact optimum: unscaled median error 2.7e-9, worst 3.5e-2, 15.3 iterations; scaled
+        median 2.1e-10, worst 1.3e-4, 9.2 iterations (the polish of :mod:`qpcom.qp` then
+        makes every accepted answer exact).
+        """
+        s = max(float(np.abs(level.H).max(initial=0.0)), float(np.abs(level.g).max(initial=0.0)))
+        return s if 0.0 < s < np.inf else 1.0
+
+    def _run(self, qp, level: LevelQP, fresh: bool, s: float):
         lo = self._finite(level.lo, "proxsuite")
         hi = self._finite(level.hi, "proxsuite")
         call = qp.init if fresh else qp.update
+        H, g = level.H / s, level.g / s
         if level.C is None:
-            call(level.H, level.g, None, None, None, None, None, lo, hi)
+            call(H, g, None, None, None, None, None, lo, hi)
         else:
-            call(level.H, level.g, None, None, level.C, lo, hi)
+            call(H, g, None, None, level.C, lo, hi)
         qp.solve()
         return qp.results
 
@@ -368,14 +385,15 @@ class ProxSuiteBackend(Backend):
         fresh = qp is None
         if fresh:
             qp = self._work[key] = self._new(level.p, level.C)
-        res = self._run(qp, level, fresh)
+        s = self.objective_scale(level)
+        res = self._run(qp, level, fresh, s)
         retried = False
         if res.info.status != self._solved:
             # Never let a stale workspace end a feasible problem as "infeasible": retry cold.
             retried = True
             qp = self._work[key] = self._new(level.p, level.C)
-            res = self._run(qp, level, True)
-        z = np.array(res.z[: level.rows], dtype=float)
+            res = self._run(qp, level, True, s)
+        z = s * np.array(res.z[: level.rows], dtype=float)
         return QPAnswer(
             np.array(res.x, dtype=float),
             z,
@@ -383,7 +401,7 @@ class ProxSuiteBackend(Backend):
             str(res.info.status).split(".")[-1],
             int(res.info.iter),
             time.perf_counter() - t0,
-            {"retried_cold": retried},
+            {"retried_cold": retried, "objective_scale": s},
         )
 
 

@@ -68,8 +68,10 @@ Answers are never trusted as returned
 Per level: the back end's ``y`` and multipliers ``z`` (``H y + g + Cᵀz = 0``, ``z < 0`` at a
 lower bound, ``z > 0`` at an upper one). With ``polish`` in the preset, the active set the
 solver found is solved exactly (equality-constrained least squares, ``numpy``) and kept
-only when it is primal feasible and its multipliers have the right signs; otherwise the
-solver's own answer is kept. Then, from the kept answer, :mod:`qpcom.qp` recomputes:
+only when it is primal feasible and its multipliers have the right signs; failing that, a
+primal active-set method started at the solver's answer (or at the zero step when the
+solver returned nothing usable) finishes the job (``polish_route`` in the level's info);
+otherwise the solver's own answer is kept. Then, from the kept answer, :mod:`qpcom.qp` recomputes:
 ``primal`` = largest bound violation before projection, ``dual`` = ``|H y + g + Cᵀz|_inf``
 (with ``z`` zeroed where its sign is wrong, so sign errors count), ``complementarity`` =
 ``max |z_i| · slack_i``. The step is projected on the box (``np.clip``, then rows within
@@ -180,6 +182,92 @@ def _polish_candidates(level: LevelQP, ans: QPAnswer):
         yield y, zz
 
 
+# Active-set refinement: at most this many iterations per row; a step or a row's change
+# along it below this (relative) size counts as zero.
+_REFINE_ITERS_PER_ROW = 5
+_REFINE_ZERO = 1e-14
+
+
+def _refine_active_set(level: LevelQP, y0: np.ndarray):
+    """A primal active-set method started at the solver's answer: yields one ``(y, z)``.
+
+    The start is ``y0`` (non-finite entries zeroed) shrunk towards the zero step,
+    ``y = t y0`` with the largest ``t <= 1`` that is feasible (``lo <= 0 <= hi``, so
+    ``t = 0`` always is). Then the textbook iteration (Nocedal & Wright, Alg. 16.3) with
+    an empty working set ``W``: the equality-constrained step ``p`` of
+    ``min ½(y+p)ᵀH(y+p) + gᵀ(y+p)`` s.t. ``C_W p = 0`` (KKT system, least squares); if
+    ``p ≠ 0``, move ``y += α p`` with the largest feasible ``α <= 1`` and add the blocking
+    row; if ``p = 0``, the multipliers ``λ`` of ``H y + g + C_Wᵀλ = 0`` either all point
+    outward (``λ <= 0`` at ``lo``, ``>= 0`` at ``hi``: optimal, yielded) or the most
+    inward one leaves ``W``. Iterates stay feasible, and ``W`` stays linearly independent
+    (a blocking row has ``C_i p ≠ 0`` while ``C_W p = 0``) even where the rows are not:
+    below the first level ``C = Z`` has ``n`` dependent rows for ``n - r`` unknowns. At
+    most :data:`_REFINE_ITERS_PER_ROW` × rows iterations. Near the solver's answer only
+    the few rows it left slightly off their bounds enter. Needed where a first-order
+    solver stops at a small residual on the wrong face (measured on ``arm20-fixed-end``:
+    ProxSuite "solved" with slacks 1e-7..5e-6 on rows that are active, OSQP 3e-6 inside an
+    active bound). Like every candidate, the pair is certified by the caller.
+    """
+    lo, hi = level.lo, level.hi
+    rows = level.rows
+    C = np.eye(level.p) if level.C is None else level.C
+    H, g = level.H, level.g
+    y = np.where(np.isfinite(y0), y0, 0.0)
+    cy = C @ y
+    t = 1.0
+    over, under = cy > hi, cy < lo
+    if over.any():
+        t = min(t, float((hi[over] / cy[over]).min()))
+    if under.any():
+        t = min(t, float((lo[under] / cy[under]).min()))
+    y = max(t, 0.0) * y
+    cy = C @ y
+    side = np.zeros(rows, dtype=np.int8)  # working set: -1 at lo, +1 at hi
+    stalled = False
+    for _ in range(_REFINE_ITERS_PER_ROW * rows + 2):
+        act = side != 0
+        Ca = C[act]
+        m = Ca.shape[0]
+        K = np.block([[H, Ca.T], [Ca, np.zeros((m, m))]])
+        rhs = np.concatenate((-(H @ y + g), np.zeros(m)))
+        try:
+            sol = np.linalg.solve(K, rhs)
+        except np.linalg.LinAlgError:  # singular H (no damping) on the working set
+            sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+        step, lam = sol[: level.p], sol[level.p :]  # λ: multipliers at y + step
+        size = float(np.abs(step).max(initial=0.0))
+        if size > _REFINE_ZERO * max(1.0, float(np.abs(y).max(initial=0.0))):
+            cp = C @ step
+            moving = ~act & (np.abs(cp) > _REFINE_ZERO * size)
+            room = np.full(rows, np.inf)
+            up = moving & (cp > 0)
+            dn = moving & (cp < 0)
+            room[up] = (hi[up] - cy[up]) / cp[up]
+            room[dn] = (lo[dn] - cy[dn]) / cp[dn]
+            k = int(np.argmin(room)) if rows else 0
+            if rows and room[k] < 1.0:  # blocked: the row enters the working set
+                alpha = max(float(room[k]), 0.0)
+                y = y + alpha * step
+                cy = C @ y
+                side[k] = 1 if cp[k] > 0 else -1
+                stalled = alpha == 0.0
+                continue
+            y = y + step  # the working set's minimiser, where λ holds
+            cy = C @ y
+        stalled = False
+        sign = side[act].astype(float)
+        if m == 0 or bool(np.all(lam * sign >= 0)):
+            z = np.zeros(rows)
+            z[act] = lam
+            yield y, z
+            return
+        # the most inward multiplier leaves; while steps have zero length, the first one
+        # (Bland's rule: no cycling on degenerate vertices, e.g. rows whose bound is 0)
+        wrong = np.flatnonzero(act)[lam * sign < 0]
+        side[wrong[0] if stalled else np.flatnonzero(act)[int(np.argmin(lam * sign))]] = 0
+    return
+
+
 def certify_level(level: LevelQP, y: np.ndarray, z: np.ndarray | None) -> dict:
     """Residuals of ``(y, z)`` for ``level``, recomputed here (see the module docstring).
 
@@ -241,18 +329,28 @@ def _solve_level(backend: Backend, level: LevelQP, preset: dict) -> dict:
     ans = backend.solve(level)
     y, z = ans.y, ans.z
     polished = False
-    if bool(np.isfinite(y).all()):
+    polish_route = None
+    finite = bool(np.isfinite(y).all())
+    if finite:
         res = certify_level(level, y, z)
         exact = max(res["primal"], res["dual"], res["complementarity"]) <= _EXACT * res["scale"]
-        if preset["polish"] and not exact:
-            for cy, cz in _polish_candidates(level, ans):
-                cres = certify_level(level, cy, cz)
-                if _within(cres, preset):
-                    y, z, res, polished = cy, cz, cres, True
-                    break
     else:
         res = {"primal": np.inf, "dual": np.inf, "complementarity": np.inf}
         res["scale"] = level.scale
+        exact = False
+    if preset["polish"] and not exact:
+        routes = []
+        if finite:
+            routes.append(("active set", _polish_candidates(level, ans)))
+        routes.append(("refined active set", _refine_active_set(level, y if finite else 0 * y)))
+        for route, candidates in routes:
+            for cy, cz in candidates:
+                cres = certify_level(level, cy, cz)
+                if _within(cres, preset):
+                    y, z, res, polished, polish_route = cy, cz, cres, True, route
+                    break
+            if polished:
+                break
     ok = _within(res, preset) and (ans.solved or polished)
     out = {
         "y": y,
@@ -261,6 +359,7 @@ def _solve_level(backend: Backend, level: LevelQP, preset: dict) -> dict:
         "status": ans.status,
         "solver_solved": ans.solved,
         "polished": polished,
+        "polish_route": polish_route,
         "iterations": ans.iterations,
         "seconds": ans.seconds,
         **res,

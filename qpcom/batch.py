@@ -388,7 +388,7 @@ def solve_batch(
         Goal ``k`` ends where ``qpcom.solve(model, [CoMTask(goals[k])], q0[k], method,
         ...)`` ends, to rounding.
     """
-    from .solve import DEFAULTS, FINISHES, SAFEGUARDS, _escape_saddle, snap_distances
+    from .solve import DEFAULTS, FINISHES, SAFEGUARDS, _escape_saddle, snap_thresholds
 
     t_start = time.perf_counter()
     if method not in CIC_VARIANTS:
@@ -428,7 +428,7 @@ def solve_batch(
 
     lower, upper = model.lower, model.upper
     lo_a, hi_a = lower + LIMIT_ATOL, upper - LIMIT_ATOL
-    snap_lo, snap_hi = snap_distances(lower, upper)
+    snap_lo, snap_hi = snap_thresholds(lower, upper)
     kin = _Kin(model)
     gx, gy = G[:, 0], G[:, 1]
     gc = gx + 1j * gy
@@ -540,8 +540,8 @@ def solve_batch(
             for k, p in zip(rows[cic], npass.tolist()):
                 passes[k].append(p)
             qn = np.clip(qc + dq, lower, upper)
-            slo = (clamped == AT_LOWER) & (np.abs(qn - lower) <= snap_lo)
-            shi = (clamped == AT_UPPER) & (np.abs(qn - upper) <= snap_hi)
+            slo = (clamped == AT_LOWER) & (qn <= snap_lo)
+            shi = (clamped == AT_UPPER) & (qn >= snap_hi)
             qn = np.where(slo, lower, np.where(shi, upper, qn))
             if safeguard == "backtrack":
                 f0c = f0[cic]

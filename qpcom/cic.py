@@ -269,22 +269,26 @@ def cic_2row(
     else:
         lo = lb == 0.0
         if isinstance(warm, str) and warm == "bounds":
-            clamped = (ub == 0.0).astype(int)
+            clamped = np.where(lo, AT_LOWER, ub == 0.0)
         else:
             lo &= warm == AT_LOWER
-            clamped = ((ub == 0.0) & (warm == AT_UPPER)).astype(int)
-        clamped[lo] = AT_LOWER
+            clamped = np.where(lo, AT_LOWER, (ub == 0.0) & (warm == AT_UPPER))
         free = clamped == 0
     moved = False  # whether a fixed joint has a non-zero step (else no target shift)
-    count = np.count_nonzero  # much cheaper than ndarray.any() on small arrays
+    # Per-call overheads matter at this size: np.count_nonzero instead of ndarray.any(),
+    # ndarray.dot instead of the @ operator (the same BLAS call), a float mask.
+    count = np.count_nonzero
+
+    def solve_free():
+        Jf = J * free.astype(float)  # J * free, the columns of the fixed joints zeroed
+        if moved:
+            return dls_solve_2row(Jf, dx - J.dot(fixed_dq), lam, rank_tol) + fixed_dq
+        return dls_solve_2row(Jf, dx, lam, rank_tol)
 
     passes = 0
     while True:
         passes += 1
-        if moved:
-            dq = dls_solve_2row(J * free, dx - J @ fixed_dq, lam, rank_tol) + fixed_dq
-        else:
-            dq = dls_solve_2row(J * free, dx, lam, rank_tol)
+        dq = solve_free()
         below = dq < lb
         above = dq > ub
         violating = (below | above) & free
@@ -313,14 +317,13 @@ def cic_2row(
         return dq, passes, clamped, False
 
     # Release phase (see _release), one level; clamped is -1 / +1 / 0 here.
-    scale = _MULTIPLIER_RTOL * max(
-        1.0, float(np.abs(J).max(initial=0.0)) * max(abs(float(dx[0])), abs(float(dx[1])))
-    )
+    d0, d1 = dx.tolist()
+    scale = _MULTIPLIER_RTOL * max(1.0, float(abs(J).max()) * max(abs(d0), abs(d1)))
     lam2 = lam * lam
     max_passes = passes + 6 * n + 10
     tabu = None
     while passes < max_passes:
-        helps = (lam2 * dq - (dx - J @ dq) @ J) * clamped
+        helps = (lam2 * dq - (dx - J.dot(dq)).dot(J)) * clamped
         if tabu is not None:
             helps[tabu] = 0.0
         i = int(helps.argmax())
@@ -331,10 +334,7 @@ def cic_2row(
         fixed_dq[i] = 0.0
         while passes < max_passes:
             passes += 1
-            if moved:
-                z = dls_solve_2row(J * free, dx - J @ fixed_dq, lam, rank_tol) + fixed_dq
-            else:
-                z = dls_solve_2row(J * free, dx, lam, rank_tol)
+            z = solve_free()
             below = (z < lb) & free
             above = (z > ub) & free
             if not (count(below) or count(above)):

@@ -90,8 +90,8 @@ def dls_solve_2row(
     -------
     (n,) step [rad].
     """
-    G = J @ J.T
-    a, b, _, c = G.ravel().tolist()
+    # ndarray.dot is matmul's BLAS call (the same numbers) with less per-call overhead.
+    (a, b), (_, c) = J.dot(J.T).tolist()
     tr = a + c
     if not tr > 0.0:
         return np.zeros(J.shape[1])
@@ -102,22 +102,22 @@ def dls_solve_2row(
     if det <= 1e-3 * a * c:
         if a >= c:
             w = J[1] - (b / a) * J[0]
-            det = a * float(w @ w)
+            det = a * float(w.dot(w))
         else:
             w = J[0] - (b / c) * J[1]
-            det = c * float(w @ w)
+            det = c * float(w.dot(w))
     s2sq = max(det, 0.0) / s1sq
     lam2 = damping * damping
     t = 0.5 * math.atan2(b, half)  # u₁ = (cos t, sin t)
     cos_t, sin_t = math.cos(t), math.sin(t)
-    d0, d1 = float(dx[0]), float(dx[1])
+    d0, d1 = dx.tolist() if isinstance(dx, np.ndarray) else (float(dx[0]), float(dx[1]))
     p1 = (cos_t * d0 + sin_t * d1) / (s1sq + lam2)
     y0, y1 = p1 * cos_t, p1 * sin_t
     if math.sqrt(s2sq) > rank_tol * math.sqrt(s1sq):
         p2 = (-sin_t * d0 + cos_t * d1) / (s2sq + lam2)
         y0 -= p2 * sin_t
         y1 += p2 * cos_t
-    return np.array([y0, y1]) @ J
+    return np.array((y0, y1)).dot(J)
 
 
 def null_basis(J: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:

@@ -78,35 +78,35 @@ def _method_solver(method: str, qp_options: dict):
 def _commit(q: np.ndarray, sol: StepSolution, lower, upper, snap=None) -> np.ndarray:
     """``q + dq`` inside the box; joints the method clamped land on their limit exactly.
 
-    ``snap`` is :func:`snap_distances` ``(lower, upper)`` (computed here when not given).
+    ``snap`` is :func:`snap_thresholds` ``(lower, upper)`` (computed here when not given).
     """
     if snap is None:
-        snap = snap_distances(lower, upper)
+        snap = snap_thresholds(lower, upper)
     return _commit_step(q, sol.dq, sol.clamped, lower, upper, snap)
 
 
-def snap_distances(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distances ``1e-12 (1 + |limit|)`` under which a clamped joint is put on its limit,
-    ``-1`` (never) for an infinite limit: a joint without that limit can only have been
-    clamped by the joint step bound, and ``|q - inf| <= inf`` must not put it at infinity.
+def snap_thresholds(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(lower + s, upper - s)`` with ``s = 1e-12 (1 + |limit|)``: a joint clamped at its
+    lower (upper) limit that lands at or below (above) the threshold is put on the limit.
+
+    An infinite limit gets an infinite threshold that no finite angle passes: a joint
+    without that limit can only have been clamped by the joint step bound.
     """
     with np.errstate(invalid="ignore"):
         return (
-            np.where(np.isfinite(lower), 1e-12 * (1.0 + np.abs(lower)), -1.0),
-            np.where(np.isfinite(upper), 1e-12 * (1.0 + np.abs(upper)), -1.0),
+            np.where(np.isfinite(lower), lower + 1e-12 * (1.0 + np.abs(lower)), -np.inf),
+            np.where(np.isfinite(upper), upper - 1e-12 * (1.0 + np.abs(upper)), np.inf),
         )
 
 
 def _commit_step(q, dq, clamped, lower, upper, snap) -> np.ndarray:
-    """:func:`_commit` on arrays: ``clip(q + dq)``, then the clamped joints within
-    ``snap`` of their limit put on it (``np.clip`` is ``minimum(maximum(·))``)."""
+    """:func:`_commit` on arrays: ``clip(q + dq)`` (``np.clip`` is ``minimum(maximum(·))``),
+    then the clamped joints within :func:`snap_thresholds` ``snap`` put on their limit."""
     qn = np.minimum(np.maximum(q + dq, lower), upper)
     c = clamped
     if c is not None and np.count_nonzero(c):
-        lo = (c == AT_LOWER) & (np.abs(qn - lower) <= snap[0])
-        hi = (c == AT_UPPER) & (np.abs(qn - upper) <= snap[1])
-        qn[lo] = lower[lo]
-        qn[hi] = upper[hi]
+        np.copyto(qn, lower, where=(c == AT_LOWER) & (qn <= snap[0]))
+        np.copyto(qn, upper, where=(c == AT_UPPER) & (qn >= snap[1]))
     return qn
 
 
@@ -173,7 +173,7 @@ def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton
     n = model.n
     lower, upper = model.lower, model.upper
     lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
-    snap = snap_distances(lower, upper)
+    snap = snap_thresholds(lower, upper)
     chain = model.is_chain
     anc = model.ancestors
     ancT = anc.T
@@ -437,7 +437,7 @@ def solve(
     last_info: dict = {}
     iterations = 0
     lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
-    snap = snap_distances(lower, upper)
+    snap = snap_thresholds(lower, upper)
     while True:
         if len(evals) == 1:
             # One level: the gradient g = -Jᵀe and the limit masks serve the convergence

@@ -262,6 +262,9 @@ def cic_2row(
     pass_limit : whether the release phase hit its pass limit.
     """
     n = J.shape[1]
+    # Per-call overheads matter at this size: np.count_nonzero instead of ndarray.any(),
+    # ndarray.dot instead of the @ operator (the same BLAS call), a float mask.
+    count = np.count_nonzero
     fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
     if warm is None:
         free = np.ones(n, dtype=bool)
@@ -269,15 +272,14 @@ def cic_2row(
     else:
         lo = lb == 0.0
         if isinstance(warm, str) and warm == "bounds":
-            clamped = np.where(lo, AT_LOWER, ub == 0.0)
+            clamped = (ub == 0.0).astype(int)
         else:
             lo &= warm == AT_LOWER
-            clamped = np.where(lo, AT_LOWER, (ub == 0.0) & (warm == AT_UPPER))
+            clamped = ((ub == 0.0) & (warm == AT_UPPER)).astype(int)
+        if count(lo):
+            clamped[lo] = AT_LOWER
         free = clamped == 0
     moved = False  # whether a fixed joint has a non-zero step (else no target shift)
-    # Per-call overheads matter at this size: np.count_nonzero instead of ndarray.any(),
-    # ndarray.dot instead of the @ operator (the same BLAS call), a float mask.
-    count = np.count_nonzero
 
     def solve_free():
         Jf = J * free.astype(float)  # J * free, the columns of the fixed joints zeroed

@@ -160,11 +160,12 @@ def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton
     the general loop of :func:`solve` step for step (the convergence test, the saddle
     escape, the Newton finish and its search, the error clamp, the CIC step of
     :func:`~qpcom.cic.cic_2row`, the commit, the backtracking safeguard), with the same
-    numpy operations on the same numbers, so it returns the same iterates to the bit;
-    what it leaves out is plumbing: the :class:`~qpcom.model.Frames` and
-    :class:`~qpcom.problem.StepProblem` objects, the list-of-levels bookkeeping, a
-    kinematics evaluation of each rejected trial posture beyond its CoM (the subtree
-    sums and the Jacobian are formed only for the posture accepted), and the curvature
+    floating-point operations on the same numbers, so it returns the same iterates to the
+    bit. What it leaves out is plumbing: the :class:`~qpcom.model.Frames`,
+    :class:`~qpcom.problem.StepProblem` and :class:`~qpcom.problem.StepSolution` objects,
+    the list-of-levels bookkeeping, numpy's Python-level wrappers (``ndarray.dot`` and
+    ``ndarray.cumsum`` make the same calls as ``@`` and ``np.cumsum``), the subtree sums
+    and Jacobian of rejected trial postures (only their CoM is needed), and the curvature
     outside the free block of the Newton step. ``solve(..., fast_path=False)`` runs the
     general loop (the reference; tested equal).
 
@@ -173,7 +174,7 @@ def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton
     n = model.n
     lower, upper = model.lower, model.upper
     lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
-    snap = snap_thresholds(lower, upper)
+    snap_lo, snap_hi = snap_thresholds(lower, upper)
     chain = model.is_chain
     anc = model.ancestors
     ancT = anc.T
@@ -186,31 +187,22 @@ def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton
     box = math.isfinite(mjs)
     backtrack = safeguard == "backtrack"
     count = np.count_nonzero
-    exp, cumsum, minimum, maximum = np.exp, np.cumsum, np.minimum, np.maximum
+    exp, minimum, maximum, copyto = np.exp, np.minimum, np.maximum, np.copyto
     perf = time.perf_counter
 
     # The last posture whose CoM was evaluated: (posture, u, e) (see merit).
     last = [None, None, None]
 
     def merit(qq) -> float:
-        """½|e|² at ``qq``; keeps ``u`` and ``e`` for the posture accepted."""
-        phi = cumsum(qq) if chain else anc @ qq
-        u = a_c * exp(1j * phi)
+        """½|e|² at ``qq`` (the CoM only); keeps ``u`` and ``e`` for the posture accepted."""
+        u = a_c * exp(1j * (qq.cumsum() if chain else anc.dot(qq)))
         c = complex(u.sum())
         e = np.array((gx - (b0 + c.real), gy - (b1 + c.imag)))
         last[0], last[1], last[2] = qq, u, e
-        return 0.5 * float(e @ e)
-
-    def jacobian(u):
-        """Subtree sums (n, 2) and kinetic Jacobian (2, n) from the body vectors ``u``."""
-        sub = cumsum(u[::-1])[::-1].copy() if chain else ancT @ u
-        J = np.empty((2, n))
-        np.negative(sub.imag, out=J[0])
-        J[1] = sub.real
-        return sub.view(float).reshape(-1, 2), J
+        return 0.5 * float(e.dot(e))
 
     def curvature_block(sub, e):
-        s = sub @ -e  # T_j · r with r = -e: the curvature is -s at the deeper index
+        s = sub.dot(-e)  # T_j · r with r = -e: the curvature is -s at the deeper index
 
         def block(free):
             if free is None:
@@ -223,8 +215,6 @@ def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton
         return block
 
     merit(q)
-    e = last[2]
-    sub, J = jacobian(last[1])
     passes: list[int] = []
     step_times: list[float] = []
     newton_steps = 0
@@ -233,34 +223,47 @@ def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton
     iterations = 0
     with np.errstate(invalid="ignore", divide="ignore"):
         while True:
-            grad = -(e @ J)
+            # The accepted posture's kinematics: subtree sums and the kinetic Jacobian.
+            u, e = last[1], last[2]
+            sub = u[::-1].cumsum()[::-1].copy() if chain else ancT @ u  # (complex: not .dot)
+            J = np.empty((2, n))
+            np.negative(sub.imag, out=J[0])
+            J[1] = sub.real
+            # The convergence test (_stationarity_one).
+            grad = -(e.dot(J))
             at_lo, at_hi = q <= lo_atol, q >= hi_atol
-            if tol > 0 and _stationarity_from(grad, at_lo, at_hi) <= tol:
-                t0 = perf()
-                escaped = None
-                if newton_ok and iterations < max_iters:
-                    escaped = _escape_saddle(task, model, model.frames(q), (e, J), q, merit)
-                if escaped is None:
-                    status = Status.CONVERGED
-                    break
-                iterations += 1
-                newton_steps += 1
-                passes.append(1)
-                step_times.append(perf() - t0)
-                q = escaped
-                merit(q)
-                e = last[2]
-                sub, J = jacobian(last[1])
-                continue
+            if tol > 0:
+                v = grad
+                if count(at_lo) or count(at_hi):
+                    v = grad.copy()
+                    minimum(v, 0.0, out=v, where=at_lo)
+                    maximum(v, 0.0, out=v, where=at_hi)
+                if math.sqrt(float(v.dot(v))) <= tol:
+                    t0 = perf()
+                    escaped = None
+                    if newton_ok and iterations < max_iters:
+                        escaped = _escape_saddle(task, model, model.frames(q), (e, J), q, merit)
+                    if escaped is None:
+                        status = Status.CONVERGED
+                        break
+                    iterations += 1
+                    newton_steps += 1
+                    passes.append(1)
+                    step_times.append(perf() - t0)
+                    q = escaped
+                    merit(q)
+                    continue
             if iterations >= max_iters:
                 break
             t0 = perf()
             iterations += 1
-            ee = float(e @ e)
+            ee = float(e.dot(e))
             f0 = 0.5 * ee
             accepted = None
             if newton_ok and iterations > 1:
-                d = newton_direction_from(J, grad, at_lo, at_hi, curvature_block(sub, e))
+                d = newton_direction_from(
+                    J, grad, at_lo, at_hi, curvature_block(sub.view(float).reshape(-1, 2), e)
+                )
                 if d is not None:
                     found = projected_search(merit, q, f0, grad, d, lower, upper)
                     if found is not None:
@@ -278,12 +281,21 @@ def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton
                 dq, npass, clamped, limit = cic_2row(J, dx, lb, ub, damping, rank_tol, method, warm)
                 passes.append(npass)
                 info = {"pass_limit": True} if limit else {}
-                qn = _commit_step(q, dq, clamped, lower, upper, snap)
+                # The commit (_commit_step).
+                qn = minimum(maximum(q + dq, lower), upper)
+                if count(clamped):
+                    at = clamped == AT_LOWER
+                    if count(at):
+                        copyto(qn, lower, where=at & (qn <= snap_lo))
+                    at = clamped == AT_UPPER
+                    if count(at):
+                        copyto(qn, upper, where=at & (qn >= snap_hi))
                 if backtrack:
-                    dq = qn - q
                     fn = merit(qn)
                     halvings = 0
                     slack = 1e-15 * max(f0, 1e-300)
+                    if fn > f0 + slack:
+                        dq = qn - q  # the committed step, halved from here
                     while fn > f0 + slack and halvings < _MAX_HALVINGS:
                         dq = 0.5 * dq
                         qn = minimum(maximum(q + dq, lower), upper)
@@ -300,8 +312,6 @@ def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton
             q = accepted
             if last[0] is not q:
                 merit(q)
-            e = last[2]
-            sub, J = jacobian(last[1])
     return q, status, iterations, passes, step_times, newton_steps, info, e, J
 
 

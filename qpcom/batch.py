@@ -344,16 +344,15 @@ def _cholesky_pd(H: np.ndarray, free: np.ndarray):
     return ~fails & ~(pmin <= PD_RTOL * dmax), L
 
 
-def _cholesky_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``x`` with ``L Lᵀ x = b`` for stacks ``L`` (K, n, n), ``b`` (K, n)."""
-    K, n = b.shape
-    y = np.empty_like(b)
-    for i in range(n):
-        y[:, i] = (b[:, i] - np.einsum("kj,kj->k", L[:, i, :i], y[:, :i])) / L[:, i, i]
-    x = np.empty_like(b)
-    for i in range(n - 1, -1, -1):
-        x[:, i] = (y[:, i] - np.einsum("kj,kj->k", L[:, i + 1 :, i], x[:, i + 1 :])) / L[:, i, i]
-    return x
+def _solve_stack(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``x[k] = solve(H[k], b[k])`` for stacks ``H`` (K, n, n) of non-singular matrices and
+    ``b`` (K, n): the LAPACK gufunc of :func:`numpy.linalg.solve`, one call for all."""
+    try:
+        from numpy.linalg._umath_linalg import solve1
+
+        return solve1(H, b, signature="dd->d")
+    except (ImportError, AttributeError, TypeError):  # pragma: no cover - other numpy
+        return np.linalg.solve(H, b[..., None])[..., 0]
 
 
 def solve_batch(
@@ -646,7 +645,9 @@ def _newton_batch(
         return acc, qn_out
     gf = np.where(free[ip], gt[ip], 0.0)
     d = np.zeros((m, n))
-    d[ip] = np.where(free[ip], _cholesky_solve(L[ip], -gf), 0.0)
+    # The same LU solve as the goal-by-goal driver (numpy.linalg.solve), stacked; the
+    # identity rows of the held joints leave the free block's elimination unchanged.
+    d[ip] = np.where(free[ip], _solve_stack(H[ip], -gf), 0.0)
     ok = pd & ((gt * d).sum(axis=1) < 0.0)
     idx = np.flatnonzero(ok)
     if not idx.size:

@@ -110,20 +110,70 @@ def per_step(model, goal, q, method_opts: dict, steps: int, repeat: int) -> tupl
     return t, res
 
 
+def interleaved(fns: dict, repeat: int) -> dict:
+    """Per-call wall and CPU times of ``fns`` (name -> (callable, calls per block)), the
+    blocks interleaved repeat by repeat so that a change of the machine's load between
+    blocks hits every entry alike; medians over the repeats [s]."""
+    wall = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
+    for _ in range(repeat):
+        for k, (fn, calls) in fns.items():
+            c0, t0 = time.process_time(), time.perf_counter()
+            fn()
+            wall[k].append((time.perf_counter() - t0) / calls)
+            cpu[k].append((time.process_time() - c0) / calls)
+    return {k: (float(np.median(wall[k])), float(np.median(cpu[k]))) for k in fns}
+
+
+def bare_step_check(model, goal, q, bare) -> float:
+    """Largest difference between the bare step and qpcom's own unconstrained damped
+    least-squares step ``J⁺ clamp(e)`` (SVD pseudo-inverse) at ``q``: the baseline computes
+    the same step, no more and no less."""
+    from qpcom.pseudoinverse import dls_pinv
+
+    e, J = qpcom.CoMTask(goal).evaluate(model, model.frames(q))
+    nrm = np.linalg.norm(e)
+    e = e * (DEFAULTS["max_step"] / nrm) if nrm > DEFAULTS["max_step"] else e
+    ref = dls_pinv(J, DEFAULTS["damping"]) @ e
+    return float(np.abs((bare(q) - q) - ref).max())
+
+
 def bench_steps(name: str, repeat: int) -> dict:
     sc = qpcom.scenario(name)
     m = sc.model
     goals = radial_goals(sc, 36)
     goal = goals[5]
-    border = qpcom.solve(m, [qpcom.CoMTask(goal)], sc.q0)
+    tasks = [qpcom.CoMTask(goal)]
+    border = qpcom.solve(m, tasks, sc.q0)
     bare = make_bare_step(m, goal, DEFAULTS["damping"], DEFAULTS["max_step"])
     qb = border.q.copy()
-    t_bare = median_per_call(lambda: bare(qb), 2000, repeat)
-    # Raw step at the border (the steady state of tracking it: limits active, set known).
-    t_raw, r_raw = per_step(m, goal, border.q, {"finish": None}, 300, repeat)
-    # Newton finishing step at the border (each of these steps is a Newton step).
-    t_newton, r_newton = per_step(m, goal, border.q, {"finish": "newton"}, 300, repeat)
-    # The driver's first step is always the method's; every later one is a Newton step.
+    steps, calls = 300, 1000
+    runs = {}
+
+    def solve_with(key, **opts):
+        def run():
+            runs[key] = qpcom.solve(m, tasks, qb, tol=0.0, max_iters=steps, **opts)
+
+        return run, steps
+
+    def bare_block():
+        for _ in range(calls):
+            bare(qb)
+
+    # Steps at the border (the steady state of tracking it: limits active, set known):
+    # raw (finish=None) and finished (each step after the first a Newton step), and the
+    # raw step through the general loop (fast_path=False) for context.
+    t = interleaved(
+        {
+            "bare": (bare_block, calls),
+            "raw": solve_with("raw", finish=None),
+            "newton": solve_with("newton", finish="newton"),
+            "raw_general": solve_with("raw_general", finish=None, fast_path=False),
+        },
+        repeat,
+    )
+    t_bare, t_raw, t_newton = t["bare"][0], t["raw"][0], t["newton"][0]
+    r_raw, r_newton = runs["raw"], runs["newton"]
     newton_share = r_newton.newton_steps / r_newton.iterations
     # Raw steps from the zero posture, radial goals (the approach, passes as they come).
     raw_runs = []
@@ -136,6 +186,8 @@ def bench_steps(name: str, repeat: int) -> dict:
     passes_fin = np.concatenate([r.passes for r in fin_runs])
     return {
         "name": name,
+        "times": t,
+        "bare_check": bare_step_check(m, goal, qb, bare),
         "bare": t_bare,
         "raw": t_raw,
         "raw_passes": float(np.median(r_raw.passes)),
@@ -362,28 +414,45 @@ def main(argv=None) -> int:
     out()
     out("## Target 1: one step on arm20 (and arm3) against a bare numpy DLS step")
     out(
-        "| model | bare DLS step | raw cic-active step (ratio, bound 1.5) | Newton finish step (ratio, bound 3) | raw step on the approach (ratio) | CIC passes/step raw: median (mean) | with finish: median (mean) |"
+        "| model | bare DLS step | raw cic-active step (ratio, bound 1.5) | Newton finish step (ratio, bound 3) | ratios from CPU time (raw, Newton) | raw step, general loop (ratio) | raw step on the approach (ratio) | CIC passes/step raw: median (mean) | with finish: median (mean) |"
     )
-    out("|---|---|---|---|---|---|---|")
+    out("|---|---|---|---|---|---|---|---|---|")
+    checks = []
     for name in ("arm20", "arm3"):
         r = bench_steps(name, args.repeat)
+        t = r["times"]
+        checks.append((name, r["bare_check"]))
         out(
             f"| {name} | {us(r['bare'])} | {us(r['raw'])} ({r['raw'] / r['bare']:.2f}) | "
-            f"{us(r['newton'])} ({r['newton'] / r['bare']:.2f}) | {us(r['approach'])} "
-            f"({r['approach'] / r['bare']:.2f}) | {r['passes_raw_median']:g} "
+            f"{us(r['newton'])} ({r['newton'] / r['bare']:.2f}) | "
+            f"{t['raw'][1] / t['bare'][1]:.2f}, {t['newton'][1] / t['bare'][1]:.2f} | "
+            f"{us(t['raw_general'][0])} ({t['raw_general'][0] / r['bare']:.2f}) | "
+            f"{us(r['approach'])} ({r['approach'] / r['bare']:.2f}) | {r['passes_raw_median']:g} "
             f"({r['passes_raw_mean']:.2f}) | {r['passes_fin_median']:g} ({r['passes_fin_mean']:.2f}) |"
         )
     out(
-        "raw/Newton step: a full driver step (evaluation, stationarity test, step, commit, "
-        "safeguard) at a border posture, median over repeats of 300-step solves with tol=0; "
-        "approach: mean step of raw solves (100 steps) from the zero posture to 36 radial "
-        "goals; passes on those 36 radial runs, raw (100 steps) and finished (to convergence)."
+        "bare DLS step (written in this script): phi = cumsum(q), u_k = R(phi_k) a_k, "
+        "G = base + sum u, J = z x suffix-sums(u), e = g - G clamped to max_step, "
+        "y = solve(J Jᵀ + λ² I, e), q + Jᵀ y; it equals qpcom's unconstrained step "
+        "J⁺ clamp(e) (SVD pseudo-inverse) to "
+        + ", ".join(f"{d:.1e} on {n}" for n, d in checks)
+        + " (largest joint difference at the measured posture)."
+    )
+    out(
+        "raw/Newton step: a full driver step (kinematics, stationarity test, step, commit, "
+        "safeguard) at a border posture, per step of 300-step solves with tol=0; blocks of "
+        "bare steps, raw, Newton and general-loop solves interleaved, medians over "
+        f"{args.repeat} repeats (wall clock; the CPU-time ratios are process_time's); the "
+        "general loop is solve(..., fast_path=False), the reference the fast path equals to "
+        "the bit; approach: mean step of raw solves (100 steps) from the zero posture to 36 "
+        "radial goals; passes on those 36 radial runs, raw (100 steps) and finished (to "
+        "convergence)."
     )
     out()
     out(
         f"## Target 3: {args.goals}-goal radial outline of arm20 (radius 2 x reach around the start CoM)"
     )
-    o = bench_outline(args.goals, max(3, args.repeat // 2))
+    o = bench_outline(args.goals, args.repeat)
     out(
         "| mode | wall time (bound) | CPU time | converged | stationarity <= 1e-9 | max stationarity |"
     )
@@ -400,7 +469,9 @@ def main(argv=None) -> int:
     out(
         f"largest distance between the batched and goal-by-goal points: "
         f"{o['max_point_diff']:.1e} (bound 1e-9); median steps per goal {o['steps_median']:g}, "
-        f"batched steps {o['batched_steps']}"
+        f"batched steps {o['batched_steps']}; times are medians over {args.repeat} repeats "
+        "(wall clock and process_time; the CPU time is the one other engineers' load on "
+        "this shared machine does not inflate)"
     )
     out()
     sizes = [int(s) for s in args.sizes.split(",")]

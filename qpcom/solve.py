@@ -19,6 +19,11 @@ projected Newton step of :mod:`qpcom.newton` applies (one task level, positive-d
 Hessian on the free joints, Armijo decrease along the box projection) it replaces the
 method's step, from the second step on; elsewhere the method's step is taken. With
 ``finish=None`` the result is the raw method's.
+
+The common case (one :class:`~qpcom.tasks.CoMTask`, no posture level, a CIC method) runs
+this same loop through :func:`_drive_com`, which does the same floating-point operations
+with less per-step overhead (equal to the general loop to the bit; ``fast_path=False``
+forces the general loop, the reference).
 """
 
 from __future__ import annotations

@@ -97,6 +97,33 @@ def make_bare_step(model: qpcom.PlanarChain, goal: np.ndarray, damping: float, m
     return step
 
 
+def make_tuned_bare_step(model, goal: np.ndarray, damping: float, max_step: float):
+    """The same step as :func:`make_bare_step`, hand-tuned for numpy's per-call costs:
+    complex rotations, ``ndarray`` methods instead of numpy's Python wrappers, the 2x2
+    system solved in scalar arithmetic. Shown beside the target's baseline (which is the
+    step as a user writes it, the issue's ~25 µs calibration) so the ratio can be read
+    against both."""
+    a_c = model._a_c
+    gc = complex(goal[0], goal[1]) - model._base_c
+    lam2 = damping * damping
+
+    def step(q):
+        u = a_c * np.exp(1j * q.cumsum())
+        T = u[::-1].cumsum()[::-1]
+        e = gc - complex(u.sum())
+        nrm = abs(e)
+        if nrm > max_step:
+            e *= max_step / nrm
+        jx, jy = -T.imag, T.real
+        a, b, c = jx.dot(jx) + lam2, jx.dot(jy), jy.dot(jy) + lam2
+        det = a * c - b * b
+        y0 = (c * e.real - b * e.imag) / det
+        y1 = (a * e.imag - b * e.real) / det
+        return q + y0 * jx + y1 * jy
+
+    return step
+
+
 def per_step(model, goal, q, method_opts: dict, steps: int, repeat: int) -> tuple[float, object]:
     """Median wall time of one driver step: a ``steps``-step solve with ``tol=0``."""
     tasks = [qpcom.CoMTask(goal)]
@@ -156,9 +183,15 @@ def bench_steps(name: str, repeat: int) -> dict:
 
         return run, steps
 
+    tuned = make_tuned_bare_step(m, goal, DEFAULTS["damping"], DEFAULTS["max_step"])
+
     def bare_block():
         for _ in range(calls):
             bare(qb)
+
+    def tuned_block():
+        for _ in range(calls):
+            tuned(qb)
 
     # Steps at the border (the steady state of tracking it: limits active, set known):
     # raw (finish=None) and finished (each step after the first a Newton step), and the
@@ -166,6 +199,7 @@ def bench_steps(name: str, repeat: int) -> dict:
     t = interleaved(
         {
             "bare": (bare_block, calls),
+            "tuned": (tuned_block, calls),
             "raw": solve_with("raw", finish=None),
             "newton": solve_with("newton", finish="newton"),
             "raw_general": solve_with("raw_general", finish=None, fast_path=False),
@@ -188,6 +222,7 @@ def bench_steps(name: str, repeat: int) -> dict:
         "name": name,
         "times": t,
         "bare_check": bare_step_check(m, goal, qb, bare),
+        "tuned_check": bare_step_check(m, goal, qb, tuned),
         "bare": t_bare,
         "raw": t_raw,
         "raw_passes": float(np.median(r_raw.passes)),
@@ -421,7 +456,7 @@ def main(argv=None) -> int:
     for name in ("arm20", "arm3"):
         r = bench_steps(name, args.repeat)
         t = r["times"]
-        checks.append((name, r["bare_check"]))
+        checks.append((name, r["bare_check"], r["tuned_check"], t["tuned"][0], r["raw"]))
         out(
             f"| {name} | {us(r['bare'])} | {us(r['raw'])} ({r['raw'] / r['bare']:.2f}) | "
             f"{us(r['newton'])} ({r['newton'] / r['bare']:.2f}) | "
@@ -435,8 +470,16 @@ def main(argv=None) -> int:
         "G = base + sum u, J = z x suffix-sums(u), e = g - G clamped to max_step, "
         "y = solve(J Jᵀ + λ² I, e), q + Jᵀ y; it equals qpcom's unconstrained step "
         "J⁺ clamp(e) (SVD pseudo-inverse) to "
-        + ", ".join(f"{d:.1e} on {n}" for n, d in checks)
-        + " (largest joint difference at the measured posture)."
+        + ", ".join(f"{c[1]:.1e} on {c[0]}" for c in checks)
+        + " (largest joint difference at the measured posture). The same step hand-tuned for "
+        "numpy's per-call costs (complex rotations, ndarray methods, the 2x2 system in scalar "
+        "arithmetic; equal to J⁺ clamp(e) to "
+        + ", ".join(f"{c[2]:.1e}" for c in checks)
+        + ") costs "
+        + ", ".join(
+            f"{us(c[3])} on {c[0]} (raw step / tuned bare step {c[4] / c[3]:.2f})" for c in checks
+        )
+        + ": the bound is stated against the step as a user writes it."
     )
     out(
         "raw/Newton step: a full driver step (kinematics, stationarity test, step, commit, "

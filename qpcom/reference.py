@@ -31,7 +31,9 @@ How it is computed (also stored in :attr:`ReferenceRegion.method`)
    pixels the cloud hits: every pixel next to an inside pixel is tested; an outside one
    gets its exact ``d*`` and nearest point by polishing; a nearest point that falls in an
    untested place re-opens the fill there. Then enclosed outside pixels (holes) are
-   re-checked with the full multi-start, and since ``d*`` is 1-Lipschitz an outside centre
+   re-checked: Gauss-Newton from many perturbed inside postures around them, by
+   continuation from the rim (a sliver covered only by another branch of postures), then
+   the full multi-start polish; and since ``d*`` is 1-Lipschitz an outside centre
    whose ``d*`` exceeds a neighbour's plus their spacing is re-polished from the
    neighbour's nearest posture.
 3. **Polishing** ``min ½|x(θ) - g|²`` over the box: scipy L-BFGS-B (``ftol=1e-30``,
@@ -79,7 +81,7 @@ __all__ = [
     "blas_single_thread",
 ]
 
-REFERENCE_VERSION = 2
+REFERENCE_VERSION = 3
 """Bumped when the algorithm changes: part of the cache key."""
 
 INSIDE_TOL = 1e-11
@@ -1120,9 +1122,16 @@ def _build(problem, q0, name, key, settings, progress) -> ReferenceRegion:
                         inside_q[(ny_, nx_)] = q1[0]
         report("raster", int((state != 0).sum()), int((state != 0).sum() + band.sum()))
     report("raster", 1, 1)
-    # 3b. consistency: holes are re-checked with the full multi-start; d* is 1-Lipschitz,
-    # so an outside centre farther than a neighbour's d* plus their spacing is re-polished
-    # from the neighbour's nearest posture.
+    # 3b. consistency: holes are re-checked, first by Gauss-Newton from many perturbed
+    # inside postures around them (continuation), then with the full multi-start; d* is
+    # 1-Lipschitz, so an outside centre farther than a neighbour's d* plus their spacing is
+    # re-polished from the neighbour's nearest posture.
+    hole_reached, hole_tried, near_q = _reopen_holes(
+        problem, state, dist, near, inside_q, bq, centre_of, rng
+    )
+    if len(near_q):  # the closest attempts start the multi-start polish of what is left
+        extra_x.extend(problem.values(near_q))
+        extra_q.extend(near_q)
     keys_in = list(inside_q)
     pts = np.concatenate(
         (
@@ -1207,6 +1216,8 @@ def _build(problem, q0, name, key, settings, progress) -> ReferenceRegion:
     report("accuracy", 0, 1)
     acc = _accuracy(region, problem, settings, rng, hit=(hy, hx))
     acc["polishes"] = total_polish
+    acc["hole_pixels_reopened"] = hole_reached
+    acc["hole_pixels_tried"] = hole_tried
     acc["flood_rounds"] = rounds
     region.accuracy = acc
     region.seconds = time.perf_counter() - t0
@@ -1214,6 +1225,75 @@ def _build(problem, q0, name, key, settings, progress) -> ReferenceRegion:
     region.method = _method_text(problem, Q.shape[0], region)
     report("accuracy", 1, 1)
     return region
+
+
+# Re-opening holes: starts per rim pixel (nearest inside postures), their perturbations
+# (fractions of each joint's range; 0 = as they are), Gauss-Newton iterations, rounds.
+_HOLE_STARTS = 128
+_HOLE_PERTURB = (0.0, 0.04, 0.1)
+_HOLE_ITERS = 60
+_HOLE_ROUNDS = 12
+
+
+def _reopen_holes(problem, state, dist, near, inside_q, bq, centre_of, rng):
+    """Try the enclosed outside pixels (holes) again; returns (reached, tried, postures).
+
+    A hole pixel next to the region is tested inside by Gauss-Newton from the
+    :data:`_HOLE_STARTS` nearest inside postures, as they are and perturbed by
+    :data:`_HOLE_PERTURB` of each joint's range; a pixel shown inside lends its posture to
+    the next round (continuation), until a round shows nothing. Needed where a sliver of
+    the region is covered only by another branch of postures than the one of the inside
+    pixels around it: on ``arm20-fixed-end`` at resolution 200 a 22-pixel slit at the
+    concave corner of the waist (d* up to 1.1e-3 by the nearest-point polish) is reachable
+    to residual 1e-16. Pixels not reached are left to the multi-start polish, which also
+    starts from the returned postures (k, n): the closest attempt at each of them.
+    """
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    width = problem.shi - problem.slo
+    kernel = np.ones((3, 3), dtype=bool)
+    reached = tried = 0
+    closest: dict = {}
+    for _ in range(_HOLE_ROUNDS):
+        inside = state == 1
+        holes = ndimage.binary_fill_holes(inside) & ~inside
+        rim = holes & ndimage.binary_dilation(inside, structure=kernel)
+        if not rim.any() or not inside_q:
+            break
+        keys = list(inside_q)
+        kq = np.array([inside_q[k] for k in keys])
+        tree = cKDTree(centre_of(np.array([k[0] for k in keys]), np.array([k[1] for k in keys])))
+        kk = min(_HOLE_STARTS, len(keys))
+        found = []
+        ry, rx = np.nonzero(rim)
+        for y, x_ in zip(ry, rx):
+            if (y, x_) in inside_q:
+                continue
+            c = centre_of(np.array([y]), np.array([x_]))
+            idx = np.atleast_1d(tree.query(c[0], k=kk)[1])
+            S0 = kq[idx]
+            S = np.concatenate(
+                [problem.clip(S0 + rng.normal(size=S0.shape) * f * width) for f in _HOLE_PERTURB]
+            )
+            Q, res = problem.gauss_newton(S, np.repeat(c, len(S), axis=0), iters=_HOLE_ITERS)
+            tried += 1
+            j = int(np.argmin(res))
+            if res[j] <= INSIDE_TOL * problem.scale:
+                found.append(((y, x_), Q[j]))
+            else:
+                closest[(y, x_)] = Q[j]
+        if not found:
+            break
+        for key, q in found:
+            state[key] = 1
+            dist[key] = 0.0
+            near[key] = np.nan
+            inside_q[key] = q
+            bq.pop(key, None)
+        reached += len(found)
+    left = [q for key, q in closest.items() if state[key] != 1]
+    return reached, tried, np.array(left).reshape(-1, problem.n)
 
 
 def _pix(p, lo, pixel, ny, nx):

@@ -286,13 +286,23 @@ class LevelQP:
         return self.g.shape[0]
 
     @property
+    def absmax(self) -> tuple[float, float]:
+        """``(|H|_max, |g|_max)`` (0 for empty arrays), computed once per level: both
+        :attr:`scale` and :meth:`ProxSuiteBackend.objective_scale` are made of them."""
+        a = getattr(self, "_absmax", None)
+        if a is None:
+            a = self._absmax = (
+                float(np.abs(self.H).max(initial=0.0)),
+                float(np.abs(self.g).max(initial=0.0)),
+            )
+        return a
+
+    @property
     def scale(self) -> float:
         """``max(1, |H|_inf, |g|_inf)``: the size the acceptance thresholds are relative to."""
         s = getattr(self, "_scale", None)
         if s is None:
-            s = self._scale = max(
-                1.0, float(np.abs(self.H).max(initial=0.0)), float(np.abs(self.g).max(initial=0.0))
-            )
+            s = self._scale = max(1.0, *self.absmax)
         return s
 
     @property
@@ -327,8 +337,10 @@ class Backend:
         raise NotImplementedError
 
     def _finite(self, v: np.ndarray, key: str) -> np.ndarray:
+        # np.clip's Python wrapper costs twice the two ufuncs (same numbers, NaN kept)
         big = INFINITY[key]
-        return np.clip(v, -big, big)
+        out = np.maximum(v, -big)
+        return np.minimum(out, big, out=out)
 
 
 class ProxSuiteBackend(Backend):
@@ -344,6 +356,7 @@ class ProxSuiteBackend(Backend):
         self._dense = proxsuite.proxqp.dense
         self._solved = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
         self._work: dict = {}
+        self._status_names: dict = {}
 
     def _new(self, p: int, C):
         qp = self._dense.QP(p, 0, 0, True) if C is None else self._dense.QP(p, 0, C.shape[0], False)
@@ -363,7 +376,7 @@ class ProxSuiteBackend(Backend):
         median 2.1e-10, worst 1.3e-4, 9.2 iterations (the polish of :mod:`qpcom.qp` then
         makes every accepted answer exact).
         """
-        s = max(float(np.abs(level.H).max(initial=0.0)), float(np.abs(level.g).max(initial=0.0)))
+        s = max(level.absmax)
         return s if 0.0 < s < np.inf else 1.0
 
     def _run(self, qp, level: LevelQP, fresh: bool, s: float):
@@ -393,12 +406,15 @@ class ProxSuiteBackend(Backend):
             retried = True
             qp = self._work[key] = self._new(level.p, level.C)
             res = self._run(qp, level, True, s)
-        z = s * np.array(res.z[: level.rows], dtype=float)
+        status = res.info.status
+        name = self._status_names.get(status)
+        if name is None:
+            name = self._status_names[status] = str(status).split(".")[-1]
         return QPAnswer(
             np.array(res.x, dtype=float),
-            z,
-            res.info.status == self._solved,
-            str(res.info.status).split(".")[-1],
+            res.z[: level.rows] * s,  # a new array (the workspace's is reused)
+            status == self._solved,
+            name,
             int(res.info.iter),
             time.perf_counter() - t0,
             {"retried_cold": retried, "objective_scale": s},

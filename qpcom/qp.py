@@ -86,6 +86,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 from scipy.optimize import nnls
 
 from .backends import (
@@ -122,7 +123,42 @@ def _rows(level: LevelQP, y: np.ndarray) -> np.ndarray:
     return y if level.C is None else level.C @ y
 
 
-def _polish_candidates(level: LevelQP, ans: QPAnswer):
+def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A⁻¹ b`` for a symmetric ``A``: one Cholesky solve (LAPACK ``dposv``, the upper
+    triangle) when ``A`` is positive definite, as every box level's ``H = JᵀJ + λ²I``
+    (or a principal submatrix of it) is for ``λ > 0``; otherwise LU (``numpy.linalg.solve``),
+    and least squares for a singular ``A``."""
+    _, x, info = _dposv(A, b)
+    if info == 0:
+        return x
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+def _box_polish(level: LevelQP, act_lo: np.ndarray, act: np.ndarray):
+    """The exact solve of a box level with the rows ``act`` on their bounds (``lo`` where
+    ``act_lo``, else ``hi``): ``y_A = b``, ``H_FF y_F = -(g_F + H_FA b)``, multipliers
+    ``z_A = -(H y + g)_A`` (zero on the free rows). An empty active set is one solve
+    ``H y = -g``."""
+    H, g = level.H, level.g
+    z = np.zeros(level.p)
+    if not np.count_nonzero(act):
+        return _spd_solve(H, -g), z
+    ai = np.flatnonzero(act)
+    b = np.where(act_lo, level.lo, level.hi)[ai]
+    y = np.zeros(level.p)
+    y[ai] = b
+    fi = np.flatnonzero(~act)
+    if fi.size:
+        rhs = -(g[fi] + H[np.ix_(fi, ai)].dot(b))
+        y[fi] = _spd_solve(H[np.ix_(fi, fi)], rhs)
+    z[ai] = -(H[ai].dot(y) + g[ai])
+    return y, z
+
+
+def _polish_candidates(level: LevelQP, ans: QPAnswer, slacks=None):
     """Exact solves on the active set the solver found: yields ``(y, z)`` candidates.
 
     First every row within :data:`_POLISH_ACTIVE_ATOL` of a bound whose multiplier does
@@ -130,55 +166,50 @@ def _polish_candidates(level: LevelQP, ans: QPAnswer):
     whose multiplier points outward by more than ``1e-6`` times the level's scale, at any
     distance from their bound.
     """
-    cy = ans.y if level.C is None else level.C @ ans.y
+    _, slack_lo, slack_hi = _slacks(level, ans.y) if slacks is None else slacks
     z = ans.z if ans.z is not None else np.zeros(level.rows)
-    near_lo = cy - level.lo <= _POLISH_ACTIVE_ATOL
-    near_hi = level.hi - cy <= _POLISH_ACTIVE_ATOL
-    first = (near_lo & (z <= 0), near_hi & (z >= 0))
-    second = (near_lo & (z < 0), near_hi & (z > 0))
+    near_lo = slack_lo <= _POLISH_ACTIVE_ATOL
+    near_hi = slack_hi <= _POLISH_ACTIVE_ATOL
     # last: only clearly outward multipliers (a first-order solver's inactive rows
     # carry multipliers of either sign at the size of its tolerance)
     zt = 1e-6 * level.scale
     # (ProxSuite can stop a few 1e-6 short of a bound whose multiplier is clearly
     # outward: such rows count as active whatever their distance)
     third = (z < -zt, z > zt)
+    if np.count_nonzero(near_lo) or np.count_nonzero(near_hi):
+        first = (near_lo & (z <= 0), near_hi & (z >= 0))
+        second = (near_lo & (z < 0), near_hi & (z > 0))
+    else:  # no row near a bound: the first two sets are both empty
+        first = second = (near_lo, near_hi)
     tries = [first]
     for cand in (second, third):
-        if any((a ^ b).any() for a, b in zip(cand, tries[-1])):
+        # a set equal to the one before it is not solved (nor certified) twice
+        prev = tries[-1]
+        if cand is not prev and (
+            np.count_nonzero(cand[0] ^ prev[0]) or np.count_nonzero(cand[1] ^ prev[1])
+        ):
             tries.append(cand)
     for act_lo, act_hi in tries:
         act_lo = act_lo & ~act_hi
         act = act_lo | act_hi
-        b = np.where(act_lo, level.lo, level.hi)[act]
         if level.C is None:
-            y = np.zeros(level.p)
-            y[act] = b
-            free = ~act
-            if free.any():
-                Hf = level.H[free]
-                rhs = -(level.g[free] + Hf[:, act] @ b)
-                try:
-                    y[free] = np.linalg.solve(Hf[:, free], rhs)
-                except np.linalg.LinAlgError:
-                    y[free] = np.linalg.lstsq(Hf[:, free], rhs, rcond=None)[0]
-            zz = np.zeros(level.p)
-            if act.any():
-                zz[act] = -(level.H[act] @ y + level.g[act])
-        else:
-            Ca = level.C[act]
-            m = Ca.shape[0]
-            K = np.block([[level.H, Ca.T], [Ca, np.zeros((m, m))]])
-            sol = np.linalg.lstsq(K, np.concatenate((-level.g, b)), rcond=None)[0]
-            y = sol[: level.p]
-            zz = np.zeros(level.rows)
-            if m:
-                # Degenerate active sets (more active rows than freedom, dependent rows)
-                # are the rule below the first level: take the multipliers of the right
-                # signs by nonnegative least squares, ``z_lo = -s``, ``z_hi = s``, s >= 0.
-                grad = level.H @ y + level.g
-                sign = np.where(act_lo[act], -1.0, 1.0)
-                s, _ = nnls((Ca * sign[:, None]).T, -grad)
-                zz[act] = sign * s
+            yield _box_polish(level, act_lo, act)
+            continue
+        b = np.where(act_lo, level.lo, level.hi)[act]
+        Ca = level.C[act]
+        m = Ca.shape[0]
+        K = np.block([[level.H, Ca.T], [Ca, np.zeros((m, m))]])
+        sol = np.linalg.lstsq(K, np.concatenate((-level.g, b)), rcond=None)[0]
+        y = sol[: level.p]
+        zz = np.zeros(level.rows)
+        if m:
+            # Degenerate active sets (more active rows than freedom, dependent rows)
+            # are the rule below the first level: take the multipliers of the right
+            # signs by nonnegative least squares, ``z_lo = -s``, ``z_hi = s``, s >= 0.
+            grad = level.H @ y + level.g
+            sign = np.where(act_lo[act], -1.0, 1.0)
+            s, _ = nnls((Ca * sign[:, None]).T, -grad)
+            zz[act] = sign * s
         yield y, zz
 
 
@@ -275,15 +306,27 @@ def certify_level(level: LevelQP, y: np.ndarray, z: np.ndarray | None) -> dict:
     dual residual is the projected-gradient violation of a box level (exact) or the
     least-squares multiplier residual of the active rows (general rows).
     """
+    _, slack_lo, slack_hi = _slacks(level, y)
+    return _certify(level, y, z, slack_lo, slack_hi)
+
+
+def _slacks(level: LevelQP, y: np.ndarray):
+    """``(C y, C y - lo, hi - C y)`` (``C y = y`` on a box level)."""
+    cy = y if level.C is None else level.C.dot(y)
+    return cy, cy - level.lo, level.hi - cy
+
+
+def _certify(
+    level: LevelQP, y: np.ndarray, z: np.ndarray | None, slack_lo: np.ndarray, slack_hi: np.ndarray
+) -> dict:
+    """:func:`certify_level` with the slacks of :func:`_slacks` already computed."""
     box = level.C is None
-    cy = y if box else level.C @ y
-    slack_lo = cy - level.lo
-    slack_hi = level.hi - cy
     primal = -min(float(slack_lo.min()), float(slack_hi.min()), 0.0)
-    grad = level.H @ y + level.g
-    off_lo = slack_lo > _POLISH_ACTIVE_ATOL
-    off_hi = slack_hi > _POLISH_ACTIVE_ATOL
+    grad = level.H.dot(y)
+    grad += level.g
     if z is None:
+        off_lo = slack_lo > _POLISH_ACTIVE_ATOL
+        off_hi = slack_hi > _POLISH_ACTIVE_ATOL
         act = ~(off_lo & off_hi)
         z = np.zeros(level.rows)
         if act.any():
@@ -291,14 +334,22 @@ def certify_level(level: LevelQP, y: np.ndarray, z: np.ndarray | None) -> dict:
                 z[act] = -grad[act]
             else:
                 z[act] = np.linalg.lstsq(level.C[act].T, -grad, rcond=None)[0]
-    # A multiplier of the wrong sign (or on a row off its bound) certifies nothing:
-    # drop it, so that it shows in `dual`.
-    zc = np.where(z < 0, z * ~off_lo, z * ~off_hi)
-    stat = grad + zc if box else grad + level.C.T @ zc
-    # zc != 0 only where the slack on its side is <= the active tolerance (finite)
-    comp = np.abs(zc) @ np.maximum(
-        np.minimum(np.minimum(slack_lo, slack_hi), _POLISH_ACTIVE_ATOL), 0.0
-    )
+    if not np.count_nonzero(z):
+        # no multiplier (an exact solve on an empty active set): stationarity is the
+        # gradient itself and the complementarity is zero, exactly what the general
+        # formulas below give for z = 0, for less work
+        stat = grad
+        comp = 0.0
+    else:
+        # A multiplier of the wrong sign (or on a row off its bound) certifies nothing:
+        # drop it, so that it shows in `dual`.
+        off = np.where(z < 0, slack_lo, slack_hi) > _POLISH_ACTIVE_ATOL
+        zc = z * ~off
+        stat = grad + zc if box else grad + level.C.T.dot(zc)
+        # zc != 0 only where the slack on its side is <= the active tolerance (finite)
+        comp = np.abs(zc).dot(
+            np.maximum(np.minimum(np.minimum(slack_lo, slack_hi), _POLISH_ACTIVE_ATOL), 0.0)
+        )
     return {
         "primal": primal,
         "dual": float(np.abs(stat).max()) if stat.size else 0.0,
@@ -330,9 +381,10 @@ def _solve_level(backend: Backend, level: LevelQP, preset: dict) -> dict:
     y, z = ans.y, ans.z
     polished = False
     polish_route = None
-    finite = bool(np.isfinite(y).all())
+    finite = np.count_nonzero(np.isfinite(y)) == y.shape[0]
     if finite:
-        res = certify_level(level, y, z)
+        slacks = _slacks(level, y)
+        res = _certify(level, y, z, slacks[1], slacks[2])
         exact = max(res["primal"], res["dual"], res["complementarity"]) <= _EXACT * res["scale"]
     else:
         res = {"primal": np.inf, "dual": np.inf, "complementarity": np.inf}
@@ -341,7 +393,7 @@ def _solve_level(backend: Backend, level: LevelQP, preset: dict) -> dict:
     if preset["polish"] and not exact:
         routes = []
         if finite:
-            routes.append(("active set", _polish_candidates(level, ans)))
+            routes.append(("active set", _polish_candidates(level, ans, slacks)))
         routes.append(("refined active set", _refine_active_set(level, y if finite else 0 * y)))
         for route, candidates in routes:
             for cy, cz in candidates:
@@ -373,7 +425,12 @@ def _project(dq: np.ndarray, lb: np.ndarray, ub: np.ndarray, z_dq: np.ndarray | 
     """Clip ``dq`` into ``[lb, ub]``; snap joints on a bound (multiplier outward)."""
     below = lb - dq
     above = dq - ub
-    violation = max(float(below.max()), float(above.max()), 0.0)
+    b_max, a_max = float(below.max()), float(above.max())
+    violation = max(b_max, a_max, 0.0)
+    if b_max < -_ACTIVE_ATOL and a_max < -_ACTIVE_ATOL:
+        # every joint strictly inside, none within the snapping distance: the clip and
+        # the snap below leave dq as it is (``dq`` is the caller's new array)
+        return dq, violation
     out = np.minimum(np.maximum(dq, lb), ub)
     near_lo = below >= -_ACTIVE_ATOL
     near_hi = above >= -_ACTIVE_ATOL
@@ -404,9 +461,10 @@ def _levels_of(problem: StepProblem):
     return levels
 
 
-def _prioritized(problem: StepProblem, backend: Backend, preset: dict):
+def _prioritized(
+    problem: StepProblem, backend: Backend, preset: dict, lb: np.ndarray, ub: np.ndarray
+):
     n = problem.n
-    lb, ub = problem.lb, problem.ub
     lam2 = problem.damping**2
     dq = np.zeros(n)
     Z = None  # None: the identity (level 1, a box)
@@ -424,18 +482,22 @@ def _prioritized(problem: StepProblem, backend: Backend, preset: dict):
             else:
                 H, g = np.eye(Z.shape[1]), -(Z.T @ r)
         else:
-            J, dx = (np.asarray(a, float) for a in task_levels[k])
-            r = dx - J @ dq
-            JZ = J if Z is None else J @ Z
-            H = JZ.T @ JZ
+            J = np.asarray(task_levels[k][0], float)
+            dx = np.asarray(task_levels[k][1], float)
+            r = dx - J.dot(dq) if k else dx  # Δθ_0 = 0
+            JZ = J if Z is None else J.dot(Z)
+            JZt = JZ.T
+            H = JZt.dot(JZ)
             H.flat[:: H.shape[0] + 1] += lam2
-            g = -(JZ.T @ r)
-        level = LevelQP(H, g, Z, lb - dq, ub - dq)
+            g = JZt.dot(r)
+            np.negative(g, out=g)
+        # level 1 starts from the zero step: its bounds are the step box itself
+        level = LevelQP(H, g, Z, lb - dq, ub - dq) if k else LevelQP(H, g, Z, lb, ub)
         d = _solve_level(backend, level, preset)
         details.append(d)
         if not d["ok"]:
             return dq, details, z_dq, False
-        step = d["y"] if Z is None else Z @ d["y"]
+        step = d["y"] if Z is None else Z.dot(d["y"])
         z_dq = d["z"]
         dq, viol = _project(dq + step, lb, ub, z_dq)
         d["projected_away"] = viol
@@ -652,8 +714,9 @@ def qp_step(
     preset = check_preset(tolerance)
     t0 = time.perf_counter()
     solver_seconds = None
+    lb, ub = problem.lb, problem.ub
     if formulation == "prioritized":
-        dq, details, _, ok = _prioritized(problem, backend, preset)
+        dq, details, _, ok = _prioritized(problem, backend, preset, lb, ub)
         passes = len(details)
     elif formulation == "weighted":
         dq, details, _, ok = _weighted(problem, backend, preset)
@@ -661,7 +724,6 @@ def qp_step(
     else:
         dq, details, _, ok, solver_seconds = _hierarchical(problem, backend, preset)
         passes = 1
-    lb, ub = problem.lb, problem.ub
     info = {
         "backend": backend.name,
         "formulation": formulation,

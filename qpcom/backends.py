@@ -328,6 +328,10 @@ class Backend:
 
     name = "backend"
     solver = "backend"
+    # Whether the solver's answers can sit at round-off (an active-set solver's): then
+    # qpcom.qp keeps such an answer as it is instead of polishing it. First-order solvers
+    # (ProxSuite, OSQP) stop at their tolerance: False, their answers go to the polish.
+    exact_answers = True
 
     def __init__(self, tolerance: str):
         self.tolerance = tolerance
@@ -348,6 +352,7 @@ class ProxSuiteBackend(Backend):
 
     name = "proxsuite"
     solver = "proxsuite"
+    exact_answers = False  # proximal augmented Lagrangian: stops at eps_abs
 
     def __init__(self, tolerance: str):
         super().__init__(tolerance)
@@ -426,6 +431,7 @@ class OSQPBackend(Backend):
 
     name = "osqp"
     solver = "osqp"
+    exact_answers = False  # ADMM: stops at eps_abs / eps_rel
 
     def __init__(self, tolerance: str):
         super().__init__(tolerance)

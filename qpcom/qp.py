@@ -375,17 +375,23 @@ def _solve_level(backend: Backend, level: LevelQP, preset: dict) -> dict:
     leave an error ``ε/λ²`` in the step along the nearly singular directions of
     ``H = JᵀJ + λ²I``, the polish removes it. An answer whose residuals are already at
     round-off (:data:`_EXACT` times the level's scale; an active-set solver's usually
-    are) is kept as it is.
+    are) is kept as it is. A first-order back end (``exact_answers = False``: ProxSuite,
+    OSQP) never stops at round-off, so its answer goes to the polish directly and is
+    certified only if no polished candidate is accepted (then, as always, the verdict is
+    that certificate's).
     """
     ans = backend.solve(level)
     y, z = ans.y, ans.z
     polished = False
     polish_route = None
     finite = np.count_nonzero(np.isfinite(y)) == y.shape[0]
+    res = None
     if finite:
         slacks = _slacks(level, y)
-        res = _certify(level, y, z, slacks[1], slacks[2])
-        exact = max(res["primal"], res["dual"], res["complementarity"]) <= _EXACT * res["scale"]
+        exact = False
+        if not preset["polish"] or getattr(backend, "exact_answers", True):
+            res = _certify(level, y, z, slacks[1], slacks[2])
+            exact = max(res["primal"], res["dual"], res["complementarity"]) <= _EXACT * res["scale"]
     else:
         res = {"primal": np.inf, "dual": np.inf, "complementarity": np.inf}
         res["scale"] = level.scale
@@ -403,6 +409,8 @@ def _solve_level(backend: Backend, level: LevelQP, preset: dict) -> dict:
                     break
             if polished:
                 break
+    if res is None:  # a first-order answer that no polished candidate replaced
+        res = _certify(level, y, z, slacks[1], slacks[2])
     ok = _within(res, preset) and (ans.solved or polished)
     out = {
         "y": y,
@@ -488,7 +496,8 @@ def _prioritized(
             JZ = J if Z is None else J.dot(Z)
             JZt = JZ.T
             H = JZt.dot(JZ)
-            H.flat[:: H.shape[0] + 1] += lam2
+            diag = H.reshape(-1)[:: H.shape[0] + 1]  # a view (H is new and contiguous)
+            diag += lam2
             g = JZt.dot(r)
             np.negative(g, out=g)
         # level 1 starts from the zero step: its bounds are the step box itself
@@ -697,6 +706,22 @@ class _Answered:
         return self._ans
 
 
+def _tolerance_values(backend: Backend, preset: dict) -> dict:
+    """The acceptance thresholds and the solver's own settings, for the step's info
+    (built once per back end and preset; the caller copies it)."""
+    cache = backend.__dict__.setdefault("_tolerance_values", {})
+    key = id(preset)
+    out = cache.get(key)
+    if out is None:
+        out = cache[key] = {
+            "accept_primal": preset["accept_primal"],
+            "accept_dual": preset["accept_dual"],
+            "polish": preset["polish"],
+            **{f"{backend.solver}.{k}": v for k, v in backend.settings.items()},
+        }
+    return out
+
+
 def qp_step(
     problem: StepProblem,
     backend: Backend,
@@ -724,29 +749,35 @@ def qp_step(
     else:
         dq, details, _, ok, solver_seconds = _hierarchical(problem, backend, preset)
         passes = 1
+    # the largest residuals over the levels, in one pass (``max(..., default=0.0)`` each)
+    primal = dual = comp = away = 0.0
+    seconds = 0.0
+    levels = []
+    for i, d in enumerate(details):
+        if i == 0:
+            primal, dual = d["primal"], d["dual"]
+            comp, away = d.get("complementarity", 0.0), d.get("projected_away", 0.0)
+        else:
+            primal, dual = max(primal, d["primal"]), max(dual, d["dual"])
+            comp = max(comp, d.get("complementarity", 0.0))
+            away = max(away, d.get("projected_away", 0.0))
+        seconds += d.get("seconds", 0.0)
+        level = dict(d)
+        level.pop("y", None)
+        level.pop("z", None)
+        levels.append(level)
     info = {
         "backend": backend.name,
         "formulation": formulation,
         "tolerance": tolerance,
-        "tolerance_values": {
-            "accept_primal": preset["accept_primal"],
-            "accept_dual": preset["accept_dual"],
-            "polish": preset["polish"],
-            **{f"{backend.solver}.{k}": v for k, v in backend.settings.items()},
-        },
+        "tolerance_values": dict(_tolerance_values(backend, preset)),
         "status": "solved" if ok else "failed",
-        "levels": [{k: v for k, v in d.items() if k not in ("y", "z")} for d in details],
-        "primal_residual": max((d["primal"] for d in details), default=0.0),
-        "dual_residual": max((d["dual"] for d in details), default=0.0),
-        "complementarity": max((d.get("complementarity", 0.0) for d in details), default=0.0),
-        "bound_violation_before_projection": max(
-            (d.get("projected_away", 0.0) for d in details), default=0.0
-        ),
-        "solve_seconds": (
-            solver_seconds
-            if solver_seconds is not None
-            else float(sum(d.get("seconds", 0.0) for d in details))
-        ),
+        "levels": levels,
+        "primal_residual": primal,
+        "dual_residual": dual,
+        "complementarity": comp,
+        "bound_violation_before_projection": away,
+        "solve_seconds": solver_seconds if solver_seconds is not None else float(seconds),
         "step_seconds": time.perf_counter() - t0,
     }
     if not ok:

@@ -453,8 +453,12 @@ def _project(dq: np.ndarray, lb: np.ndarray, ub: np.ndarray, z_dq: np.ndarray | 
 
 def _clamped(dq: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
     c = np.zeros(dq.shape[0], dtype=int)
-    c[np.isfinite(lb) & (dq <= lb)] = AT_LOWER
-    c[np.isfinite(ub) & (dq >= ub)] = AT_UPPER
+    at_lo = dq <= lb
+    if np.count_nonzero(at_lo):  # (mostly none: the finiteness test only then)
+        c[np.isfinite(lb) & at_lo] = AT_LOWER
+    at_hi = dq >= ub
+    if np.count_nonzero(at_hi):
+        c[np.isfinite(ub) & at_hi] = AT_UPPER
     return c
 
 

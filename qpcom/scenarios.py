@@ -10,7 +10,8 @@ name                      paper    figure
 ``two-link``              Fig. 5   L=(1,1), m=(1,1), θ1 ∈ [90°,180°], θ2 free; tip to (1.8, 0.3)
 ``arm3``                  Fig. 6   L=(1,1,1), m=(1,1,1) + 3 at the tip; ±20°, ±40°, ±80°
 ``arm20``                 Fig. 7   20 × L=0.05, m=0.05, ±10° each
-``arm20-fixed-end``       Fig. 8   as arm20 with ±15°; tip held (first), CoM (second)
+``arm20-fixed-end``       Fig. 8   as arm20 with ±15°; tip held (first), CoM (second),
+                                   start (-10°x5, +10°x10, -10°x5): see FIXED_END_Q0_DEG
 ``chain16``               Fig. 2   16 × L=1/16, m=1/16, ±30° each; CoM through goals
 ========================  =======  ==========================================================
 """
@@ -26,7 +27,16 @@ from .errors import UnknownNameError
 from .model import PlanarChain, PlanarTree
 from .tasks import CoMTask, EffectorTask, Task, check_tasks
 
-__all__ = ["Scenario", "scenario", "SCENARIOS", "custom_scenario", "chain_scenario"]
+__all__ = [
+    "Scenario",
+    "scenario",
+    "SCENARIOS",
+    "custom_scenario",
+    "chain_scenario",
+    "arm20_fixed_end",
+    "FIXED_END_Q0_DEG",
+    "SPEC_FIXED_END_Q0_DEG",
+]
 
 
 @dataclass
@@ -144,22 +154,39 @@ def _arm20() -> Scenario:
     )
 
 
-def _arm20_fixed_end() -> Scenario:
+SPEC_FIXED_END_Q0_DEG = np.r_[np.full(10, 10.0), np.full(10, -10.0)]
+"""SPEC section 4's default start of ``arm20-fixed-end`` (first ten +10°, last ten -10°)."""
+
+FIXED_END_Q0_DEG = np.r_[np.full(5, -10.0), np.full(10, 10.0), np.full(5, -10.0)]
+"""The documented better start of ``arm20-fixed-end`` (SPEC section 4 allows one).
+
+From the SPEC's doubly curved start the region of CoM positions with the tip held is one
+piece shaped like a club (two lobes with a kink, no waist). From (-10° x5, +10° x10,
+-10° x5) the tip sits on the x axis at (0.876, 0), the region is mirror-symmetric about
+it and is the paper's eight: two lobes about 0.058 wide joined by a 0.026 waist at y = 0
+(reference region, :mod:`qpcom.reference`). ``arm20_fixed_end(SPEC_FIXED_END_Q0_DEG)``
+builds the SPEC's version.
+"""
+
+
+def arm20_fixed_end(q0_deg=FIXED_END_Q0_DEG) -> Scenario:
+    """Paper Fig. 8: ``arm20`` with ±15° limits, the tip held at its start position
+    (first priority) while the CoM moves (second), from start posture ``q0_deg``."""
     L, m, lo, hi = _uniform(20, 15.0)
-    q0 = np.r_[np.full(10, 10.0), np.full(10, -10.0)]
     sc = chain_scenario(
         L,
         m,
         lo,
         hi,
-        q0_deg=q0,
+        q0_deg=q0_deg,
         name="arm20-fixed-end",
         description="Fig. 8: 20 dofs, ±15° each; tip held (first priority), CoM border (second)",
     )
     sc.tasks = [EffectorTask(sc.model.effector(sc.q0)), CoMTask(sc.model.com(sc.q0))]
-    # Null-space motion of the CoM under a held tip is ill-conditioned: small joint steps
-    # keep the tip's second-order drift (~ n L dθ²) small.
-    sc.solve_options = {"max_step": 0.01, "max_joint_step": 0.02}
+    # CoM steps small against the arm: the held tip's second-order drift per step stays
+    # small. (A joint step bound as well makes the pseudo-inverse methods clip or freeze
+    # joints, which moves the tip, and they then stall after one step.)
+    sc.solve_options = {"max_step": 0.01}
     return sc
 
 
@@ -181,7 +208,7 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "two-link": _two_link,
     "arm3": _arm3,
     "arm20": _arm20,
-    "arm20-fixed-end": _arm20_fixed_end,
+    "arm20-fixed-end": arm20_fixed_end,
     "chain16": _chain16,
 }
 

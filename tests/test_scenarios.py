@@ -8,6 +8,7 @@ from tolerances import EXACT_ATOL
 
 import qpcom
 from qpcom.drawing import draw_posture, new_figure
+from qpcom.scenarios import SPEC_FIXED_END_Q0_DEG, arm20_fixed_end
 
 
 @pytest.mark.parametrize("name", list(qpcom.SCENARIOS))
@@ -29,11 +30,15 @@ def test_scenario_numbers_follow_the_spec():
     np.testing.assert_allclose(arm20.lengths.sum(), 1.0, atol=EXACT_ATOL)
     np.testing.assert_allclose(np.degrees(arm20.upper), 10.0, atol=EXACT_ATOL)
     fixed = qpcom.scenario("arm20-fixed-end")
-    np.testing.assert_allclose(
-        np.degrees(fixed.q0), np.r_[np.full(10, 10.0), np.full(10, -10.0)], atol=EXACT_ATOL
-    )
+    np.testing.assert_allclose(np.degrees(fixed.model.upper), 15.0, atol=EXACT_ATOL)
     np.testing.assert_allclose(
         fixed.tasks[0].target, fixed.model.effector(fixed.q0), atol=EXACT_ATOL
+    )
+    # the documented start puts the tip on the x axis (a region symmetric about it)
+    np.testing.assert_allclose(fixed.tasks[0].target[1], 0.0, atol=EXACT_ATOL)
+    spec = arm20_fixed_end(SPEC_FIXED_END_Q0_DEG)
+    np.testing.assert_allclose(
+        np.degrees(spec.q0), np.r_[np.full(10, 10.0), np.full(10, -10.0)], atol=EXACT_ATOL
     )
     two = qpcom.scenario("two-link").model
     assert two.upper[1] == np.inf and two.lower[1] == -np.inf

@@ -78,11 +78,11 @@ def test_result_reports_limits_errors_and_timings(arm20):
 
 def test_fixed_end_keeps_the_effector_while_the_com_moves():
     """First priority holds the tip; the CoM moves towards its goal in the null space. The
-    tip drifts only by the second-order effect of a step, bounded by the joint step."""
+    tip drifts only by the second-order effect of the steps, which the next steps correct."""
     sc = qpcom.scenario("arm20-fixed-end")
     tip0 = sc.model.effector(sc.q0)
     com0 = sc.model.com(sc.q0)
-    goal = com0 + np.array([0.0, -0.3])
+    goal = com0 + np.array([0.0, 0.3])
     res = qpcom.solve(
         sc.model,
         sc.with_com_goal(goal),
@@ -92,8 +92,8 @@ def test_fixed_end_keeps_the_effector_while_the_com_moves():
         **sc.solve_options,
     )
     assert "not applied" in res.finish  # the Newton finish covers one task level
-    drift_bound = sc.model.reach * sc.model.n * sc.solve_options["max_joint_step"] ** 2
-    assert np.linalg.norm(sc.model.effector(res.q) - tip0) < drift_bound
+    step = sc.solve_options["max_step"]
+    assert np.linalg.norm(sc.model.effector(res.q) - tip0) < step**2
     assert np.linalg.norm(sc.model.com(res.q) - goal) < np.linalg.norm(com0 - goal) - 0.05
 
 

@@ -25,11 +25,12 @@ from qpcom.backends import PRESETS, installed_backends, native_settings, version
 from qpcom.cic import cic_step
 from qpcom.problem import StepProblem
 from qpcom.qp import make_qp_solver
+from qpcom.solve import DEFAULTS
 
 warnings.simplefilter("ignore")
 
 
-def problem_at(model, q, goal, max_step=0.05, damping=1e-3):
+def problem_at(model, q, goal, max_step=DEFAULTS["max_step"], damping=DEFAULTS["damping"]):
     fr = model.frames(q)
     e, J = qpcom.CoMTask(goal).evaluate(model, fr)
     nrm = np.linalg.norm(e)
@@ -82,7 +83,7 @@ def main() -> None:
             f"{s}: {native_settings(s, args.tolerance)}" for s in ("proxsuite", "osqp", "daqp")
         ),
         "",
-        "Settings: damping 1e-3, step clamp 0.05, CoM goal (0.2, 0.9) (outside the region), "
+        f"Settings: damping {DEFAULTS['damping']:g}, step clamp {DEFAULTS['max_step']:g} (the driver defaults), CoM goal (0.2, 0.9) (outside the region), "
         f"median over {args.repeats} repeats, routes timed round-robin in the same run. "
         "The step includes building the level QP, the solve, the recomputed certificate, "
         "the polish where needed, the projection and the clamped flags.",

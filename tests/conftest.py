@@ -47,3 +47,39 @@ def random_posture(rng: np.random.Generator, model: qpcom.PlanarTree) -> np.ndar
 @pytest.fixture(params=[0, 1, 2, 3, 4, 5], ids=lambda s: f"seed{s}")
 def rng(request) -> np.random.Generator:
     return np.random.default_rng(request.param)
+
+
+# The fields issue 4 requires in every border-point record of `qpcom compare --format json`.
+ISSUE_POINT_FIELDS = frozenset(
+    {
+        "scenario",
+        "method",
+        "backend",
+        "protocol",
+        "goal",
+        "q",
+        "point",
+        "status",
+        "steps",
+        "seconds",
+        "stationarity",
+        "reference_distance",
+        "global_error",
+    }
+)
+
+
+@pytest.fixture(scope="session")
+def arm3_reference(tmp_path_factory):
+    """arm3 and a small independent reference region of it, built once per session."""
+    from qpcom.reference import reference_region
+
+    sc = qpcom.scenario("arm3")
+    ref = reference_region(
+        sc,
+        resolution=40,
+        samples=8000,
+        check_goals=8,
+        cache_dir=tmp_path_factory.getbasetemp() / "qpcom-arm3-ref",
+    )
+    return sc, ref

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from tolerances import OUTLINE_PIXELS, SINGULAR_BORDER_ATOL, STATIONARITY
 
-import qpcom
 from qpcom import metrics
 from qpcom.border import (
     concave_goals,
@@ -17,20 +16,11 @@ from qpcom.border import (
     trace,
 )
 from qpcom.errors import InvalidInputError, UnknownNameError
-from qpcom.reference import reference_region
 
 
 @pytest.fixture(scope="module")
-def arm3(tmp_path_factory):
-    sc = qpcom.scenario("arm3")
-    ref = reference_region(
-        sc,
-        resolution=40,
-        samples=8000,
-        check_goals=8,
-        cache_dir=tmp_path_factory.getbasetemp() / "qpcom-arm3-ref",
-    )
-    return sc, ref
+def arm3(arm3_reference):
+    return arm3_reference
 
 
 def test_limit_state_label():

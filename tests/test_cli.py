@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import ISSUE_POINT_FIELDS
 from tolerances import REFERENCE_TEST_OPTIONS, REFERENCE_TEST_RESOLUTION
 
 import qpcom
@@ -109,21 +110,7 @@ def test_json_format_is_one_document(tmp_path_factory, monkeypatch, capsys):
     assert code == EXIT_OK
     doc = json.loads(capsys.readouterr().out)
     assert len(doc["points"]) == 2 * 2 * 3  # methods x finishes x K
-    required = {
-        "scenario",
-        "method",
-        "backend",
-        "protocol",
-        "goal",
-        "q",
-        "point",
-        "status",
-        "steps",
-        "seconds",
-        "stationarity",
-        "reference_distance",
-        "global_error",
-    }
+    required = ISSUE_POINT_FIELDS
     for p in doc["points"]:
         assert required <= set(p)
         assert p["scenario"] == "arm3" and p["protocol"] == "radial"

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import ISSUE_POINT_FIELDS
 from tolerances import (
     EXACT_ATOL,
     FIG5_NAIVE_GAP,
@@ -23,21 +24,7 @@ import qpcom
 from qpcom import compare as cmpmod
 from qpcom.report import csv_text, format_value, json_text, markdown_table
 
-POINT_KEYS = {
-    "scenario",
-    "method",
-    "backend",
-    "protocol",
-    "goal",
-    "q",
-    "point",
-    "status",
-    "steps",
-    "seconds",
-    "stationarity",
-    "reference_distance",
-    "global_error",
-}
+POINT_KEYS = ISSUE_POINT_FIELDS
 OUTLINE_KEYS = {
     "scenario",
     "method",

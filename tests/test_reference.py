@@ -16,15 +16,8 @@ GRID = 41  # per joint: 68921 postures
 
 
 @pytest.fixture(scope="module")
-def arm3(tmp_path_factory):
-    sc = qpcom.scenario("arm3")
-    ref = reference_region(
-        sc,
-        resolution=40,
-        samples=8000,
-        check_goals=8,
-        cache_dir=tmp_path_factory.getbasetemp() / "qpcom-arm3-ref",
-    )
+def arm3(arm3_reference):
+    sc, ref = arm3_reference
     m = sc.model
     axes = [np.linspace(m.lower[i], m.upper[i], GRID) for i in range(3)]
     Q = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)

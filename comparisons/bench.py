@@ -402,7 +402,15 @@ def header() -> None:
     for name in mods:
         try:
             mod = importlib.import_module(name)
-            vers.append(f"{name} {getattr(mod, '__version__', '?')}")
+            ver = getattr(mod, "__version__", None)
+            if ver is None:  # daqp has no __version__: ask the installed distribution
+                from importlib.metadata import PackageNotFoundError, version
+
+                try:
+                    ver = version({"pinocchio": "pin", "pink": "pin-pink"}.get(name, name))
+                except PackageNotFoundError:
+                    ver = "?"
+            vers.append(f"{name} {ver}")
         except ImportError:
             vers.append(f"{name} (not installed)")
     out(f"qpcom {qpcom.__version__}, Python {platform.python_version()}; " + ", ".join(vers))

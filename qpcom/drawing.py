@@ -77,6 +77,7 @@ def draw_posture(
     show_com: bool = True,
     zorder: float = 2.0,
     label: str | None = None,
+    com_size: float | None = None,
 ):
     """Draw posture ``q`` of ``model`` on ``ax`` and return the artists.
 
@@ -92,6 +93,8 @@ def draw_posture(
     color, alpha : segment colour; segments of joints at a limit are drawn in
         :data:`LIMIT_COLOR` when ``highlight_limits``.
     show_com : draw the CoM as a black square.
+    com_size : side of the CoM square [data units]; default 5% of the figure's reach (the
+        goal square is 0.7 of it).
     """
     from matplotlib.patches import Polygon, Rectangle
 
@@ -122,7 +125,7 @@ def draw_posture(
         zorder=zorder + 0.1,
     )
     artists += joints
-    side = 0.05 * model.reach
+    side = com_size if com_size is not None else 0.05 * model.reach
     if goal is not None:
         g = np.asarray(goal, dtype=float)
         sq = Rectangle(

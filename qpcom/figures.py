@@ -1007,7 +1007,9 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
     # successive postures: the CoM from its start down to the lowest border points
     c0 = m.com(sc.q0)
     lower = sorted((r for r in recs if r["point"][1] < c0[1]), key=lambda r: -r["point"][1])
-    gap = 0.055 * m.reach  # CoM squares (side 0.05 reach) apart
+    # CoM squares small against this narrow region, each posture's CoM apart from the last
+    com_size = 0.012 * m.reach
+    gap = 1.5 * com_size
     picks: list = []
     last = c0
     for r in lower:  # going down, each posture's CoM clearly apart from the previous one
@@ -1020,7 +1022,7 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
         else:
             picks.append(lower[-1])
     picks = picks[-3:]
-    draw_posture(a, m, sc.q0, color="0.75", highlight_limits=False)
+    draw_posture(a, m, sc.q0, color="0.75", highlight_limits=False, com_size=com_size)
     for j, r in enumerate(picks):
         draw_posture(
             a,
@@ -1030,6 +1032,7 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
             alpha=0.75,
             highlight_limits=False,
             zorder=2.0 + 0.5 * j,
+            com_size=com_size,
         )
         a.annotate(
             f"{j + 1}",

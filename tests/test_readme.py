@@ -1,0 +1,20 @@
+"""The README's library example runs as written."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+def test_library_example_runs(capsys):
+    text = README.read_text(encoding="utf-8")
+    section = text[text.index("## As a library") :]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    namespace: dict = {}
+    exec(compile(code, str(README), "exec"), namespace)  # noqa: S102 - our own README
+    assert str(namespace["res"].status) == "converged"
+    assert str(namespace["qp"].status) == "converged"
+    assert len(namespace["outline"].points) == 360
+    assert "converged" in capsys.readouterr().out

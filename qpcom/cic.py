@@ -169,6 +169,29 @@ def cic_step(
     return _release(problem, dq, free, clamped, fixed_dq, passes)
 
 
+def _advance_to_bound(dq, z, lb, ub, below, above, released, free, fixed_dq, clamped):
+    """The release phase's feasible move: from the feasible step ``dq`` towards the
+    re-solve ``z`` (which leaves the box where ``below`` / ``above``), up to the first
+    bound met; the joints meeting it are clamped there (``free``, ``fixed_dq`` and
+    ``clamped`` are updated in place).
+
+    Returns the new step and whether the joint just ``released`` was pushed straight back
+    out (a zero-length move blocked by it).
+    """
+    d = z - dq
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(below, (lb - dq) / d, np.where(above, (ub - dq) / d, np.inf))
+    alpha = float(np.clip(ratio.min(), 0.0, 1.0))
+    dq = dq + alpha * d
+    block = (below | above) & (ratio <= alpha + 1e-15)
+    blo, bhi = block & below, block & above
+    fixed_dq[blo], fixed_dq[bhi] = lb[blo], ub[bhi]
+    dq[blo], dq[bhi] = lb[blo], ub[bhi]
+    clamped[blo], clamped[bhi] = AT_LOWER, AT_UPPER
+    free &= ~block
+    return dq, bool(alpha == 0.0 and block[released])
+
+
 def _release(problem, dq, free, clamped, fixed_dq, passes) -> StepSolution:
     """cic-active's release phase, from the feasible CIC answer ``dq``.
 
@@ -196,21 +219,13 @@ def _release(problem, dq, free, clamped, fixed_dq, passes) -> StepSolution:
             if not (below.any() or above.any()):
                 dq = z
                 break
-            d = z - dq
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = np.where(below, (lb - dq) / d, np.where(above, (ub - dq) / d, np.inf))
-            alpha = float(np.clip(ratio.min(), 0.0, 1.0))
-            dq = dq + alpha * d
-            block = (below | above) & (ratio <= alpha + 1e-15)
-            if alpha == 0.0 and block[i]:
+            dq, pushed_back = _advance_to_bound(
+                dq, z, lb, ub, below, above, i, free, fixed_dq, clamped
+            )
+            if pushed_back:
                 # With several levels the multiplier test is a first-order guess; a
                 # joint that the re-solve pushes straight back out stays clamped.
                 tabu[i] = True
-            blo, bhi = block & below, block & above
-            fixed_dq[blo], fixed_dq[bhi] = lb[blo], ub[bhi]
-            dq[blo], dq[bhi] = lb[blo], ub[bhi]
-            clamped[blo], clamped[bhi] = AT_LOWER, AT_UPPER
-            free &= ~block
     return StepSolution(np.clip(dq, lb, ub), passes, clamped, True, {"pass_limit": True})
 
 
@@ -342,20 +357,12 @@ def cic_2row(
             if not (count(below) or count(above)):
                 dq = z
                 break
-            d = z - dq
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = np.where(below, (lb - dq) / d, np.where(above, (ub - dq) / d, np.inf))
-            alpha = float(np.clip(ratio.min(), 0.0, 1.0))
-            dq = dq + alpha * d
-            block = (below | above) & (ratio <= alpha + 1e-15)
-            if alpha == 0.0 and block[i]:
+            dq, pushed_back = _advance_to_bound(
+                dq, z, lb, ub, below, above, i, free, fixed_dq, clamped
+            )
+            if pushed_back:
                 if tabu is None:
                     tabu = np.zeros(n, dtype=bool)
                 tabu[i] = True
-            blo, bhi = block & below, block & above
-            fixed_dq[blo], fixed_dq[bhi] = lb[blo], ub[bhi]
-            dq[blo], dq[bhi] = lb[blo], ub[bhi]
-            clamped[blo], clamped[bhi] = AT_LOWER, AT_UPPER
-            free &= ~block
             moved = True
     return np.clip(dq, lb, ub), passes, clamped, True

@@ -329,7 +329,7 @@ def _cholesky_lo_nan(H: np.ndarray) -> np.ndarray:
 
 
 def _cholesky_pd(H: np.ndarray, free: np.ndarray):
-    """Which ``H[k]`` pass :func:`qpcom.newton.newton_direction`'s test, and the factors.
+    """Which ``H[k]`` pass :func:`qpcom.newton.newton_direction_from`'s test, and the factors.
 
     The free block is Cholesky-factorised (held rows are identity, which leaves the free
     pivots unchanged) and must have every pivot positive and the smallest squared pivot
@@ -622,7 +622,7 @@ def _hessian(j0, j1, s, free, deeper, related, chain):
 def _newton_batch(
     tried, q, g, ex, ey, J0, J1, T, at_lo, at_hi, deeper, related, chain, f0, lower, upper, merit
 ):
-    """:func:`qpcom.newton.newton_direction` then :func:`~qpcom.newton.projected_search`
+    """:func:`qpcom.newton.newton_direction_from` then :func:`~qpcom.newton.projected_search`
     for the goals ``tried``; returns (accepted mask over ``tried``, new postures)."""
     qt, gt = q[tried], g[tried]
     lo, hi = at_lo[tried], at_hi[tried]

@@ -19,7 +19,6 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "newton_direction",
     "newton_direction_from",
     "negative_curvature_direction",
     "projected_search",
@@ -57,34 +56,13 @@ except ImportError:  # pragma: no cover - other numpy layouts
     _CHOLESKY_LO = _SOLVE1 = None
 
 
-def newton_direction(
-    J: np.ndarray,
-    e: np.ndarray,
-    curvature: np.ndarray,
-    q: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    atol: float,
-) -> np.ndarray | None:
-    """Projected Newton direction (n,), or ``None`` where the free Hessian is not PD.
-
-    Parameters
-    ----------
-    J : (m, n) task Jacobian; e : (m,) error ``x* - x``; curvature : (n, n) the term
-    ``sum_d r_d ∂²x_d`` evaluated at ``r = -e``.
-    """
-    g = -(e @ J)
-    at_lo = q <= lower + atol
-    at_hi = q >= upper - atol
-    return newton_direction_from(
-        J, g, at_lo, at_hi, lambda free: curvature if free is None else curvature[free][:, free]
-    )
-
-
 def newton_direction_from(
     J: np.ndarray, g: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray, curvature_block
 ) -> np.ndarray | None:
-    """:func:`newton_direction` from the gradient ``g = Jᵀr`` (n,) and the limit masks.
+    """Projected Newton direction (n,), or ``None`` where the free Hessian is not PD.
+
+    From the gradient ``g = Jᵀr`` (n,) and the masks of the joints at their lower and
+    upper limits: joints at a limit whose gradient pushes outward are held.
 
     ``curvature_block(free)`` returns the curvature term on the free joints: the whole
     (n, n) matrix for ``free=None`` (no joint held), else its ``(free, free)`` block, so a

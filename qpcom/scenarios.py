@@ -163,8 +163,8 @@ FIXED_END_Q0_DEG = np.r_[np.full(5, -10.0), np.full(10, 10.0), np.full(5, -10.0)
 From the SPEC's doubly curved start the region of CoM positions with the tip held is one
 piece shaped like a club (two lobes with a kink, no waist). From (-10° x5, +10° x10,
 -10° x5) the tip sits on the x axis at (0.876, 0), the region is mirror-symmetric about
-it and is the paper's eight: two lobes about 0.058 wide joined by a 0.026 waist at y = 0
-(reference region, :mod:`qpcom.reference`). ``arm20_fixed_end(SPEC_FIXED_END_Q0_DEG)``
+it and is the paper's eight: two lobes 0.060 wide joined by a 0.027 waist at y = 0 (row
+widths of the raster of ``reference_region(scenario("arm20-fixed-end"))``, resolution 200). ``arm20_fixed_end(SPEC_FIXED_END_Q0_DEG)``
 builds the SPEC's version.
 """
 

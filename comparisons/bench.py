@@ -46,7 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import qpcom  # noqa: E402
 from qpcom.batch import radial_goals, solve_batch  # noqa: E402
-from qpcom.solve import DEFAULTS  # noqa: E402
+from qpcom.driver import DEFAULTS  # noqa: E402
 
 STATIONARITY_BOUND = 1e-9  # the issue's convergence bound [length²/rad]
 LINES: list[str] = []
@@ -156,7 +156,7 @@ def bare_step_check(model, goal, q, bare) -> float:
     """Largest difference between the bare step and qpcom's own unconstrained damped
     least-squares step ``J⁺ clamp(e)`` (SVD pseudo-inverse) at ``q``: the baseline computes
     the same step, no more and no less."""
-    from qpcom.pseudoinverse import dls_pinv
+    from qpcom.methods.pseudoinverse import dls_pinv
 
     e, J = qpcom.CoMTask(goal).evaluate(model, model.frames(q))
     nrm = np.linalg.norm(e)
@@ -431,7 +431,7 @@ def header() -> None:
     blas = {k: os.environ[k] for k in keys if k in os.environ}
     out(f"BLAS environment: {blas} (OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE unset unless listed)")
     out(
-        f"driver settings (qpcom.solve defaults): max_step {DEFAULTS['max_step']}, damping "
+        f"driver settings (qpcom.driver defaults): max_step {DEFAULTS['max_step']}, damping "
         f"{DEFAULTS['damping']}, tol {DEFAULTS['tol']} (stationarity, length²/rad), "
         f"max_iters {DEFAULTS['max_iters']}, safeguard backtrack, finish newton unless said"
     )

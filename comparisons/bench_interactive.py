@@ -39,7 +39,7 @@ matplotlib.use("Agg")
 from matplotlib.backend_bases import MouseEvent  # noqa: E402
 
 import qpcom  # noqa: E402
-from qpcom.interactive import InteractiveSession, make_figure  # noqa: E402
+from qpcom.viz.interactive.session import InteractiveSession, make_figure  # noqa: E402
 
 RESULTS = Path(__file__).with_name("results") / "bench_interactive.md"
 
@@ -144,7 +144,7 @@ def main(argv=None) -> int:
     )
     runs: list[tuple[str, str | None, bool]] = [(m, None, True) for m in qpcom.METHODS if m != "qp"]
     try:
-        from qpcom.backends import installed_backends
+        from qpcom.methods.qp.backends import installed_backends
 
         runs += [("qp", b, True) for b in installed_backends() if ":" not in b]
     except ImportError:

@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 
 import qpcom
-from qpcom.backends import PRESETS, installed_backends, native_settings, versions
-from qpcom.cic import cic_step
+from qpcom.driver import DEFAULTS
+from qpcom.methods.cic import cic_step
+from qpcom.methods.qp import make_qp_solver
+from qpcom.methods.qp.backends import PRESETS, installed_backends, native_settings, versions
 from qpcom.problem import StepProblem
-from qpcom.qp import make_qp_solver
-from qpcom.solve import DEFAULTS
 
 warnings.simplefilter("ignore")
 

@@ -67,14 +67,14 @@ def main() -> int:
     )
     args = ap.parse_args()
     if args.figures_only:
-        from qpcom.figures import main as redraw
+        from qpcom.viz.figures import main as redraw
 
         code = redraw([args.out])
         if code == 0 and (Path(args.out) / "protocols" / "compare.json").exists():
             code = redraw([str(Path(args.out) / "protocols")])
         return code
 
-    from qpcom.report import environment
+    from qpcom.harness.report import environment
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -115,7 +115,7 @@ def main() -> int:
     )
 
     if not args.skip_protocols:
-        from qpcom import backends
+        from qpcom.methods.qp import backends
 
         fast = [b for b in ("daqp", "proxsuite", "osqp") if b in backends.installed_backends()]
         argv = [

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 import qpcom
-from qpcom.drawing import draw_posture, new_figure
+from qpcom.viz.drawing import draw_posture, new_figure
 
 
 def main(out_dir: str = ".") -> dict:

@@ -6,25 +6,19 @@ and Conditional Inverse Control; the same task stacks as prioritized QPs; and th
 to find the region the CoM can reach.
 """
 
-from .backends import PRESETS as QP_PRESETS
-from .backends import installed_backends
-from .batch import BatchResult, solve_batch, trace_radial_batched
-from .border import BorderPoint, Outline, limit_state_label, trace
-from .cic import CIC_VARIANTS, cic_step
-from .compare import Comparison
-from .compare import compare as run_comparison
-from .errors import (
+from qpcom.batch import BatchResult, solve_batch, trace_radial_batched
+from qpcom.driver import METHODS, solve
+from qpcom.errors import (
     InvalidInputError,
     QpcomError,
     SolverError,
     SolverNotInstalledError,
     UnknownNameError,
 )
-from .interactive import InteractiveSession, launch_interactive
-from .metrics import global_error, hausdorff, local_error, measure_point, stationarity
-from .model import Frames, PlanarChain, PlanarTree, PointMass
-from .problem import StepProblem, StepSolution
-from .pseudoinverse import (
+from qpcom.harness.compare import Comparison
+from qpcom.harness.compare import compare as run_comparison
+from qpcom.methods.cic import CIC_VARIANTS, cic_step
+from qpcom.methods.pseudoinverse import (
     cascade_optimal,
     cascade_printed,
     dls_pinv,
@@ -32,12 +26,18 @@ from .pseudoinverse import (
     null_basis,
     nullspace_projector,
 )
-from .qp import FORMULATIONS, make_qp_solver
-from .reference import ReferenceRegion, reference_region
-from .result import SolveResult, Status
-from .scenarios import SCENARIOS, Scenario, chain_scenario, custom_scenario, scenario
-from .solve import METHODS, solve
-from .tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
+from qpcom.methods.qp import FORMULATIONS, make_qp_solver
+from qpcom.methods.qp.backends import PRESETS as QP_PRESETS
+from qpcom.methods.qp.backends import installed_backends
+from qpcom.model import Frames, PlanarChain, PlanarTree, PointMass
+from qpcom.problem import StepProblem, StepSolution
+from qpcom.region.border import BorderPoint, Outline, limit_state_label, trace
+from qpcom.region.metrics import global_error, hausdorff, local_error, measure_point, stationarity
+from qpcom.region.reference import ReferenceRegion, reference_region
+from qpcom.result import SolveResult, Status
+from qpcom.scenarios import SCENARIOS, Scenario, chain_scenario, custom_scenario, scenario
+from qpcom.tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
+from qpcom.viz.interactive import InteractiveSession, launch_interactive
 
 __version__ = "0.1.0"
 

@@ -1,6 +1,6 @@
 """Batched mode: many CoM goals advanced together, one vectorised numpy step for all.
 
-:func:`solve_batch` runs the step driver of :func:`qpcom.solve` for ``K`` CoM goals at
+:func:`solve_batch` runs the step driver :func:`qpcom.solve` for ``K`` CoM goals at
 once on one model (a chain or a tree): every quantity carries a leading goal axis
 ``(K, ...)``, and the per-goal logic of the driver becomes masks. The same algorithm is
 applied goal by goal, so each goal ends at the point :func:`qpcom.solve` reaches from the
@@ -15,7 +15,7 @@ same start (to rounding; tested to 1e-9):
 * otherwise the CIC step: the error clamp, then the CIC loop with per-goal "over range"
   flags and, for ``cic-active``, the release phase, as a lock-step state machine in
   which every goal makes its own passes; the closed-form 2x2 damped pseudo-inverse of
-  :func:`qpcom.pseudoinverse.dls_solve_2row`, vectorised; the commit with the snap to the
+  :func:`qpcom.methods.pseudoinverse.dls_solve_2row`, vectorised; the commit with the snap to the
   limits and the backtracking safeguard.
 
 Scope: one :class:`~qpcom.tasks.CoMTask` level, no posture level, the four CIC variants
@@ -31,18 +31,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .cic import _MULTIPLIER_RTOL, CIC_VARIANTS
-from .errors import InvalidInputError, UnknownNameError, check_int, check_positive
-from .metrics import LIMIT_ATOL
-from .model import PlanarTree
-from .newton import ARMIJO, MAX_HALVINGS, PD_RTOL, ROUNDING
-from .problem import AT_LOWER, AT_UPPER, FROZEN
-from .result import SolveResult, Status
-from .tasks import CoMTask
+from qpcom.errors import InvalidInputError, UnknownNameError, check_int, check_positive
+from qpcom.methods.cic import _MULTIPLIER_RTOL, CIC_VARIANTS
+from qpcom.methods.newton import ARMIJO, MAX_HALVINGS, PD_RTOL, ROUNDING
+from qpcom.model import PlanarTree
+from qpcom.optimality import LIMIT_ATOL
+from qpcom.problem import AT_LOWER, AT_UPPER, FROZEN
+from qpcom.result import SolveResult, Status
+from qpcom.tasks import CoMTask
 
 __all__ = ["BatchResult", "solve_batch", "trace_radial_batched", "radial_goals"]
 
-_BACKTRACK_HALVINGS = 30  # as the driver of qpcom.solve
+_BACKTRACK_HALVINGS = 30  # as the driver of qpcom.driver
 
 
 @dataclass
@@ -135,7 +135,7 @@ class _Kin:
 
 
 def _dls2(J0, J1, d0, d1, lam2, rank_tol):
-    """Row-wise :func:`~qpcom.pseudoinverse.dls_solve_2row`: rows ``(J0[k]; J1[k])`` (K, n)
+    """Row-wise :func:`~qpcom.methods.pseudoinverse.dls_solve_2row`: rows ``(J0[k]; J1[k])`` (K, n)
     and targets ``(d0[k], d1[k])``; returns (K, n)."""
     a = np.einsum("ij,ij->i", J0, J0)
     b = np.einsum("ij,ij->i", J0, J1)
@@ -170,7 +170,7 @@ def _dls2(J0, J1, d0, d1, lam2, rank_tol):
 
 
 def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm):
-    """The single-level CIC kernel of :mod:`qpcom.cic`, goal-wise, all goals in lock step.
+    """The single-level CIC kernel of :mod:`qpcom.methods.cic`, goal-wise, all goals in lock step.
 
     Returns ``dq`` (M, n), ``passes`` (M,) and ``clamped`` (M, n).
     """
@@ -329,7 +329,7 @@ def _cholesky_lo_nan(H: np.ndarray) -> np.ndarray:
 
 
 def _cholesky_pd(H: np.ndarray, free: np.ndarray):
-    """Which ``H[k]`` pass :func:`qpcom.newton.newton_direction_from`'s test, and the factors.
+    """Which ``H[k]`` pass :func:`qpcom.methods.newton.newton_direction_from`'s test, and the factors.
 
     The free block is Cholesky-factorised (held rows are identity, which leaves the free
     pivots unchanged) and must have every pivot positive and the smallest squared pivot
@@ -387,7 +387,7 @@ def solve_batch(
         Goal ``k`` ends where ``qpcom.solve(model, [CoMTask(goals[k])], q0[k], method,
         ...)`` ends, to rounding.
     """
-    from .solve import DEFAULTS, FINISHES, SAFEGUARDS, _escape_saddle, snap_thresholds
+    from qpcom.driver import DEFAULTS, FINISHES, SAFEGUARDS, _escape_saddle, snap_thresholds
 
     t_start = time.perf_counter()
     if method not in CIC_VARIANTS:
@@ -622,7 +622,7 @@ def _hessian(j0, j1, s, free, deeper, related, chain):
 def _newton_batch(
     tried, q, g, ex, ey, J0, J1, T, at_lo, at_hi, deeper, related, chain, f0, lower, upper, merit
 ):
-    """:func:`qpcom.newton.newton_direction_from` then :func:`~qpcom.newton.projected_search`
+    """:func:`qpcom.methods.newton.newton_direction_from` then :func:`~qpcom.methods.newton.projected_search`
     for the goals ``tried``; returns (accepted mask over ``tried``, new postures)."""
     qt, gt = q[tried], g[tried]
     lo, hi = at_lo[tried], at_hi[tried]

@@ -16,20 +16,20 @@ import sys
 
 import numpy as np
 
-from . import __version__
-from .errors import QpcomError, SolverNotInstalledError
+from qpcom import __version__
+from qpcom.errors import QpcomError, SolverNotInstalledError
 
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE, EXIT_MISSING_SOLVER = 0, 1, 2, 3
 
 # Modules contributing subcommands, in the order they appear in --help.
-COMMAND_MODULES: list[str] = ["qpcom.compare", "qpcom.interactive"]
+COMMAND_MODULES: list[str] = ["qpcom.harness.compare", "qpcom.viz.interactive.session"]
 
 
 def _register_solve(sub) -> None:
-    from .scenarios import SCENARIOS
-    from .solve import METHODS
+    from qpcom.driver import METHODS
+    from qpcom.scenarios import SCENARIOS
 
     p = sub.add_parser(
         "solve",
@@ -54,8 +54,8 @@ def _register_solve(sub) -> None:
 
 
 def _run_solve(args) -> int:
-    from .scenarios import scenario
-    from .solve import solve
+    from qpcom.driver import solve
+    from qpcom.scenarios import scenario
 
     sc = scenario(args.scenario)
     if sc.com_level < 0:
@@ -110,7 +110,7 @@ def _register_scenarios(sub) -> None:
 
 
 def _run_scenarios(args) -> int:
-    from .scenarios import SCENARIOS
+    from qpcom.scenarios import SCENARIOS
 
     for name, make in SCENARIOS.items():
         sc = make()

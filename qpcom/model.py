@@ -20,7 +20,7 @@ carries), the total CoM is
 
 and the per-body world vectors ``u_k = R(phi_k) a_k`` and their subtree sums
 ``T_j = sum_{k in subtree(j)} u_k`` give the kinetic Jacobian and its Hessian
-(:mod:`qpcom.jacobians`).
+(:mod:`qpcom.kinematics`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import InvalidInputError, check_finite_vector
+from qpcom.errors import InvalidInputError, check_finite_vector
 
 __all__ = ["PlanarTree", "PlanarChain", "Frames", "PointMass"]
 
@@ -361,13 +361,13 @@ class PlanarTree:
 
     def com_jacobian(self, q) -> np.ndarray:
         """Kinetic (CoM) Jacobian ``J_G(q)`` of paper eq. (7), shape (2, n) [length/rad]."""
-        from .jacobians import kinetic_jacobian
+        from qpcom.kinematics import kinetic_jacobian
 
         return kinetic_jacobian(self.frames(self.check_posture(q)))
 
     def effector(self, q, body: int = -1, point=None) -> np.ndarray:
         """Position of a point fixed on ``body`` (default: the tip of the last body)."""
-        from .jacobians import effector_point
+        from qpcom.kinematics import effector_point
 
         b = self.body_index(body)
         return effector_point(
@@ -376,7 +376,7 @@ class PlanarTree:
 
     def effector_jacobian(self, q, body: int = -1, point=None) -> np.ndarray:
         """Position Jacobian of an effector point, shape (2, n) [length/rad]."""
-        from .jacobians import effector_jacobian
+        from qpcom.kinematics import effector_jacobian
 
         b = self.body_index(body)
         fr = self.frames(self.check_posture(q))

@@ -1,6 +1,6 @@
 """One simulation step's problem, built apart from the method that solves it.
 
-The step driver (:mod:`qpcom.solve`) evaluates the task stack at the current posture,
+The step driver (:mod:`qpcom.driver`) evaluates the task stack at the current posture,
 clamps each task error to the step size and hands every method the same
 :class:`StepProblem`; a method returns a :class:`StepSolution`. A comparison of methods
 therefore compares methods, not plumbing.

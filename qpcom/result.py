@@ -37,7 +37,7 @@ class SolveResult:
     finish : ``"newton"``, ``None``, or a sentence saying why the finish did not apply.
     limits : (n,) int, -1 / +1 for a joint ending at its lower / upper limit, else 0.
     errors : per task level, the final error ``x* - x`` (unclamped).
-    stationarity : per task level, the measure of :mod:`qpcom.metrics` at ``q``.
+    stationarity : per task level, the measure of :mod:`qpcom.region.metrics` at ``q``.
     seconds : wall time of the whole solve; step_seconds : (iterations,) per step.
     settings : the driver settings used (step size, damping, tolerances, ...).
     info : method-specific details (e.g. QP residuals, solver status) of the last step.

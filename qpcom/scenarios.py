@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import UnknownNameError
-from .model import PlanarChain, PlanarTree
-from .tasks import CoMTask, EffectorTask, Task, check_tasks
+from qpcom.errors import UnknownNameError
+from qpcom.model import PlanarChain, PlanarTree
+from qpcom.tasks import CoMTask, EffectorTask, Task, check_tasks
 
 __all__ = [
     "Scenario",

@@ -16,15 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InvalidInputError, check_finite_vector, check_positive
-from .jacobians import (
+from qpcom.errors import InvalidInputError, check_finite_vector, check_positive
+from qpcom.kinematics import (
     com_hessian_contracted,
     effector_hessian_contracted,
     effector_jacobian,
     effector_point,
     kinetic_jacobian,
 )
-from .model import Frames, PlanarTree
+from qpcom.model import Frames, PlanarTree
 
 __all__ = ["Task", "CoMTask", "EffectorTask", "OrientationTask", "PostureTask", "check_tasks"]
 

@@ -72,7 +72,7 @@ ISSUE_POINT_FIELDS = frozenset(
 @pytest.fixture(scope="session")
 def arm3_reference(tmp_path_factory):
     """arm3 and a small independent reference region of it, built once per session."""
-    from qpcom.reference import reference_region
+    from qpcom.region.reference import reference_region
 
     sc = qpcom.scenario("arm3")
     ref = reference_region(

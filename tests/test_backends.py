@@ -9,8 +9,8 @@ import pytest
 from tolerances import QP_PROXSUITE_ATOL
 
 import qpcom
-from qpcom import backends
-from qpcom.backends import LevelQP, make_backend, native_settings
+from qpcom.methods.qp import backends
+from qpcom.methods.qp.backends import LevelQP, make_backend, native_settings
 
 
 def test_installed_lists_fast_paths_and_qpsolvers_solvers():
@@ -62,7 +62,9 @@ def test_every_backend_solves_a_box_qp_with_infinite_bounds(name):
     ans = make_backend(name, "high").solve(level)
     assert ans.solved, ans.status
     np.testing.assert_allclose(ans.y, np.clip(c, lo, hi), rtol=0, atol=1e3 * QP_PROXSUITE_ATOL)
-    step = qpcom.qp._solve_level(make_backend(name, "default"), level, backends.PRESETS["default"])
+    step = qpcom.methods.qp.formulations._solve_level(
+        make_backend(name, "default"), level, backends.PRESETS["default"]
+    )
     assert step["ok"]
     np.testing.assert_allclose(step["y"], np.clip(c, lo, hi), rtol=0, atol=QP_PROXSUITE_ATOL)
 

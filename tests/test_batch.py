@@ -18,9 +18,9 @@ from tolerances import (
 
 import qpcom
 from qpcom.batch import radial_goals, solve_batch, trace_radial_batched
-from qpcom.cic import cic_step
+from qpcom.methods.cic import cic_step
+from qpcom.methods.pseudoinverse import dls_pinv, dls_solve_2row
 from qpcom.problem import StepProblem
-from qpcom.pseudoinverse import dls_pinv, dls_solve_2row
 
 EPS = np.finfo(float).eps
 
@@ -200,8 +200,8 @@ def test_warm_start_changes_only_the_pass_count():
 
 
 def test_one_level_stationarity_of_the_driver_equals_the_metric():
-    from qpcom.metrics import LIMIT_ATOL, stationarity_levels
-    from qpcom.solve import _stationarity_one
+    from qpcom.driver import _stationarity_one
+    from qpcom.optimality import LIMIT_ATOL, stationarity_levels
 
     rng = np.random.default_rng(2)
     for trial in range(30):
@@ -221,7 +221,7 @@ def test_one_level_stationarity_of_the_driver_equals_the_metric():
 
 
 def test_border_trace_batched_equals_goal_by_goal():
-    from qpcom.border import trace
+    from qpcom.region.border import trace
 
     sc = qpcom.scenario("arm3")
     seq = trace(sc, goals=6)

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from tolerances import OUTLINE_PIXELS, SINGULAR_BORDER_ATOL, STATIONARITY
 
-from qpcom import metrics
-from qpcom.border import (
+from qpcom.errors import InvalidInputError, UnknownNameError
+from qpcom.region import metrics
+from qpcom.region.border import (
     concave_goals,
     continuation_goals,
     doubly_curved_posture,
@@ -15,7 +16,6 @@ from qpcom.border import (
     radial_goals,
     trace,
 )
-from qpcom.errors import InvalidInputError, UnknownNameError
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ from conftest import random_posture, random_tree
 from tolerances import POSITION_ATOL, STATIONARITY
 
 import qpcom
-from qpcom.metrics import stationarity
+from qpcom.optimality import stationarity
 
 TWO_LINK_TARGET = np.array([1.8, 0.3])
 PAPER = {"finish": None, "safeguard": None}  # the paper's algorithm: no finish, no safeguard
@@ -173,7 +173,7 @@ def test_finish_leaves_a_maximum_instead_of_reporting_it(name):
     """The stretched arm pointing away from a goal straight behind it is first-order
     stationary (a maximum of the distance). The raw method stops there; the finish
     leaves along negative curvature and ends at a true local minimum."""
-    from qpcom.newton import negative_curvature_direction
+    from qpcom.methods.newton import negative_curvature_direction
 
     sc = qpcom.scenario(name)
     tasks = sc.with_com_goal([-3.0 * sc.model.reach, 0.0])

@@ -10,8 +10,8 @@ from conftest import ISSUE_POINT_FIELDS
 from tolerances import REFERENCE_TEST_OPTIONS, REFERENCE_TEST_RESOLUTION
 
 import qpcom
-from qpcom import compare as cmpmod
 from qpcom.cli import EXIT_MISSING_SOLVER, EXIT_OK, EXIT_USAGE, main
+from qpcom.harness import compare as cmpmod
 
 
 @pytest.mark.parametrize(
@@ -39,7 +39,7 @@ def test_bad_arguments_exit_2_naming_the_argument(argv, flag, capsys):
 
 
 def test_missing_solver_exits_3(capsys):
-    from qpcom import backends
+    from qpcom.methods.qp import backends
 
     known = backends.available_backends()
     missing = [b for b, ok in known.items() if not ok]

@@ -21,8 +21,8 @@ from tolerances import (
 )
 
 import qpcom
-from qpcom import compare as cmpmod
-from qpcom.report import csv_text, format_value, json_text, markdown_table
+from qpcom.harness import compare as cmpmod
+from qpcom.harness.report import csv_text, format_value, json_text, markdown_table
 
 POINT_KEYS = ISSUE_POINT_FIELDS
 OUTLINE_KEYS = {

@@ -11,11 +11,11 @@ import pytest
 from tolerances import EXACT_ATOL, REFERENCE_TEST_OPTIONS, REFERENCE_TEST_RESOLUTION
 
 import qpcom
-from qpcom import compare as cmpmod
-from qpcom import figures
-from qpcom.border import limit_state_label
-from qpcom.drawing import WEDGE_RATIO, draw_posture, new_figure, wedge_vertices
 from qpcom.errors import InvalidInputError
+from qpcom.harness import compare as cmpmod
+from qpcom.region.border import limit_state_label
+from qpcom.viz import figures
+from qpcom.viz.drawing import WEDGE_RATIO, draw_posture, new_figure, wedge_vertices
 
 
 def test_compact_limit_state_label_names_runs_as_ranges():

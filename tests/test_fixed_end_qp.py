@@ -16,9 +16,11 @@ import pytest
 from tolerances import QP_BOX_ATOL, QP_PROXSUITE_ATOL
 
 import qpcom
-from qpcom import backends, border, qp
-from qpcom.backends import LevelQP
-from qpcom.pseudoinverse import null_basis
+from qpcom.methods.pseudoinverse import null_basis
+from qpcom.methods.qp import backends
+from qpcom.methods.qp import formulations as qp
+from qpcom.methods.qp.backends import LevelQP
+from qpcom.region import border
 from qpcom.result import Status
 
 # Radial goals of the default 16-goal outline whose solves failed before the fix (ProxSuite:

@@ -30,9 +30,9 @@ from tolerances import (
 )
 
 import qpcom
-import qpcom.interactive as qi
-from qpcom.drawing import LIMIT_COLOR, draw_posture, new_figure
-from qpcom.interactive import InteractiveSession, wedge_vertices
+import qpcom.viz.interactive.session as qi
+from qpcom.viz.drawing import LIMIT_COLOR, draw_posture, new_figure
+from qpcom.viz.interactive.session import InteractiveSession, wedge_vertices
 
 SETTLE_FRAMES = 400  # frames allowed for a left goal to settle (each up to 3 steps)
 
@@ -160,7 +160,7 @@ def test_switching_to_qp_without_the_qp_module_leaves_a_message(monkeypatch):
     s = _session(method="cic-active")
     _key(s, "5")
     assert s.method == "cic-active"
-    assert "qpcom.qp" in s.message
+    assert "qpcom.methods.qp" in s.message
     _key(s, "m")  # cycling skips qp
     assert s.method == "naive"
 
@@ -180,11 +180,11 @@ def test_qp_failures_become_messages_not_crashes(monkeypatch):
     assert s.backend is None and "nosuch" in s.message
 
     def missing_module(*a, **k):
-        raise ModuleNotFoundError("No module named 'qpcom.qp'")
+        raise ModuleNotFoundError("No module named 'qpcom.methods.qp'")
 
     monkeypatch.setattr(qi, "solve", missing_module)
     assert s.frame() is None
-    assert s.method == "cic-active" and "qpcom.qp" in s.message
+    assert s.method == "cic-active" and "qpcom.methods.qp" in s.message
 
 
 def test_key_b_cycles_the_back_ends(monkeypatch):
@@ -204,7 +204,7 @@ def test_key_r_toggles_the_reference_overlay(monkeypatch):
     outline = np.array([[0.0, 0.0], [0.5, 0.3], [0.9, 0.0], [0.0, 0.0]])
     region = types.SimpleNamespace(outline=lambda: [outline])
     fake = types.SimpleNamespace(reference_region=lambda sc: region)
-    monkeypatch.setitem(sys.modules, "qpcom.reference", fake)
+    monkeypatch.setitem(sys.modules, "qpcom.region.reference", fake)
     s = _session()
     _key(s, "r")
     assert s.show_reference
@@ -221,7 +221,7 @@ def test_key_r_reports_a_failing_reference_computation(monkeypatch):
         raise RuntimeError("no reference for you")
 
     monkeypatch.setitem(
-        sys.modules, "qpcom.reference", types.SimpleNamespace(reference_region=broken)
+        sys.modules, "qpcom.region.reference", types.SimpleNamespace(reference_region=broken)
     )
     s = _session()
     _key(s, "r")
@@ -230,11 +230,11 @@ def test_key_r_reports_a_failing_reference_computation(monkeypatch):
 
 
 def test_key_r_without_the_reference_module_leaves_a_message(monkeypatch):
-    monkeypatch.setitem(sys.modules, "qpcom.reference", None)  # import fails
+    monkeypatch.setitem(sys.modules, "qpcom.region.reference", None)  # import fails
     s = _session()
     _key(s, "r")
     assert not s.show_reference
-    assert "qpcom.reference" in s.message
+    assert "qpcom.region.reference" in s.message
 
 
 def test_key_c_clears_the_trail_and_z_resets_posture_and_goals():

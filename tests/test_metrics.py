@@ -7,9 +7,9 @@ import pytest
 from tolerances import DISTANCE_ATOL, EXACT_ATOL, FD_ATOL, FD_STEP, POLISH_ATOL, STATIONARITY
 
 import qpcom
-from qpcom import metrics
-from qpcom.border import BorderPoint
-from qpcom.reference import reference_region
+from qpcom.region import metrics
+from qpcom.region.border import BorderPoint
+from qpcom.region.reference import reference_region
 
 TARGETS = np.array([[1.8, 0.3], [1.2, -0.7], [0.9, 1.9]])
 

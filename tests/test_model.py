@@ -8,7 +8,7 @@ from conftest import random_posture, random_tree
 from tolerances import EXACT_ATOL, FD_ATOL, FD_RTOL, FD_STEP
 
 import qpcom
-from qpcom.jacobians import kinetic_jacobian_augmented
+from qpcom.kinematics import kinetic_jacobian_augmented
 
 
 def central_difference(fun, q: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ from conftest import random_posture, random_tree
 from tolerances import EXACT_ATOL, FIRST_ORDER_FACTOR
 
 import qpcom
-from qpcom.pseudoinverse import (
+from qpcom.methods.pseudoinverse import (
     cascade_optimal,
     cascade_printed,
     dls_pinv,

@@ -18,12 +18,12 @@ from tolerances import (
 )
 
 import qpcom
-import qpcom.backends
-from qpcom.backends import installed_backends
-from qpcom.cic import cic_step
+import qpcom.methods.qp.backends
+from qpcom.methods.cic import cic_step
+from qpcom.methods.pseudoinverse import cascade_optimal
+from qpcom.methods.qp import make_qp_solver
+from qpcom.methods.qp.backends import installed_backends
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
-from qpcom.pseudoinverse import cascade_optimal
-from qpcom.qp import make_qp_solver
 
 HAVE_DAQP = "daqp" in installed_backends()
 FAST = ["proxsuite", "osqp"] + (["daqp"] if HAVE_DAQP else [])
@@ -310,12 +310,12 @@ def test_daqp_hierarchy_in_normalised_units_fails_visibly(monkeypatch):
     problem, and the level-by-level certificate must reject DAQP's answer, not hand it
     back ("raw" preset: with polish, the exact solve on the active set DAQP found, empty
     here, would give the right step whatever DAQP's numbers)."""
-    real = qpcom.backends.DAQPBackend.solve_hierarchy
+    real = qpcom.methods.qp.backends.DAQPBackend.solve_hierarchy
 
     def uniform(self, A, lo, hi, break_points, rho):
         return real(self, A, lo, hi, break_points, np.zeros_like(rho))
 
-    monkeypatch.setattr(qpcom.backends.DAQPBackend, "solve_hierarchy", uniform)
+    monkeypatch.setattr(qpcom.methods.qp.backends.DAQPBackend, "solve_hierarchy", uniform)
     p, _ = _free_problem(0, 2, True)
     h = make_qp_solver("daqp", "hierarchical", tolerance="raw")(p)
     assert not h.ok
@@ -340,7 +340,9 @@ def test_daqp_hierarchy_settles_at_the_same_border_point():
 
 @pytest.mark.skipif(not HAVE_DAQP, reason="daqp (optional extra) not installed")
 def test_daqp_hierarchy_needs_soft_weights(monkeypatch):
-    monkeypatch.setattr(qpcom.backends.DAQPBackend, "has_hierarchy", property(lambda self: False))
+    monkeypatch.setattr(
+        qpcom.methods.qp.backends.DAQPBackend, "has_hierarchy", property(lambda self: False)
+    )
     with pytest.raises(qpcom.SolverNotInstalledError, match="pip install -U daqp"):
         make_qp_solver("daqp", "hierarchical")
 
@@ -353,7 +355,7 @@ def test_failure_is_visible_not_silent(monkeypatch):
     q = random_posture(rng, model)
     _, evals, dz = _stack(model, q, rng, 1, False)
     p = _problem(model, q, evals, dz, 0.5)
-    monkeypatch.setitem(qpcom.backends.PRESETS["raw"]["osqp"], "max_iter", 1)
+    monkeypatch.setitem(qpcom.methods.qp.backends.PRESETS["raw"]["osqp"], "max_iter", 1)
     sol = make_qp_solver("osqp", tolerance="raw")(p)
     assert not sol.ok
     assert sol.info["status"] == "failed" and "level 1" in sol.info["reason"]

@@ -9,8 +9,8 @@ from tolerances import DISTANCE_ATOL, EXACT_ATOL, OUTLINE_PIXELS
 
 import qpcom
 from qpcom.errors import InvalidInputError
-from qpcom.metrics import hausdorff
-from qpcom.reference import INSIDE_TOL, RegionProblem, reference_region
+from qpcom.region.metrics import hausdorff
+from qpcom.region.reference import INSIDE_TOL, RegionProblem, reference_region
 
 GRID = 41  # per joint: 68921 postures
 

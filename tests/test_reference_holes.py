@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 import qpcom
-from qpcom.reference import INSIDE_TOL, RegionProblem, _reopen_holes
+from qpcom.region.reference import INSIDE_TOL, RegionProblem, _reopen_holes
 
 
 def test_a_reachable_hole_is_reopened():

@@ -7,8 +7,8 @@ import pytest
 from tolerances import EXACT_ATOL
 
 import qpcom
-from qpcom.drawing import draw_posture, new_figure
 from qpcom.scenarios import SPEC_FIXED_END_Q0_DEG, arm20_fixed_end
+from qpcom.viz.drawing import draw_posture, new_figure
 
 
 @pytest.mark.parametrize("name", list(qpcom.SCENARIOS))
@@ -73,7 +73,7 @@ def test_draw_posture_uses_the_given_axes_only():
     np.testing.assert_allclose(centre, sc.model.com(q), atol=EXACT_ATOL)
     from matplotlib.colors import to_rgba
 
-    from qpcom.drawing import LIMIT_COLOR
+    from qpcom.viz.drawing import LIMIT_COLOR
 
     assert patches[0].get_facecolor() == to_rgba(LIMIT_COLOR)
     assert patches[1].get_facecolor() != to_rgba(LIMIT_COLOR)

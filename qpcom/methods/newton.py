@@ -2,7 +2,7 @@
 
 With the residual ``r = x(θ) - x*`` the gradient is ``g = Jᵀr`` and the exact Hessian
 ``H = JᵀJ + sum_d r_d ∂²x_d/∂θ∂θ`` (the curvature term a pseudo-inverse step ignores;
-for the CoM it comes from the subtree sums, :mod:`qpcom.jacobians`). Joints at a limit
+for the CoM it comes from the subtree sums, :mod:`qpcom.kinematics`). Joints at a limit
 whose gradient pushes outward are held; on the others the step solves
 ``H_FF d_F = -g_F`` when ``H_FF`` is positive definite (a Cholesky factorisation that
 succeeds with a pivot above ``PD_RTOL · max diag``). The step is then cut back along the

@@ -2,7 +2,7 @@
 
 A designer drags the centre-of-mass goal with the mouse; every frame runs a few solver
 steps from the current posture (the paper's "simulation steps") and redraws the posture
-in the paper's style (:mod:`qpcom.drawing`: segment width ∝ ``m_i / L_i``, CoM the large
+in the paper's style (:mod:`qpcom.viz.drawing`: segment width ∝ ``m_i / L_i``, CoM the large
 black square, goal the light grey square). The CoM positions of successive frames
 accumulate into a trail; swept outside the region, the CoM stays on the border and the
 trail outlines it (the paper's Figs. 6-8).
@@ -38,18 +38,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import (
+from qpcom.driver import METHODS, solve
+from qpcom.errors import (
     InvalidInputError,
     QpcomError,
     SolverNotInstalledError,
     UnknownNameError,
     check_int,
 )
-from .model import PlanarTree
-from .result import SolveResult, Status
-from .scenarios import SCENARIOS, Scenario, custom_scenario, scenario
-from .solve import METHODS, solve
-from .tasks import CoMTask, EffectorTask
+from qpcom.model import PlanarTree
+from qpcom.result import SolveResult, Status
+from qpcom.scenarios import SCENARIOS, Scenario, custom_scenario, scenario
+from qpcom.tasks import CoMTask, EffectorTask
 
 __all__ = [
     "InteractiveSession",
@@ -91,14 +91,14 @@ _EFFECTOR_COLOR = "#7b3fa0"
 
 # ----------------------------------------------------------------------------- geometry
 def wedge_vertices(model: PlanarTree, q, width: float | None = None) -> np.ndarray:
-    """Vertices of every segment's wedge: :func:`qpcom.drawing.wedge_vertices` (one
+    """Vertices of every segment's wedge: :func:`qpcom.viz.drawing.wedge_vertices` (one
     geometry for the static and the interactive drawing).
 
     Returns
     -------
     (n, 3, 2) array [length].
     """
-    from .drawing import wedge_vertices as _wedges
+    from qpcom.viz.drawing import wedge_vertices as _wedges
 
     return _wedges(model, q, width)
 
@@ -110,7 +110,7 @@ def make_figure(sc: Scenario, *, figsize=(8.0, 6.5), dpi: int = 100):
     bottom for the status line. The default width (800 px) is wider than the Tk toolbar, so
     the window's canvas keeps the figure's size.
     """
-    from .drawing import new_figure
+    from qpcom.viz.drawing import new_figure
 
     fig, ax = new_figure(figsize=figsize, dpi=dpi)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.95, bottom=0.13)
@@ -126,14 +126,14 @@ def make_figure(sc: Scenario, *, figsize=(8.0, 6.5), dpi: int = 100):
 
 # ----------------------------------------------------------------------------- adapters
 def _qp_available() -> bool:
-    """Whether the QP formulation (:mod:`qpcom.qp`) is part of this installation."""
-    return importlib.util.find_spec("qpcom.qp") is not None
+    """Whether the QP formulation (:mod:`qpcom.methods.qp`) is part of this installation."""
+    return importlib.util.find_spec("qpcom.methods.qp") is not None
 
 
 def _backend_names() -> list[str]:
-    """Installed QP back ends, from :mod:`qpcom.backends` when it exists, else qpsolvers."""
+    """Installed QP back ends, from :mod:`qpcom.methods.qp.backends` when it exists, else qpsolvers."""
     try:
-        mod = importlib.import_module("qpcom.backends")
+        mod = importlib.import_module("qpcom.methods.qp.backends")
     except ImportError:
         mod = None
     if mod is not None:
@@ -157,7 +157,7 @@ def _backend_names() -> list[str]:
 def _reference_outlines(mod, sc: Scenario) -> list[np.ndarray]:
     """Polylines (m, 2) of the reference region's border.
 
-    Uses ``mod.reference_region(scenario).outline()`` (:mod:`qpcom.reference`, computed
+    Uses ``mod.reference_region(scenario).outline()`` (:mod:`qpcom.region.reference`, computed
     without the solvers under test and cached on disk); a plain (m, 2) array or a list of
     them is accepted as well. Raises :class:`InvalidInputError` for anything else.
     """
@@ -190,7 +190,7 @@ class InteractiveSession:
     sc : the scenario (a :class:`~qpcom.scenarios.Scenario`; a model is wrapped with
         :func:`~qpcom.scenarios.custom_scenario`). Its stack must contain a CoM task, or
         an effector task (then the mouse drags the effector target).
-    method : a :data:`qpcom.solve.METHODS` name.
+    method : a :data:`qpcom.driver.METHODS` name.
     backend : QP back end for ``method="qp"`` (``None``: the QP module's default).
     steps_per_frame : solver steps per frame at most (``max_iters`` of each
         :func:`qpcom.solve` call), >= 1.
@@ -413,12 +413,12 @@ class InteractiveSession:
 
     # ------------------------------------------------------------------ controls
     def set_method(self, method: str) -> bool:
-        """Switch the method; ``qp`` without :mod:`qpcom.qp` leaves a message instead."""
+        """Switch the method; ``qp`` without :mod:`qpcom.methods.qp` leaves a message instead."""
         if method not in METHODS:
             raise UnknownNameError("method", method, METHODS)
         if method == "qp" and not _qp_available():
             self._say(
-                "method qp: the QP formulation (qpcom.qp) is not in this installation; "
+                "method qp: the QP formulation (qpcom.methods.qp) is not in this installation; "
                 f"staying with {self.method}"
             )
             return False
@@ -433,7 +433,7 @@ class InteractiveSession:
             cand = METHODS[(i + step * k) % len(METHODS)]
             if cand != "qp" or _qp_available():
                 return self.set_method(cand)
-            self._say("method qp skipped: the QP formulation (qpcom.qp) is not installed")
+            self._say("method qp skipped: the QP formulation (qpcom.methods.qp) is not installed")
         return False
 
     def cycle_backend(self) -> bool:
@@ -446,13 +446,13 @@ class InteractiveSession:
         self.backend = names[(i + 1) % len(names)]
         note = "" if self.method == "qp" else " (used when the method is qp: press 5)"
         if not _qp_available():
-            note = " (the QP formulation, qpcom.qp, is not installed yet)"
+            note = " (the QP formulation, qpcom.methods.qp, is not installed yet)"
         self._say(f"back end {self.backend}{note}")
         self._unsettle()
         return True
 
     def toggle_reference(self) -> bool:
-        """Show or hide the reference region's outline (:mod:`qpcom.reference`).
+        """Show or hide the reference region's outline (:mod:`qpcom.region.reference`).
 
         The first time, the region is computed in a background thread (it can take a
         while before it is cached); the overlay appears at the first frame after it is
@@ -465,9 +465,9 @@ class InteractiveSession:
             return True
         if self._ref_lines is None and self._ref_future is None:
             try:
-                mod = importlib.import_module("qpcom.reference")
+                mod = importlib.import_module("qpcom.region.reference")
             except ImportError:
-                self._say("reference region unavailable: qpcom.reference is not installed")
+                self._say("reference region unavailable: qpcom.region.reference is not installed")
                 return False
             from concurrent.futures import ThreadPoolExecutor
 
@@ -759,7 +759,7 @@ class InteractiveSession:
 
     # ------------------------------------------------------------------ drawing
     def _build_artists(self) -> None:
-        from .drawing import draw_posture
+        from qpcom.viz.drawing import draw_posture
 
         ax = self.ax
         n = self.model.n
@@ -817,7 +817,7 @@ class InteractiveSession:
         The status line is rewritten at most every 0.25 s (its glyphs cost more to render
         than the posture), or at once with ``force_text`` or a new message.
         """
-        from .drawing import LIMIT_COLOR
+        from qpcom.viz.drawing import LIMIT_COLOR
 
         verts = wedge_vertices(self.model, self.q)
         state = self.model.limit_state(self.q)

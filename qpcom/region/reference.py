@@ -66,9 +66,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InvalidInputError, SolverError, check_int
-from .model import PlanarTree
-from .tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
+from qpcom.errors import InvalidInputError, SolverError, check_int
+from qpcom.model import PlanarTree
+from qpcom.tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
 
 __all__ = [
     "REFERENCE_VERSION",
@@ -916,7 +916,7 @@ def reference_region(
         start posture and these settings, so a changed scenario is rebuilt.
     refresh : rebuild even if cached.
     progress : ``callback(stage, done, total)`` called while building; ``True``-like
-        default is none (pass :func:`qpcom.reference._stderr_progress` for a stderr bar).
+        default is none (pass :func:`qpcom.region.reference._stderr_progress` for a stderr bar).
     check_goals : number of test goals of the independent accuracy check (0: skip).
 
     Returns

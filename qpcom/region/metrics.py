@@ -1,30 +1,17 @@
-"""Measures of a border point (SPEC section 5).
-
-Stationarity is the convergence test of every solve: with ``f(θ) = ½|x(θ) - x*|²`` for
-the task level, a free joint must have ``∂f/∂θ_j = 0`` and a joint at a limit only the
-sign that pushes it outward (``∂f/∂θ_j >= 0`` at its lower limit, ``<= 0`` at its upper
-limit). The measure is the Euclidean norm of what violates this, in length² per radian.
-
-For a stack, level ``k > 1`` is measured on the manifold that keeps the higher levels:
-its gradient is corrected by the least-squares multipliers of the higher levels' free
-columns, ``g + J_hᵀμ`` with ``μ = argmin |g_F + J_{h,F}ᵀ μ|``, and then measured as above.
-The posture level is a regulariser and is not measured.
+"""Measures of a border point (SPEC section 5): local and global error, Hausdorff distance,
+limit violation, and the label of each point. Stationarity is :mod:`qpcom.optimality`'s.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from .model import PlanarTree
+from qpcom.model import PlanarTree
+from qpcom.optimality import stationarity
 
 __all__ = [
-    "LIMIT_ATOL",
-    "projected_gradient_violation",
-    "stationarity_levels",
-    "stationarity",
     "SUCCESS_RTOL",
     "STATIONARY_TOL",
     "LABELS",
@@ -36,72 +23,6 @@ __all__ = [
     "PointMeasures",
     "measure_point",
 ]
-
-LIMIT_ATOL = 1e-12
-"""A joint within this many radians of a limit counts as at that limit."""
-
-
-def limit_masks(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, atol: float = LIMIT_ATOL):
-    """Boolean masks (at_lower, at_upper) of the joints at a limit."""
-    return q <= lower + atol, q >= upper - atol
-
-
-def projected_gradient_violation(
-    grad: np.ndarray, at_lower: np.ndarray, at_upper: np.ndarray
-) -> np.ndarray:
-    """Per joint, the part of ``grad`` that violates first-order optimality on the box."""
-    v = grad.copy()
-    lo_ok = at_lower & (grad > 0)
-    hi_ok = at_upper & (grad < 0)
-    v[lo_ok | hi_ok] = 0.0
-    both = at_lower & at_upper  # a locked joint (lower == upper) is always fine
-    v[both] = 0.0
-    return v
-
-
-def stationarity_levels(
-    jacobians: Sequence[np.ndarray],
-    errors: Sequence[np.ndarray],
-    q: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    atol: float = LIMIT_ATOL,
-) -> list[float]:
-    """Stationarity of each task level (see the module docstring).
-
-    Parameters
-    ----------
-    jacobians, errors : per level, ``J_k`` (m_k, n) and ``e_k = x* - x`` (m_k,).
-    q, lower, upper : (n,) posture and limits [rad].
-    """
-    at_lo, at_hi = limit_masks(q, lower, upper, atol)
-    free = ~(at_lo | at_hi)
-    out = []
-    for k, (J, e) in enumerate(zip(jacobians, errors)):
-        g = -(J.T @ e)
-        if k > 0:
-            Jh = np.vstack(jacobians[:k])
-            if free.any():
-                mu, *_ = np.linalg.lstsq(Jh[:, free].T, -g[free], rcond=None)
-                g = g + Jh.T @ mu
-        out.append(float(np.linalg.norm(projected_gradient_violation(g, at_lo, at_hi))))
-    return out
-
-
-def stationarity(model: PlanarTree, tasks, q, atol: float = LIMIT_ATOL) -> float:
-    """Largest stationarity over the task levels of ``tasks`` at posture ``q``."""
-    from .tasks import check_tasks
-
-    levels, _ = check_tasks(model, tasks)
-    q = model.check_posture(q)
-    fr = model.frames(q)
-    evals = [t.evaluate(model, fr) for t in levels]
-    return max(
-        stationarity_levels(
-            [J for _, J in evals], [e for e, _ in evals], q, model.lower, model.upper, atol
-        )
-    )
-
 
 # --------------------------------------------------------------------------- border measures
 SUCCESS_RTOL = 1e-6
@@ -126,7 +47,7 @@ def local_error(model: PlanarTree, tasks, q) -> tuple[float, np.ndarray]:
     """``|p - p_loc|`` and ``p_loc`` (2,): ``p = x(θ)`` of the moved task (the CoM task,
     else the last effector task), ``p_loc`` from polishing ``θ`` with an independent
     tight bound-constrained optimiser (scipy L-BFGS-B, or SLSQP holding the levels above
-    the moved task at their targets; see :mod:`qpcom.reference`).
+    the moved task at their targets; see :mod:`qpcom.region.reference`).
 
     Parameters
     ----------
@@ -141,8 +62,8 @@ def local_error(model: PlanarTree, tasks, q) -> tuple[float, np.ndarray]:
     SolverError
         The optimiser could not keep the constraint levels satisfied.
     """
-    from .errors import SolverError
-    from .reference import RegionProblem, blas_single_thread
+    from qpcom.errors import SolverError
+    from qpcom.region.reference import RegionProblem, blas_single_thread
 
     prob = RegionProblem(model, tasks)
     q = model.check_posture(q)
@@ -295,7 +216,7 @@ def measure_point(
     stationary_tol: float = STATIONARY_TOL,
     local: bool = True,
 ) -> PointMeasures:
-    """All SPEC-5 measures of a :class:`qpcom.border.BorderPoint` against a reference.
+    """All SPEC-5 measures of a :class:`qpcom.region.border.BorderPoint` against a reference.
 
     Everything is recomputed from the point's final posture ``q`` and goal (the solver's
     own flags are not trusted); sets ``point.label``.
@@ -303,16 +224,16 @@ def measure_point(
     Parameters
     ----------
     point : a BorderPoint (``goal``, ``q``).
-    reference : :class:`qpcom.reference.ReferenceRegion` of the same scenario.
+    reference : :class:`qpcom.region.reference.ReferenceRegion` of the same scenario.
     scenario : the scenario traced (its task stack, with the goal moved to ``point.goal``).
     tol : success tolerance on the global error [length]; default
         ``max(SUCCESS_RTOL × reach, reference accuracy)``.
     stationary_tol : stationarity under which a point is stationary [length²/rad].
     local : compute the local error (one scipy polish; ``False`` gives NaN).
     """
-    from .border import moved_level
-    from .errors import SolverError
-    from .tasks import PostureTask
+    from qpcom.errors import SolverError
+    from qpcom.region.border import moved_level
+    from qpcom.tasks import PostureTask
 
     model = scenario.model
     tasks = list(scenario.tasks)

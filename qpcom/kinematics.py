@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import Frames, PlanarTree
+from qpcom.model import Frames, PlanarTree
 
 __all__ = [
     "kinetic_jacobian",

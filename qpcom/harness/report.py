@@ -1,6 +1,6 @@
 """Tables of a comparison (Markdown, CSV, JSON) and the environment block of every report.
 
-A comparison (:func:`qpcom.compare.compare`) produces flat records: one per border point
+A comparison (:func:`qpcom.harness.compare.compare`) produces flat records: one per border point
 and one per outline (a method, back end, finish and protocol on one scenario). This
 module turns them into text without touching the numbers: every value printed is a
 value of a record, formatted, never recomputed.
@@ -80,7 +80,7 @@ def environment(tolerances: Mapping | None = None) -> dict:
     dict with ``qpcom``, ``python``, ``packages`` (name -> version, ``None`` if absent),
     ``machine`` (CPU model, cores, platform), ``date`` (UTC, ISO 8601) and ``tolerances``.
     """
-    from . import __version__
+    from qpcom import __version__
 
     return {
         "qpcom": __version__,

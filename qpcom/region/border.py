@@ -19,7 +19,7 @@ Protocols (SPEC section 5):
     of them solved from the start posture and half warm-started in sequence from a
     doubly curved posture (first half of the joints at Max, second half at Min, the
     paper's Fig. 7a), which outlines the paper's Fig. 7b-c inner border. Points where a
-    solver stops on a fold are labelled later by :func:`qpcom.metrics.measure_point`.
+    solver stops on a fold are labelled later by :func:`qpcom.region.metrics.measure_point`.
 
 Every :class:`BorderPoint` records the solver's status honestly, and its point, errors,
 stationarity and limit state are recomputed here from the returned posture.
@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InvalidInputError, UnknownNameError, check_int, check_positive
-from .metrics import LIMIT_ATOL, stationarity
-from .tasks import CoMTask, EffectorTask, PostureTask
+from qpcom.errors import InvalidInputError, UnknownNameError, check_int, check_positive
+from qpcom.optimality import LIMIT_ATOL, stationarity
+from qpcom.tasks import CoMTask, EffectorTask, PostureTask
 
 __all__ = [
     "PROTOCOLS",
@@ -111,7 +111,7 @@ class BorderPoint:
     method, backend, protocol, start : what produced it; ``start`` is ``"q0"``,
         ``"warm"`` (previous posture) or ``"doubly-curved"``.
     index : position in the outline.
-    label : filled by :func:`qpcom.metrics.measure_point` (e.g. ``"border"``, ``"fold"``).
+    label : filled by :func:`qpcom.region.metrics.measure_point` (e.g. ``"border"``, ``"fold"``).
     """
 
     goal: np.ndarray
@@ -430,8 +430,8 @@ def _border_point(scenario, tasks, level, res, goal, method, backend, protocol, 
 def _trace_batched(scenario, plan, tasks0, level, method, backend, finish, protocol, options,
                    progress):  # fmt: skip
     """The goals of ``plan`` in one :func:`qpcom.batch.solve_batch` (issue 6)."""
-    from .batch import solve_batch
-    from .tasks import CoMTask
+    from qpcom.batch import solve_batch
+    from qpcom.tasks import CoMTask
 
     if any(start != "q0" for _, start in plan):
         raise InvalidInputError(
@@ -486,7 +486,7 @@ def trace(
     goals : ``K``, the number of goals (``concave``: at most ``K``).
     radius : radial circle radius [length]; default well outside (see :func:`radial_goals`).
     seed : seeds the goal placement where it is random.
-    reference : a :class:`qpcom.reference.ReferenceRegion`; required by ``continuation``
+    reference : a :class:`qpcom.region.reference.ReferenceRegion`; required by ``continuation``
         and ``concave`` (built with default settings when None), used by ``radial`` for
         the centre if given.
     offset : distance outside the region of the continuation path / least depth of the
@@ -502,7 +502,7 @@ def trace(
     -------
     Outline
     """
-    from .solve import solve
+    from qpcom.driver import solve
 
     if protocol not in PROTOCOLS:
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
@@ -512,7 +512,7 @@ def trace(
     level = moved_level(tasks0)
     model = scenario.model
     if goal_points is None and protocol in ("continuation", "concave") and reference is None:
-        from .reference import reference_region
+        from qpcom.region.reference import reference_region
 
         reference = reference_region(scenario)
     plan: list[tuple[np.ndarray, str]] = []  # (goal, start)

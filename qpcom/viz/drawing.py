@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import PlanarTree
+from qpcom.model import PlanarTree
 
 __all__ = ["draw_posture", "new_figure", "wedge_vertices", "LIMIT_COLOR", "WEDGE_RATIO"]
 

@@ -17,7 +17,7 @@ Formulations
     space of ``[J_1; …; J_k]``, so no equality constraint, rank-deficient or not, ever
     reaches a solver. The posture level solves ``min ½|Δθ_K + Z y - Δz|²`` in the last
     null space. Level 1 is a box QP (``Z = I``); the others have ``n`` general rows. With
-    no bound active this is :func:`qpcom.pseudoinverse.cascade_optimal` exactly (same
+    no bound active this is :func:`qpcom.methods.pseudoinverse.cascade_optimal` exactly (same
     ``λ``): ``y = (J_k Z)⁺_λ (Δx_k - J_k Δθ_{k-1})``.
 ``"weighted"``
     one box QP ``min ½Σ_k w_k|J_k Δθ - Δx_k|² + ½λ²|Δθ|² + ½w_z|Δθ - Δz|²``, the soft
@@ -71,7 +71,7 @@ solver found is solved exactly (equality-constrained least squares, ``numpy``) a
 only when it is primal feasible and its multipliers have the right signs; failing that, a
 primal active-set method started at the solver's answer (or at the zero step when the
 solver returned nothing usable) finishes the job (``polish_route`` in the level's info);
-otherwise the solver's own answer is kept. Then, from the kept answer, :mod:`qpcom.qp` recomputes:
+otherwise the solver's own answer is kept. Then, from the kept answer, :mod:`qpcom.methods.qp` recomputes:
 ``primal`` = largest bound violation before projection, ``dual`` = ``|H y + g + Cᵀz|_inf``
 (with ``z`` zeroed where its sign is wrong, so sign errors count), ``complementarity`` =
 ``max |z_i| · slack_i``. The step is projected on the box (``np.clip``, then rows within
@@ -89,7 +89,9 @@ import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 from scipy.optimize import nnls
 
-from .backends import (
+from qpcom.errors import InvalidInputError, SolverNotInstalledError, UnknownNameError
+from qpcom.methods.pseudoinverse import null_basis
+from qpcom.methods.qp.backends import (
     PRESETS,
     Backend,
     DAQPBackend,
@@ -99,9 +101,7 @@ from .backends import (
     make_backend,
     versions,
 )
-from .errors import InvalidInputError, SolverNotInstalledError, UnknownNameError
-from .problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
-from .pseudoinverse import null_basis
+from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
 
 __all__ = ["FORMULATIONS", "make_qp_solver", "qp_step", "certify_level"]
 
@@ -809,7 +809,7 @@ def make_qp_solver(
     backend : ``None`` (ProxSuite's dense API), ``"proxsuite"``, ``"osqp"``, ``"daqp"`` (fast
         paths), ``"qpsolvers:<name>"`` or any other qpsolvers solver name (generic path).
     formulation : ``"prioritized"``, ``"weighted"`` or ``"hierarchical"`` (DAQP only).
-    tolerance : a preset of :data:`qpcom.backends.PRESETS` (``"default"``, ``"high"``,
+    tolerance : a preset of :data:`qpcom.methods.qp.backends.PRESETS` (``"default"``, ``"high"``,
         ``"raw"``).
 
     Raises
@@ -847,4 +847,4 @@ def make_qp_solver(
     return step
 
 
-_ = PRESETS  # re-exported through qpcom.backends
+_ = PRESETS  # re-exported through qpcom.methods.qp.backends

@@ -1,7 +1,7 @@
 """QP back ends: what is installed, tolerance presets, and one call shape for all of them.
 
 Every back end solves the same small dense problem, one priority level of
-:mod:`qpcom.qp`::
+:mod:`qpcom.methods.qp`::
 
     minimise   ½ yᵀ H y + gᵀ y            y ∈ R^p
     subject to lo <= C y <= hi            (C = I when ``C is None``: a box on y)
@@ -24,7 +24,7 @@ Routes (the ``backend`` keyword of :func:`qpcom.solve`):
 ``"daqp"``
     DAQP's ``daqp.solve``, the box passed as simple bounds; also DAQP's hierarchical mode
     (:meth:`DAQPBackend.solve_hierarchy`, ``daqp.Model`` with per-row soft weights) for
-    the ``"hierarchical"`` formulation of :mod:`qpcom.qp`.
+    the ``"hierarchical"`` formulation of :mod:`qpcom.methods.qp`.
 ``"qpsolvers:<name>"`` or any other solver name qpsolvers knows (``"quadprog"``,
 ``"clarabel"``, ``"piqp"``, ...)
     the generic path through ``qpsolvers.solve_problem``; a box level uses qpsolvers'
@@ -38,13 +38,13 @@ Infinite bounds (unlimited joints): DAQP takes ``±inf`` as it is; OSQP's infini
 (:data:`INFINITY`), as for the generic qpsolvers path.
 
 Tolerance presets (:data:`PRESETS`) map one name to each solver's own parameter names;
-they also carry the acceptance thresholds that :mod:`qpcom.qp` applies to the residuals
-it recomputes from the returned step, and whether :mod:`qpcom.qp` polishes the answer
+they also carry the acceptance thresholds that :mod:`qpcom.methods.qp` applies to the residuals
+it recomputes from the returned step, and whether :mod:`qpcom.methods.qp` polishes the answer
 (an exact equality-constrained solve on the active set the solver found, kept only when
 its KKT certificate holds). OSQP's and ProxSuite's own defaults (``eps_abs = 1e-3``) are
 far too loose for border work and are never used. OSQP's own polish is off in every
 preset (OSQP 1.x prints to stdout from it whatever ``verbose`` says, and the polish of
-:mod:`qpcom.qp` does the same job for every back end).
+:mod:`qpcom.methods.qp` does the same job for every back end).
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import SolverNotInstalledError, UnknownNameError
+from qpcom.errors import SolverNotInstalledError, UnknownNameError
 
 __all__ = [
     "FAST_PATHS",
@@ -107,11 +107,11 @@ _PIP = {
 # Tolerance presets. ``accept_primal`` bounds the bound violation of a level's answer
 # before projection, ``accept_dual`` the stationarity residual |H y + g + Cᵀz|_inf, both
 # relative to max(1, |H|_inf, |g|_inf); ``polish`` turns on the active-set polish of
-# qpcom.qp. Solver entries are in each solver's own parameter names.
+# qpcom.methods.qp. Solver entries are in each solver's own parameter names.
 #
 # ProxSuite's infeasibility detection (``eps_primal_inf = eps_dual_inf = 1e-4`` by
 # default, relative: |Cᵀdz| <= ε|dz| plus the bound condition) is switched down to 1e-12:
-# every level QP of qpcom.qp is feasible by construction (lo <= 0 <= hi, the zero step)
+# every level QP of qpcom.methods.qp is feasible by construction (lo <= 0 <= hi, the zero step)
 # and bounded (H ⪰ 0, a least-squares objective), so a certificate can never be genuine.
 # Below the first level the rows ``Z y`` are linearly dependent (n rows, n - r columns,
 # Cᵀ has an exact null space), and the 1e-4 test fired on feasible arm20-fixed-end steps
@@ -329,7 +329,7 @@ class Backend:
     name = "backend"
     solver = "backend"
     # Whether the solver's answers can sit at round-off (an active-set solver's): then
-    # qpcom.qp keeps such an answer as it is instead of polishing it. First-order solvers
+    # qpcom.methods.qp keeps such an answer as it is instead of polishing it. First-order solvers
     # (ProxSuite, OSQP) stop at their tolerance: False, their answers go to the polish.
     exact_answers = True
 
@@ -378,7 +378,7 @@ class ProxSuiteBackend(Backend):
         the size of the objective. Measured on the 1054 level QPs of 7 arm20-fixed-end
         solves (lower level ``H`` ~ 1e-2, ``g`` ~ 1e-4), ProxSuite's own answer against the
         exact optimum: unscaled median error 2.7e-9, worst 3.5e-2, 15.3 iterations; scaled
-        median 2.1e-10, worst 1.3e-4, 9.2 iterations (the polish of :mod:`qpcom.qp` then
+        median 2.1e-10, worst 1.3e-4, 9.2 iterations (the polish of :mod:`qpcom.methods.qp` then
         makes every accepted answer exact).
         """
         s = max(level.absmax)
@@ -535,7 +535,7 @@ class DAQPBackend(Backend):
     @property
     def has_hierarchy(self) -> bool:
         """Whether this daqp has per-constraint soft weights (``daqp.Model.soft_weights``),
-        which :func:`qpcom.qp` needs to pose its hierarchy in the problem's own units."""
+        which :func:`qpcom.methods.qp` needs to pose its hierarchy in the problem's own units."""
         return hasattr(getattr(self._daqp, "Model", None), "soft_weights")
 
     def solve_hierarchy(

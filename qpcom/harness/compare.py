@@ -1,13 +1,13 @@
 """``qpcom compare``: every method on every scenario, measured against an independent reference.
 
-A comparison runs each method (the CIC variants of :mod:`qpcom.cic` and the QP of
-:mod:`qpcom.qp`, one run per QP back end) on each scenario, both raw (``finish=None``) and
+A comparison runs each method (the CIC variants of :mod:`qpcom.methods.cic` and the QP of
+:mod:`qpcom.methods.qp`, one run per QP back end) on each scenario, both raw (``finish=None``) and
 with the shared second-order finish (``finish="newton"``), and measures what it returns
 (SPEC section 5). Three kinds of scenario are handled:
 
 border scenarios (a CoM task, no successive goals: ``arm3``, ``arm20``, ``arm20-fixed-end``)
-    border points traced by :func:`qpcom.border.trace` with each protocol and measured
-    against :func:`qpcom.reference.reference_region`.
+    border points traced by :func:`qpcom.region.border.trace` with each protocol and measured
+    against :func:`qpcom.region.reference.reference_region`.
 effector scenarios (no CoM task: ``two-link``, paper Fig. 5)
     one solve of the scenario's own task from its start posture, measured against the
     best reachable task value found by an independent multi-start bounded optimiser.
@@ -17,7 +17,7 @@ path scenarios (a CoM task and ``Scenario.goals``: ``chain16``, paper Fig. 2)
 
 Everything measured is recomputed from the returned posture ``θ`` (never taken from the
 solver's own report): the point ``p = G(θ)``, every task level's error, the stationarity
-of :func:`qpcom.metrics.stationarity`, the joint-limit violation
+of :func:`qpcom.region.metrics.stationarity`, the joint-limit violation
 ``max_i max(min_i − θ_i, θ_i − max_i, 0)`` and the limit state.
 
 Columns of the border-point records (one per goal):
@@ -25,7 +25,7 @@ Columns of the border-point records (one per goal):
 ==================  ==========================================================================
 scenario, method    the scenario and the method (``qp`` rows also carry ``backend``)
 finish              ``raw`` (the method alone) or ``newton`` (with the second-order finish)
-protocol            ``radial``, ``continuation`` or ``concave`` (:mod:`qpcom.border`)
+protocol            ``radial``, ``continuation`` or ``concave`` (:mod:`qpcom.region.border`)
 goal, q, point      CoM goal, final posture [rad], final CoM ``G(θ)`` [length]
 status, steps       the solver's :class:`~qpcom.result.Status` and number of steps
 passes_mean/max     inner solves per step (CIC passes, QP solves)
@@ -67,10 +67,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InvalidInputError, SolverError, UnknownNameError, check_int
-from .metrics import LIMIT_ATOL, stationarity
-from .scenarios import SCENARIOS, Scenario, scenario
-from .solve import METHODS, solve
+from qpcom.driver import METHODS, solve
+from qpcom.errors import InvalidInputError, SolverError, UnknownNameError, check_int
+from qpcom.optimality import LIMIT_ATOL, stationarity
+from qpcom.scenarios import SCENARIOS, Scenario, scenario
 
 __all__ = [
     "compare",
@@ -103,7 +103,7 @@ REACH_RTOL = 1e-4
 AXIS_RTOL = 1e-9
 """A goal within ``AXIS_RTOL × reach`` of a symmetric region's mirror axis is on the axis."""
 REFERENCE_OPTIONS: dict = {}
-"""Extra keywords of :func:`qpcom.reference.reference_region` used by ``qpcom compare``."""
+"""Extra keywords of :func:`qpcom.region.reference.reference_region` used by ``qpcom compare``."""
 EFFECTOR_STARTS = 64
 """Seeded starts of the independent effector-reference optimiser (plus the start posture)."""
 
@@ -140,15 +140,15 @@ def _mirror_symmetric(sc: Scenario) -> bool:
 
 def _installed_backends() -> list[str]:
     """Default QP back ends: every installed fast path (proxsuite, osqp, daqp, ...)."""
-    from . import backends as be
+    from qpcom.methods.qp import backends as be
 
     return [b for b in be.installed_backends() if ":" not in b]
 
 
 def _check_backends(names) -> list[str]:
-    """Validate back-end names against the registry of :mod:`qpcom.backends`."""
-    from . import backends as be
-    from .errors import SolverNotInstalledError
+    """Validate back-end names against the registry of :mod:`qpcom.methods.qp.backends`."""
+    from qpcom.errors import SolverNotInstalledError
+    from qpcom.methods.qp import backends as be
 
     known = be.available_backends()
     installed = set(be.installed_backends())
@@ -217,9 +217,9 @@ class Progress:
 
 # --------------------------------------------------------------------------- adapters
 def _reference(sc: Scenario, resolution, cache_dir, options, progress):
-    """The reference region of :mod:`qpcom.reference` (``None`` if not available)."""
+    """The reference region of :mod:`qpcom.region.reference` (``None`` if not available)."""
     try:
-        from .reference import reference_region
+        from qpcom.region.reference import reference_region
     except ImportError:
         return None
     kw = {"cache_dir": cache_dir, **options}
@@ -247,8 +247,8 @@ def _reference_accuracy(ref) -> float:
 
 
 def _local_error(model, tasks, q) -> float | None:
-    """|p − p_loc| with p_loc from :func:`qpcom.metrics.local_error` or a scipy polish."""
-    from . import metrics
+    """|p − p_loc| with p_loc from :func:`qpcom.region.metrics.local_error` or a scipy polish."""
+    from qpcom.region import metrics
 
     f = getattr(metrics, "local_error", None)
     if f is None:
@@ -308,7 +308,7 @@ class _Point:
 
 
 def _as_point(bp) -> _Point:
-    """Read a :class:`qpcom.border.BorderPoint` (or a SolveResult with a goal)."""
+    """Read a :class:`qpcom.region.border.BorderPoint` (or a SolveResult with a goal)."""
     res = getattr(bp, "result", None)
 
     def pick(*names, default=None):
@@ -336,9 +336,9 @@ def _as_point(bp) -> _Point:
 
 
 def _trace(sc, method, backend, protocol, goals, finish, seed, solve_options, reference=None):
-    """Border points from :func:`qpcom.border.trace`, or a radial fallback."""
+    """Border points from :func:`qpcom.region.border.trace`, or a radial fallback."""
     try:
-        from .border import trace
+        from qpcom.region.border import trace
     except ImportError:
         trace = None
     if trace is not None:
@@ -356,7 +356,7 @@ def _trace(sc, method, backend, protocol, goals, finish, seed, solve_options, re
         pts = getattr(out, "points", out)
         return [_as_point(bp) for bp in pts]
     if protocol != "radial":
-        raise UnknownNameError("protocol (qpcom.border not installed)", protocol, ["radial"])
+        raise UnknownNameError("protocol (qpcom.region.border not installed)", protocol, ["radial"])
     rng = np.random.default_rng(seed)
     ang = np.linspace(0.0, 2 * np.pi, goals, endpoint=False) + rng.uniform(0, 2 * np.pi / goals)
     centre = sc.model.com(sc.q0)
@@ -390,7 +390,7 @@ class Comparison:
     effector : effector-scenario records (paper Fig. 5).
     paths : path-scenario records, one per method, finish and goal (paper Fig. 2).
     claims : the paper's claims (SPEC section 6) and what was measured.
-    environment : :func:`qpcom.report.environment` of the run.
+    environment : :func:`qpcom.harness.report.environment` of the run.
     settings : the arguments of the run.
     references : scenario name -> reference region (not serialised).
     scenarios : scenario name -> :class:`~qpcom.scenarios.Scenario` (not serialised).
@@ -883,14 +883,14 @@ def compare(
     Parameters
     ----------
     scenarios : names or :class:`~qpcom.scenarios.Scenario` objects; default all five.
-    methods : names of :data:`qpcom.solve.METHODS`; default all.
+    methods : names of :data:`qpcom.driver.METHODS`; default all.
     backends : QP back ends for ``method="qp"`` (one run each); default every installed one.
     protocols : border protocols (``radial``, ``continuation``, ``concave``); default radial.
     goals : K, border goals per outline (>= 3).
     finishes : subset of ``("raw", "newton")``.
     seed : seed of every random choice (goal placement, reference sampling).
     resolution, cache_dir, reference_options : passed to
-        :func:`qpcom.reference.reference_region` (e.g. ``{"samples": 5000}``).
+        :func:`qpcom.region.reference.reference_region` (e.g. ``{"samples": 5000}``).
     progress : a stream (e.g. ``sys.stderr``) for the progress bar, or ``None``.
     solve_options : extra keywords of :func:`qpcom.solve` for every solve.
 
@@ -898,8 +898,8 @@ def compare(
     -------
     Comparison
     """
-    from .report import environment
-    from .solve import DEFAULTS
+    from qpcom.driver import DEFAULTS
+    from qpcom.harness.report import environment
 
     t_start = time.perf_counter()
     scs = _as_list(scenarios, DEFAULT_SCENARIOS, "scenario", list(SCENARIOS))
@@ -937,7 +937,7 @@ def compare(
         }
     )
     tolerances = {
-        "driver (qpcom.solve defaults)": {**DEFAULTS, **opts},
+        "driver (qpcom.driver defaults)": {**DEFAULTS, **opts},
         "stationary": STATIONARY_TOL,
         "success": f"global error <= max({SUCCESS_RTOL:g} x reach, reference accuracy)",
         "path goal reached": f"|G - g| <= {REACH_RTOL:g} x reach",
@@ -1005,7 +1005,7 @@ def _qp_presets(backends) -> dict:
     if not backends:
         return {}
     try:
-        from . import backends as be
+        from qpcom.methods.qp import backends as be
     except ImportError:
         return {}
     for name in ("PRESETS", "TOLERANCES", "TOLERANCE_PRESETS"):
@@ -1153,7 +1153,7 @@ JSON (--format json): one document with environment, settings, claims, outlines,
 
 def tables_markdown(cmp: Comparison) -> str:
     """The human report: headline table, Fig. 5 and Fig. 2 checks, claims, environment."""
-    from .report import environment_markdown, format_value, markdown_table
+    from qpcom.harness.report import environment_markdown, format_value, markdown_table
 
     out = ["# qpcom compare", ""]
     if cmp.outlines:
@@ -1281,7 +1281,7 @@ def tables_markdown(cmp: Comparison) -> str:
 def write_outputs(cmp: Comparison, out_dir, *, figures: bool = True) -> list[Path]:
     """Write ``report.md``, ``outlines.csv``, ``points.csv``, ``effector.csv``,
     ``paths.csv``, ``compare.json`` and (unless ``figures=False``) the PNG figures."""
-    from .report import csv_text, json_text
+    from qpcom.harness.report import csv_text, json_text
 
     out = Path(out_dir)
     try:
@@ -1304,7 +1304,7 @@ def write_outputs(cmp: Comparison, out_dir, *, figures: bool = True) -> list[Pat
         p.write_text(text, encoding="utf-8")
         written.append(p)
     if figures:
-        from .figures import save_figures
+        from qpcom.viz.figures import save_figures
 
         written += save_figures(cmp, out)
     return written
@@ -1418,8 +1418,8 @@ def register(subparsers) -> None:
 def run(args) -> int:
     """Run ``qpcom compare``; exit 0, or 1 when a result failed its check (a limit violated
     or a solve failed)."""
-    from .cli import EXIT_CHECK_FAILED, EXIT_OK, EXIT_USAGE
-    from .report import csv_text, json_text
+    from qpcom.cli import EXIT_CHECK_FAILED, EXIT_OK, EXIT_USAGE
+    from qpcom.harness.report import csv_text, json_text
 
     parser = getattr(args, "_parser", None)
     if args.goals < 3:
@@ -1477,6 +1477,6 @@ def run(args) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     os.environ.setdefault("MPLBACKEND", "Agg")
-    from .cli import main
+    from qpcom.cli import main
 
     sys.exit(main(["compare", *sys.argv[1:]]))

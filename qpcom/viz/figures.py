@@ -2,10 +2,10 @@
 
 Every function returns a :class:`matplotlib.figure.Figure` built without pyplot (safe
 headless, Agg); :func:`save_figures` writes them as PNG. :func:`load_comparison` rebuilds a
-:class:`~qpcom.compare.Comparison` from a saved ``compare.json`` (references from the
+:class:`~qpcom.harness.compare.Comparison` from a saved ``compare.json`` (references from the
 on-disk cache), so the figures can be redrawn without re-running the harness::
 
-    python -m qpcom.figures comparisons/results        # redraw every PNG in place
+    python -m qpcom.viz.figures comparisons/results        # redraw every PNG in place
 
 =====================  ==================================================================
 function               figure
@@ -27,7 +27,7 @@ function               figure
 
 Border arcs (consecutive border points with the same limit state) are labelled once, at
 the arc's middle, by the paper's names compressed the way a reader says them
-(``"Max1–18"``, ``"Min1–9 Max12"``; :func:`qpcom.border.limit_state_label` with
+(``"Max1–18"``, ``"Min1–9 Max12"``; :func:`qpcom.region.border.limit_state_label` with
 ``compact=True``). Labels are placed after the layout is fixed: outward from the region
 (towards the border point's goal), at the first candidate position that overlaps no other
 label, no border point and stays in the axes, with a leader line when pushed away.
@@ -44,10 +44,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .border import limit_state_label
-from .compare import FINISH_LABELS, Comparison, _run_name, _trace
-from .drawing import LIMIT_COLOR, draw_posture
-from .errors import InvalidInputError, QpcomError
+from qpcom.errors import InvalidInputError, QpcomError
+from qpcom.harness.compare import FINISH_LABELS, Comparison, _run_name, _trace
+from qpcom.region.border import limit_state_label
+from qpcom.viz.drawing import LIMIT_COLOR, draw_posture
 
 __all__ = [
     "fig2",
@@ -71,7 +71,7 @@ LABEL_STYLES = {
     "not-stationary": ("#d73027", "X", "not stationary"),
     "no-reference": ("#2166ac", "o", "no reference (not measured)"),
 }
-"""Per-point label of :func:`qpcom.metrics.measure_point`: colour, marker, legend text."""
+"""Per-point label of :func:`qpcom.region.metrics.measure_point`: colour, marker, legend text."""
 LABEL_COLORS = {k: v[0] for k, v in LABEL_STYLES.items()}
 _PREFERRED = ("cic-active", "qp", "cic-clamp", "cic", "naive")
 _ARC_COLORS = (
@@ -109,7 +109,7 @@ def compact_label(limits, n: int | None = None) -> str:
 
     Returns
     -------
-    str, see :func:`qpcom.border.limit_state_label` with ``compact=True``.
+    str, see :func:`qpcom.region.border.limit_state_label` with ``compact=True``.
     """
     if isinstance(limits, str):
         toks = limits.split()
@@ -535,13 +535,13 @@ def _best_point(sc, box):
     """The reachable set of the moved task point and its best point for the target.
 
     Dense grid over the joint box (unlimited joints over ``[-π, π]``), task points by the
-    batched kinematics of :class:`qpcom.reference.RegionProblem` (independent of the
+    batched kinematics of :class:`qpcom.region.reference.RegionProblem` (independent of the
     solvers), rasterised on ``box``; then L-BFGS-B from the five best samples. Returns
     ``(point, q, distance)`` and the raster ``(mask, extent)``; ``None`` for ``n > 3``.
     """
     from scipy.optimize import minimize
 
-    from .reference import RegionProblem
+    from qpcom.region.reference import RegionProblem
 
     model = sc.model
     n = model.n
@@ -854,7 +854,7 @@ def fig6(cmp: Comparison, scenario: str = "arm3"):
 def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
     """Arm20 (paper Fig. 7): doubly curved posture (a), inner border traced from it (b),
     the all-Min posture (c), outer border arcs by limit state (d)."""
-    from .border import doubly_curved_posture
+    from qpcom.region.border import doubly_curved_posture
 
     if scenario not in cmp.scenarios or cmp.references.get(scenario) is None:
         return None
@@ -1121,7 +1121,7 @@ def save_figures(cmp: Comparison, out_dir) -> list[Path]:
 # --------------------------------------------------------------------------- loading
 def _cached_reference(sc, resolution, cache_dir, options):
     """The cached reference region of ``sc`` as ``qpcom compare`` builds it, or None."""
-    from . import reference as refmod
+    from qpcom.region import reference as refmod
 
     problem = refmod.RegionProblem(sc.model, sc.tasks)
     q0 = sc.model.check_posture(sc.q0, "scenario.q0")
@@ -1138,14 +1138,14 @@ def _cached_reference(sc, resolution, cache_dir, options):
 
 
 def load_comparison(source, *, cache_dir=None, reference_options=None) -> Comparison:
-    """A :class:`~qpcom.compare.Comparison` rebuilt from a saved ``compare.json``.
+    """A :class:`~qpcom.harness.compare.Comparison` rebuilt from a saved ``compare.json``.
 
     Parameters
     ----------
     source : the ``compare.json`` file or the directory holding it.
     cache_dir : the reference cache (default ``$QPCOM_CACHE`` or ``~/.cache/qpcom``).
     reference_options : the ``reference_options`` the run was made with (default
-        :data:`qpcom.compare.REFERENCE_OPTIONS`, those of ``qpcom compare``).
+        :data:`qpcom.harness.compare.REFERENCE_OPTIONS`, those of ``qpcom compare``).
 
     The scenarios are rebuilt by name; each border scenario's reference region is taken
     from the cache only (never rebuilt here; missing ones are ``None`` with a note, and
@@ -1157,8 +1157,8 @@ def load_comparison(source, *, cache_dir=None, reference_options=None) -> Compar
     ------
     InvalidInputError : no readable ``compare.json`` at ``source``.
     """
-    from .compare import REFERENCE_OPTIONS, Progress, _path_records
-    from .scenarios import scenario
+    from qpcom.harness.compare import REFERENCE_OPTIONS, Progress, _path_records
+    from qpcom.scenarios import scenario
 
     p = Path(source)
     if p.is_dir():
@@ -1225,9 +1225,9 @@ def load_comparison(source, *, cache_dir=None, reference_options=None) -> Compar
 
 
 def main(argv=None) -> int:
-    """``python -m qpcom.figures RESULTS [--out DIR]``: redraw the PNGs of a saved run."""
+    """``python -m qpcom.viz.figures RESULTS [--out DIR]``: redraw the PNGs of a saved run."""
     ap = argparse.ArgumentParser(
-        prog="python -m qpcom.figures",
+        prog="python -m qpcom.viz.figures",
         description="Redraw the figures of a saved qpcom compare run (compare.json) "
         "without re-running it; references are read from the cache.",
     )
@@ -1241,7 +1241,7 @@ def main(argv=None) -> int:
         out = Path(args.out) if args.out else (src if src.is_dir() else src.parent)
         written = save_figures(cmp, out)
     except QpcomError as e:
-        print(f"qpcom.figures: {e}", file=sys.stderr)
+        print(f"qpcom.viz.figures: {e}", file=sys.stderr)
         return 2
     for note in cmp.notes:
         print(f"note: {note}", file=sys.stderr)

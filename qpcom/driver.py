@@ -15,7 +15,7 @@ The finish (``finish="newton"``, the default) is the same for every method. A fi
 stationary point that is a maximum or saddle of the task error (negative curvature on the
 free joints, e.g. the stretched arm pointing away from a goal behind it) is left along its
 direction of negative curvature instead of being reported as converged. Wherever the
-projected Newton step of :mod:`qpcom.newton` applies (one task level, positive-definite
+projected Newton step of :mod:`qpcom.methods.newton` applies (one task level, positive-definite
 Hessian on the free joints, Armijo decrease along the box projection) it replaces the
 method's step, from the second step on; elsewhere the method's step is taken. With
 ``finish=None`` the result is the raw method's.
@@ -33,15 +33,19 @@ import time
 
 import numpy as np
 
-from .cic import CIC_VARIANTS, cic_2row, cic_step
-from .errors import InvalidInputError, UnknownNameError, check_int, check_positive
-from .metrics import LIMIT_ATOL, stationarity_levels
-from .model import PlanarTree
-from .newton import negative_curvature_direction, newton_direction_from, projected_search
-from .problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
-from .pseudoinverse import CASCADES, DEFAULT_RANK_TOL
-from .result import SolveResult, Status
-from .tasks import CoMTask, check_tasks
+from qpcom.errors import InvalidInputError, UnknownNameError, check_int, check_positive
+from qpcom.methods.cic import CIC_VARIANTS, cic_2row, cic_step
+from qpcom.methods.newton import (
+    negative_curvature_direction,
+    newton_direction_from,
+    projected_search,
+)
+from qpcom.methods.pseudoinverse import CASCADES, DEFAULT_RANK_TOL
+from qpcom.model import PlanarTree
+from qpcom.optimality import LIMIT_ATOL, stationarity_levels
+from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
+from qpcom.result import SolveResult, Status
+from qpcom.tasks import CoMTask, check_tasks
 
 __all__ = ["solve", "METHODS", "FINISHES", "SAFEGUARDS", "DEFAULTS"]
 
@@ -75,7 +79,7 @@ def _method_solver(method: str, qp_options: dict):
             return cic_step(problem, method, warm_start="bounds")
 
         return step
-    from .qp import make_qp_solver  # the QP formulation
+    from qpcom.methods.qp import make_qp_solver  # the QP formulation
 
     return make_qp_solver(**qp_options)
 
@@ -116,7 +120,7 @@ def _commit_step(q, dq, clamped, lower, upper, snap) -> np.ndarray:
 
 
 def _stationarity_one(J, e, q, lo_atol, hi_atol) -> float:
-    """:func:`~qpcom.metrics.stationarity_levels` for one level, in fewer operations.
+    """:func:`~qpcom.region.metrics.stationarity_levels` for one level, in fewer operations.
 
     With ``g = -Jᵀe``, the violation is ``g`` on a free joint, ``min(g, 0)`` at a lower
     limit, ``max(g, 0)`` at an upper limit and 0 on a locked joint (see
@@ -164,7 +168,7 @@ def _drive_com(model, task, q, method, max_step, damping, tol, max_iters, newton
     Scope: one :class:`~qpcom.tasks.CoMTask` level, no posture level, a CIC method. It is
     the general loop of :func:`solve` step for step (the convergence test, the saddle
     escape, the Newton finish and its search, the error clamp, the CIC step of
-    :func:`~qpcom.cic.cic_2row`, the commit, the backtracking safeguard), with the same
+    :func:`~qpcom.methods.cic.cic_2row`, the commit, the backtracking safeguard), with the same
     floating-point operations on the same numbers, so it returns the same iterates to the
     bit. What it leaves out is plumbing: the :class:`~qpcom.model.Frames`,
     :class:`~qpcom.problem.StepProblem` and :class:`~qpcom.problem.StepSolution` objects,
@@ -349,12 +353,12 @@ def solve(
         :class:`~qpcom.tasks.PostureTask` last.
     q0 : (n,) start posture [rad], inside the limits.
     method : ``"naive"``, ``"cic"``, ``"cic-clamp"``, ``"cic-active"`` (pseudo-inverse
-        methods, :mod:`qpcom.cic`) or ``"qp"`` (:mod:`qpcom.qp`).
+        methods, :mod:`qpcom.methods.cic`) or ``"qp"`` (:mod:`qpcom.methods.qp`).
     max_step : maximum norm of each task's error per step [task units], > 0.
     damping : λ >= 0 of the damped least-squares pseudo-inverse (0: undamped).
     tol : stationarity at which the solve has converged [length²/rad]; 0 runs all steps.
     max_iters : step budget; 1 performs exactly one step.
-    finish : ``"newton"`` (second-order finish, :mod:`qpcom.newton`) or ``None`` (raw).
+    finish : ``"newton"`` (second-order finish, :mod:`qpcom.methods.newton`) or ``None`` (raw).
     safeguard : ``"backtrack"`` or ``None`` (always accept the step, as in the paper).
     cascade : ``"optimal"`` or ``"printed"`` (paper eqs. 9/10) for stacks.
     max_joint_step : bound on each joint's step [rad] (``inf``: none).

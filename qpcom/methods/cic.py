@@ -1,6 +1,6 @@
 """Conditional Inverse Control (paper section 4.2) and its variants.
 
-Every variant solves the cascade of :mod:`qpcom.pseudoinverse` on the joints still
+Every variant solves the cascade of :mod:`qpcom.methods.pseudoinverse` on the joints still
 free, then looks at the joints whose new value ``θ_i + Δθ_i`` leaves the step box
 ``[lb_i, ub_i]`` (the joint limits, and the optional joint step bound):
 
@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .problem import AT_LOWER, AT_UPPER, FROZEN, StepProblem, StepSolution
-from .pseudoinverse import cascade, dls_solve_2row
+from qpcom.methods.pseudoinverse import cascade, dls_solve_2row
+from qpcom.problem import AT_LOWER, AT_UPPER, FROZEN, StepProblem, StepSolution
 
 __all__ = ["CIC_VARIANTS", "cic_step", "cic_2row"]
 
@@ -119,7 +119,7 @@ def cic_step(
     variant : one of :data:`CIC_VARIANTS`.
     closed_form : for the common case of one two-row level (a CoM or effector position
         task) without a posture level, solve each pass with the closed-form 2x2
-        pseudo-inverse :func:`~qpcom.pseudoinverse.dls_solve_2row` on column-masked
+        pseudo-inverse :func:`~qpcom.methods.pseudoinverse.dls_solve_2row` on column-masked
         Jacobians instead of an SVD of the extracted columns (the same numbers to
         rounding; ``False`` forces the SVD path, the reference).
     warm_start : (n,) int or ``"bounds"``, optional: a guess of the clamped set (``-1`` /

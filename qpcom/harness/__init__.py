@@ -1,0 +1,1 @@
+"""The comparison harness: every method on every scenario, measured, tabulated."""

@@ -1,0 +1,1 @@
+"""The methods that solve one step of the driver: pseudo-inverse, CIC, Newton, QP."""

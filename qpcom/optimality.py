@@ -1,0 +1,92 @@
+"""First-order optimality on the joint-limit box: the stationarity of SPEC sections 5 and 7.
+
+With ``f(θ) = ½|x(θ) - x*|²`` for a task level, a free joint must have ``∂f/∂θ_j = 0`` and
+a joint at a limit only the sign that pushes it outward (``∂f/∂θ_j >= 0`` at its lower
+limit, ``<= 0`` at its upper limit). The measure is the Euclidean norm of what violates
+this, in task units² per radian (length²/rad for a position).
+
+For a stack, level ``k > 1`` is measured on the manifold that keeps the higher levels:
+its gradient is corrected by the least-squares multipliers of the higher levels' free
+columns, ``g + J_hᵀμ`` with ``μ = argmin |g_F + J_{h,F}ᵀ μ|``, and then measured as above.
+The posture level is a regulariser and is not measured.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from qpcom.model import PlanarTree
+from qpcom.tasks import check_tasks
+
+__all__ = [
+    "LIMIT_ATOL",
+    "limit_masks",
+    "projected_gradient_violation",
+    "stationarity_levels",
+    "stationarity",
+]
+
+LIMIT_ATOL = 1e-12
+"""A joint within this many radians of a limit counts as at that limit."""
+
+
+def limit_masks(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, atol: float = LIMIT_ATOL):
+    """Boolean masks (at_lower, at_upper) of the joints at a limit."""
+    return q <= lower + atol, q >= upper - atol
+
+
+def projected_gradient_violation(
+    grad: np.ndarray, at_lower: np.ndarray, at_upper: np.ndarray
+) -> np.ndarray:
+    """Per joint, the part of ``grad`` that violates first-order optimality on the box."""
+    v = grad.copy()
+    lo_ok = at_lower & (grad > 0)
+    hi_ok = at_upper & (grad < 0)
+    v[lo_ok | hi_ok] = 0.0
+    both = at_lower & at_upper  # a locked joint (lower == upper) is always fine
+    v[both] = 0.0
+    return v
+
+
+def stationarity_levels(
+    jacobians: Sequence[np.ndarray],
+    errors: Sequence[np.ndarray],
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    atol: float = LIMIT_ATOL,
+) -> list[float]:
+    """Stationarity of each task level (see the module docstring).
+
+    Parameters
+    ----------
+    jacobians, errors : per level, ``J_k`` (m_k, n) and ``e_k = x* - x`` (m_k,).
+    q, lower, upper : (n,) posture and limits [rad].
+    """
+    at_lo, at_hi = limit_masks(q, lower, upper, atol)
+    free = ~(at_lo | at_hi)
+    out = []
+    for k, (J, e) in enumerate(zip(jacobians, errors)):
+        g = -(J.T @ e)
+        if k > 0:
+            Jh = np.vstack(jacobians[:k])
+            if free.any():
+                mu, *_ = np.linalg.lstsq(Jh[:, free].T, -g[free], rcond=None)
+                g = g + Jh.T @ mu
+        out.append(float(np.linalg.norm(projected_gradient_violation(g, at_lo, at_hi))))
+    return out
+
+
+def stationarity(model: PlanarTree, tasks, q, atol: float = LIMIT_ATOL) -> float:
+    """Largest stationarity over the task levels of ``tasks`` at posture ``q``."""
+    levels, _ = check_tasks(model, tasks)
+    q = model.check_posture(q)
+    fr = model.frames(q)
+    evals = [t.evaluate(model, fr) for t in levels]
+    return max(
+        stationarity_levels(
+            [J for _, J in evals], [e for e, _ in evals], q, model.lower, model.upper, atol
+        )
+    )

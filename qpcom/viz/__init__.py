@@ -1,0 +1,1 @@
+"""Drawing, figures and the interactive window (matplotlib, never pyplot's global state)."""

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, UnknownNameError, check_int, check_positive
+from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.methods.cic import _MULTIPLIER_RTOL, CIC_VARIANTS
 from qpcom.methods.newton import ARMIJO, MAX_HALVINGS, PD_RTOL, ROUNDING
 from qpcom.model import PlanarTree
@@ -39,6 +39,7 @@ from qpcom.optimality import LIMIT_ATOL
 from qpcom.problem import AT_LOWER, AT_UPPER, FROZEN
 from qpcom.result import SolveResult, Status
 from qpcom.tasks import CoMTask
+from qpcom.validation import check_int, check_positive
 
 __all__ = ["BatchResult", "solve_batch", "trace_radial_batched", "radial_goals"]
 

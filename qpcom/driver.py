@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, UnknownNameError, check_int, check_positive
+from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.methods.cic import CIC_VARIANTS, cic_2row, cic_step
 from qpcom.methods.newton import (
     negative_curvature_direction,
@@ -46,6 +46,7 @@ from qpcom.optimality import LIMIT_ATOL, stationarity_levels
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
 from qpcom.result import SolveResult, Status
 from qpcom.tasks import CoMTask, check_tasks
+from qpcom.validation import check_int, check_positive
 
 __all__ = ["solve", "METHODS", "FINISHES", "SAFEGUARDS", "DEFAULTS"]
 

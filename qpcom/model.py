@@ -31,7 +31,8 @@ from functools import cached_property
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, check_finite_vector
+from qpcom.errors import InvalidInputError
+from qpcom.validation import check_finite_vector
 
 __all__ = ["PlanarTree", "PlanarChain", "Frames", "PointMass"]
 

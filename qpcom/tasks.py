@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, check_finite_vector, check_positive
+from qpcom.errors import InvalidInputError
 from qpcom.kinematics import (
     com_hessian_contracted,
     effector_hessian_contracted,
@@ -25,6 +25,7 @@ from qpcom.kinematics import (
     kinetic_jacobian,
 )
 from qpcom.model import Frames, PlanarTree
+from qpcom.validation import check_finite_vector, check_positive
 
 __all__ = ["Task", "CoMTask", "EffectorTask", "OrientationTask", "PostureTask", "check_tasks"]
 

@@ -68,9 +68,10 @@ from pathlib import Path
 import numpy as np
 
 from qpcom.driver import METHODS, solve
-from qpcom.errors import InvalidInputError, SolverError, UnknownNameError, check_int
+from qpcom.errors import InvalidInputError, SolverError, UnknownNameError
 from qpcom.optimality import LIMIT_ATOL, stationarity
 from qpcom.scenarios import SCENARIOS, Scenario, scenario
+from qpcom.validation import check_int
 
 __all__ = [
     "compare",

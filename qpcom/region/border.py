@@ -33,9 +33,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, UnknownNameError, check_int, check_positive
+from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.optimality import LIMIT_ATOL, stationarity
 from qpcom.tasks import CoMTask, EffectorTask, PostureTask
+from qpcom.validation import check_int, check_positive
 
 __all__ = [
     "PROTOCOLS",

@@ -66,9 +66,10 @@ from pathlib import Path
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, SolverError, check_int
+from qpcom.errors import InvalidInputError, SolverError
 from qpcom.model import PlanarTree
 from qpcom.tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
+from qpcom.validation import check_int
 
 __all__ = [
     "REFERENCE_VERSION",

@@ -39,17 +39,12 @@ from pathlib import Path
 import numpy as np
 
 from qpcom.driver import METHODS, solve
-from qpcom.errors import (
-    InvalidInputError,
-    QpcomError,
-    SolverNotInstalledError,
-    UnknownNameError,
-    check_int,
-)
+from qpcom.errors import InvalidInputError, QpcomError, SolverNotInstalledError, UnknownNameError
 from qpcom.model import PlanarTree
 from qpcom.result import SolveResult, Status
 from qpcom.scenarios import SCENARIOS, Scenario, custom_scenario, scenario
 from qpcom.tasks import CoMTask, EffectorTask
+from qpcom.validation import check_int
 
 __all__ = [
     "InteractiveSession",

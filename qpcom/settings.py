@@ -1,0 +1,155 @@
+"""Settings as data: the step driver's and the QP layer's, frozen and validated.
+
+:class:`DriverSettings` holds everything the shared step driver (:func:`qpcom.solve`) and
+the batched kernel (:func:`qpcom.solve_batch`) do the same way for every method: the
+error clamp, damping, convergence tolerance, step budget, second-order finish,
+safeguard, cascade form, joint step bound and rank threshold. :class:`QPOptions` holds
+what only ``method="qp"`` reads. Both are recorded in every result.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+from qpcom.errors import InvalidInputError, UnknownNameError
+from qpcom.validation import check_int, check_positive
+
+__all__ = [
+    "CASCADES",
+    "FINISHES",
+    "FORMULATIONS",
+    "SAFEGUARDS",
+    "TOLERANCE_PRESETS",
+    "DriverSettings",
+    "QPOptions",
+]
+
+FINISHES = ("newton", None)
+SAFEGUARDS = ("backtrack", None)
+CASCADES = ("optimal", "printed")
+FORMULATIONS = ("prioritized", "weighted", "hierarchical")
+TOLERANCE_PRESETS = ("default", "high", "raw")
+
+
+def _choice(name: str, value: object, valid: tuple) -> None:
+    if value not in valid:
+        raise UnknownNameError(name, value, [str(v) for v in valid])
+
+
+@dataclass(frozen=True)
+class DriverSettings:
+    """What the step driver does the same way for every method.
+
+    Parameters
+    ----------
+    max_step : float
+        Largest norm of each task's error per step [task units], > 0: the paper's
+        small-movement hypothesis (the error clamp).
+    damping : float
+        λ >= 0 of the damped least-squares pseudo-inverse and of the QPs' Tikhonov term
+        [task units]; 0 is undamped.
+    tol : float
+        Stationarity (:mod:`qpcom.optimality`) at which a solve has converged
+        [task units²/rad], >= 0; 0 runs every step of the budget.
+    max_iters : int
+        Step budget, >= 1.
+    finish : {"newton", None}
+        The second-order finish (:mod:`qpcom.methods.newton`), or ``None`` for the raw
+        method.
+    safeguard : {"backtrack", None}
+        ``"backtrack"`` halves a step until the merit does not increase; ``None``
+        accepts every step, as the paper does.
+    cascade : {"optimal", "printed"}
+        Form of the priority cascade of the pseudo-inverse methods (SPEC section 2).
+    max_joint_step : float
+        Bound on each joint's step [rad], > 0; ``inf`` for none.
+    rank_tol : float
+        Relative threshold under which singular values count as zero, > 0.
+    """
+
+    max_step: float = 0.05
+    damping: float = 1e-2
+    tol: float = 1e-10
+    max_iters: int = 500
+    finish: str | None = "newton"
+    safeguard: str | None = "backtrack"
+    cascade: str = "optimal"
+    max_joint_step: float = math.inf
+    rank_tol: float = 1e-12
+
+    def __post_init__(self) -> None:
+        """Validate every field; raise a :class:`~qpcom.errors.QpcomError` naming it."""
+        set_ = object.__setattr__
+        set_(self, "max_step", check_positive("max_step", self.max_step))
+        set_(self, "damping", check_positive("damping", self.damping, allow_zero=True))
+        set_(self, "tol", check_positive("tol", self.tol, allow_zero=True))
+        set_(self, "max_iters", check_int("max_iters", self.max_iters, minimum=1))
+        set_(self, "rank_tol", check_positive("rank_tol", self.rank_tol))
+        _choice("finish", self.finish, FINISHES)
+        _choice("safeguard", self.safeguard, SAFEGUARDS)
+        _choice("cascade", self.cascade, CASCADES)
+        try:
+            mjs = float(self.max_joint_step)
+        except (TypeError, ValueError) as e:
+            raise InvalidInputError(
+                f"max_joint_step: expected a number > 0 or inf, got {self.max_joint_step!r}"
+            ) from e
+        if not mjs > 0:
+            raise InvalidInputError(
+                f"max_joint_step: expected a number > 0 or inf, got {self.max_joint_step!r}"
+            )
+        set_(self, "max_joint_step", mjs)
+
+    def replace(self, **changes: Any) -> DriverSettings:
+        """A copy with ``changes`` applied (and validated)."""
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The settings as a plain dictionary (for reports and JSON)."""
+        return asdict(self)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The field names, the keywords :func:`qpcom.solve` accepts for them."""
+        return tuple(f.name for f in fields(cls))
+
+
+@dataclass(frozen=True)
+class QPOptions:
+    """What only ``method="qp"`` reads.
+
+    Parameters
+    ----------
+    backend : str or None
+        A QP back end (``"proxsuite"``, ``"osqp"``, ``"daqp"``, or ``"qpsolvers:NAME"``
+        for any solver qpsolvers knows); ``None`` picks the default.
+    formulation : {"prioritized", "weighted", "hierarchical"}
+        Lexicographic levels in null-space bases, one weighted QP, or DAQP's
+        hierarchical mode (SPEC section 3).
+    tolerance : {"default", "high", "raw"}
+        The back end's tolerance preset.
+    """
+
+    backend: str | None = None
+    formulation: str = "prioritized"
+    tolerance: str = "default"
+
+    def __post_init__(self) -> None:
+        """Validate the names (whether the back end is installed is checked on use)."""
+        if self.backend is not None and not isinstance(self.backend, str):
+            raise InvalidInputError(
+                f"backend: expected a back-end name or None, got {self.backend!r}"
+            )
+        _choice("formulation", self.formulation, FORMULATIONS)
+        _choice("tolerance", self.tolerance, TOLERANCE_PRESETS)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options as a plain dictionary (for reports and JSON)."""
+        return asdict(self)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The field names, the keywords :func:`qpcom.solve` accepts for them."""
+        return tuple(f.name for f in fields(cls))

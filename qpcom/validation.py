@@ -1,0 +1,59 @@
+"""Validation of user input: each check names the parameter, what was expected and what came."""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from qpcom.errors import InvalidInputError
+
+__all__ = ["check_finite_vector", "check_positive", "check_int"]
+
+
+def check_finite_vector(name: str, value, size: int | None = None):
+    """Return ``value`` as a finite 1-D float array, or raise :class:`InvalidInputError`.
+
+    Parameters
+    ----------
+    name
+        Parameter name used in the message.
+    value
+        Array-like input.
+    size
+        Expected length, or ``None`` for any length.
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise InvalidInputError(
+            f"{name}: expected a vector of numbers, got {type(value).__name__} {value!r}"
+        ) from e
+    if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
+        want = f"shape ({size},)" if size is not None else "a 1-D vector"
+        raise InvalidInputError(f"{name}: expected {want}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.isfinite(arr)).tolist()
+        raise InvalidInputError(f"{name}: expected finite values, got NaN or inf at index {bad}")
+    return arr
+
+
+def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    """Return ``value`` as a float after checking it is finite and positive."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as e:
+        raise InvalidInputError(f"{name}: expected a number, got {value!r}") from e
+    ok = math.isfinite(v) and (v >= 0.0 if allow_zero else v > 0.0)
+    if not ok:
+        want = "a finite number >= 0" if allow_zero else "a finite number > 0"
+        raise InvalidInputError(f"{name}: expected {want}, got {value!r}")
+    return v
+
+
+def check_int(name: str, value: int, *, minimum: int = 0) -> int:
+    """Return ``value`` as an int after checking it is an integer >= ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise InvalidInputError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return int(value)

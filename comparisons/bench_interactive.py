@@ -36,16 +36,22 @@ import numpy as np
 
 matplotlib.use("Agg")
 
+import scipy  # noqa: E402
 from matplotlib.backend_bases import MouseEvent  # noqa: E402
 
 import qpcom  # noqa: E402
-from qpcom.viz.interactive.session import InteractiveSession, make_figure  # noqa: E402
+from qpcom.driver import METHODS  # noqa: E402
+from qpcom.errors import QpcomError  # noqa: E402
+from qpcom.methods.qp.backends import installed_backends  # noqa: E402
+from qpcom.scenarios import scenario  # noqa: E402
+from qpcom.viz.interactive.session import InteractiveSession  # noqa: E402
+from qpcom.viz.interactive.view import make_figure  # noqa: E402
 
 RESULTS = Path(__file__).with_name("results") / "bench_interactive.md"
 
 
 def synthetic_path(n: int, seed: int = 0) -> np.ndarray:
-    """A seeded drag path (n, 2): two loops round arm20's region, near and far."""
+    """Make a seeded drag path (n, 2): two loops round arm20's region, near and far."""
     rng = np.random.default_rng(seed)
     t = np.linspace(0.0, 4.0 * np.pi, n)
     radius = 0.55 + 0.25 * np.sin(0.5 * t) ** 2  # 0.55 (just outside) .. 0.80 (far)
@@ -56,7 +62,7 @@ def synthetic_path(n: int, seed: int = 0) -> np.ndarray:
 
 
 def recorded_path(file: Path) -> np.ndarray:
-    """The press and move points of a drag CSV written by the session's ``s`` key."""
+    """Read the press and move points of a drag CSV written by the session's ``s`` key."""
     rows = [r.split(",") for r in file.read_text().splitlines()[1:] if r]
     pts = [(float(r[2]), float(r[3])) for r in rows if r[1] in ("press", "move")]
     if len(pts) < 2:
@@ -70,7 +76,7 @@ def replay(method: str, path: np.ndarray, *, blit: bool, steps: int, backend=Non
     With ``tk`` (a ``tkinter.Tk`` root) the figure lives in a real TkAgg canvas and each
     frame also lets Tk process its events and paint (``root.update()``).
     """
-    sc = qpcom.scenario("arm20")
+    sc = scenario("arm20")
     fig, ax = make_figure(sc)
     if tk is not None:
         from matplotlib.backends.backend_tkagg import FigureCanvasTkAgg
@@ -84,12 +90,12 @@ def replay(method: str, path: np.ndarray, *, blit: bool, steps: int, backend=Non
     )
     s.connect()
     if not blit:
-        s.use_blit = False
-    canvas = s.fig.canvas
+        s.view.use_blit = False
+    canvas = s.view.fig.canvas
     canvas.draw()  # the window's first full draw (saves the background)
     if tk is not None:
         tk.update()
-    pix = s.ax.transData.transform(path)
+    pix = s.view.ax.transData.transform(path)
     solver = 0.0
     frames = 0
     t0 = time.perf_counter()
@@ -142,13 +148,8 @@ def main(argv=None) -> int:
     source = (
         f"recorded drag {args.path}" if args.path else f"synthetic seeded path, {len(path)} points"
     )
-    runs: list[tuple[str, str | None, bool]] = [(m, None, True) for m in qpcom.METHODS if m != "qp"]
-    try:
-        from qpcom.methods.qp.backends import installed_backends
-
-        runs += [("qp", b, True) for b in installed_backends() if ":" not in b]
-    except ImportError:
-        runs.append(("qp", None, True))
+    runs: list[tuple[str, str | None, bool | str]] = [(m, None, True) for m in METHODS if m != "qp"]
+    runs += [("qp", b, True) for b in installed_backends() if ":" not in b]
     runs.append(("cic-active", None, False))
     tk_root = None
     if args.tk:
@@ -179,7 +180,7 @@ def main(argv=None) -> int:
                         tk=tk_root if blit == "tk" else None,
                     )
                 )
-            except qpcom.QpcomError as e:
+            except QpcomError as e:
                 results = []
                 print(f"{method} {backend}: {e}", file=sys.stderr)
                 break
@@ -210,8 +211,6 @@ def main(argv=None) -> int:
             f"{label:32s} {r['fps']:7.1f} fps (min {r['fps_min']:.1f}, max {r['fps_max']:.1f})  "
             f"{r['ms']:6.2f} ms/frame, solver {r['solver_ms']:5.2f} ms/frame"
         )
-
-    import scipy
 
     lines = [
         "# Interactive session: frames per second on arm20 (issue 5)",

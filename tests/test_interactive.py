@@ -31,15 +31,17 @@ from tolerances import (
 
 import qpcom
 import qpcom.viz.interactive.session as qi
-from qpcom.viz.drawing import LIMIT_COLOR, draw_posture, new_figure
-from qpcom.viz.interactive.session import InteractiveSession, wedge_vertices
+from qpcom.viz.drawing import LIMIT_COLOR, draw_posture, new_figure, wedge_vertices
+from qpcom.viz.interactive import webagg
+from qpcom.viz.interactive.session import InteractiveSession
+from qpcom.viz.interactive.view import make_figure
 
 SETTLE_FRAMES = 400  # frames allowed for a left goal to settle (each up to 3 steps)
 
 
 def _mouse(session, name, xy, **kw):
-    x, y = session.ax.transData.transform(np.asarray(xy, dtype=float))
-    MouseEvent(name, session.fig.canvas, x, y, **kw)._process()
+    x, y = session.view.ax.transData.transform(np.asarray(xy, dtype=float))
+    MouseEvent(name, session.view.fig.canvas, x, y, **kw)._process()
 
 
 def _drag(session, points, **kw):
@@ -51,7 +53,7 @@ def _drag(session, points, **kw):
 
 
 def _key(session, key):
-    KeyEvent("key_press_event", session.fig.canvas, key)._process()
+    KeyEvent("key_press_event", session.view.fig.canvas, key)._process()
 
 
 def _settle(session):
@@ -89,8 +91,8 @@ def test_right_button_and_outside_the_axes_do_not_move_the_goal():
     _mouse(s, "button_press_event", [0.2, 0.2], button=3)
     np.testing.assert_array_equal(s.goal, before)
     assert s.dragging is None
-    x, y = s.ax.transAxes.transform([1.05, 0.5])  # right of the Axes, inside the figure
-    MouseEvent("button_press_event", s.fig.canvas, x, y, button=1)._process()
+    x, y = s.view.ax.transAxes.transform([1.05, 0.5])  # right of the Axes, inside the figure
+    MouseEvent("button_press_event", s.view.fig.canvas, x, y, button=1)._process()
     np.testing.assert_array_equal(s.goal, before)
 
 
@@ -132,16 +134,15 @@ def test_drag_far_outside_ends_on_the_border_cic_active():
 
 def test_key_h_toggles_the_help():
     s = _session()
-    assert not s._help.get_visible()
+    assert not s.view.help_text.get_visible()
     _key(s, "h")
-    assert s._help.get_visible()
-    assert "clear the trail" in s._help.get_text()
+    assert s.view.help_text.get_visible()
+    assert "clear the trail" in s.view.help_text.get_text()
     _key(s, "h")
-    assert not s._help.get_visible()
+    assert not s.view.help_text.get_visible()
 
 
-def test_keys_switch_the_method(monkeypatch):
-    monkeypatch.setattr(qi, "_qp_available", lambda: True)
+def test_keys_switch_the_method():
     s = _session(method="naive")
     _key(s, "m")
     assert s.method == "cic"
@@ -155,18 +156,7 @@ def test_keys_switch_the_method(monkeypatch):
     assert s.method == "naive"
 
 
-def test_switching_to_qp_without_the_qp_module_leaves_a_message(monkeypatch):
-    monkeypatch.setattr(qi, "_qp_available", lambda: False)
-    s = _session(method="cic-active")
-    _key(s, "5")
-    assert s.method == "cic-active"
-    assert "qpcom.methods.qp" in s.message
-    _key(s, "m")  # cycling skips qp
-    assert s.method == "naive"
-
-
 def test_qp_failures_become_messages_not_crashes(monkeypatch):
-    monkeypatch.setattr(qi, "_qp_available", lambda: True)
     s = _session()
     _key(s, "5")
 
@@ -179,23 +169,16 @@ def test_qp_failures_become_messages_not_crashes(monkeypatch):
     assert s.frame() is None
     assert s.backend is None and "nosuch" in s.message
 
-    def missing_module(*a, **k):
-        raise ModuleNotFoundError("No module named 'qpcom.methods.qp'")
-
-    monkeypatch.setattr(qi, "solve", missing_module)
-    assert s.frame() is None
-    assert s.method == "cic-active" and "qpcom.methods.qp" in s.message
-
 
 def test_key_b_cycles_the_back_ends(monkeypatch):
-    monkeypatch.setattr(qi, "_backend_names", lambda: ["osqp", "proxsuite"])
+    monkeypatch.setattr(qi, "installed_backends", lambda: ["osqp", "proxsuite"])
     s = _session()
     seen = []
     for _ in range(3):
         _key(s, "b")
         seen.append(s.backend)
     assert seen == ["osqp", "proxsuite", "osqp"]
-    monkeypatch.setattr(qi, "_backend_names", lambda: [])
+    monkeypatch.setattr(qi, "installed_backends", lambda: [])
     _key(s, "b")
     assert s.backend == "osqp" and "no QP back end" in s.message
 
@@ -203,13 +186,12 @@ def test_key_b_cycles_the_back_ends(monkeypatch):
 def test_key_r_toggles_the_reference_overlay(monkeypatch):
     outline = np.array([[0.0, 0.0], [0.5, 0.3], [0.9, 0.0], [0.0, 0.0]])
     region = types.SimpleNamespace(outline=lambda: [outline])
-    fake = types.SimpleNamespace(reference_region=lambda sc: region)
-    monkeypatch.setitem(sys.modules, "qpcom.region.reference", fake)
+    monkeypatch.setattr(qi, "reference_region", lambda sc: region)
     s = _session()
     _key(s, "r")
     assert s.show_reference
     assert s.poll_reference(timeout=10.0)
-    (line,) = s._ref_lines
+    (line,) = s.view.reference_lines
     assert line.get_visible()
     np.testing.assert_array_equal(np.column_stack(line.get_data()), outline)
     _key(s, "r")
@@ -220,21 +202,11 @@ def test_key_r_reports_a_failing_reference_computation(monkeypatch):
     def broken(sc):
         raise RuntimeError("no reference for you")
 
-    monkeypatch.setitem(
-        sys.modules, "qpcom.region.reference", types.SimpleNamespace(reference_region=broken)
-    )
+    monkeypatch.setattr(qi, "reference_region", broken)
     s = _session()
     _key(s, "r")
     assert not s.poll_reference(timeout=10.0)
     assert not s.show_reference and "no reference for you" in s.message
-
-
-def test_key_r_without_the_reference_module_leaves_a_message(monkeypatch):
-    monkeypatch.setitem(sys.modules, "qpcom.region.reference", None)  # import fails
-    s = _session()
-    _key(s, "r")
-    assert not s.show_reference
-    assert "qpcom.region.reference" in s.message
 
 
 def test_key_c_clears_the_trail_and_z_resets_posture_and_goals():
@@ -271,7 +243,7 @@ def test_key_s_saves_trail_figure_and_drag(tmp_path):
 def test_unknown_key_is_ignored():
     s = _session()
     q, goal, method = s.q.copy(), s.goal, s.method
-    assert s.on_key(KeyEvent("key_press_event", s.fig.canvas, "j")) is False
+    assert s.on_key(KeyEvent("key_press_event", s.view.fig.canvas, "j")) is False
     np.testing.assert_array_equal(s.q, q)
     np.testing.assert_array_equal(s.goal, goal)
     assert s.method == method
@@ -296,24 +268,28 @@ def test_fixed_end_modifier_drags_the_effector_target():
 
 def test_artists_updated_in_place_match_draw_posture():
     s = _session()
-    n_patches = len(s.ax.patches)
+    n_patches = len(s.view.ax.patches)
     _drag(s, np.linspace(s.com, [-0.2, 0.7], 15))
-    assert len(s.ax.patches) == n_patches  # no patch added per frame
+    assert len(s.view.ax.patches) == n_patches  # no patch added per frame
     state = s.model.limit_state(s.q)
     assert np.count_nonzero(state) > 0
     _, ax = new_figure()
     fresh = draw_posture(ax, s.model, s.q)
-    for poly, ref in zip(s._polys, fresh[: s.model.n]):
+    for poly, ref in zip(s.view.polys, fresh[: s.model.n]):
         np.testing.assert_allclose(poly.get_xy()[:3], ref.get_xy()[:3], atol=EXACT_ATOL)
         np.testing.assert_array_equal(poly.get_facecolor(), ref.get_facecolor())
     np.testing.assert_allclose(
-        np.array([p.get_xy()[:3] for p in s._polys]), wedge_vertices(s.model, s.q), atol=EXACT_ATOL
+        np.array([p.get_xy()[:3] for p in s.view.polys]),
+        wedge_vertices(s.model, s.q),
+        atol=EXACT_ATOL,
     )
     limit_rgba = np.array(to_rgba(LIMIT_COLOR))
-    for poly, st in zip(s._polys, state):
+    for poly, st in zip(s.view.polys, state):
         assert np.allclose(poly.get_facecolor(), limit_rgba) == (st != 0)
     np.testing.assert_allclose(
-        np.asarray(s._com_sq.get_xy()) + 0.5 * s._com_sq.get_width(), s.com, atol=EXACT_ATOL
+        np.asarray(s.view.com_square.get_xy()) + 0.5 * s.view.com_square.get_width(),
+        s.com,
+        atol=EXACT_ATOL,
     )
 
 
@@ -329,11 +305,11 @@ def test_status_line_names_method_backend_timing_and_limits():
 
 def test_blitting_renders_frames_over_the_background():
     s = _session(autodraw=True)
-    assert s.use_blit
+    assert s.view.use_blit
     _drag(s, np.linspace(s.com, [0.0, 0.6], 6))
-    assert s._background is not None  # the first frame drew in full, the others blitted
-    img = np.asarray(s.fig.canvas.buffer_rgba())
-    x, y = s.ax.transData.transform(s.com)
+    assert s.view.background is not None  # the first frame drew in full, the others blitted
+    img = np.asarray(s.view.fig.canvas.buffer_rgba())
+    x, y = s.view.ax.transData.transform(s.com)
     row = img.shape[0] - int(round(y))
     assert np.all(img[row, int(round(x)), :3] < 40)  # the black CoM square is on screen
 
@@ -350,6 +326,8 @@ def test_user_model_and_bad_input():
         InteractiveSession(chain, steps_per_frame=0)
     with pytest.raises(qpcom.InvalidInputError, match="max_iters"):
         InteractiveSession(chain, solve_options={"max_iters": 3})
+    with pytest.raises(qpcom.UnknownNameError, match="solve_options"):
+        InteractiveSession(chain, solve_options={"fast_path": True})
     with pytest.raises(qpcom.InvalidInputError, match="sc"):
         InteractiveSession("arm20")
     orient = qpcom.custom_scenario(chain, tasks=[qpcom.OrientationTask(0.2)])
@@ -384,10 +362,10 @@ def test_webagg_page_and_socket_drive_the_session():
     import tornado.websocket
 
     s = InteractiveSession(qpcom.scenario("arm20"))
-    app, _manager = qi.make_webagg_app(s)
+    app, _manager = webagg.make_webagg_app(s)
     target = np.array([0.2, 0.35])
-    x, y = s.ax.transData.transform(target)
-    height = s.fig.canvas.get_renderer().height
+    x, y = s.view.ax.transData.transform(target)
+    height = s.view.fig.canvas.get_renderer().height
 
     async def main():
         sockets = tornado.netutil.bind_sockets(0, "127.0.0.1")
@@ -423,7 +401,7 @@ def test_webagg_page_and_socket_drive_the_session():
     body, js_code, binary = asyncio.run(main())
     assert "mpl.figure" in body and js_code == 200
     assert binary >= 2  # the full draw, then frames pushed as image diffs (no full redraw)
-    assert s.use_blit and s._push is not None
+    assert s.view.use_blit and s.view.pushes_diffs
     np.testing.assert_allclose(s.goal, target, atol=PIXEL_ATOL)
     assert s.show_help and len(s.trail) > 0
 
@@ -494,7 +472,7 @@ def test_real_tk_window_under_xvfb(tmp_path):
         time.sleep(0.3)
         # the same layout as the window's canvas (packed at the window's top, full width)
         sc = qpcom.scenario("arm20")
-        fig, ax = qi.make_figure(sc)
+        fig, ax = make_figure(sc)
         h = fig.bbox.height
         # Tk scales the canvas by the screen's pixels per point (device pixel ratio)
         width = int(geometry.split("Geometry:")[1].split("x")[0])

@@ -8,6 +8,10 @@ the CoM is the largest black square and the goal a small light grey square.
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.artist import Artist
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon, Rectangle
 
 from qpcom.model import PlanarTree
 
@@ -18,18 +22,26 @@ WEDGE_RATIO = 0.3
 """Default largest wedge width over segment length (see :func:`draw_posture`)."""
 
 
-def new_figure(*, figsize=(6.0, 5.0), dpi: int = 100):
-    """A figure and an Axes made without pyplot (safe in scripts, tests and servers)."""
-    from matplotlib.figure import Figure
+def new_figure(*, figsize: tuple[float, float] = (6.0, 5.0), dpi: int = 100) -> tuple[Figure, Axes]:
+    """Make a figure and one equal-aspect Axes without pyplot (safe in scripts and servers).
 
+    Parameters
+    ----------
+    figsize : (width, height) [inch].
+    dpi : pixels per inch.
+
+    Returns
+    -------
+    ``(fig, ax)``.
+    """
     fig = Figure(figsize=figsize, dpi=dpi)
     ax = fig.add_subplot(1, 1, 1)
     ax.set_aspect("equal")
     return fig, ax
 
 
-def wedge_vertices(model: PlanarTree, q, width: float | None = None) -> np.ndarray:
-    """Vertices of every segment's wedge (paper section 5 drawing convention).
+def wedge_vertices(model: PlanarTree, q: np.ndarray, width: float | None = None) -> np.ndarray:
+    """Compute the vertices of every segment's wedge (paper section 5 drawing convention).
 
     Segment ``i`` is the triangle ``(O_i, T_i + h_i ν_i, T_i − h_i ν_i)`` with ``O_i`` its
     joint, ``T_i`` its tip, ``ν_i = (−sin φ_i, cos φ_i)`` its normal and half-width
@@ -39,7 +51,9 @@ def wedge_vertices(model: PlanarTree, q, width: float | None = None) -> np.ndarr
 
     Parameters
     ----------
-    model : the figure; q : (n,) posture [rad]; width : ``W`` [length], optional.
+    model : the figure.
+    q : (n,) posture [rad].
+    width : ``W`` [length], optional.
 
     Returns
     -------
@@ -65,11 +79,11 @@ def wedge_vertices(model: PlanarTree, q, width: float | None = None) -> np.ndarr
 
 
 def draw_posture(
-    ax,
+    ax: Axes,
     model: PlanarTree,
-    q,
+    q: np.ndarray,
     *,
-    goal=None,
+    goal: np.ndarray | None = None,
     width: float | None = None,
     color: str = "0.35",
     alpha: float = 1.0,
@@ -78,13 +92,14 @@ def draw_posture(
     zorder: float = 2.0,
     label: str | None = None,
     com_size: float | None = None,
-):
+) -> list[Artist]:
     """Draw posture ``q`` of ``model`` on ``ax`` and return the artists.
 
     Parameters
     ----------
     ax : matplotlib Axes.
-    model : the figure; q : (n,) posture [rad].
+    model : the figure.
+    q : (n,) posture [rad].
     goal : (2,), optional, the CoM goal, drawn as a light grey square.
     width : width [length] of the segment of largest ``m_i / L_i``; by default the wedge
         widths ``s m_i / L_i`` use the largest scale ``s`` keeping every wedge at most
@@ -95,14 +110,19 @@ def draw_posture(
     show_com : draw the CoM as a black square.
     com_size : side of the CoM square [data units]; default 5% of the figure's reach (the
         goal square is 0.7 of it).
-    """
-    from matplotlib.patches import Polygon, Rectangle
+    zorder : drawing order of the segments (joints, goal and CoM just above).
+    label : legend label of the CoM square.
 
+    Returns
+    -------
+    The artists: ``n`` segment polygons, the joints' line, then the goal square (when
+    ``goal`` is given) and the CoM square (when ``show_com``).
+    """
     q = model.check_posture(q)
     fr = model.frames(q)
     verts = wedge_vertices(model, q, width)
     state = model.limit_state(q)
-    artists = []
+    artists: list[Artist] = []
     for i in range(model.n):
         c = LIMIT_COLOR if (highlight_limits and state[i] != 0) else color
         poly = Polygon(
@@ -127,16 +147,27 @@ def draw_posture(
     artists += joints
     side = com_size if com_size is not None else 0.05 * model.reach
     if goal is not None:
-        g = np.asarray(goal, dtype=float)
+        g = np.asarray(goal, dtype=float) - 0.35 * side
         sq = Rectangle(
-            g - 0.35 * side, 0.7 * side, 0.7 * side, fc="0.78", ec="0.5", zorder=zorder + 0.2
+            (float(g[0]), float(g[1])),
+            0.7 * side,
+            0.7 * side,
+            fc="0.78",
+            ec="0.5",
+            zorder=zorder + 0.2,
         )
         ax.add_patch(sq)
         artists.append(sq)
     if show_com:
-        com = fr.com
+        corner = fr.com - 0.5 * side
         sq = Rectangle(
-            com - 0.5 * side, side, side, fc="k", ec="k", zorder=zorder + 0.3, label=label
+            (float(corner[0]), float(corner[1])),
+            side,
+            side,
+            fc="k",
+            ec="k",
+            zorder=zorder + 0.3,
+            label=label,
         )
         ax.add_patch(sq)
         artists.append(sq)

@@ -1,22 +1,20 @@
 """Interactive identification of the CoM reachable region (the paper's title, section 5).
 
 A designer drags the centre-of-mass goal with the mouse; every frame runs a few solver
-steps from the current posture (the paper's "simulation steps") and redraws the posture
-in the paper's style (:mod:`qpcom.viz.drawing`: segment width ∝ ``m_i / L_i``, CoM the large
-black square, goal the light grey square). The CoM positions of successive frames
-accumulate into a trail; swept outside the region, the CoM stays on the border and the
-trail outlines it (the paper's Figs. 6-8).
+steps from the current posture (the paper's "simulation steps") and redraws the posture.
+The CoM positions of successive frames accumulate into a trail; swept outside the region,
+the CoM stays on the border and the trail outlines it (the paper's Figs. 6-8).
 
-The logic is :class:`InteractiveSession`, driven by matplotlib events
+:class:`InteractiveSession` is the interaction logic, driven only by matplotlib events
 (``button_press_event``, ``motion_notify_event``, ``button_release_event``,
-``key_press_event``) on any canvas, so the same code runs in a window (TkAgg), in a
-browser (WebAgg, for headless servers) and headless (Agg, with synthetic events, in the
-tests and in ``comparisons/bench_interactive.py``). :func:`launch_interactive` opens the
-window; ``qpcom interactive`` is its command line.
+``key_press_event``) on any canvas, so the same code runs in a window (TkAgg,
+:mod:`qpcom.viz.interactive.window`), in a browser (WebAgg,
+:mod:`qpcom.viz.interactive.webagg`) and headless (Agg, with synthetic events). The
+drawing is its :class:`~qpcom.viz.interactive.view.SessionView`.
 
 One frame (:meth:`InteractiveSession.frame`)::
 
-    res = qpcom.solve(model, tasks(goal), q, method, max_iters=steps_per_frame, ...)
+    res = solve(model, tasks(goal), q, method, max_iters=steps_per_frame, **solve_options)
     q = res.q;  trail.append(G(q))  (if the CoM moved);  update the artists in place
 
 Between mouse events a timer keeps calling :meth:`~InteractiveSession.frame` until the
@@ -26,40 +24,39 @@ border, stationary to the solver's ``tol``.
 
 from __future__ import annotations
 
-import contextlib
-import importlib
-import importlib.util
 import os
-import sys
 import time
 from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backend_bases import (
+    FigureCanvasBase,
+    KeyEvent,
+    LocationEvent,
+    MouseEvent,
+    TimerBase,
+)
+from matplotlib.figure import Figure
 
 from qpcom.driver import METHODS, solve
 from qpcom.errors import InvalidInputError, QpcomError, SolverNotInstalledError, UnknownNameError
+from qpcom.methods.qp.backends import installed_backends
 from qpcom.model import PlanarTree
+from qpcom.region.reference import reference_region
 from qpcom.result import SolveResult, Status
-from qpcom.scenarios import SCENARIOS, Scenario, custom_scenario, scenario
+from qpcom.scenarios import Scenario, custom_scenario
+from qpcom.settings import DriverSettings, QPOptions
 from qpcom.tasks import CoMTask, EffectorTask
 from qpcom.validation import check_int
+from qpcom.viz.interactive.view import SessionView, make_figure
 
-__all__ = [
-    "InteractiveSession",
-    "launch_interactive",
-    "register",
-    "run",
-    "GUIS",
-    "KEY_HELP",
-    "make_figure",
-    "wedge_vertices",
-]
-
-GUIS = ("auto", "tk", "webagg")
-"""Window kinds of :func:`launch_interactive`: ``auto`` picks ``tk`` where a display
-exists and ``webagg`` (a page served to a browser) where none does."""
+__all__ = ["InteractiveSession", "KEY_HELP", "IDLE_STEP_LIMIT"]
 
 KEY_HELP: tuple[tuple[str, str], ...] = (
     ("drag", "move the CoM goal (left button)"),
@@ -76,107 +73,34 @@ KEY_HELP: tuple[tuple[str, str], ...] = (
     ("q", "quit"),
 )
 
+IDLE_STEP_LIMIT = 5000
+"""Solver steps spent settling one goal before the timer gives up."""
+
 _MODIFIERS = frozenset({"shift", "control", "ctrl", "cmd", "super"})
-_IDLE_STEP_LIMIT = 5000  # steps spent settling one goal before the timer gives up
 _FPS_GAP = 0.5  # s: a pause longer than this between two draws is not a frame interval
-_TRAIL_COLOR = "#1f6fb4"
-_REF_COLOR = "#2a9d55"
-_EFFECTOR_COLOR = "#7b3fa0"
+_SET_BY_SESSION = ("max_iters", "backend")
+_SOLVE_KEYWORDS = tuple(
+    k for k in (*DriverSettings.names(), *QPOptions.names()) if k not in _SET_BY_SESSION
+)
 
 
-# ----------------------------------------------------------------------------- geometry
-def wedge_vertices(model: PlanarTree, q, width: float | None = None) -> np.ndarray:
-    """Vertices of every segment's wedge: :func:`qpcom.viz.drawing.wedge_vertices` (one
-    geometry for the static and the interactive drawing).
+def _reference_outlines(sc: Scenario) -> list[np.ndarray]:
+    """Polylines (m, 2) [length] of the border of ``sc``'s reference region.
 
-    Returns
-    -------
-    (n, 3, 2) array [length].
+    :func:`qpcom.region.reference.reference_region` computes the region without the
+    solvers under test and caches it on disk.
     """
-    from qpcom.viz.drawing import wedge_vertices as _wedges
-
-    return _wedges(model, q, width)
+    return [np.asarray(p, dtype=float) for p in reference_region(sc).outline()]
 
 
-def make_figure(sc: Scenario, *, figsize=(8.0, 6.5), dpi: int = 100):
-    """The session's figure without pyplot: one equal-aspect Axes around the figure's reach.
-
-    Returns ``(fig, ax)``; the Axes spans the base ± 1.1 · reach and leaves room at the
-    bottom for the status line. The default width (800 px) is wider than the Tk toolbar, so
-    the window's canvas keeps the figure's size.
-    """
-    from qpcom.viz.drawing import new_figure
-
-    fig, ax = new_figure(figsize=figsize, dpi=dpi)
-    fig.subplots_adjust(left=0.08, right=0.98, top=0.95, bottom=0.13)
-    base = sc.model.frames(sc.q0).origins[sc.model.parents < 0].mean(axis=0)
-    r = 1.1 * sc.model.reach
-    ax.set_xlim(base[0] - r, base[0] + r)
-    ax.set_ylim(base[1] - r, base[1] + r)
-    ax.set_autoscale_on(False)
-    ax.grid(True, lw=0.3, color="0.85")
-    ax.apply_aspect()  # final Axes box now, so data <-> pixel transforms hold before a draw
-    return fig, ax
-
-
-# ----------------------------------------------------------------------------- adapters
-def _qp_available() -> bool:
-    """Whether the QP formulation (:mod:`qpcom.methods.qp`) is part of this installation."""
-    return importlib.util.find_spec("qpcom.methods.qp") is not None
-
-
-def _backend_names() -> list[str]:
-    """Installed QP back ends, from :mod:`qpcom.methods.qp.backends` when it exists, else qpsolvers."""
-    try:
-        mod = importlib.import_module("qpcom.methods.qp.backends")
-    except ImportError:
-        mod = None
-    if mod is not None:
-        for attr in ("installed_backends", "available_backends", "installed", "BACKENDS"):
-            obj = getattr(mod, attr, None)
-            if obj is None:
-                continue
-            with contextlib.suppress(Exception):
-                names = obj() if callable(obj) else obj
-                names = [str(n) for n in names]
-                if names:
-                    return names
-    try:
-        import qpsolvers
-    except ImportError:
-        return []
-    rename = {"proxqp": "proxsuite"}
-    return [rename.get(s, s) for s in qpsolvers.available_solvers]
-
-
-def _reference_outlines(mod, sc: Scenario) -> list[np.ndarray]:
-    """Polylines (m, 2) of the reference region's border.
-
-    Uses ``mod.reference_region(scenario).outline()`` (:mod:`qpcom.region.reference`, computed
-    without the solvers under test and cached on disk); a plain (m, 2) array or a list of
-    them is accepted as well. Raises :class:`InvalidInputError` for anything else.
-    """
-    region = mod.reference_region(sc)
-    out = region.outline() if hasattr(region, "outline") else region
-    if isinstance(out, np.ndarray) and out.ndim == 2:
-        out = [out]
-    lines = [np.asarray(p, dtype=float) for p in out]
-    for p in lines:
-        if p.ndim != 2 or p.shape[1] != 2:
-            raise InvalidInputError(
-                f"reference outline: expected polylines of shape (m, 2), got {p.shape}"
-            )
-    return lines
-
-
-def _event_modifiers(event) -> set[str]:
+def _event_modifiers(event: MouseEvent) -> set[str]:
+    """Return the modifier keys held during ``event`` (its ``modifiers`` and ``key``)."""
     mods = set(getattr(event, "modifiers", None) or ())
-    key = getattr(event, "key", None) or ""
+    key = event.key or ""
     mods.update(k for k in key.split("+") if k)
     return mods
 
 
-# ----------------------------------------------------------------------------- session
 class InteractiveSession:
     """Drag-the-goal identification of the reachable region, driven by matplotlib events.
 
@@ -188,13 +112,16 @@ class InteractiveSession:
     method : a :data:`qpcom.driver.METHODS` name.
     backend : QP back end for ``method="qp"`` (``None``: the QP module's default).
     steps_per_frame : solver steps per frame at most (``max_iters`` of each
-        :func:`qpcom.solve` call), >= 1.
-    fig, ax : a figure to draw in; default :func:`make_figure`.
+        :func:`qpcom.driver.solve` call), >= 1.
+    fig, ax : a figure to draw in; default
+        :func:`~qpcom.viz.interactive.view.make_figure`.
     out_dir : where ``s`` saves the trail, the figure and the recorded drag.
-    autodraw : call ``canvas.draw_idle()`` at the end of each frame (off in tests that
-        only check the logic; an Agg canvas then renders synchronously).
-    solve_options : further keywords of :func:`qpcom.solve` (``max_step``, ``damping``,
-        ``tol``, ``finish``, ``safeguard``, ...); the scenario's own defaults first.
+    autodraw : show each frame on the canvas (off in tests that only check the logic; an
+        Agg canvas then renders synchronously).
+    solve_options : further keywords of :func:`qpcom.driver.solve`, fields of
+        :class:`~qpcom.settings.DriverSettings` and :class:`~qpcom.settings.QPOptions`
+        (``max_step``, ``damping``, ``tol``, ``finish``, ``safeguard``, ...) except
+        ``max_iters`` and ``backend``; the scenario's own defaults first.
 
     Attributes
     ----------
@@ -203,7 +130,9 @@ class InteractiveSession:
     settled : True when the last solve converged, stalled or failed (no more idle frames);
     frame_seconds : wall time of the last frame [s] (solve, artists, render);
     message : the last message shown under the status line; recording : mouse events
-    ``(t [s], kind, x, y, target)`` since the start (saved with ``s``).
+    ``(t [s], kind, x, y, target)`` since the start (saved with ``s``); view : the
+    :class:`~qpcom.viz.interactive.view.SessionView` drawing the session; on_quit :
+    called by the ``q`` key (set by the window that runs the session).
     """
 
     def __init__(
@@ -213,12 +142,12 @@ class InteractiveSession:
         method: str = "cic-active",
         backend: str | None = None,
         steps_per_frame: int = 3,
-        fig=None,
-        ax=None,
-        out_dir: str | os.PathLike = ".",
+        fig: Figure | None = None,
+        ax: Axes | None = None,
+        out_dir: str | os.PathLike[str] = ".",
         autodraw: bool = True,
-        solve_options: dict | None = None,
-    ):
+        solve_options: dict[str, Any] | None = None,
+    ) -> None:
         if isinstance(sc, PlanarTree):
             sc = custom_scenario(sc)
         if not isinstance(sc, Scenario):
@@ -243,11 +172,13 @@ class InteractiveSession:
             )
         opts = {k: v for k, v in sc.solve_options.items() if k != "max_iters"}
         opts.update(solve_options or {})
-        for bad in ("method", "backend", "max_iters"):
-            if bad in opts:
+        for key, value in opts.items():
+            if key in _SET_BY_SESSION or key == "method":
                 raise InvalidInputError(
-                    f"solve_options: {bad!r} is set by the session, got {bad}={opts[bad]!r}"
+                    f"solve_options: {key!r} is set by the session, got {key}={value!r}"
                 )
+            if key not in _SOLVE_KEYWORDS:
+                raise UnknownNameError("solve_options", key, _SOLVE_KEYWORDS)
         self.solve_options = opts
         self.method = method
         self.backend = backend
@@ -263,46 +194,45 @@ class InteractiveSession:
         self.idle_steps = 0
         self.recording: list[tuple[float, str, float, float, str]] = []
         self.on_quit: Callable[[], None] | None = None
+        self.frame_seconds = float("nan")
         self._t0 = time.perf_counter()
         self._trail: list[np.ndarray] = []
-        self._background = None
-        self._text_dirty = True
-        self._text_time = -np.inf
-        self._shown_message = ""
-        self._saving = False
-        self.use_blit = False
         self._frame_times: deque[float] = deque(maxlen=40)
         self._step_ms = float("nan")
-        self.frame_seconds = float("nan")
-        self._ref_lines = None
-        self._ref_future = None
-        self._push = None
+        self._ref_future: Future[list[np.ndarray]] | None = None
+        self._canvas: FigureCanvasBase | None = None
         self._cids: list[int] = []
-        self._timer = None
-        self.reset()
+        self._timer: TimerBase | None = None
+        self.q = np.array(sc.q0, dtype=float)
+        self.tasks = list(sc.tasks)
+        self._unsettle()
         if fig is None:
             fig, ax = make_figure(sc)
-        elif ax is None:
-            ax = fig.axes[0] if fig.axes else fig.add_subplot(1, 1, 1)
-        self.fig, self.ax = fig, ax
-        if fig.canvas is None or type(fig.canvas).__name__ == "FigureCanvasBase":
-            from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-            FigureCanvasAgg(fig)
-        self._build_artists()
+        self.view = SessionView(
+            self.model,
+            self.q,
+            self.goal,
+            title=f"{sc.name}: {sc.description}",
+            key_help=KEY_HELP,
+            fig=fig,
+            ax=ax,
+        )
+        self._update_view(force_text=True)
 
     # ------------------------------------------------------------------ state
     @property
     def goal(self) -> np.ndarray | None:
         """The CoM goal (2,) [length], or None without a CoM task."""
-        return None if self.com_level < 0 else self.tasks[self.com_level].goal.copy()
+        if self.com_level < 0:
+            return None
+        return cast(CoMTask, self.tasks[self.com_level]).goal.copy()
 
     @property
     def effector_target(self) -> np.ndarray | None:
         """The effector target (2,) [length], or None without an effector task."""
         if self.effector_level < 0:
             return None
-        return self.tasks[self.effector_level].target.copy()
+        return cast(EffectorTask, self.tasks[self.effector_level]).target.copy()
 
     @property
     def trail(self) -> np.ndarray:
@@ -311,16 +241,17 @@ class InteractiveSession:
 
     @property
     def com(self) -> np.ndarray:
+        """The current CoM (2,) [length]."""
         return self.model.frames(self.q).com
 
-    def move_goal(self, xy) -> None:
+    def move_goal(self, xy: np.ndarray | tuple[float, float]) -> None:
         """Put the CoM goal at ``xy`` (2,); the next frames follow it."""
         if self.com_level < 0:
             raise InvalidInputError("move_goal: this scenario has no CoM task")
         self.tasks[self.com_level] = self.tasks[self.com_level].retarget(xy)
         self._unsettle()
 
-    def move_effector(self, xy) -> None:
+    def move_effector(self, xy: np.ndarray | tuple[float, float]) -> None:
         """Put the effector target at ``xy`` (2,)."""
         if self.effector_level < 0:
             raise InvalidInputError("move_effector: this scenario has no effector task")
@@ -328,12 +259,13 @@ class InteractiveSession:
         self._unsettle()
 
     def reset(self) -> None:
-        """Posture and goals back to the scenario's start (the trail is kept)."""
+        """Put posture and goals back to the scenario's start (the trail is kept)."""
         self.q = np.array(self.scenario.q0, dtype=float)
         self.tasks = list(self.scenario.tasks)
         self._unsettle()
 
     def clear_trail(self) -> None:
+        """Forget the trail."""
         self._trail.clear()
 
     def _unsettle(self) -> None:
@@ -347,9 +279,11 @@ class InteractiveSession:
     def frame(self) -> SolveResult | None:
         """Run one frame: up to ``steps_per_frame`` solver steps, trail, artists, draw.
 
-        Returns the frame's :class:`~qpcom.result.SolveResult`, or ``None`` when the
-        frame did not solve (already settled, or the method could not run: the message
-        says why and the session falls back to a working method or back end).
+        Returns
+        -------
+        The frame's :class:`~qpcom.result.SolveResult`, or ``None`` when the frame did not
+        solve (already settled, or the method could not run: the message says why and the
+        session falls back to a working back end).
         """
         t0 = time.perf_counter()
         res = None
@@ -365,21 +299,21 @@ class InteractiveSession:
                 self.settled = True
             if res.status is Status.FAILED:
                 self._say(f"{self._solver_name()}: step failed ({res.info or 'no details'})")
-            elif self.idle_steps >= _IDLE_STEP_LIMIT:
+            elif self.idle_steps >= IDLE_STEP_LIMIT:
                 self.settled = True
                 self._say(f"not settled after {self.idle_steps} steps; drag again to go on")
             com = self.model.frames(self.q).com
             if not self._trail or not np.array_equal(self._trail[-1], com):
                 self._trail.append(com.copy())
-        self.update_artists()
+        self._update_view()
         if self.autodraw:
-            self.render()
+            self.view.render()
         self._frame_times.append(time.perf_counter())
         self.frame_seconds = time.perf_counter() - t0
         return res
 
     def _solve(self) -> SolveResult | None:
-        backend = self.backend if self.method == "qp" else None
+        qp: dict[str, Any] = {"backend": self.backend} if self.method == "qp" else {}
         try:
             return solve(
                 self.model,
@@ -387,15 +321,12 @@ class InteractiveSession:
                 self.q,
                 self.method,
                 max_iters=self.steps_per_frame,
-                backend=backend,
+                **qp,
                 **self.solve_options,
             )
         except SolverNotInstalledError as e:
             self._say(f"back end {self.backend!r}: {e}; back to the default back end")
             self.backend = None
-        except ImportError as e:
-            self._say(f"method {self.method!r} is not available here ({e}); back to cic-active")
-            self.method = "cic-active"
         except QpcomError as e:
             self._say(f"{self._solver_name()}: {e}")
             self.settled = True
@@ -407,46 +338,32 @@ class InteractiveSession:
         return self.method
 
     # ------------------------------------------------------------------ controls
-    def set_method(self, method: str) -> bool:
-        """Switch the method; ``qp`` without :mod:`qpcom.methods.qp` leaves a message instead."""
+    def set_method(self, method: str) -> None:
+        """Switch the method (a :data:`qpcom.driver.METHODS` name)."""
         if method not in METHODS:
             raise UnknownNameError("method", method, METHODS)
-        if method == "qp" and not _qp_available():
-            self._say(
-                "method qp: the QP formulation (qpcom.methods.qp) is not in this installation; "
-                f"staying with {self.method}"
-            )
-            return False
         self.method = method
         self._say(f"method {self._solver_name()}")
         self._unsettle()
-        return True
 
-    def cycle_method(self, step: int = 1) -> bool:
-        i = METHODS.index(self.method)
-        for k in range(1, len(METHODS)):
-            cand = METHODS[(i + step * k) % len(METHODS)]
-            if cand != "qp" or _qp_available():
-                return self.set_method(cand)
-            self._say("method qp skipped: the QP formulation (qpcom.methods.qp) is not installed")
-        return False
+    def cycle_method(self, step: int = 1) -> None:
+        """Switch to the next (``step=1``) or previous (``-1``) method of the list."""
+        self.set_method(METHODS[(METHODS.index(self.method) + step) % len(METHODS)])
 
     def cycle_backend(self) -> bool:
-        """Next installed QP back end; with no back end installed leave a message."""
-        names = _backend_names()
+        """Switch to the next installed QP back end; with none installed leave a message."""
+        names = installed_backends()
         if not names:
             self._say("no QP back end installed (pip install proxsuite osqp)")
             return False
         i = names.index(self.backend) if self.backend in names else -1
         self.backend = names[(i + 1) % len(names)]
         note = "" if self.method == "qp" else " (used when the method is qp: press 5)"
-        if not _qp_available():
-            note = " (the QP formulation, qpcom.methods.qp, is not installed yet)"
         self._say(f"back end {self.backend}{note}")
         self._unsettle()
         return True
 
-    def toggle_reference(self) -> bool:
+    def toggle_reference(self) -> None:
         """Show or hide the reference region's outline (:mod:`qpcom.region.reference`).
 
         The first time, the region is computed in a background thread (it can take a
@@ -456,71 +373,56 @@ class InteractiveSession:
         if self.show_reference:
             self.show_reference = False
             self._say("reference region hidden")
-            self._set_reference_visible()
-            return True
-        if self._ref_lines is None and self._ref_future is None:
-            try:
-                mod = importlib.import_module("qpcom.region.reference")
-            except ImportError:
-                self._say("reference region unavailable: qpcom.region.reference is not installed")
-                return False
-            from concurrent.futures import ThreadPoolExecutor
-
+            self.view.set_reference_visible(False)
+            return
+        self.show_reference = True
+        if self.view.reference_lines is None and self._ref_future is None:
             pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="qpcom-reference")
-            self._ref_future = pool.submit(_reference_outlines, mod, self.scenario)
+            self._ref_future = pool.submit(_reference_outlines, self.scenario)
             pool.shutdown(wait=False)
-            self.show_reference = True
             self._say("computing the reference region (cached after the first time)...")
             self.poll_reference()
-            return True
-        self.show_reference = True
-        if self._ref_lines is not None:
+        elif self.view.reference_lines is not None:
             self._say("reference region shown (green)")
-            self._set_reference_visible()
-        return True
+            self.view.set_reference_visible(True)
 
     def poll_reference(self, timeout: float = 0.0) -> bool:
         """Add the reference overlay once its computation has finished.
 
-        Returns True when the overlay exists. ``timeout`` [s] waits for it (0: just look).
+        Parameters
+        ----------
+        timeout : how long to wait for the computation [s] (0: just look).
+
+        Returns
+        -------
+        Whether the overlay exists. A failed computation leaves a message and hides it.
         """
         fut = self._ref_future
-        if self._ref_lines is not None or fut is None:
-            return self._ref_lines is not None
-        from concurrent.futures import TimeoutError as FutureTimeout
-
+        if self.view.reference_lines is not None or fut is None:
+            return self.view.reference_lines is not None
         try:
             outlines = fut.result(timeout=timeout)
         except FutureTimeout:
             return False
-        except Exception as e:  # noqa: BLE001  (any failure of the other module becomes a message)
+        except Exception as e:  # noqa: BLE001  (any failure of the computation becomes a message)
             self._ref_future = None
             self.show_reference = False
             self._say(f"reference region unavailable: {type(e).__name__}: {e}")
             return False
         self._ref_future = None
-        self._ref_lines = [
-            self.ax.plot(p[:, 0], p[:, 1], "-", lw=1.2, color=_REF_COLOR, zorder=1.5)[0]
-            for p in outlines
-        ]
-        self._say("reference region shown (green)" if self.show_reference else self.message)
-        self._set_reference_visible()
+        self.view.add_reference(outlines)
+        if self.show_reference:
+            self._say("reference region shown (green)")
+        self.view.set_reference_visible(self.show_reference)
         return True
 
-    def _set_reference_visible(self) -> None:
-        for line in self._ref_lines or ():
-            line.set_visible(self.show_reference)
-        if self._cids:
-            self.redraw()
-
     def toggle_help(self) -> None:
-        """Show or hide the key help (drawn in the static layer: a full redraw)."""
+        """Show or hide the key help."""
         self.show_help = not self.show_help
-        self._help.set_visible(self.show_help)
-        if self._cids:
-            self.redraw()
+        self.view.set_help_visible(self.show_help)
 
     def toggle_drag_target(self) -> None:
+        """Switch what a plain drag moves: the CoM goal or the effector target."""
         if self.effector_level < 0 or self.com_level < 0:
             self._say("only one target to drag in this scenario")
             return
@@ -534,7 +436,11 @@ class InteractiveSession:
 
         Files go to :attr:`out_dir` as ``<prefix>-trail.csv``, ``<prefix>.png`` and
         ``<prefix>-drag.csv``; the default prefix is ``<scenario>-<k>`` with the first
-        unused ``k``. Returns the three paths.
+        unused ``k``.
+
+        Returns
+        -------
+        The three paths.
         """
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if prefix is None:
@@ -550,64 +456,43 @@ class InteractiveSession:
             f.write("t,kind,x,y,target\n")
             for t, kind, x, y, target in self.recording:
                 f.write(f"{t:.6f},{kind},{x:.12g},{y:.12g},{target}\n")
-        self._saving = True
-        try:
-            for a in self._dynamic + self._texts:
-                a.set_animated(False)
-            self.fig.savefig(png_path, dpi=self.fig.dpi)
-        finally:
-            for a in self._dynamic + self._texts:
-                a.set_animated(True)
-            self._saving = False
-        if self.use_blit:
-            self.redraw()
+        self.view.save_png(png_path)
         self._say(f"saved {trail_path}, {png_path} and {drag_path}")
         return trail_path, png_path, drag_path
 
     # ------------------------------------------------------------------ events
-    def connect(self, canvas=None) -> None:
+    def connect(self, canvas: FigureCanvasBase | None = None) -> None:
         """Listen to mouse and key events of ``canvas`` (default the figure's)."""
-        canvas = canvas or self.fig.canvas
+        canvas = canvas or self.view.fig.canvas
         self.disconnect()
         self._canvas = canvas
-        self.use_blit = bool(canvas.supports_blit)
-        self._push = None
-        if (
-            not self.use_blit
-            and hasattr(canvas, "get_diff_image")
-            and hasattr(canvas, "_png_is_old")
-        ):
-            # WebAgg cannot blit to a screen, but it sends the browser the pixels that
-            # changed in its Agg buffer: paint the moving artists there and push the diff
-            self.use_blit = True
-            self._push = lambda: (
-                setattr(canvas, "_png_is_old", True),
-                canvas.manager.refresh_all(),
-            )
-        self._background = None
+        self.view.connect(canvas)
         self._cids = [
             canvas.mpl_connect("button_press_event", self.on_press),
             canvas.mpl_connect("motion_notify_event", self.on_motion),
             canvas.mpl_connect("button_release_event", self.on_release),
             canvas.mpl_connect("key_press_event", self.on_key),
-            canvas.mpl_connect("draw_event", self._on_draw),
         ]
 
     def disconnect(self) -> None:
-        canvas = getattr(self, "_canvas", None)
-        for cid in self._cids:
-            canvas.mpl_disconnect(cid)
+        """Stop listening to the canvas."""
+        if self._canvas is not None:
+            for cid in self._cids:
+                self._canvas.mpl_disconnect(cid)
         self._cids = []
+        self.view.disconnect()
 
     def start_timer(self, interval_ms: int = 15) -> None:
         """Keep solving between mouse events until the posture has settled."""
-        self._timer = self.fig.canvas.new_timer(interval=interval_ms)
+        self._timer = self.view.fig.canvas.new_timer(interval=interval_ms)
         self._timer.add_callback(self.idle)
         self._timer.start()
 
     def idle(self) -> None:
-        """Timer callback: one more frame while the solve has not settled; pick up the
-        reference overlay when its computation finishes."""
+        """Run one more frame while the solve has not settled (the timer's callback).
+
+        Also picks up the reference overlay when its computation has finished.
+        """
         if self._ref_future is not None and self._ref_future.done():
             self.poll_reference()
             self.refresh()
@@ -615,31 +500,32 @@ class InteractiveSession:
             self.frame()
 
     def _toolbar_busy(self) -> bool:
-        tb = getattr(self.fig.canvas, "toolbar", None)
+        tb = self.view.fig.canvas.toolbar
         return bool(str(getattr(tb, "mode", "") or ""))
 
-    def _record(self, kind: str, event) -> None:
-        self.recording.append(
-            (
-                time.perf_counter() - self._t0,
-                kind,
-                float(event.xdata),
-                float(event.ydata),
-                self.dragging or "",
-            )
-        )
+    def _record(self, kind: str, x: float, y: float) -> None:
+        self.recording.append((time.perf_counter() - self._t0, kind, x, y, self.dragging or ""))
 
-    def _move_dragged(self, event) -> None:
-        xy = (float(event.xdata), float(event.ydata))
+    def _move_dragged(self, x: float, y: float) -> None:
         if self.dragging == "effector":
-            self.move_effector(xy)
+            self.move_effector((x, y))
         else:
-            self.move_goal(xy)
+            self.move_goal((x, y))
 
-    def on_press(self, event) -> None:
-        """Left button in the Axes: the goal (or, with a modifier, the effector target)
-        jumps to the pointer and follows it until release."""
-        if event.inaxes is not self.ax or event.xdata is None or self._toolbar_busy():
+    def _data_point(self, event: LocationEvent) -> tuple[float, float] | None:
+        """Return the event's data coordinates in the session's Axes, or None outside."""
+        if event.inaxes is not self.view.ax or event.xdata is None or event.ydata is None:
+            return None
+        return float(event.xdata), float(event.ydata)
+
+    def on_press(self, event: MouseEvent) -> None:
+        """Start a drag: the goal (with a modifier, the effector target) jumps to the pointer.
+
+        Only the left button in the Axes starts a drag (not while a toolbar mode such as
+        zoom is on); the dragged point follows the pointer until release.
+        """
+        xy = self._data_point(event)
+        if xy is None or self._toolbar_busy():
             return
         if event.button is not None and event.button != 1:
             return
@@ -650,24 +536,27 @@ class InteractiveSession:
         if not effector and self.com_level < 0:
             effector = True
         self.dragging = "effector" if effector else "com"
-        self._record("press", event)
-        self._move_dragged(event)
+        self._record("press", *xy)
+        self._move_dragged(*xy)
         self.frame()
 
-    def on_motion(self, event) -> None:
-        if self.dragging is None or event.inaxes is not self.ax or event.xdata is None:
+    def on_motion(self, event: MouseEvent) -> None:
+        """Move the dragged point to the pointer and run a frame."""
+        xy = self._data_point(event)
+        if self.dragging is None or xy is None:
             return
-        self._record("move", event)
-        self._move_dragged(event)
+        self._record("move", *xy)
+        self._move_dragged(*xy)
         self.frame()
 
-    def on_release(self, event) -> None:
-        if self.dragging is not None and event.xdata is not None:
-            self._record("release", event)
+    def on_release(self, event: MouseEvent) -> None:
+        """End the drag."""
+        if self.dragging is not None and event.xdata is not None and event.ydata is not None:
+            self._record("release", float(event.xdata), float(event.ydata))
         self.dragging = None
 
-    def on_key(self, event) -> bool:
-        """Handle one key (see :data:`KEY_HELP`); returns whether it was one of ours."""
+    def on_key(self, event: KeyEvent) -> bool:
+        """Handle one key (see :data:`KEY_HELP`); return whether it was one of ours."""
         key = event.key or ""
         digits = {str(i + 1): m for i, m in enumerate(METHODS)}
         if key == "h":
@@ -701,141 +590,23 @@ class InteractiveSession:
         self.refresh()
         return True
 
+    # ------------------------------------------------------------------ display
     def refresh(self) -> None:
         """Redraw the current state without solving (the timer resumes the solving)."""
-        self.update_artists(force_text=True)
+        self._update_view(force_text=True)
         if self.autodraw:
-            self.render()
+            self.view.render()
 
-    def _on_draw(self, event) -> None:
-        """After a full redraw: keep the static background, paint the moving artists."""
-        canvas = self.fig.canvas
-        if self._saving or not self.use_blit or event.canvas is not canvas:
-            return
-        self._background = canvas.copy_from_bbox(self.fig.bbox)
-        for a in self._dynamic + self._texts:
-            self.fig.draw_artist(a)
-        self._text_dirty = False
-
-    def render(self) -> None:
-        """Show the current state.
-
-        Where the canvas can blit (Agg, TkAgg): restore the Axes from the saved background,
-        paint the moving artists and blit the Axes; the status strip below is repainted
-        only when its text changed. Elsewhere (WebAgg): a full redraw (``draw_idle``).
-        """
-        canvas = self.fig.canvas
-        if not (self.use_blit and self._background is not None):
-            canvas.draw_idle()
-            return
-        box = self.ax.bbox
-        canvas.restore_region(self._background, bbox=box.extents)
-        for a in self._dynamic:
-            self.fig.draw_artist(a)
-        if self._push is None:
-            canvas.blit(box)
-        if self._text_dirty:
-            from matplotlib.transforms import Bbox
-
-            strip = Bbox([[0.0, 0.0], [self.fig.bbox.x1, box.y0]])
-            canvas.restore_region(self._background, bbox=strip.extents)
-            for a in self._texts:
-                self.fig.draw_artist(a)
-            if self._push is None:
-                canvas.blit(strip)
-            self._text_dirty = False
-        if self._push is not None:
-            self._push()
-
-    def redraw(self) -> None:
-        """Full redraw (after a change of the static layer: help, reference overlay)."""
-        self._background = None
-        self.fig.canvas.draw_idle()
-
-    # ------------------------------------------------------------------ drawing
-    def _build_artists(self) -> None:
-        from qpcom.viz.drawing import draw_posture
-
-        ax = self.ax
-        n = self.model.n
-        arts = draw_posture(
-            ax, self.model, self.q, goal=self.goal if self.goal is not None else None
+    def _update_view(self, force_text: bool = False) -> None:
+        self.view.update(
+            self.q,
+            self.goal,
+            self.effector_target,
+            self.trail,
+            self.message,
+            self.status_line,
+            force_text=force_text,
         )
-        self._polys = arts[:n]
-        self._joints = arts[n]
-        rects = arts[n + 1 :]
-        self._goal_sq = rects[0] if self.goal is not None else None
-        self._com_sq = rects[-1]
-        self._base_color = self._polys[0].get_facecolor()
-        side = 0.05 * self.model.reach
-        self._goal_half = 0.35 * side
-        self._com_half = 0.5 * side
-        (self._trail_line,) = ax.plot(
-            [], [], "-", lw=0.9, color=_TRAIL_COLOR, marker=".", ms=2.0, zorder=1.8
-        )
-        (self._eff_mark,) = ax.plot([], [], "x", ms=9, mew=2.0, color=_EFFECTOR_COLOR, zorder=5)
-        self._status = self.fig.text(0.01, 0.045, "", family="monospace", fontsize=8, va="bottom")
-        self._msg = self.fig.text(
-            0.01, 0.01, "", family="monospace", fontsize=8, va="bottom", color="#9a3412"
-        )
-        help_lines = [f"{k:>15s}  {v}" for k, v in KEY_HELP]
-        self._help = ax.text(
-            0.02,
-            0.98,
-            "keys\n" + "\n".join(help_lines),
-            transform=ax.transAxes,
-            va="top",
-            ha="left",
-            family="monospace",
-            fontsize=7.5,
-            zorder=10,
-            visible=False,
-            bbox={"boxstyle": "round", "fc": "white", "ec": "0.5", "alpha": 0.92},
-        )
-        ax.set_title(f"{self.scenario.name}: {self.scenario.description}", fontsize=9)
-        self._dynamic = [
-            self._trail_line,
-            *self._polys,
-            self._joints,
-            *([self._goal_sq] if self._goal_sq is not None else []),
-            self._com_sq,
-            self._eff_mark,
-        ]
-        self._texts = [self._status, self._msg]
-        for a in self._dynamic + self._texts:
-            a.set_animated(True)
-        self.update_artists(force_text=True)
-
-    def update_artists(self, force_text: bool = False) -> None:
-        """Move the existing artists to the current state (no patch is added or removed).
-
-        The status line is rewritten at most every 0.25 s (its glyphs cost more to render
-        than the posture), or at once with ``force_text`` or a new message.
-        """
-        from qpcom.viz.drawing import LIMIT_COLOR
-
-        verts = wedge_vertices(self.model, self.q)
-        state = self.model.limit_state(self.q)
-        for poly, v, s in zip(self._polys, verts, state):
-            poly.set_xy(v)
-            poly.set_facecolor(LIMIT_COLOR if s != 0 else self._base_color)
-        fr = self.model.frames(self.q)
-        self._joints.set_data(fr.origins[:, 0], fr.origins[:, 1])
-        self._com_sq.set_xy(fr.com - self._com_half)
-        if self._goal_sq is not None:
-            self._goal_sq.set_xy(self.goal - self._goal_half)
-        eff = self.effector_target
-        self._eff_mark.set_data([] if eff is None else [eff[0]], [] if eff is None else [eff[1]])
-        tr = self.trail
-        self._trail_line.set_data(tr[:, 0], tr[:, 1])
-        now = time.perf_counter()
-        if force_text or self.message != self._shown_message or now - self._text_time >= 0.25:
-            self._status.set_text(self.status_line())
-            self._shown_message = self.message
-            msg = self.message
-            self._msg.set_text(msg if len(msg) <= 140 else msg[:139] + "…")
-            self._text_time = now
-            self._text_dirty = True
 
     def fps(self) -> float:
         """Frames per second over the recent frames (pauses longer than 0.5 s left out)."""
@@ -847,7 +618,7 @@ class InteractiveSession:
         return float(1.0 / dt.mean()) if dt.size else float("nan")
 
     def status_line(self) -> str:
-        """Method, back end, time per step, frames per second, joints at limits, state."""
+        """Compose the status text: method, back end, ms per step, fps, joints at limits, state."""
         state = self.model.limit_state(self.q)
         names = self.model.names
         lim = [f"{names[i]}{'+' if s > 0 else '-'}" for i, s in enumerate(state) if s != 0]
@@ -869,278 +640,14 @@ class InteractiveSession:
         )
 
 
-# ----------------------------------------------------------------------------- windows
-def _has_display() -> bool:
-    if os.name == "nt" or sys.platform == "darwin":
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def launch_interactive(
-    target: Scenario | PlanarTree | str = "arm20",
-    *,
-    q0=None,
-    tasks=None,
-    method: str = "cic-active",
-    backend: str | None = None,
-    gui: str = "auto",
-    steps_per_frame: int = 3,
-    out_dir: str | os.PathLike = ".",
-    port: int = 8988,
-    address: str = "127.0.0.1",
-    open_browser: bool = True,
-    solve_options: dict | None = None,
-) -> InteractiveSession:
-    """Open the interactive window and run its event loop until it is closed.
-
-    Parameters
-    ----------
-    target : a scenario name, a :class:`~qpcom.scenarios.Scenario`, or a user's
-        :class:`~qpcom.model.PlanarTree` (with optional ``q0`` (n,) [rad] and ``tasks``;
-        default a CoM task at the start CoM).
-    method, backend, steps_per_frame, out_dir, solve_options : see :class:`InteractiveSession`.
-    gui : ``"tk"`` (TkAgg window), ``"webagg"`` (page served at ``http://address:port``,
-        for a machine without a display; needs ``tornado``, ``pip install qpcom[interactive]``)
-        or ``"auto"`` (tk where a display and tkinter exist, else webagg).
-    port, address, open_browser : WebAgg server settings.
-
-    Returns
-    -------
-    The session, after the window was closed (its trail and posture are kept).
-    """
-    if gui not in GUIS:
-        raise UnknownNameError("gui", gui, GUIS)
-    if isinstance(target, str):
-        sc = scenario(target)
-    elif isinstance(target, PlanarTree):
-        sc = custom_scenario(target, q0, tasks)
-    elif isinstance(target, Scenario):
-        sc = target
-    else:
-        raise InvalidInputError(
-            f"target: expected a scenario name, a Scenario or a PlanarTree, got "
-            f"{type(target).__name__}"
-        )
-    if gui == "auto":
-        gui = "tk" if _has_display() and importlib.util.find_spec("tkinter") else "webagg"
-    if gui == "tk":
-        return _run_tk(sc, method, backend, steps_per_frame, out_dir, solve_options)
-    port = check_int("port", port, minimum=0)
-    return _run_webagg(
-        sc, method, backend, steps_per_frame, out_dir, solve_options, port, address, open_browser
-    )
-
-
-def _run_tk(sc, method, backend, steps_per_frame, out_dir, solve_options) -> InteractiveSession:
-    try:
-        import tkinter
-
-        from matplotlib.backends.backend_tkagg import FigureCanvasTkAgg, NavigationToolbar2Tk
-    except ImportError as e:
-        raise QpcomError(
-            f"gui='tk': tkinter is not available ({e}); use gui='webagg' on this machine"
-        ) from e
-    fig, ax = make_figure(sc)
-    try:
-        root = tkinter.Tk()
-    except tkinter.TclError as e:
-        raise QpcomError(
-            f"gui='tk': no display could be opened ({e}); use gui='webagg' "
-            "(qpcom interactive --gui webagg) on a machine without a display"
-        ) from e
-    root.wm_title(f"qpcom interactive: {sc.name}")
-    canvas = FigureCanvasTkAgg(fig, master=root)
-    toolbar = NavigationToolbar2Tk(canvas, root, pack_toolbar=False)
-    toolbar.update()
-    toolbar.pack(side=tkinter.BOTTOM, fill=tkinter.X)
-    canvas.get_tk_widget().pack(side=tkinter.TOP, fill=tkinter.BOTH, expand=True)
-    session = InteractiveSession(
-        sc,
-        method=method,
-        backend=backend,
-        steps_per_frame=steps_per_frame,
-        fig=fig,
-        ax=ax,
-        out_dir=out_dir,
-        solve_options=solve_options,
-    )
-    session.connect(canvas)
-
-    def quit_():
-        root.quit()
-
-    session.on_quit = quit_
-    root.protocol("WM_DELETE_WINDOW", quit_)
-    session.start_timer()
-    canvas.draw()
-    canvas.get_tk_widget().focus_set()
-    root.mainloop()
-    with contextlib.suppress(tkinter.TclError):
-        root.destroy()
-    return session
-
-
-_PAGE = """<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8">
-<link rel="stylesheet" href="_static/css/page.css" type="text/css">
-<link rel="stylesheet" href="_static/css/boilerplate.css" type="text/css">
-<link rel="stylesheet" href="_static/css/fbm.css" type="text/css">
-<link rel="stylesheet" href="_static/css/mpl.css" type="text/css">
-<script src="_static/js/mpl_tornado.js"></script>
-<script src="mpl.js"></script>
-<script>
-document.addEventListener("DOMContentLoaded", function () {
-  var ws = new (mpl.get_websocket_type())(
-    (window.location.protocol === "https:" ? "wss://" : "ws://") + window.location.host + "/ws");
-  var fig = new mpl.figure(1, ws, function (f, fmt) {}, document.getElementById("figure"));
-});
-</script>
-<title>qpcom interactive: TITLE</title></head>
-<body><p style="font-family: sans-serif">qpcom interactive: TITLE. Click the figure once so
-it receives keys; press h for help.</p><div id="figure" style="margin: 10px"></div></body></html>
-"""
-
-
-def make_webagg_app(session: InteractiveSession):
-    """A tornado application serving ``session``'s figure (page ``/``, socket ``/ws``).
-
-    The figure is embedded with matplotlib's ``backend_webagg_core`` (no pyplot); the
-    default key and mouse handlers of the manager are disconnected so the session's keys
-    are not shadowed by the navigation shortcuts.
-    """
-    try:
-        import tornado.web
-        import tornado.websocket
-    except ImportError as e:
-        raise QpcomError(
-            "gui='webagg' needs tornado: pip install 'qpcom[interactive]' (or tornado)"
-        ) from e
-    import json
-
-    from matplotlib.backends.backend_webagg_core import (
-        FigureCanvasWebAggCore,
-        FigureManagerWebAgg,
-    )
-
-    canvas = FigureCanvasWebAggCore(session.fig)
-    manager = FigureManagerWebAgg(canvas, 1)
-    for cid in (manager.key_press_handler_id, manager.button_press_handler_id):
-        if cid is not None:
-            canvas.mpl_disconnect(cid)
-    session.connect(canvas)
-    page = _PAGE.replace("TITLE", session.scenario.name)
-
-    class Page(tornado.web.RequestHandler):
-        def get(self):
-            self.write(page)
-
-    class MplJs(tornado.web.RequestHandler):
-        def get(self):
-            self.set_header("Content-Type", "application/javascript")
-            self.write(FigureManagerWebAgg.get_javascript())
-
-    class Socket(tornado.websocket.WebSocketHandler):
-        supports_binary = True
-
-        def open(self):
-            manager.add_web_socket(self)
-
-        def on_close(self):
-            manager.remove_web_socket(self)
-
-        def on_message(self, message):
-            msg = json.loads(message)
-            if msg.get("type") == "supports_binary":
-                self.supports_binary = msg["value"]
-            else:
-                manager.handle_json(msg)
-
-        def send_json(self, content):
-            self.write_message(json.dumps(content))
-
-        def send_binary(self, blob):
-            if self.supports_binary:
-                self.write_message(blob, binary=True)
-            else:
-                import base64
-
-                self.write_message("data:image/png;base64," + base64.b64encode(blob).decode())
-
-    app = tornado.web.Application(
-        [
-            (r"/", Page),
-            (r"/mpl.js", MplJs),
-            (r"/ws", Socket),
-            (
-                r"/_static/(.*)",
-                tornado.web.StaticFileHandler,
-                {"path": FigureManagerWebAgg.get_static_file_path()},
-            ),
-            (
-                r"/_images/(.*)",
-                tornado.web.StaticFileHandler,
-                {
-                    "path": str(
-                        Path(importlib.import_module("matplotlib").get_data_path(), "images")
-                    )
-                },
-            ),
-        ]
-    )
-    return app, manager
-
-
-def _run_webagg(
-    sc, method, backend, steps_per_frame, out_dir, solve_options, port, address, open_browser
-) -> InteractiveSession:
-    fig, ax = make_figure(sc)
-    session = InteractiveSession(
-        sc,
-        method=method,
-        backend=backend,
-        steps_per_frame=steps_per_frame,
-        fig=fig,
-        ax=ax,
-        out_dir=out_dir,
-        solve_options=solve_options,
-    )
-    app, _manager = make_webagg_app(session)
-    import asyncio
-
-    import tornado.ioloop
-
-    async def main() -> None:
-        from tornado.httpserver import HTTPServer
-        from tornado.netutil import bind_sockets
-
-        try:
-            sockets = bind_sockets(port, address)
-        except OSError as e:
-            raise QpcomError(
-                f"port: could not listen on {address}:{port} ({e}); try another --port"
-            ) from e
-        HTTPServer(app).add_sockets(sockets)
-        url = f"http://{address}:{sockets[0].getsockname()[1]}/"
-        print(f"qpcom interactive ({sc.name}): open {url}  (Ctrl+C stops the server)", flush=True)
-        if open_browser:
-            import webbrowser
-
-            with contextlib.suppress(Exception):
-                webbrowser.open(url)
-        stop = asyncio.Event()
-        session.on_quit = stop.set
-        session.start_timer()
-        await stop.wait()
-
-    with contextlib.suppress(KeyboardInterrupt):
-        tornado.ioloop.IOLoop.current()  # make sure tornado's loop policy is in place
-        asyncio.run(main())
-    return session
-
-
 # ----------------------------------------------------------------------------- command line
-def register(subparsers) -> None:
+# Temporary: qpcom/cli.py still loads the ``interactive`` subcommand from this module; these
+# two go once the command line defines it itself.
+def register(subparsers: Any) -> None:
     """Add the ``interactive`` subcommand."""
+    from qpcom.scenarios import SCENARIOS
+    from qpcom.viz.interactive.window import GUIS
+
     p = subparsers.add_parser(
         "interactive",
         help="drag the CoM goal in a window and watch the reachable border appear",
@@ -1164,7 +671,10 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: Any) -> int:
+    """Run the ``interactive`` subcommand; print the trail's length and the final CoM."""
+    from qpcom.viz.interactive.window import launch_interactive
+
     session = launch_interactive(
         args.scenario,
         method=args.method,

@@ -31,8 +31,10 @@ from tolerances import (
 
 import qpcom
 import qpcom.viz.interactive.session as qi
+from qpcom.optimality import stationarity
+from qpcom.scenarios import custom_scenario
 from qpcom.viz.drawing import LIMIT_COLOR, draw_posture, new_figure, wedge_vertices
-from qpcom.viz.interactive import webagg
+from qpcom.viz.interactive import launch_interactive, webagg
 from qpcom.viz.interactive.session import InteractiveSession
 from qpcom.viz.interactive.view import make_figure
 
@@ -126,7 +128,7 @@ def test_drag_far_outside_ends_on_the_border_cic_active():
     _drag(s, np.linspace(s.com, far, 25))
     _settle(s)
     assert s.last.status is qpcom.Status.CONVERGED
-    assert qpcom.stationarity(s.model, s.tasks, s.q) <= INTERACTIVE_STATIONARITY
+    assert stationarity(s.model, s.tasks, s.q) <= INTERACTIVE_STATIONARITY
     assert np.linalg.norm(s.com - far) > 0.3  # the CoM stopped short: a border point
     assert np.count_nonzero(s.model.limit_state(s.q)) > 0
     np.testing.assert_allclose(s.trail[-1], s.com, atol=EXACT_ATOL)
@@ -168,6 +170,26 @@ def test_qp_failures_become_messages_not_crashes(monkeypatch):
     s.move_goal([0.3, 0.3])
     assert s.frame() is None
     assert s.backend is None and "nosuch" in s.message
+
+
+def test_qp_options_reach_only_the_qp_method(monkeypatch):
+    calls = []
+
+    def spy(model, tasks, q, method, **kw):
+        calls.append((method, kw))
+        raise qpcom.QpcomError("spy")
+
+    s = _session(solve_options={"tolerance": "high", "damping": 0.02})
+    monkeypatch.setattr(qi, "solve", spy)
+    s.move_goal([0.3, 0.3])
+    s.frame()
+    _key(s, "5")
+    s.frame()
+    (m1, kw1), (m2, kw2) = calls
+    assert m1 == "cic-active" and "tolerance" not in kw1 and "backend" not in kw1
+    assert kw1["damping"] == 0.02 and kw1["max_iters"] == s.steps_per_frame
+    assert m2 == "qp" and kw2["tolerance"] == "high" and kw2["backend"] is None
+    assert kw2["damping"] == 0.02 and "spy" in s.message
 
 
 def test_key_b_cycles_the_back_ends(monkeypatch):
@@ -330,13 +352,13 @@ def test_user_model_and_bad_input():
         InteractiveSession(chain, solve_options={"fast_path": True})
     with pytest.raises(qpcom.InvalidInputError, match="sc"):
         InteractiveSession("arm20")
-    orient = qpcom.custom_scenario(chain, tasks=[qpcom.OrientationTask(0.2)])
+    orient = custom_scenario(chain, tasks=[qpcom.OrientationTask(0.2)])
     with pytest.raises(qpcom.InvalidInputError, match="CoMTask or an EffectorTask"):
         InteractiveSession(orient)
     with pytest.raises(qpcom.UnknownNameError, match="gui"):
-        qpcom.launch_interactive("arm20", gui="qt9")
+        launch_interactive("arm20", gui="qt9")
     with pytest.raises(qpcom.InvalidInputError, match="target"):
-        qpcom.launch_interactive(42)
+        launch_interactive(42)
 
 
 def test_cli_registers_the_subcommand():

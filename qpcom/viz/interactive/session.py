@@ -121,7 +121,8 @@ class InteractiveSession:
     solve_options : further keywords of :func:`qpcom.driver.solve`, fields of
         :class:`~qpcom.settings.DriverSettings` and :class:`~qpcom.settings.QPOptions`
         (``max_step``, ``damping``, ``tol``, ``finish``, ``safeguard``, ...) except
-        ``max_iters`` and ``backend``; the scenario's own defaults first.
+        ``max_iters`` and ``backend``; the scenario's own defaults first. The QP options
+        (``formulation``, ``tolerance``) are passed only while the method is ``qp``.
 
     Attributes
     ----------
@@ -180,6 +181,8 @@ class InteractiveSession:
             if key not in _SOLVE_KEYWORDS:
                 raise UnknownNameError("solve_options", key, _SOLVE_KEYWORDS)
         self.solve_options = opts
+        self._driver_options = {k: v for k, v in opts.items() if k not in QPOptions.names()}
+        self._qp_options = {k: v for k, v in opts.items() if k in QPOptions.names()}
         self.method = method
         self.backend = backend
         self.out_dir = Path(out_dir)
@@ -313,7 +316,9 @@ class InteractiveSession:
         return res
 
     def _solve(self) -> SolveResult | None:
-        qp: dict[str, Any] = {"backend": self.backend} if self.method == "qp" else {}
+        qp: dict[str, Any] = {}
+        if self.method == "qp":
+            qp = {"backend": self.backend, **self._qp_options}
         try:
             return solve(
                 self.model,
@@ -322,7 +327,7 @@ class InteractiveSession:
                 self.method,
                 max_iters=self.steps_per_frame,
                 **qp,
-                **self.solve_options,
+                **self._driver_options,
             )
         except SolverNotInstalledError as e:
             self._say(f"back end {self.backend!r}: {e}; back to the default back end")

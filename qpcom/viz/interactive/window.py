@@ -18,8 +18,8 @@ from qpcom.model import PlanarTree
 from qpcom.scenarios import Scenario, custom_scenario, scenario
 from qpcom.tasks import Task
 from qpcom.validation import check_int
-from qpcom.viz.interactive import webagg
 from qpcom.viz.interactive.session import InteractiveSession
+from qpcom.viz.interactive.webagg import serve
 
 __all__ = ["GUIS", "launch_interactive"]
 
@@ -95,7 +95,7 @@ def launch_interactive(
     )
     if gui == "tk":
         return _run_tk(session)
-    return webagg.serve(session, port=port, address=address, open_browser=open_browser)
+    return serve(session, port=port, address=address, open_browser=open_browser)
 
 
 def _run_tk(session: InteractiveSession) -> InteractiveSession:

@@ -35,18 +35,20 @@ from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from qpcom.cli import main as qpcom_main  # noqa: E402 (after the matplotlib back end)
+from qpcom.harness.tables import environment  # noqa: E402
+from qpcom.methods.qp import backends  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 
 
 def _run(argv: list[str]) -> tuple[int, float, str]:
     """Run ``qpcom`` in-process; return (exit code, wall seconds, stdout)."""
-    from qpcom.cli import main
-
     buf = io.StringIO()
     t0 = time.perf_counter()
     with contextlib.redirect_stdout(buf):
-        code = main(argv)
+        code = qpcom_main(argv)
     return code, time.perf_counter() - t0, buf.getvalue()
 
 
@@ -67,14 +69,10 @@ def main() -> int:
     )
     args = ap.parse_args()
     if args.figures_only:
-        from qpcom.viz.figures import main as redraw
-
-        code = redraw([args.out])
+        code = qpcom_main(["figures", args.out])
         if code == 0 and (Path(args.out) / "protocols" / "compare.json").exists():
-            code = redraw([str(Path(args.out) / "protocols")])
+            code = qpcom_main(["figures", str(Path(args.out) / "protocols")])
         return code
-
-    from qpcom.harness.report import environment
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -115,8 +113,6 @@ def main() -> int:
     )
 
     if not args.skip_protocols:
-        from qpcom.methods.qp import backends
-
         fast = [b for b in ("daqp", "proxsuite", "osqp") if b in backends.installed_backends()]
         argv = [
             "compare",

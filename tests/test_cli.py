@@ -4,14 +4,18 @@ the columns, ``--format json`` prints one JSON document with the required record
 from __future__ import annotations
 
 import json
+import pathlib
+import subprocess
+import sys
 
 import pytest
 from conftest import ISSUE_POINT_FIELDS
 from tolerances import REFERENCE_TEST_OPTIONS, REFERENCE_TEST_RESOLUTION
 
 import qpcom
-from qpcom.cli import EXIT_MISSING_SOLVER, EXIT_OK, EXIT_USAGE, main
-from qpcom.harness import compare as cmpmod
+from qpcom import cli
+from qpcom.cli import EXIT_CHECK_FAILED, EXIT_MISSING_SOLVER, EXIT_OK, EXIT_USAGE, main
+from qpcom.harness import tables
 
 
 @pytest.mark.parametrize(
@@ -55,7 +59,7 @@ def test_help_explains_every_column(capsys):
         main(["compare", "--help"])
     assert exc.value.code == EXIT_OK
     out = capsys.readouterr().out
-    for _, header in cmpmod.HEADLINE:
+    for _, header in tables.HEADLINE:
         if header not in ("scenario", "method", "backend", "protocol"):
             assert header.split()[0] in out, header
     for word in (
@@ -83,7 +87,7 @@ def test_no_command_prints_help_and_exits_2(capsys):
 def test_json_format_is_one_document(tmp_path_factory, monkeypatch, capsys):
     cache = tmp_path_factory.mktemp("cli-cache")
     out = tmp_path_factory.mktemp("cli-out")
-    monkeypatch.setattr(cmpmod, "REFERENCE_OPTIONS", REFERENCE_TEST_OPTIONS)
+    monkeypatch.setattr(cli, "REFERENCE_OPTIONS", REFERENCE_TEST_OPTIONS)
     code = main(
         [
             "compare",
@@ -129,3 +133,41 @@ def test_markdown_is_the_default_format(capsys):
     out = capsys.readouterr().out
     assert out.startswith("# qpcom compare")
     assert "| two-link | cic-active |" in out
+
+
+def test_exit_codes_are_distinct():
+    assert (EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE, EXIT_MISSING_SOLVER) == (0, 1, 2, 3)
+
+
+def test_every_subcommand_is_registered():
+    sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
+    assert set(sub.choices) == {"compare", "figures", "interactive", "solve", "scenarios"}
+
+
+def test_scenarios_and_solve(capsys):
+    assert main(["scenarios"]) == EXIT_OK
+    assert "arm20" in capsys.readouterr().out
+    assert main(["solve", "--scenario", "arm3", "--json"]) == EXIT_OK
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["scenario"] == "arm3" and doc["status"] == "converged"
+
+
+def test_figures_reports_a_missing_file(tmp_path, capsys):
+    assert main(["figures", str(tmp_path / "nowhere")]) == EXIT_USAGE
+    assert "compare.json" in capsys.readouterr().err
+
+
+def test_python_m_qpcom_runs_the_cli():
+    out = subprocess.run(
+        [sys.executable, "-m", "qpcom", "scenarios"], capture_output=True, text=True, check=True
+    )
+    assert "arm20" in out.stdout
+
+
+def test_nothing_in_the_package_imports_the_cli():
+    root = pathlib.Path(cli.__file__).parent
+    for path in root.rglob("*.py"):
+        if path.name in ("cli.py", "__main__.py"):
+            continue
+        text = path.read_text(encoding="utf-8")
+        assert "qpcom.cli" not in text.replace("``qpcom.cli``", ""), path

@@ -22,7 +22,13 @@ from tolerances import (
 
 import qpcom
 from qpcom.harness import compare as cmpmod
-from qpcom.harness.report import csv_text, format_value, json_text, markdown_table
+from qpcom.harness import tables
+from qpcom.harness.records import Comparison, PointRecord
+from qpcom.harness.tables import csv_text, format_value, json_text, markdown_table
+from qpcom.optimality import stationarity
+from qpcom.region import metrics
+from qpcom.region.border import BorderPoint, limit_state_label
+from qpcom.viz.figures import save_figures
 
 POINT_KEYS = ISSUE_POINT_FIELDS
 OUTLINE_KEYS = {
@@ -55,7 +61,7 @@ def run(tmp_path_factory):
         resolution=REFERENCE_TEST_RESOLUTION,
         reference_options=REFERENCE_TEST_OPTIONS,
     )
-    written = cmpmod.write_outputs(cmp, out)
+    written = tables.write_tables(cmp, out) + save_figures(cmp, out)
     return cmp, out, written
 
 
@@ -98,22 +104,22 @@ def test_points_are_recomputed_from_the_returned_posture(run):
     cmp, _, _ = run
     sc = cmp.scenarios["arm3"]
     for r in cmp.points:
-        tasks = sc.with_com_goal(r["goal"])
-        np.testing.assert_allclose(r["point"], sc.model.com(r["q"]), atol=EXACT_ATOL, rtol=0)
+        tasks = sc.with_com_goal(r.goal)
+        np.testing.assert_allclose(r.point, sc.model.com(r.q), atol=EXACT_ATOL, rtol=0)
         np.testing.assert_allclose(
-            r["distance"], np.linalg.norm(r["point"] - r["goal"]), atol=EXACT_ATOL, rtol=0
+            r.distance, np.linalg.norm(r.point - r.goal), atol=EXACT_ATOL, rtol=0
         )
         np.testing.assert_allclose(
-            r["global_error"], r["distance"] - r["reference_distance"], atol=EXACT_ATOL, rtol=0
+            r.global_error, r.distance - r.reference_distance, atol=EXACT_ATOL, rtol=0
         )
         np.testing.assert_allclose(
-            r["stationarity"],
-            qpcom.stationarity(sc.model, tasks, r["q"]),
+            r.stationarity,
+            stationarity(sc.model, tasks, r.q),
             atol=EXACT_ATOL,
             rtol=0,
         )
-        assert r["limit_violation"] <= LIMIT_SLACK
-        assert r["limits"] == cmpmod.limit_label(sc.model.limit_state(r["q"]), sc.model.names)
+        assert r.limit_violation <= LIMIT_SLACK
+        assert r.limits == limit_state_label(sc.model.limit_state(r.q), free="")
 
 
 def test_outline_summaries_match_their_points(run):
@@ -122,44 +128,48 @@ def test_outline_summaries_match_their_points(run):
         pts = [
             r
             for r in cmp.points
-            if (r["scenario"], r["method"], r["backend"], r["finish"], r["protocol"])
-            == (o["scenario"], o["method"], o["backend"], o["finish"], o["protocol"])
+            if (r.scenario, r.method, r.backend, r.finish, r.protocol)
+            == (o.scenario, o.method, o.backend, o.finish, o.protocol)
         ]
-        assert o["points"] == len(pts)
-        acc = [r for r in pts if not r["on_axis"]]
+        assert o.points == len(pts)
+        acc = [r for r in pts if not r.on_axis]
         np.testing.assert_allclose(
-            o["success_rate"], np.mean([r["label"] == "ok" for r in acc]), atol=0, rtol=0
+            o.success_rate, np.mean([r.label == "ok" for r in acc]), atol=0, rtol=0
         )
         np.testing.assert_allclose(
-            o["global_error_worst"], max(r["global_error"] for r in acc), atol=0, rtol=0
+            o.global_error_worst, max(r.global_error for r in acc), atol=0, rtol=0
         )
         np.testing.assert_allclose(
-            o["outline_seconds"], sum(r["seconds"] for r in pts), atol=0, rtol=1e-12
+            o.outline_seconds, sum(r.seconds for r in pts), atol=0, rtol=1e-12
         )
-        assert sum(o["passes_hist"].values()) == sum(r["passes"].size for r in pts)
+        assert sum(o.passes_hist.values()) == sum(r.passes.size for r in pts)
 
 
 def test_finished_cic_active_reaches_the_reference_on_arm3(run):
     cmp, _, _ = run
-    fin = [r for r in cmp.points if r["method"] == "cic-active" and r["finish"] == "newton"]
+    fin = [r for r in cmp.points if r.method == "cic-active" and r.finish == "newton"]
     for r in fin:
-        if not r["on_axis"]:
-            assert r["label"] == "ok", r
+        if not r.on_axis:
+            assert r.label == "ok", r
 
 
 def test_two_link_reference_is_the_analytic_best_point():
     """With θ1 at 90° the best tip is (0,1) + (t-(0,1))/|t-(0,1)|: d* = |t-(0,1)| - 1."""
     sc = qpcom.scenario("two-link")
     t = sc.tasks[0].target
-    dstar = cmpmod._task_reference(sc.model, sc.tasks[0], sc.q0, seed=0)
+    dstar, q = cmpmod._task_reference(sc.model, sc.tasks[0], sc.q0, seed=0)
     np.testing.assert_allclose(dstar, np.linalg.norm(t - [0.0, 1.0]) - 1.0, atol=POSITION_ATOL)
+    # the posture returned reaches that distance
+    np.testing.assert_allclose(
+        np.linalg.norm(sc.model.effector(q) - t), dstar, atol=EXACT_ATOL, rtol=0
+    )
 
 
 def test_fig5_naive_ends_visibly_worse(run):
     cmp, _, _ = run
-    by = {(r["method"], r["finish"]): r for r in cmp.effector}
-    assert by[("naive", "raw")]["global_error"] > FIG5_NAIVE_GAP
-    assert by[("cic-active", "newton")]["global_error"] <= POSITION_ATOL
+    by = {(r.method, r.finish): r for r in cmp.effector}
+    assert by[("naive", "raw")].global_error > FIG5_NAIVE_GAP
+    assert by[("cic-active", "newton")].global_error <= POSITION_ATOL
 
 
 def test_json_document_schema_and_strictness(run):
@@ -196,20 +206,18 @@ def test_json_document_schema_and_strictness(run):
 def test_csv_round_trips_full_precision(run):
     cmp, out, _ = run
     rows = list(csv.DictReader(io.StringIO((out / "points.csv").read_text())))
-    assert list(rows[0]) == cmpmod.POINT_COLUMNS
+    assert list(rows[0]) == tables.POINT_COLUMNS
     assert len(rows) == len(cmp.points)
     for row, rec in zip(rows, cmp.points):
-        assert float(row["seconds"]) == rec["seconds"]
-        assert float(row["global_error"]) == rec["global_error"]
-        np.testing.assert_array_equal([float(x) for x in row["q"].split()], rec["q"])
+        assert float(row["seconds"]) == rec.seconds
+        assert float(row["global_error"]) == rec.global_error
+        np.testing.assert_array_equal([float(x) for x in row["q"].split()], rec.q)
 
 
 def test_cic_pass_claim_counts_every_raw_step(run):
     cmp, _, _ = run
     rows = {r["method"]: r for r in cmp.claims["cic_passes"]["measured"]}
-    steps = sum(
-        r["passes"].size for r in cmp.points if r["method"] == "cic-active" and r["finish"] == "raw"
-    )
+    steps = sum(r.passes.size for r in cmp.points if r.method == "cic-active" and r.finish == "raw")
     assert rows["cic-active"]["steps"] == steps
     assert sum(rows["cic-active"]["passes_hist"].values()) == steps
 
@@ -217,30 +225,71 @@ def test_cic_pass_claim_counts_every_raw_step(run):
 def test_path_ratio_is_length_over_straight_distance(run):
     cmp, _, _ = run
     for r in cmp.paths:
-        if r["finish"] != "raw":
+        if r.finish != "raw":
             continue
-        p = r["path"]
+        p = r.path
         length = np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
-        np.testing.assert_allclose(
-            r["path_ratio"], length / np.linalg.norm(p[-1] - p[0]), rtol=1e-12
+        np.testing.assert_allclose(r.path_ratio, length / np.linalg.norm(p[-1] - p[0]), rtol=1e-12)
+        assert r.path_ratio >= 1.0
+
+
+def test_measure_point_and_the_harness_agree_on_every_point(run):
+    """One labelling scheme: re-measuring each saved point gives the record's label and
+    every measure, exactly."""
+    cmp, _, _ = run
+    sc, ref = cmp.scenarios["arm3"], cmp.references["arm3"]
+    tol = metrics.success_tolerance(sc.model, ref)
+    assert cmp.points
+    for r in cmp.points:
+        bp = BorderPoint(
+            goal=r.goal, q=r.q, point=r.point, status=r.status, steps=r.steps,
+            seconds=r.seconds, passes=r.passes, limits=sc.model.limit_state(r.q),
+            stationarity=r.stationarity, newton_steps=r.newton_steps, method=r.method,
+            backend=r.backend,
+        )  # fmt: skip
+        m = metrics.measure_point(bp, ref, sc, tol=tol)
+        assert m.label == r.label == bp.label
+        assert m.label in metrics.LABELS
+        assert (m.global_error, m.stationarity, m.d_star) == (
+            r.global_error,
+            r.stationarity,
+            r.reference_distance,
         )
-        assert r["path_ratio"] >= 1.0
+        np.testing.assert_array_equal(m.nearest, r.reference_point)
+        assert (m.ambiguous, m.goal_inside) == (r.on_axis, r.goal_inside)
+        assert m.limit_violation == r.limit_violation
+        assert list(m.level_errors) == r.level_errors
+        np.testing.assert_allclose(m.local_error, r.local_error, atol=0, rtol=0)
+        # the scheme's precedence: the global error first, then stationarity
+        want = metrics.point_label(r.global_error, r.stationarity, r.reference_distance == 0.0, tol)
+        assert r.label == want
 
 
-def test_limit_label_uses_the_papers_names():
-    assert cmpmod.limit_label([1, 0, -1]) == "Max1 Min3"
-    assert cmpmod.limit_label([0, 0]) == ""
-    assert cmpmod.limit_label([-1, -1], ("q1", "q2")) == "Min1 Min2"
+def test_records_round_trip_through_the_json(run):
+    cmp, out, _ = run
+    loaded = Comparison.from_dict(json.loads((out / "compare.json").read_text()))
+    assert len(loaded.points) == len(cmp.points)
+    for a, b in zip(loaded.points, cmp.points):
+        assert isinstance(a, PointRecord)
+        assert repr(a.as_dict()) == repr(b.as_dict())  # exactly, NaN included
+    for a, b in zip(loaded.paths, cmp.paths):
+        np.testing.assert_array_equal(a.path, b.path)
+    # the tables read the loaded records exactly as the fresh ones
+    loaded.environment, loaded.seconds = cmp.environment, cmp.seconds
+    assert tables.tables_markdown(loaded) == tables.tables_markdown(cmp)
+    assert csv_text([o.as_dict() for o in loaded.outlines], tables.OUTLINE_COLUMNS) == csv_text(
+        [o.as_dict() for o in cmp.outlines], tables.OUTLINE_COLUMNS
+    )
 
 
 def test_hausdorff_of_a_shifted_square():
     sq = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-    sym, directed = cmpmod._hausdorff(sq + [0.3, 0.0], sq)
-    np.testing.assert_allclose(sym, 0.3, atol=EXACT_ATOL)
-    np.testing.assert_allclose(directed, 0.3, atol=EXACT_ATOL)
-    sym, directed = cmpmod._hausdorff(sq[:1], sq)
-    np.testing.assert_allclose(sym, math.sqrt(2.0), atol=EXACT_ATOL)
-    np.testing.assert_allclose(directed, 0.0, atol=EXACT_ATOL)
+    np.testing.assert_allclose(metrics.hausdorff(sq + [0.3, 0.0], sq), 0.3, atol=EXACT_ATOL)
+    np.testing.assert_allclose(
+        metrics.directed_hausdorff(sq + [0.3, 0.0], sq), 0.3, atol=EXACT_ATOL
+    )
+    np.testing.assert_allclose(metrics.hausdorff(sq[:1], sq), math.sqrt(2.0), atol=EXACT_ATOL)
+    np.testing.assert_allclose(metrics.directed_hausdorff(sq[:1], sq), 0.0, atol=EXACT_ATOL)
 
 
 def test_report_helpers():
@@ -284,6 +333,6 @@ def test_a_failed_reference_is_reported_not_hidden(monkeypatch):
     monkeypatch.setattr(cmpmod, "_reference", fail)
     cmp = cmpmod.compare(["arm3"], methods=["cic-active"], goals=3, finishes=["newton"])
     assert cmp.notes and "arm3" in cmp.notes[0]
-    assert {r["label"] for r in cmp.points} == {"no-reference"}
-    assert all(math.isnan(r["global_error"]) for r in cmp.points)
-    assert "Not measured" in cmpmod.tables_markdown(cmp)
+    assert {r.label for r in cmp.points} == {"no-reference"}
+    assert all(math.isnan(r.global_error) for r in cmp.points)
+    assert "Not measured" in tables.tables_markdown(cmp)

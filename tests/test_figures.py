@@ -13,6 +13,9 @@ from tolerances import EXACT_ATOL, REFERENCE_TEST_OPTIONS, REFERENCE_TEST_RESOLU
 import qpcom
 from qpcom.errors import InvalidInputError
 from qpcom.harness import compare as cmpmod
+from qpcom.harness import tables
+from qpcom.harness.records import Comparison, load_comparison
+from qpcom.region import metrics
 from qpcom.region.border import limit_state_label
 from qpcom.viz import figures
 from qpcom.viz.drawing import WEDGE_RATIO, draw_posture, new_figure, wedge_vertices
@@ -28,15 +31,12 @@ def test_compact_limit_state_label_names_runs_as_ranges():
     assert limit_state_label([1, 1, 1]) == "Max1 Max2 Max3"
 
 
-def test_compact_label_reads_record_strings():
-    assert figures.compact_label("Max1 Max2 Max3 Max4 Min7") == "Max1\u20134 Min7"
-    assert figures.compact_label("") == "free"
-    assert figures.compact_label("free") == "free"
-    assert figures.compact_label([-1, -1, -1, 0]) == "Min1\u20133"
+def test_arc_labels_compact_the_saved_record_strings():
+    # the figures read the records' limit strings back (qpcom.region.border)
+    assert limit_state_label("Max1 Max2 Max3 Max4 Min7", compact=True) == "Max1\u20134 Min7"
+    assert limit_state_label("", compact=True) == "free"
     with pytest.raises(InvalidInputError, match="Max3"):
-        figures.compact_label("Max3 sideways")
-    with pytest.raises(InvalidInputError, match="n=2"):
-        figures.compact_label("Max3", n=2)
+        limit_state_label("Max3 sideways", compact=True)
 
 
 def test_arcs_group_consecutive_states_and_wrap_a_closed_outline():
@@ -91,7 +91,7 @@ def run(tmp_path_factory):
         resolution=REFERENCE_TEST_RESOLUTION,
         reference_options=REFERENCE_TEST_OPTIONS,
     )
-    cmpmod.write_outputs(cmp, out, figures=False)
+    tables.write_tables(cmp, out)
     return cmp, cache, out
 
 
@@ -104,8 +104,9 @@ def test_fig6_labels_each_arc_once_inside_the_axes_without_overlaps(run):
     fig = figures.fig6(cmp)
     ax0 = fig.axes[0]
     recs = figures._pick(cmp, "arm3")
-    n = cmp.scenarios["arm3"].model.n
-    want = sorted(lab for lab, _ in figures.arcs([figures._label_of(r, n) for r in recs]))
+    want = sorted(
+        lab for lab, _ in figures.arcs([limit_state_label(r.limits, compact=True) for r in recs])
+    )
     texts = _arc_texts(ax0)
     assert sorted(t.get_text() for t in texts) == want
     renderer = fig.canvas.get_renderer()
@@ -123,27 +124,24 @@ def test_fig6_labels_each_arc_once_inside_the_axes_without_overlaps(run):
     )
 
 
+def test_label_styles_follow_the_one_labelling_scheme():
+    assert set(figures.LABEL_STYLES) == set(metrics.LABELS)
+    assert len(figures.LABEL_STYLES) == len(metrics.LABELS)
+
+
 def test_redraw_from_the_saved_json(run, tmp_path):
     cmp, cache, out = run
-    loaded = figures.load_comparison(out, cache_dir=cache, reference_options=REFERENCE_TEST_OPTIONS)
+    loaded = load_comparison(out, cache_dir=cache)
+    assert not loaded.notes
     assert loaded.references["arm3"] is not None
     assert loaded.references["arm3"].key == cmp.references["arm3"].key
     assert len(loaded.points) == len(cmp.points)
     for a, b in zip(loaded.paths, cmp.paths):
-        np.testing.assert_allclose(np.asarray(a["path"]), b["path"], atol=EXACT_ATOL)
-    # an older file without the step-by-step paths: they are replayed, identically
-    doc = json.loads((out / "compare.json").read_text())
-    for r in doc["paths"]:
-        del r["path"]
-    old = tmp_path / "old.json"
-    old.write_text(json.dumps(doc))
-    replayed = figures.load_comparison(
-        old, cache_dir=cache, reference_options=REFERENCE_TEST_OPTIONS
-    )
-    assert not any("replayed path" in note for note in replayed.notes)
-    for a, b in zip(replayed.paths, cmp.paths):
-        np.testing.assert_allclose(a["path"], b["path"], atol=EXACT_ATOL)
-    written = {p.name for p in figures.save_figures(replayed, tmp_path / "png")}
+        np.testing.assert_allclose(a.path, b.path, atol=EXACT_ATOL)
+    # the best reachable point of Fig. 5 is saved with the effector records
+    for a, b in zip(loaded.effector, cmp.effector):
+        np.testing.assert_array_equal(a.reference_q, b.reference_q)
+    written = {p.name for p in figures.save_figures(loaded, tmp_path / "png")}
     assert {
         "fig5_two_link.png",
         "fig2_chain16.png",
@@ -152,28 +150,50 @@ def test_redraw_from_the_saved_json(run, tmp_path):
     } <= written
     for name in written:
         assert (tmp_path / "png" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the figures drawn from the loaded run say what the fresh ones say
+    for fig in ("fig5", "fig6", "fig2"):
+        a, b = getattr(figures, fig)(loaded), getattr(figures, fig)(cmp)
+        assert [ax.get_title() for ax in a.axes] == [ax.get_title() for ax in b.axes], fig
 
 
-def test_redraw_cli_reports_a_missing_file(tmp_path, capsys):
-    assert figures.main([str(tmp_path / "nowhere")]) == 2
-    assert "compare.json" in capsys.readouterr().err
+def test_a_saved_file_missing_a_field_is_refused(run, tmp_path):
+    _, cache, out = run
+    doc = json.loads((out / "compare.json").read_text())
+    for r in doc["paths"]:
+        del r["path"]
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(doc))
+    with pytest.raises(InvalidInputError, match="path"):
+        load_comparison(old, cache_dir=cache)
+
+
+def test_a_missing_cached_reference_is_a_note(run, tmp_path):
+    _, _, out = run
+    loaded = load_comparison(out, cache_dir=tmp_path / "empty")
+    assert loaded.references["arm3"] is None
+    assert any("arm3" in n for n in loaded.notes)
+    assert figures.fig6(loaded) is None
+    assert "not measured" in figures.outline_figure(loaded, "arm3")._suptitle.get_text()
 
 
 def _fake_fixed_end(goals: int = 6):
     """Border records of arm20-fixed-end from a real trace; a disc as stand-in region."""
     sc = qpcom.scenario("arm20-fixed-end")
-    pts = cmpmod._trace(sc, "cic-active", None, "radial", goals, "newton", 0, {})
-    recs = cmpmod._border_records(
+    recs, _ = cmpmod._border_records(
         sc,
         None,
-        pts,
         method="cic-active",
         backend=None,
-        finish_label="newton",
+        finish="newton",
         protocol="radial",
-        success_tol=1e-6,
+        goals=goals,
+        seed=0,
+        solve_options={},
+        tol=1e-6,
+        local=False,
     )
-    P = np.array([r["point"] for r in recs])
+    assert {r.label for r in recs} == {"no-reference"}
+    P = np.array([r.point for r in recs])
     c, rad = P.mean(axis=0), np.linalg.norm(P - P.mean(axis=0), axis=1).max()
     nx = 40
     pix = 2.4 * rad / nx
@@ -195,13 +215,14 @@ def _fake_fixed_end(goals: int = 6):
 def test_fig8_draws_with_a_region_and_says_so_without_one():
     sc, recs, disc = _fake_fixed_end()
     for ref in (disc, None):
-        cmp = cmpmod.Comparison(points=recs, scenarios={sc.name: sc}, references={sc.name: ref})
+        cmp = Comparison(points=recs, scenarios={sc.name: sc}, references={sc.name: ref})
         fig = figures.fig8(cmp)
         left, right = fig.axes[:2]
         assert len(left.patches) >= 2 * sc.model.n  # the start and at least one border posture
         assert ("not available" in right.get_title()) == (ref is None)
         want = sorted(
-            lab for lab, _ in figures.arcs([figures._label_of(r, sc.model.n) for r in recs])
+            lab
+            for lab, _ in figures.arcs([limit_state_label(r.limits, compact=True) for r in recs])
         )
         assert sorted(t.get_text() for t in _arc_texts(right)) == want
         out = figures.outline_figure(cmp, sc.name)

@@ -139,10 +139,11 @@ def test_measure_point_labels(arm3_ref):
     far = np.array([2.0, 3.0])
     res = qpcom.solve(sc.model, sc.with_com_goal(far), sc.q0)
     m = metrics.measure_point(_bp(far, res.q), ref, sc)
-    assert m.label == "border" and m.success
+    assert m.label == "ok" and m.success
     assert m.stationarity <= STATIONARITY
     assert abs(m.global_error) <= m.tol
-    # the start posture with the far goal is not stationary
+    assert m.tol == metrics.success_tolerance(sc.model, ref)
+    # the start posture with the far goal is neither near the border nor stationary
     bp = _bp(far, sc.q0)
     assert metrics.measure_point(bp, ref, sc).label == "not-stationary"
     assert bp.label == "not-stationary"
@@ -151,9 +152,41 @@ def test_measure_point_labels(arm3_ref):
     inner = np.array([2.0, 0.0])
     assert ref.distance(inner[None])[0] == 0.0
     m = metrics.measure_point(_bp(inner, np.zeros(3)), ref, sc)
-    assert m.label == "fold" and not m.success
+    assert m.label == "fold" and not m.success and m.goal_inside
     np.testing.assert_allclose(m.distance, 0.25, atol=EXACT_ATOL)
+    # ... and on the axis of the mirror-symmetric arm3: kept out of accuracy tables
+    assert metrics.mirror_symmetric(sc) and m.ambiguous
     # a reached goal
     qin = np.array([0.1, -0.2, 0.3])
     m = metrics.measure_point(_bp(sc.model.com(qin), qin), ref, sc)
-    assert m.label == "reached" and m.success
+    assert m.label == "ok" and m.success
+    # no reference: no global error, no label but no-reference
+    m = metrics.measure_point(_bp(far, res.q), None, sc, local=False)
+    assert m.label == "no-reference" and np.isnan(m.global_error) and not m.success
+
+
+def test_measure_points_is_measure_point_for_each(arm3_ref):
+    sc, ref = arm3_ref
+    goals = [np.array([2.0, 3.0]), np.array([2.0, 0.0])]
+    qs = [sc.q0, np.zeros(3)]
+    both = metrics.measure_points([_bp(g, q) for g, q in zip(goals, qs)], ref, sc, local=False)
+    for g, q, m in zip(goals, qs, both):
+        one = metrics.measure_point(_bp(g, q), ref, sc, local=False)
+        assert one.as_dict().keys() == m.as_dict().keys()
+        assert repr(one.as_dict()) == repr(m.as_dict())  # exactly, NaN included
+
+
+def test_label_precedence_global_error_first():
+    tol = 1e-6
+    # within tolerance: ok, whatever the stationarity
+    assert metrics.point_label(0.5 * tol, 1.0, False, tol) == "ok"
+    assert metrics.point_label(-tol, 1.0, True, tol) == "ok"
+    # missed: stationary -> fold (goal inside) or local (goal outside)
+    assert metrics.point_label(2 * tol, 0.0, True, tol) == "fold"
+    assert metrics.point_label(2 * tol, 0.0, False, tol) == "local"
+    assert metrics.point_label(2 * tol, metrics.STATIONARY_TOL, False, tol) == "local"
+    # missed and not stationary
+    assert metrics.point_label(2 * tol, 2 * metrics.STATIONARY_TOL, False, tol) == "not-stationary"
+    # no reference
+    assert metrics.point_label(float("nan"), 0.0, False, tol) == "no-reference"
+    assert set(metrics.LABELS) == {"ok", "fold", "local", "not-stationary", "no-reference"}

@@ -1,71 +1,103 @@
-"""Measures of a border point (SPEC section 5): local and global error, Hausdorff distance,
-limit violation, and the label of each point. Stationarity is :mod:`qpcom.optimality`'s.
+"""Measures of a border point (SPEC section 5) and the one labelling scheme.
+
+Local and global error, Hausdorff distance, joint-limit violation, the success tolerance
+and the label of each point. Stationarity is :mod:`qpcom.optimality`'s.
+
+Labelling (:func:`point_label`), in this order of precedence:
+
+1. ``no-reference``: no reference region, so no ``d*(g)`` and no global error;
+2. ``ok``: global error ``|p − g| − d*(g) <= tol`` (the point is as close to the goal as
+   any reachable point, whatever the solver's stationarity);
+3. ``fold``: stationary (``<= stationary_tol``), goal reachable (``d*(g) = 0``) but not
+   reached: the solver stopped on a fold, a curve of singular postures inside the region;
+4. ``local``: stationary, goal outside, global error above ``tol``: a local minimum on
+   another arc of the border;
+5. ``not-stationary``: neither within ``tol`` nor stationary.
+
+The global error decides success because it is what SPEC section 5 measures a border
+point by (the nearest reachable point); stationarity only says *why* a point that missed
+failed (a fold or a local minimum are stationary, a stopped solve is not).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from qpcom.errors import SolverError
 from qpcom.model import PlanarTree
-from qpcom.optimality import stationarity
+from qpcom.optimality import LIMIT_ATOL, stationarity
+from qpcom.region.border import BorderPoint, moved_level
+from qpcom.region.problem import RegionProblem, blas_single_thread
+from qpcom.region.raster import ReferenceRegion
+from qpcom.scenarios import Scenario
+from qpcom.tasks import PostureTask, Task
 
 __all__ = [
     "SUCCESS_RTOL",
     "STATIONARY_TOL",
+    "REACH_RTOL",
+    "AXIS_RTOL",
     "LABELS",
     "local_error",
     "global_error",
     "hausdorff",
     "directed_hausdorff",
     "limit_violation",
+    "mirror_symmetric",
+    "reference_accuracy",
+    "success_tolerance",
+    "point_label",
     "PointMeasures",
+    "measure_points",
     "measure_point",
+    "stationarity",
 ]
 
-# --------------------------------------------------------------------------- border measures
 SUCCESS_RTOL = 1e-6
 """A border point succeeds when its global error is at most ``SUCCESS_RTOL × reach``
 (or the reference's own measured accuracy, if that is larger)."""
 STATIONARY_TOL = 1e-9
-"""Stationarity [length²/rad] under which a point counts as stationary (the issues' goal)."""
-LABELS = ("border", "reached", "fold", "local", "not-stationary")
-"""Labels of :func:`measure_point`:
-
-- ``border``: stationary, goal outside (``d* > 0``), global error within tolerance;
-- ``reached``: goal inside (``d* = 0``) and reached within tolerance;
-- ``fold``: stationary, goal reachable (``d* = 0``) but not reached: the solver stopped on
-  a fold (a curve of singular postures inside the region), not a failure of the method;
-- ``local``: stationary, goal outside, global error above tolerance: a local minimum on
-  another arc of the border;
-- ``not-stationary``: stationarity above ``STATIONARY_TOL``.
-"""
+"""Stationarity [length²/rad] under which a point counts as stationary."""
+REACH_RTOL = 1e-4
+"""A path goal is reached when ``|G − g| <= REACH_RTOL × reach``."""
+AXIS_RTOL = 1e-9
+"""A goal within ``AXIS_RTOL × reach`` of a symmetric region's mirror axis is on the axis."""
+LABELS = ("ok", "fold", "local", "not-stationary", "no-reference")
+"""Labels of :func:`point_label`, in order of precedence (see the module docstring)."""
 
 
-def local_error(model: PlanarTree, tasks, q) -> tuple[float, np.ndarray]:
-    """``|p - p_loc|`` and ``p_loc`` (2,): ``p = x(θ)`` of the moved task (the CoM task,
-    else the last effector task), ``p_loc`` from polishing ``θ`` with an independent
-    tight bound-constrained optimiser (scipy L-BFGS-B, or SLSQP holding the levels above
-    the moved task at their targets; see :mod:`qpcom.region.reference`).
+def local_error(model: PlanarTree, tasks: Sequence[Task], q) -> tuple[float, np.ndarray]:
+    """``|p − p_loc|`` [length] and ``p_loc`` (2,) [length].
+
+    ``p = x(θ)`` is the moved task's point (the CoM task, else the last effector task) and
+    ``p_loc`` comes from polishing ``θ`` with an independent tight bound-constrained
+    optimiser (L-BFGS-B, or SLSQP holding the levels above the moved task at their
+    targets; :meth:`qpcom.region.reference.RegionProblem.polish`).
 
     Parameters
     ----------
-    model : the figure; tasks : the task stack with the goal; q : (n,) posture [rad].
+    model : PlanarTree
+        The figure.
+    tasks : sequence of Task
+        The task stack with the goal.
+    q : (n,) array_like
+        Posture [rad].
 
     Returns
     -------
-    (float [length], (2,) point [length])
+    tuple of float and (2,) ndarray
 
     Raises
     ------
     SolverError
         The optimiser could not keep the constraint levels satisfied.
     """
-    from qpcom.errors import SolverError
-    from qpcom.region.reference import RegionProblem, blas_single_thread
-
-    prob = RegionProblem(model, tasks)
+    prob = RegionProblem(model, list(tasks))
     q = model.check_posture(q)
     p = prob.values(q[None])[0]
     with blas_single_thread():
@@ -79,7 +111,7 @@ def local_error(model: PlanarTree, tasks, q) -> tuple[float, np.ndarray]:
 
 
 def global_error(point, goal, d_star):
-    """``|p - g| - d*(g)`` [length] (scalar or (k,) for (k, 2) inputs).
+    """``|p − g| − d*(g)`` [length], a float for (2,) inputs or (k,) for (k, 2) inputs.
 
     Zero for a point that is as close to the goal as any reachable point; negative values
     down to the reference's own accuracy are rounding.
@@ -90,7 +122,7 @@ def global_error(point, goal, d_star):
     return float(out) if np.ndim(out) == 0 else out
 
 
-def _as_sets(x, polyline: bool, spacing: float | None):
+def _as_sets(x, polyline: bool, spacing: float | None) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(x, np.ndarray) and x.ndim == 2:
         parts = [x]
     else:
@@ -130,29 +162,33 @@ def _to_segments(p: np.ndarray, segs: np.ndarray, chunk: int = 2048) -> np.ndarr
 
 
 def directed_hausdorff(a, b, *, polyline: bool = False, spacing: float | None = None) -> float:
-    """``max_{x in a} min_{y in b} |x - y|`` [length].
+    """``max_{x in a} min_{y in b} |x − y|`` [length]; NaN if a set is empty.
 
     Parameters
     ----------
-    a, b : (m, 2) point sets, or lists of (m, 2) polylines.
-    polyline : treat ``b`` as the union of its segments (and ``a``'s segments as curves,
-        sampled every ``spacing``), instead of as vertices only.
-    spacing : sampling step of ``a``'s segments when ``polyline`` (default: vertices only).
+    a, b : (m, 2) array_like or list of (m, 2) polylines
+        The two sets.
+    polyline : bool
+        Treat ``b`` as the union of its segments (and ``a``'s segments as curves, sampled
+        every ``spacing``), instead of as vertices only.
+    spacing : float, optional
+        Sampling step of ``a``'s segments when ``polyline`` [length] (default: vertices).
     """
     pa, _ = _as_sets(a, polyline, spacing)
     pb, sb = _as_sets(b, polyline, None)
     if len(pa) == 0 or len(pb) == 0:
-        return float("nan")
+        return math.nan
     if polyline and len(sb):
         return float(_to_segments(pa, sb).max())
-    from scipy.spatial import cKDTree
-
     return float(cKDTree(pb).query(pa)[0].max())
 
 
 def hausdorff(a, b, *, polyline: bool = False, spacing: float | None = None) -> float:
-    """Symmetric Hausdorff distance ``max(h(a, b), h(b, a))`` [length] between two point
-    sets or two sets of polylines (see :func:`directed_hausdorff`). NaN if one is empty."""
+    """Symmetric Hausdorff distance ``max(h(a, b), h(b, a))`` [length].
+
+    Between two point sets or two sets of polylines (see :func:`directed_hausdorff`);
+    NaN if one is empty.
+    """
     return max(
         directed_hausdorff(a, b, polyline=polyline, spacing=spacing),
         directed_hausdorff(b, a, polyline=polyline, spacing=spacing),
@@ -160,30 +196,122 @@ def hausdorff(a, b, *, polyline: bool = False, spacing: float | None = None) -> 
 
 
 def limit_violation(model: PlanarTree, q) -> float:
-    """Largest joint-limit violation ``max_i max(lower_i - θ_i, θ_i - upper_i, 0)`` [rad]."""
+    """Largest joint-limit violation ``max_i max(lower_i − θ_i, θ_i − upper_i, 0)`` [rad]."""
     q = np.asarray(q, dtype=float)
     v = np.maximum(model.lower - q, q - model.upper)
     return float(max(0.0, np.max(v))) if v.size else 0.0
 
 
-@dataclass
+def mirror_symmetric(scenario: Scenario) -> bool:
+    """Whether the region of ``scenario`` is symmetric about the base's x axis.
+
+    True for CoM-only stacks whose base lies on ``y = 0``, whose limits, start posture,
+    body centres of mass and joint offsets are all mirror images of themselves.
+    """
+    m = scenario.model
+    if not all(t.kind == "com" for t in scenario.tasks):
+        return False
+    return bool(
+        float(m.base[1]) == 0.0
+        and np.array_equal(m.lower, -m.upper)
+        and np.array_equal(scenario.q0, -scenario.q0)
+        and not np.any(m.body_com[:, 1])
+        and not np.any(m.offsets[:, 1])
+    )
+
+
+def reference_accuracy(reference: ReferenceRegion | None) -> float:
+    """Return the reference's own accuracy [length] (0 without a reference or a measure).
+
+    The largest disagreement of its two independent estimates of ``d*``.
+    """
+    if reference is None:
+        return 0.0
+    acc = reference.accuracy or {}
+    return float(acc.get("check_max_abs_difference", 0.0) or 0.0)
+
+
+def success_tolerance(model: PlanarTree, reference: ReferenceRegion | None) -> float:
+    """``max(SUCCESS_RTOL × reach, reference accuracy)`` [length]."""
+    return max(SUCCESS_RTOL * float(model.reach), reference_accuracy(reference))
+
+
+def point_label(
+    global_err: float,
+    stat: float,
+    goal_inside: bool,
+    tol: float,
+    stationary_tol: float = STATIONARY_TOL,
+) -> str:
+    """Label a border point with one of :data:`LABELS` (module docstring).
+
+    Parameters
+    ----------
+    global_err : float
+        ``|p − g| − d*(g)`` [length]; NaN without a reference.
+    stat : float
+        Stationarity at the final posture [length²/rad].
+    goal_inside : bool
+        ``d*(g) = 0``.
+    tol : float
+        Success tolerance on the global error [length].
+    stationary_tol : float
+        Stationarity under which a point is stationary [length²/rad].
+    """
+    if not math.isfinite(global_err):
+        return "no-reference"
+    if global_err <= tol:
+        return "ok"
+    if stat <= stationary_tol:
+        return "fold" if goal_inside else "local"
+    return "not-stationary"
+
+
+@dataclass(frozen=True)
 class PointMeasures:
-    """Every SPEC-5 measure of one border point.
+    """Every SPEC-5 measure of one border point, recomputed from its posture.
 
     Attributes
     ----------
-    stationarity : [length²/rad] at the final posture (recomputed).
-    local_error : ``|p - p_loc|`` [length]; p_loc : (2,) the polished point (NaN if the
-        polish failed, then ``note`` says why).
-    d_star : ``d*(g)`` [length] from the reference; nearest : (2,) reference nearest point.
-    distance : ``|p - g|`` [length]; global_error : ``|p - g| - d*(g)`` [length].
-    ambiguous : the goal has two mirror nearest points (keep out of accuracy tables).
-    limit_violation : [rad]; constraint_error : largest error of the levels above the
-        moved task [task units] (0 without such levels).
-    label : one of :data:`LABELS`; success : ``label`` is ``border`` or ``reached`` and the
-        limits and constraints hold; tol : the success tolerance used [length].
+    point : (2,) ndarray
+        ``p = x(θ)``, the moved task's point [length].
+    stationarity : float
+        At the final posture [length²/rad].
+    local_error : float
+        ``|p − p_loc|`` [length] (NaN if not computed or the polish failed, then ``note``
+        says why).
+    p_loc : (2,) ndarray
+        The polished point [length] (NaN when ``local_error`` is).
+    d_star : float
+        ``d*(g)`` [length] from the reference (NaN without one).
+    nearest : (2,) ndarray
+        The reference's nearest point of the goal [length].
+    distance : float
+        ``|p − g|`` [length].
+    global_error : float
+        ``|p − g| − d*(g)`` [length].
+    goal_inside : bool
+        ``d*(g) = 0``.
+    ambiguous : bool
+        The goal has two mirror nearest points (the reference says so, or the goal lies on
+        a mirror-symmetric region's axis): keep out of accuracy tables.
+    limits : (n,) ndarray of int
+        Limit state: -1 at Min, +1 at Max, 0 free (within ``LIMIT_ATOL``).
+    limit_violation : float
+        [rad].
+    level_errors : tuple of float
+        Norm of every task level's error (first = highest priority) [task units].
+    constraint_error : float
+        Largest error of the non-posture levels above the moved task (0 without).
+    label : str
+        One of :data:`LABELS` (:func:`point_label`).
+    tol, stationary_tol : float
+        The tolerances used [length], [length²/rad].
+    note : str
+        Why a measure is missing.
     """
 
+    point: np.ndarray
     stationarity: float
     local_error: float
     p_loc: np.ndarray
@@ -191,107 +319,138 @@ class PointMeasures:
     nearest: np.ndarray
     distance: float
     global_error: float
+    goal_inside: bool
     ambiguous: bool
+    limits: np.ndarray
     limit_violation: float
+    level_errors: tuple[float, ...]
     constraint_error: float
     label: str
-    success: bool
     tol: float
     stationary_tol: float
     note: str = ""
 
+    @property
+    def success(self) -> bool:
+        """``label == "ok"`` with the limits and the constraint levels holding."""
+        return (
+            self.label == "ok" and self.limit_violation == 0.0 and self.constraint_error <= self.tol
+        )
+
     def as_dict(self) -> dict:
-        out = {}
-        for k, v in self.__dict__.items():
-            out[k] = v.tolist() if isinstance(v, np.ndarray) else v
-        return out
+        """Return the measures as a dict of plain values (arrays as lists)."""
+        return {
+            k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()
+        }
+
+
+def measure_points(
+    points: Sequence[BorderPoint],
+    reference: ReferenceRegion | None,
+    scenario: Scenario,
+    *,
+    tol: float | None = None,
+    stationary_tol: float = STATIONARY_TOL,
+    local: bool = True,
+) -> list[PointMeasures]:
+    """:func:`measure_point` for several points, with one reference query for all goals."""
+    model = scenario.model
+    tasks0 = list(scenario.tasks)
+    level = moved_level(tasks0)
+    if tol is None:
+        tol = success_tolerance(model, reference)
+    goals = np.array([np.asarray(p.goal, dtype=float) for p in points]).reshape(-1, 2)
+    k = len(goals)
+    if reference is not None and k:
+        res = reference.query(goals)
+        d_stars, nearests, ambiguous = res.distance, res.nearest, res.ambiguous
+    else:
+        d_stars, nearests = np.full(k, math.nan), np.full((k, 2), math.nan)
+        ambiguous = np.zeros(k, dtype=bool)
+    axis = mirror_symmetric(scenario)
+    out = []
+    for i, bp in enumerate(points):
+        goal = goals[i]
+        tasks = list(tasks0)
+        tasks[level] = tasks[level].retarget(goal)
+        q = model.check_posture(bp.q, "point.q")
+        fr = model.frames(q)
+        p = np.asarray(tasks[level].value(model, fr), dtype=float)
+        stat = float(stationarity(model, tasks, q))
+        errs = tuple(float(np.linalg.norm(t.evaluate(model, fr)[0])) for t in tasks)
+        cons = [e for t, e in zip(tasks[:level], errs) if not isinstance(t, PostureTask)]
+        d_star = float(d_stars[i])
+        dist = float(np.linalg.norm(p - goal))
+        gerr = dist - d_star
+        note = ""
+        le, p_loc = math.nan, np.full(2, math.nan)
+        if local:
+            try:
+                le, p_loc = local_error(model, tasks, q)
+            except SolverError as e:
+                note = str(e)
+        on_axis = axis and abs(float(goal[1] - model.base[1])) <= AXIS_RTOL * model.reach
+        label = point_label(gerr, stat, d_star == 0.0, tol, stationary_tol)
+        bp.label = label
+        out.append(
+            PointMeasures(
+                point=p,
+                stationarity=stat,
+                local_error=float(le),
+                p_loc=p_loc,
+                d_star=d_star,
+                nearest=np.asarray(nearests[i], dtype=float),
+                distance=dist,
+                global_error=gerr,
+                goal_inside=d_star == 0.0,
+                ambiguous=bool(ambiguous[i]) or bool(on_axis),
+                limits=model.limit_state(q, LIMIT_ATOL),
+                limit_violation=limit_violation(model, q),
+                level_errors=errs,
+                constraint_error=max(cons) if cons else 0.0,
+                label=label,
+                tol=float(tol),
+                stationary_tol=float(stationary_tol),
+                note=note,
+            )
+        )
+    return out
 
 
 def measure_point(
-    point,
-    reference,
-    scenario,
+    point: BorderPoint,
+    reference: ReferenceRegion | None,
+    scenario: Scenario,
     *,
     tol: float | None = None,
     stationary_tol: float = STATIONARY_TOL,
     local: bool = True,
 ) -> PointMeasures:
-    """All SPEC-5 measures of a :class:`qpcom.region.border.BorderPoint` against a reference.
+    """All SPEC-5 measures of a border point against a reference; sets ``point.label``.
 
     Everything is recomputed from the point's final posture ``q`` and goal (the solver's
-    own flags are not trusted); sets ``point.label``.
+    own flags are not trusted).
 
     Parameters
     ----------
-    point : a BorderPoint (``goal``, ``q``).
-    reference : :class:`qpcom.region.reference.ReferenceRegion` of the same scenario.
-    scenario : the scenario traced (its task stack, with the goal moved to ``point.goal``).
-    tol : success tolerance on the global error [length]; default
-        ``max(SUCCESS_RTOL × reach, reference accuracy)``.
-    stationary_tol : stationarity under which a point is stationary [length²/rad].
-    local : compute the local error (one scipy polish; ``False`` gives NaN).
-    """
-    from qpcom.errors import SolverError
-    from qpcom.region.border import moved_level
-    from qpcom.tasks import PostureTask
+    point : BorderPoint
+        Its ``goal`` (2,) [length] and ``q`` (n,) [rad] are read.
+    reference : ReferenceRegion or None
+        Of the same scenario; ``None`` labels the point ``no-reference``.
+    scenario : Scenario
+        The scenario traced (its task stack, with the goal moved to ``point.goal``).
+    tol : float, optional
+        Success tolerance on the global error [length]; default
+        :func:`success_tolerance`.
+    stationary_tol : float
+        Stationarity under which a point is stationary [length²/rad].
+    local : bool
+        Compute the local error (one scipy polish; ``False`` gives NaN).
 
-    model = scenario.model
-    tasks = list(scenario.tasks)
-    level = moved_level(tasks)
-    goal = np.asarray(point.goal, dtype=float)
-    tasks[level] = tasks[level].retarget(goal)
-    q = model.check_posture(point.q, "point.q")
-    fr = model.frames(q)
-    p = np.asarray(tasks[level].value(model, fr), dtype=float)
-    stat = stationarity(model, tasks, q)
-    cons = [
-        float(np.linalg.norm(t.evaluate(model, fr)[0]))
-        for t in tasks[:level]
-        if not isinstance(t, PostureTask)
-    ]
-    cerr = max(cons) if cons else 0.0
-    acc = getattr(reference, "accuracy", {}) or {}
-    ref_acc = float(acc.get("check_max_abs_difference", 0.0) or 0.0)
-    if tol is None:
-        tol = max(SUCCESS_RTOL * float(model.reach), ref_acc)
-    res = reference.query(goal[None])
-    d_star = float(res.distance[0])
-    nearest = res.nearest[0]
-    dist = float(np.linalg.norm(p - goal))
-    gerr = dist - d_star
-    note = ""
-    le, p_loc = float("nan"), np.full(2, np.nan)
-    if local:
-        try:
-            le, p_loc = local_error(model, tasks, q)
-        except SolverError as e:
-            note = str(e)
-    lv = limit_violation(model, q)
-    if stat > stationary_tol:
-        label = "not-stationary"
-    elif d_star == 0.0:
-        label = "reached" if dist <= tol else "fold"
-    else:
-        label = "border" if gerr <= tol else "local"
-    success = label in ("border", "reached") and lv == 0.0 and cerr <= tol
-    try:
-        point.label = label
-    except AttributeError:  # a frozen or foreign record
-        pass
-    return PointMeasures(
-        stationarity=stat,
-        local_error=le,
-        p_loc=p_loc,
-        d_star=d_star,
-        nearest=nearest,
-        distance=dist,
-        global_error=gerr,
-        ambiguous=bool(res.ambiguous[0]),
-        limit_violation=lv,
-        constraint_error=cerr,
-        label=label,
-        success=bool(success),
-        tol=float(tol),
-        stationary_tol=float(stationary_tol),
-        note=note,
-    )
+    Returns
+    -------
+    PointMeasures
+    """
+    return measure_points(
+        [point], reference, scenario, tol=tol, stationary_tol=stationary_tol, local=local
+    )[0]

@@ -1,17 +1,16 @@
-"""The paper's figures, regenerated from a comparison, and each method's outline.
+"""The paper's figures, drawn from a saved comparison, and each method's outline.
 
-Every function returns a :class:`matplotlib.figure.Figure` built without pyplot (safe
-headless, Agg); :func:`save_figures` writes them as PNG. :func:`load_comparison` rebuilds a
-:class:`~qpcom.harness.compare.Comparison` from a saved ``compare.json`` (references from the
-on-disk cache), so the figures can be redrawn without re-running the harness::
-
-    python -m qpcom.viz.figures comparisons/results        # redraw every PNG in place
+Every function is a pure function of a :class:`~qpcom.harness.records.Comparison` (run
+now, or loaded from ``compare.json`` by :func:`qpcom.harness.records.load_comparison`)
+and of the :class:`~qpcom.region.reference.ReferenceRegion` objects it holds, and returns
+a :class:`matplotlib.figure.Figure` built without pyplot (safe headless, Agg);
+:func:`save_figures` writes them as PNG (``qpcom figures RESULTS`` redraws a saved run).
 
 =====================  ==================================================================
 function               figure
 =====================  ==================================================================
 :func:`fig5`           two-link (paper Fig. 5): each method's final posture (raw) against
-                       the best reachable point (the Fig. 5c construction)
+                       the best reachable point of the effector records (Fig. 5c)
 :func:`fig6`           arm3 (Fig. 6): region, border arcs by limit state, the postures
                        at the named states (Max1; entering Min1; Min1 entering Min2;
                        Min1 Min2 Min3; Max1 Max2 Max3)
@@ -35,18 +34,25 @@ label, no border point and stays in the axes, with a leader line when pushed awa
 
 from __future__ import annotations
 
-import argparse
-import json
+import functools
 import math
-import re
-import sys
+import weakref
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from matplotlib.artist import Artist
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from matplotlib.transforms import Bbox
 
-from qpcom.errors import InvalidInputError, QpcomError
-from qpcom.harness.compare import FINISH_LABELS, Comparison, _run_name, _trace
-from qpcom.region.border import limit_state_label
+from qpcom.harness.compare import FINISH_LABELS, PREFERRED_METHODS
+from qpcom.harness.records import Comparison, run_name
+from qpcom.region.border import doubly_curved_posture, limit_state_label
+from qpcom.region.problem import RegionProblem
 from qpcom.viz.drawing import LIMIT_COLOR, draw_posture
 
 __all__ = [
@@ -57,8 +63,6 @@ __all__ = [
     "fig8",
     "outline_figure",
     "save_figures",
-    "load_comparison",
-    "compact_label",
     "arcs",
     "LABEL_STYLES",
     "LABEL_COLORS",
@@ -71,9 +75,13 @@ LABEL_STYLES = {
     "not-stationary": ("#d73027", "X", "not stationary"),
     "no-reference": ("#2166ac", "o", "no reference (not measured)"),
 }
-"""Per-point label of :func:`qpcom.region.metrics.measure_point`: colour, marker, legend text."""
+"""Colour, marker and legend text of each label of :data:`qpcom.region.metrics.LABELS`.
+
+The scheme of :func:`qpcom.region.metrics.point_label`, in its order of precedence:
+``no-reference`` (no ``d*``), ``ok`` (global error within the success tolerance, whatever
+the stationarity), ``fold`` (stationary, goal inside the region), ``local`` (stationary,
+goal outside: another arc of the border), ``not-stationary``; one entry per label."""
 LABEL_COLORS = {k: v[0] for k, v in LABEL_STYLES.items()}
-_PREFERRED = ("cic-active", "qp", "cic-clamp", "cic", "naive")
 _ARC_COLORS = (
     "#1f77b4",
     "#d62728",
@@ -94,49 +102,14 @@ _REACH_SHADE = "#dfe8f3"
 _REGION_CMAP = "Greys"
 _DPI = 110
 _MAX_WIDTH = 16.0  # inches
-_TOKEN = re.compile(r"^(Min|Max)(\d+)$")
+_PENDING: weakref.WeakKeyDictionary[Figure, list] = weakref.WeakKeyDictionary()
+"""Arc labels of each figure, ``(ax, specs, points)``, placed by :func:`_finish` once the
+layout is fixed."""
 
 
 # --------------------------------------------------------------------------- labels
-def compact_label(limits, n: int | None = None) -> str:
-    """The compressed name of a limit state: ``"Max1–18"``, ``"Min1–9 Max12"``, ``"free"``.
-
-    Parameters
-    ----------
-    limits : (n,) int state (-1 Min, +1 Max, 0 free) or a record's label string in the
-        paper's names (``"Max1 Max2 Min5"``; ``""`` or ``"free"`` for no limit).
-    n : number of joints (only for a string; default its largest index).
-
-    Returns
-    -------
-    str, see :func:`qpcom.region.border.limit_state_label` with ``compact=True``.
-    """
-    if isinstance(limits, str):
-        toks = limits.split()
-        if not toks or toks == ["free"]:
-            return "free"
-        state: dict[int, int] = {}
-        for t in toks:
-            m = _TOKEN.match(t)
-            if m is None:
-                raise InvalidInputError(
-                    f"limits: expected tokens like 'Max3' or 'Min12', got {t!r} in {limits!r}"
-                )
-            state[int(m.group(2)) - 1] = -1 if m.group(1) == "Min" else 1
-        size = max(state) + 1 if n is None else int(n)
-        if max(state) >= size:
-            raise InvalidInputError(
-                f"limits: joint {max(state) + 1} named in {limits!r}, expected at most n={size}"
-            )
-        vec = np.zeros(size, dtype=int)
-        for i, s in state.items():
-            vec[i] = s
-        return limit_state_label(vec, compact=True)
-    return limit_state_label(limits, compact=True)
-
-
 def arcs(labels, *, closed: bool = True) -> list[tuple[str, list[int]]]:
-    """Runs of consecutive equal labels: ``[(label, [indices]), ...]`` in order.
+    """Group consecutive equal labels into runs: ``[(label, [indices]), ...]`` in order.
 
     With ``closed`` (an outline traced all around) a run at the end that continues the
     first run is merged into it (its indices wrap: ``[k-2, k-1, 0, 1]``).
@@ -155,13 +128,10 @@ def arcs(labels, *, closed: bool = True) -> list[tuple[str, list[int]]]:
 
 
 # --------------------------------------------------------------------------- figure plumbing
-def _figure(size):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
+def _figure(size) -> Figure:
     fig = Figure(figsize=size, dpi=_DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    fig._qpcom_labels = []  # (ax, specs) placed by _finish once the layout is fixed
+    _PENDING[fig] = []
     return fig
 
 
@@ -175,11 +145,9 @@ def _style(ax, title: str | None = None, *, fontsize: float = 9.0) -> None:
 
 
 def _draw_region(ax, ref, *, shade: str = "0.86") -> None:
-    """The reference raster (light grey) and its outline (thin black lines)."""
+    """Draw the reference raster (light grey) and its outline (thin black lines)."""
     if ref is None:
         return
-    from matplotlib.colors import ListedColormap
-
     raster = np.asarray(ref.raster, dtype=float)
     ext = [float(v) for v in np.asarray(ref.extent, dtype=float).reshape(-1)]
     ax.imshow(
@@ -219,7 +187,7 @@ def _set_box(ax, box) -> None:
 
 
 def _full_box(model, ref, qs=(), *, pad: float = 0.06):
-    """A box holding the whole figure at the postures ``qs`` and the region."""
+    """Return a box holding the whole figure at the postures ``qs`` and the region."""
     pts = [np.zeros((1, 2))]
     for q in qs:
         if q is not None and np.all(np.isfinite(q)):
@@ -233,7 +201,7 @@ def _full_box(model, ref, qs=(), *, pad: float = 0.06):
 
 
 def _sorted(recs):
-    return sorted(recs, key=lambda r: r.get("index", 0))
+    return sorted(recs, key=lambda r: r.index)
 
 
 def _records(
@@ -242,26 +210,26 @@ def _records(
     return _sorted(
         r
         for r in cmp.points
-        if r["scenario"] == scenario
-        and r["finish"] == finish
-        and r["protocol"] == protocol
-        and (method is None or (r["method"], r["backend"]) == (method, backend))
+        if r.scenario == scenario
+        and r.finish == finish
+        and r.protocol == protocol
+        and (method is None or (r.method, r.backend) == (method, backend))
     )
 
 
 def _pick(cmp: Comparison, scenario: str, *, finish="newton", protocol="radial"):
     """Border records of one run of ``scenario``: the preferred method available."""
     recs = _records(cmp, scenario, finish=finish, protocol=protocol)
-    for m in _PREFERRED:
-        sel = [r for r in recs if r["method"] == m]
+    for m in PREFERRED_METHODS:
+        sel = [r for r in recs if r.method == m]
         if sel:
-            b = sel[0]["backend"]
-            return [r for r in sel if r["backend"] == b]
+            b = sel[0].backend
+            return [r for r in sel if r.backend == b]
     return recs
 
 
-def _label_of(r, n: int) -> str:
-    return compact_label(r.get("limits") or "", n)
+def _compact(limits: np.ndarray | str) -> str:
+    return limit_state_label(limits, compact=True)
 
 
 def _draw_arcs(
@@ -275,13 +243,15 @@ def _draw_arcs(
     ms: float = 4.0,
     centre=None,
 ) -> None:
-    """Border points coloured by limit state, each arc joined by a line and queued for one
-    label at its middle (placed by :func:`_finish`)."""
+    """Draw border points coloured by limit state, each arc joined by a line.
+
+    Each arc is queued for one label at its middle (placed by :func:`_finish`).
+    """
     if not recs:
         return
-    pts = np.array([r["point"] for r in recs], dtype=float)
-    goals = np.array([r["goal"] for r in recs], dtype=float)
-    labels = [_label_of(r, n) for r in recs]
+    pts = np.array([r.point for r in recs], dtype=float)
+    goals = np.array([r.goal for r in recs], dtype=float)
+    labels = [_compact(r.limits) for r in recs]
     colour: dict[str, str] = {}
     for lab in labels:
         if lab not in colour:
@@ -299,30 +269,25 @@ def _draw_arcs(
         mid = idx[len(idx) // 2]
         anchor = pts[mid] if len(idx) % 2 else 0.5 * (pts[idx[len(idx) // 2 - 1]] + pts[mid])
         d = goals[mid] - pts[mid]
-        if not np.linalg.norm(d) > 1e-12 or _goal_inside(recs[mid]):
+        if not np.linalg.norm(d) > 1e-12 or recs[mid].goal_inside:  # direction says nothing
             d = anchor - centre
         d = d / (np.linalg.norm(d) or 1.0)
         specs.append(
             {"text": lab, "xy": anchor, "dir": d, "color": c, "size": fontsize, "n": len(idx)}
         )
-    fig._qpcom_labels.append((ax, specs, pts))
-
-
-def _goal_inside(rec) -> bool:
-    """Whether a record's goal was inside the region (its direction says nothing)."""
-    return bool(rec.get("goal_inside"))
+    _PENDING.setdefault(fig, []).append((ax, specs, pts))
 
 
 def _finish(fig):
     """Fix the layout, then place the queued arc labels without overlaps."""
-    if not getattr(fig, "_qpcom_labels", None):
+    pending = _PENDING.pop(fig, [])
+    if not pending:
         return fig
     fig.canvas.draw()
     fig.set_layout_engine("none")
     renderer = fig.canvas.get_renderer()
-    for ax, specs, pts in fig._qpcom_labels:
+    for ax, specs, pts in pending:
         _place(ax, specs, pts, renderer)
-    fig._qpcom_labels = []
     return fig
 
 
@@ -331,8 +296,6 @@ def _overlaps(b, boxes) -> bool:
 
 
 def _place(ax, specs, pts, renderer) -> None:
-    from matplotlib.transforms import Bbox
-
     to_disp = ax.transData.transform
     to_data = ax.transData.inverted().transform
     abox = ax.get_window_extent(renderer)
@@ -401,7 +364,7 @@ def _place(ax, specs, pts, renderer) -> None:
 def _method_runs(recs) -> list[tuple[str, str | None]]:
     runs: list[tuple[str, str | None]] = []
     for r in recs:
-        key = (r["method"], r["backend"])
+        key = (r.method, r.backend)
         if key not in runs:
             runs.append(key)
     return runs
@@ -415,16 +378,19 @@ def _fmt(v, spec: str = ".1e") -> str:
 
 # --------------------------------------------------------------------------- outlines
 def outline_figure(cmp: Comparison, scenario: str, *, protocol: str = "radial"):
-    """Each run's border points over the reference region: one panel per method and back
-    end (columns), raw and finished (rows); points coloured and shaped by their label (see
-    :data:`LABEL_STYLES`), joined to their reference nearest point by a thin segment."""
+    """Draw each run's border points over the reference region.
+
+    One panel per method and back end (columns), raw and finished (rows); points coloured
+    and shaped by their label (see :data:`LABEL_STYLES`), joined to their reference
+    nearest point by a thin segment.
+    """
     ref = cmp.references.get(scenario)
-    recs = [r for r in cmp.points if r["scenario"] == scenario and r["protocol"] == protocol]
+    recs = [r for r in cmp.points if r.scenario == scenario and r.protocol == protocol]
     if not recs:
         return None
     runs = _method_runs(recs)
-    finishes = [f for f in FINISH_LABELS if any(r["finish"] == f for r in recs)]
-    box = _region_box(ref, [r["point"] for r in recs], pad=0.06)
+    finishes = [f for f in FINISH_LABELS if any(r.finish == f for r in recs)]
+    box = _region_box(ref, [r.point for r in recs], pad=0.06)
     aspect = (box[1] - box[0]) / (box[3] - box[2])
     ph = 3.1
     pw = max(1.7, min(4.0, ph * aspect + 0.55))
@@ -434,53 +400,51 @@ def outline_figure(cmp: Comparison, scenario: str, *, protocol: str = "radial"):
     fig = _figure((pw * len(runs), ph * len(finishes) + 1.0))
     axes = np.atleast_2d(fig.subplots(len(finishes), len(runs), squeeze=False))
     summaries = {
-        (o["method"], o["backend"], o["finish"]): o
+        (o.method, o.backend, o.finish): o
         for o in cmp.outlines
-        if o["scenario"] == scenario and o["protocol"] == protocol
+        if o.scenario == scenario and o.protocol == protocol
     }
     used = set()
     for i, f in enumerate(finishes):
         for j, (m, b) in enumerate(runs):
             ax = axes[i, j]
             _draw_region(ax, ref)
-            sel = _sorted(r for r in recs if (r["method"], r["backend"], r["finish"]) == (m, b, f))
+            sel = _sorted(r for r in recs if (r.method, r.backend, r.finish) == (m, b, f))
             if ref is None and len(sel) > 1:  # no region to show: sketch the outline
-                P = np.array([r["point"] for r in sel] + [sel[0]["point"]], dtype=float)
+                P = np.array([r.point for r in sel] + [sel[0].point], dtype=float)
                 ax.plot(P[:, 0], P[:, 1], "-", lw=0.7, color="0.6", zorder=2)
             for r in sel:
-                rp = r.get("reference_point")
+                rp = r.reference_point
                 if rp is not None and np.all(np.isfinite(np.asarray(rp, dtype=float))):
-                    col = LABEL_STYLES.get(r["label"], ("k",))[0]
+                    col = LABEL_STYLES.get(r.label, ("k",))[0]
                     ax.plot(
-                        [r["point"][0], rp[0]],
-                        [r["point"][1], rp[1]],
+                        [r.point[0], rp[0]],
+                        [r.point[1], rp[1]],
                         "-",
                         lw=0.8,
                         color=col,
                         zorder=2.5,
                     )
             for lab, (col, mk, _text) in LABEL_STYLES.items():
-                pts = np.array([r["point"] for r in sel if r["label"] == lab]).reshape(-1, 2)
+                pts = np.array([r.point for r in sel if r.label == lab]).reshape(-1, 2)
                 if len(pts):
                     used.add(lab)
                     ax.plot(pts[:, 0], pts[:, 1], mk, ms=4.2, color=col, mec="k", mew=0.3, zorder=3)
-            s = summaries.get((m, b, f), {})
-            ok = sum(r["label"] == "ok" for r in sel)
+            s = summaries.get((m, b, f))
+            ok = sum(r.label == "ok" for r in sel)
             _style(ax, None)
             measured = (
-                f"{ok}/{len(sel)} ok, Hausdorff {_fmt(s.get('hausdorff'), '.1e')}"
+                f"{ok}/{len(sel)} ok, Hausdorff {_fmt(s.hausdorff if s is not None else None, '.1e')}"
                 if ref is not None
                 else f"{len(sel)} points, not measured"
             )
-            ax.set_title(f"{_run_name(m, b)}, {f}\n{measured}", fontsize=8)
+            ax.set_title(f"{run_name(m, b)}, {f}\n{measured}", fontsize=8)
             _set_box(ax, box)
             if j:
                 ax.set_ylabel("")
             if i + 1 < len(finishes):
                 ax.set_xlabel("")
-    from matplotlib.lines import Line2D
-
-    handles = [
+    handles: list[Artist] = [
         Line2D(
             [],
             [],
@@ -496,8 +460,6 @@ def outline_figure(cmp: Comparison, scenario: str, *, protocol: str = "radial"):
         if k in used
     ]
     if ref is not None:
-        from matplotlib.patches import Patch
-
         handles.append(
             Patch(
                 fc="0.86", ec="k", lw=0.7, label=f"reference region (pixel {float(ref.pixel):.2g})"
@@ -531,18 +493,14 @@ def outline_figure(cmp: Comparison, scenario: str, *, protocol: str = "radial"):
 
 
 # --------------------------------------------------------------------------- Fig. 5
-def _best_point(sc, box):
-    """The reachable set of the moved task point and its best point for the target.
+def _reachable_cloud(sc, box):
+    """Where the task point can be: ``(mask, box)`` on a 220-pixel grid over ``box``.
 
-    Dense grid over the joint box (unlimited joints over ``[-π, π]``), task points by the
-    batched kinematics of :class:`qpcom.region.reference.RegionProblem` (independent of the
-    solvers), rasterised on ``box``; then L-BFGS-B from the five best samples. Returns
-    ``(point, q, distance)`` and the raster ``(mask, extent)``; ``None`` for ``n > 3``.
+    The task points of a dense grid over the joint box (unlimited joints over
+    ``[-π, π]``), by the batched kinematics of
+    :class:`~qpcom.region.reference.RegionProblem`, binned; ``None`` for ``n > 3`` or a
+    stack of several tasks (the grid would not be dense enough, or not feasible).
     """
-    from scipy.optimize import minimize
-
-    from qpcom.region.reference import RegionProblem
-
     model = sc.model
     n = model.n
     if n > 3 or len(sc.tasks) != 1:
@@ -552,59 +510,46 @@ def _best_point(sc, box):
     hi = np.where(np.isfinite(model.upper), model.upper, np.pi)
     per = {1: 4001, 2: 700, 3: 80}[n]
     grids = np.meshgrid(*[np.linspace(lo[i], hi[i], per) for i in range(n)], indexing="ij")
-    Q = np.column_stack([g.ravel() for g in grids])
-    P = problem.values(Q)
-    target = np.asarray(sc.tasks[-1].target, dtype=float)
-    dist = np.linalg.norm(P - target, axis=1)
-    best = None
-    for k in np.argsort(dist)[:5]:
-        res = minimize(
-            lambda q: float(np.sum((problem.values(q)[0] - target) ** 2)),
-            Q[k],
-            method="L-BFGS-B",
-            bounds=list(zip(lo, hi)),
-            options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 500},
-        )
-        x = problem.values(res.x)[0]
-        d = float(np.linalg.norm(x - target))
-        if best is None or d < best[2]:
-            best = (x, res.x, d)
+    P = problem.values(np.column_stack([g.ravel() for g in grids]))
     bins = 220
     H, _, _ = np.histogram2d(
         P[:, 0], P[:, 1], bins=bins, range=[[box[0], box[1]], [box[2], box[3]]]
     )
-    return best, (H.T > 0, box)
+    return H.T > 0, box
 
 
 def fig5(cmp: Comparison):
-    """Two-link (paper Fig. 5): start posture, target, each method's raw final posture, and
-    the best reachable point (Fig. 5c) found independently of the solvers."""
-    recs = [r for r in cmp.effector if r["finish"] == "raw"]
+    """Draw two-link (paper Fig. 5): each method's raw final posture and the best point.
+
+    Start posture, target, each method's raw final posture, and the best reachable point
+    (Fig. 5c) of the records (found independently of the solvers,
+    :attr:`~qpcom.harness.records.EffectorRecord.reference_q`).
+    """
+    recs = [r for r in cmp.effector if r.finish == "raw"]
     if not recs:
         return None
-    sc = cmp.scenarios[recs[0]["scenario"]]
+    sc = cmp.scenarios[recs[0].scenario]
     model = sc.model
-    target = np.asarray(recs[0]["target"], dtype=float)
+    target = np.asarray(recs[0].target, dtype=float)
     panels = len(recs) + 1
     ncol = min(4, panels)
     nrow = math.ceil(panels / ncol)
-    qs = [sc.q0] + [np.asarray(r["q"]) for r in recs]
+    qs = [sc.q0] + [np.asarray(r.q) for r in recs]
     box = _full_box(model, None, qs, pad=0.05)
     box = _region_box(None, np.array([[box[0], box[2]], [box[1], box[3]], target]), pad=0.05)
-    found = _best_point(sc, box)
-    best, cloud = found if found is not None else (None, None)
+    cloud = _reachable_cloud(sc, box)
+    best_q = np.asarray(recs[0].reference_q, dtype=float)
+    best_p = np.asarray(recs[0].reference_point, dtype=float)
     aspect = (box[1] - box[0]) / (box[3] - box[2])
     pw = min(2.7 * aspect + 0.45, _MAX_WIDTH / ncol)
     ph = (pw - 0.45) / aspect + 0.75  # room for the two-line titles
     fig = _figure((pw * ncol, nrow * ph + 1.0))
     axes = np.atleast_2d(fig.subplots(nrow, ncol, squeeze=False))
     circle = np.linspace(0, 2 * np.pi, 300)
-    d_star = recs[0]["reference_distance"]
+    d_star = recs[0].reference_distance
 
     def common(ax):
         if cloud is not None:
-            from matplotlib.colors import ListedColormap
-
             mask, ext = cloud
             ax.imshow(
                 np.ma.masked_where(~mask, mask.astype(float)),
@@ -625,8 +570,7 @@ def fig5(cmp: Comparison):
                 lw=1.0,
                 zorder=1,
             )
-        if best is not None:
-            ax.plot(*best[0], "*", ms=13, color="gold", mec="k", mew=0.6, zorder=5.5)
+        ax.plot(*best_p, "*", ms=13, color="gold", mec="k", mew=0.6, zorder=5.5)
 
     for ax, r in zip(axes.flat, recs):
         common(ax)
@@ -640,37 +584,33 @@ def fig5(cmp: Comparison):
             highlight_limits=False,
             zorder=1.5,
         )
-        draw_posture(ax, model, r["q"], show_com=False)
-        p = np.asarray(r["point"], dtype=float)
+        draw_posture(ax, model, r.q, show_com=False)
+        p = np.asarray(r.point, dtype=float)
         ax.plot(*p, "o", ms=4, color="C3", mec="k", mew=0.4, zorder=6)
         ax.plot([p[0], target[0]], [p[1], target[1]], "--", color="C3", lw=1)
         _style(ax)
         ax.set_title(
-            f"{_run_name(r['method'], r['backend'])} (raw): {r['status']}, "
-            f"{r['limits'] or 'no limit'}\nerror {r['distance']:.4f}, error − d* = "
-            f"{_fmt(r['global_error'], '.1e')}",
+            f"{run_name(r.method, r.backend)} (raw): {r.status}, "
+            f"{r.limits or 'no limit'}\nerror {r.distance:.4f}, error − d* = "
+            f"{_fmt(r.global_error, '.1e')}",
             fontsize=8,
         )
         _set_box(ax, box)
     k = len(recs)
-    if best is not None:
-        ax = axes.flat[k]
-        common(ax)
-        draw_posture(ax, model, best[1], show_com=False)
-        ax.plot([best[0][0], target[0]], [best[0][1], target[1]], "--", color="C3", lw=1)
-        _style(ax)
-        ax.set_title(
-            f"best reachable point (Fig. 5c): {compact_label(model.limit_state(best[1]))}\n"
-            f"error {best[2]:.4f} (grid + L-BFGS-B; d* = {_fmt(d_star, '.4f')})",
-            fontsize=8,
-        )
-        _set_box(ax, box)
-        k += 1
+    ax = axes.flat[k]
+    common(ax)
+    draw_posture(ax, model, best_q, show_com=False)
+    ax.plot([best_p[0], target[0]], [best_p[1], target[1]], "--", color="C3", lw=1)
+    _style(ax)
+    ax.set_title(
+        f"best reachable point (Fig. 5c): {_compact(model.limit_state(best_q))}\n"
+        f"error d* = {_fmt(d_star, '.4f')} (multi-start L-BFGS-B)",
+        fontsize=8,
+    )
+    _set_box(ax, box)
+    k += 1
     for ax in axes.flat[k:]:
         ax.set_visible(False)
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
     handles = [
         Line2D([], [], ls="", marker="s", color="k", ms=7, label="target (unreachable)"),
         Line2D([], [], ls="", marker="o", color="C3", ms=5, label="end effector"),
@@ -690,21 +630,24 @@ def fig5(cmp: Comparison):
 
 # --------------------------------------------------------------------------- Fig. 2
 def fig2(cmp: Comparison):
-    """Chain16 (paper Fig. 2): postures at the goals (preferred method) and each method's
-    CoM path, one small panel per method with steps per goal and path/straight ratios."""
-    recs = [r for r in cmp.paths if r["finish"] == "raw"]
-    if not recs or any(r.get("path") is None for r in recs):
+    """Draw chain16 (paper Fig. 2): postures at the goals and each method's CoM path.
+
+    The postures of the preferred method; one small panel per method with steps per goal
+    and path/straight ratios.
+    """
+    recs = [r for r in cmp.paths if r.finish == "raw"]
+    if not recs or any(r.path is None for r in recs):
         return None
-    sc = cmp.scenarios[recs[0]["scenario"]]
+    sc = cmp.scenarios[recs[0].scenario]
     model = sc.model
     runs = _method_runs(recs)
-    best = next((k for k in _PREFERRED for (m, _b) in runs if m == k), runs[0][0])
-    bsel = [r for r in recs if r["method"] == best]
-    bsel = [r for r in bsel if r["backend"] == bsel[0]["backend"]]
-    qs = [sc.q0] + [np.asarray(r["q"]) for r in bsel]
+    best = next((k for k in PREFERRED_METHODS for (m, _b) in runs if m == k), runs[0][0])
+    bsel = [r for r in recs if r.method == best]
+    bsel = [r for r in bsel if r.backend == bsel[0].backend]
+    qs = [sc.q0] + [np.asarray(r.q) for r in bsel]
     box = _full_box(model, None, qs, pad=0.05)
     goals = np.asarray(sc.goals, dtype=float)
-    allpath = np.vstack([np.asarray(r["path"]).reshape(-1, 2) for r in recs] + [goals])
+    allpath = np.vstack([np.asarray(r.path).reshape(-1, 2) for r in recs] + [goals])
     pbox = _region_box(None, allpath, pad=0.08)
     ncol = math.ceil(len(runs) / 2)
     fig = _figure((5.6 + 2.6 * ncol, 4.9))
@@ -712,34 +655,40 @@ def fig2(cmp: Comparison):
     ax = fig.add_subplot(gs[:, :2])
     letters = "abcdefghijklmnopqrstuvwxyz"
     draw_posture(ax, model, sc.q0, color="0.75", goal=None)
-    ax.annotate("(a)", model.com(sc.q0), xytext=(5, -13), textcoords="offset points", fontsize=9)
+    ax.annotate(
+        "(a)", tuple(model.com(sc.q0)), xytext=(5, -13), textcoords="offset points", fontsize=9
+    )
     for k, r in enumerate(bsel):
-        draw_posture(ax, model, r["q"], goal=r["goal"], color=f"C{k}", alpha=0.85)
+        draw_posture(ax, model, r.q, goal=r.goal, color=f"C{k}", alpha=0.85)
         ax.annotate(
-            f"({letters[k + 1]})", r["point"], xytext=(7, 7), textcoords="offset points", fontsize=9
+            f"({letters[k + 1]})",
+            tuple(r.point),
+            xytext=(7, 7),
+            textcoords="offset points",
+            fontsize=9,
         )
-        path = np.asarray(r["path"]).reshape(-1, 2)
+        path = np.asarray(r.path).reshape(-1, 2)
         ax.plot(path[:, 0], path[:, 1], "-", marker=".", ms=3, color="k", lw=0.8, zorder=4)
     _style(
         ax,
-        f"{_run_name(best, bsel[0]['backend'])} (raw): start (a), postures at the goals "
+        f"{run_name(best, bsel[0].backend)} (raw): start (a), postures at the goals "
         f"(b)–({letters[len(bsel)]})\nblack: the CoM path, one dot per step",
         fontsize=8.5,
     )
     _set_box(ax, box)
     for j, (m, b) in enumerate(runs):
         axp = fig.add_subplot(gs[j % 2, 2 + j // 2])
-        sel = [r for r in recs if (r["method"], r["backend"]) == (m, b)]
+        sel = [r for r in recs if (r.method, r.backend) == (m, b)]
         for gi, r in enumerate(sel):
-            path = np.asarray(r["path"]).reshape(-1, 2)
+            path = np.asarray(r.path).reshape(-1, 2)
             axp.plot(path[:, 0], path[:, 1], "-", marker=".", ms=3.5, lw=1.0, color=f"C{gi}")
-            axp.plot(*np.asarray(r["start"]), "o", ms=3, color="k")
+            axp.plot(*np.asarray(r.start), "o", ms=3, color="k")
         axp.plot(goals[:, 0], goals[:, 1], "s", ms=6, mfc="0.8", mec="0.4", zorder=0.5)
         steps = "/".join(
-            str(r["steps_to_reach"] if r["steps_to_reach"] is not None else "–") for r in sel
+            str(r.steps_to_reach if r.steps_to_reach is not None else "–") for r in sel
         )
-        ratio = max((r["path_ratio"] or 0.0) for r in sel)
-        _style(axp, f"{_run_name(m, b)}: steps {steps}\npath/straight ≤ {ratio:.3f}", fontsize=8)
+        ratio = max((r.path_ratio or 0.0) for r in sel)
+        _style(axp, f"{run_name(m, b)}: steps {steps}\npath/straight ≤ {ratio:.3f}", fontsize=8)
         _set_box(axp, pbox)
     fig.suptitle(
         f"{sc.name}: {sc.description}; right: every method's CoM path (raw), one colour per "
@@ -761,10 +710,7 @@ def _named_states(n: int) -> list[tuple[str, str]]:
 
 
 def _conventions(ax) -> None:
-    """A panel explaining the drawing convention (paper section 5)."""
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
+    """Draw a panel explaining the drawing convention (paper section 5)."""
     ax.set_axis_off()
     handles = [
         Patch(fc="0.86", ec="k", lw=0.7, label="reference region (independent)"),
@@ -786,11 +732,11 @@ def _conventions(ax) -> None:
 
 
 def fig6(cmp: Comparison, scenario: str = "arm3"):
-    """Arm3 (paper Fig. 6): the region with the border arcs by limit state, and the
-    postures at the named limit states."""
-    if scenario not in cmp.scenarios or cmp.references.get(scenario) is None:
+    """Draw arm3 (paper Fig. 6): the border arcs by limit state and the named postures."""
+    ref = cmp.references.get(scenario)
+    if scenario not in cmp.scenarios or ref is None:
         return None
-    sc, ref = cmp.scenarios[scenario], cmp.references[scenario]
+    sc = cmp.scenarios[scenario]
     m = sc.model
     recs = _pick(cmp, scenario)
     fig = _figure((13.0, 7.0))
@@ -798,9 +744,9 @@ def fig6(cmp: Comparison, scenario: str = "arm3"):
     ax0 = fig.add_subplot(gs[:, 0])
     _draw_region(ax0, ref)
     _draw_arcs(fig, ax0, recs, m.n, centre=ref.centroid, fontsize=8.5, ms=5)
-    run = _run_name(recs[0]["method"], recs[0]["backend"]) if recs else "none"
+    run = run_name(recs[0].method, recs[0].backend) if recs else "none"
     _style(ax0, f"border points by limit state\n({run}, finished, {len(recs)} radial goals)")
-    box = _region_box(ref, [r["point"] for r in recs], pad=0.06)
+    box = _region_box(ref, [r.point for r in recs], pad=0.06)
     cx, w = 0.5 * (box[0] + box[1]), box[1] - box[0]
     _set_box(ax0, (cx - 0.8 * w, cx + 0.8 * w, box[2], box[3]))
     names = _named_states(m.n)
@@ -813,11 +759,11 @@ def fig6(cmp: Comparison, scenario: str = "arm3"):
         elif state == names[4][0]:
             q = m.upper.copy()
         else:
-            cand = [r for r in recs if (r["limits"] or "free") == state]
+            cand = [r for r in recs if (r.limits or "free") == state]
             q = None
             if cand:
                 r = cand[len(cand) // 2]
-                q, goal = np.asarray(r["q"]), np.asarray(r["goal"])
+                q, goal = np.asarray(r.q), np.asarray(r.goal)
         shown.append((what, state, q, goal))
     full = _full_box(
         m, ref, [q for _w, _s, q, _g in shown if q is not None] + [np.zeros(m.n)], pad=0.04
@@ -837,12 +783,12 @@ def fig6(cmp: Comparison, scenario: str = "arm3"):
             u = (goal - p) / np.linalg.norm(goal - p)
             ax.annotate(
                 "",
-                xy=p + 0.3 * m.reach * u,
-                xytext=p,
+                xy=tuple(p + 0.3 * m.reach * u),
+                xytext=tuple(p),
                 arrowprops={"arrowstyle": "-|>", "color": _GOAL_ARROW, "lw": 1.6},
                 zorder=7,
             )
-        lab = compact_label(m.limit_state(q))
+        lab = _compact(m.limit_state(q))
         _style(ax, f"{what}:\n{lab}", fontsize=8.5)
         _set_box(ax, full)
     _conventions(fig.add_subplot(gs[1, 3]))
@@ -851,46 +797,49 @@ def fig6(cmp: Comparison, scenario: str = "arm3"):
 
 
 # --------------------------------------------------------------------------- Fig. 7
-def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
-    """Arm20 (paper Fig. 7): doubly curved posture (a), inner border traced from it (b),
-    the all-Min posture (c), outer border arcs by limit state (d)."""
-    from qpcom.region.border import doubly_curved_posture
+def fig7(cmp: Comparison, scenario: str = "arm20"):
+    """Draw arm20 (paper Fig. 7): the doubly curved posture and the two borders.
 
-    if scenario not in cmp.scenarios or cmp.references.get(scenario) is None:
+    Doubly curved posture (a), inner border traced from it (b), the all-Min posture (c),
+    outer border arcs by limit state (d).
+
+    The inner border comes from the comparison's concave protocol, else from its
+    :attr:`~qpcom.harness.records.Comparison.figure_points`.
+    """
+    ref = cmp.references.get(scenario)
+    if scenario not in cmp.scenarios or ref is None:
         return None
-    sc, ref = cmp.scenarios[scenario], cmp.references[scenario]
+    sc = cmp.scenarios[scenario]
     m = sc.model
     q_dc = doubly_curved_posture(m)
     if not (np.all(np.isfinite(m.lower)) and np.all(np.isfinite(m.upper))):
         return None
-    k = goals or int(cmp.settings.get("goals", 24))
+    k = int(cmp.settings.get("goals", 24))
     outer = _pick(cmp, scenario)
-    method = outer[0]["method"] if outer else "cic-active"
-    backend = outer[0]["backend"] if outer else None
+    method = outer[0].method if outer else "cic-active"
+    backend = outer[0].backend if outer else None
     inner = [
         r
         for r in cmp.points
-        if r["scenario"] == scenario
-        and r["protocol"] == "concave"
-        and r["finish"] == "newton"
-        and r.get("start") == "doubly-curved"
-        and (r["method"], r["backend"]) == (method, backend)
+        if r.scenario == scenario
+        and r.protocol == "concave"
+        and r.finish == "newton"
+        and r.start == "doubly-curved"
+        and (r.method, r.backend) == (method, backend)
     ]
     if inner:
-        inner_q = [np.asarray(r["q"]) for r in inner]
-        inner_goals = [np.asarray(r["goal"]) for r in inner]
+        inner_q = [np.asarray(r.q) for r in inner]
+        inner_goals = [np.asarray(r.goal) for r in inner]
         traced = "from the comparison's concave protocol"
-    else:  # the comparison did not run the concave protocol: trace it for the figure
-        try:
-            pts = _trace(sc, method, backend, "concave", 2 * k, "newton", 0, {}, reference=ref)
-        except (ImportError, QpcomError):
-            pts = []
-        pts = [p for p in pts if p.start == "doubly-curved"]
-        inner_q = [p.q for p in pts]
-        inner_goals = [p.goal for p in pts]
+    else:  # the comparison did not run the concave protocol: the harness traced it apart
+        pts = [r for r in cmp.figure_points if r.scenario == scenario]
+        inner_q = [np.asarray(r.q) for r in pts]
+        inner_goals = [np.asarray(r.goal) for r in pts]
+        if pts:
+            method, backend = pts[0].method, pts[0].backend
         traced = f"traced for the figure ({2 * k} concave goals)"
     full = _full_box(m, ref, [q_dc, m.lower, m.upper], pad=0.03)
-    zoom = _region_box(ref, [r["point"] for r in outer], pad=0.05)
+    zoom = _region_box(ref, [r.point for r in outer], pad=0.05)
     zw = zoom[1] - zoom[0]
     dbox = (zoom[0] - 0.35 * zw, zoom[1] + 0.35 * zw, zoom[2], zoom[3])
 
@@ -905,10 +854,10 @@ def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
     for ax in (a, b, c, d):
         _draw_region(ax, ref)
     draw_posture(a, m, q_dc)
-    _style(a, f"(a) doubly curved:\n{compact_label(m.limit_state(q_dc))}", fontsize=9)
+    _style(a, f"(a) doubly curved:\n{_compact(m.limit_state(q_dc))}", fontsize=9)
     _set_box(a, full)
     draw_posture(c, m, m.lower.copy())
-    _style(c, f"(c) all Min, singly curved:\n{compact_label(m.limit_state(m.lower))}", fontsize=9)
+    _style(c, f"(c) all Min, singly curved:\n{_compact(m.limit_state(m.lower))}", fontsize=9)
     _set_box(c, full)
     b.plot(*m.com(q_dc), "s", ms=7, color="k", zorder=4, label="CoM of (a), the start")
     if inner_q:
@@ -957,7 +906,7 @@ def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
     b.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, frameon=False)
     _style(
         b,
-        f"(b) inner border, warm-started from (a)\n{_run_name(method, backend)}, {traced}",
+        f"(b) inner border, warm-started from (a)\n{run_name(method, backend)}, {traced}",
         fontsize=8.5,
     )
     _set_box(
@@ -972,7 +921,7 @@ def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
     _style(
         d,
         f"(d) outer border: limits with a singular rest\n"
-        f"{_run_name(method, backend)}, finished, {len(outer)} radial goals",
+        f"{run_name(method, backend)}, finished, {len(outer)} radial goals",
         fontsize=8.5,
     )
     _set_box(d, dbox)
@@ -982,10 +931,13 @@ def fig7(cmp: Comparison, scenario: str = "arm20", *, goals: int | None = None):
 
 # --------------------------------------------------------------------------- Fig. 8
 def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
-    """Arm20-fixed-end (paper Fig. 8): border arcs by limit state over the region under the
-    effector constraint, and successive postures taking the CoM to the lower part.
+    """Draw arm20-fixed-end (paper Fig. 8): border arcs and successive postures.
 
-    Drawn from the border points alone (and said so) when the reference is missing."""
+    Border arcs by limit state over the region under the effector constraint, and
+    successive postures taking the CoM to the lower part.
+
+    Drawn from the border points alone (and said so) when the reference is missing.
+    """
     if scenario not in cmp.scenarios:
         return None
     recs = _pick(cmp, scenario)
@@ -993,7 +945,7 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
         return None
     sc, ref = cmp.scenarios[scenario], cmp.references.get(scenario)
     m = sc.model
-    pts = np.array([r["point"] for r in recs], dtype=float)
+    pts = np.array([r.point for r in recs], dtype=float)
     fig = _figure((13.0, 6.4))
     gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.15])
     a = fig.add_subplot(gs[0, 0])
@@ -1006,18 +958,18 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
         eff = np.asarray(getattr(t0, "target", None), dtype=float)
     # successive postures: the CoM from its start down to the lowest border points
     c0 = m.com(sc.q0)
-    lower = sorted((r for r in recs if r["point"][1] < c0[1]), key=lambda r: -r["point"][1])
+    lower = sorted((r for r in recs if r.point[1] < c0[1]), key=lambda r: -r.point[1])
     # CoM squares small against this narrow region, each posture's CoM apart from the last
     com_size = 0.012 * m.reach
     gap = 1.5 * com_size
     picks: list = []
     last = c0
     for r in lower:  # going down, each posture's CoM clearly apart from the previous one
-        if np.linalg.norm(np.asarray(r["point"]) - last) >= gap:
+        if np.linalg.norm(np.asarray(r.point) - last) >= gap:
             picks.append(r)
-            last = np.asarray(r["point"])
+            last = np.asarray(r.point)
     if lower and (not picks or picks[-1] is not lower[-1]):
-        if picks and np.linalg.norm(np.asarray(picks[-1]["point"]) - lower[-1]["point"]) < gap:
+        if picks and np.linalg.norm(np.asarray(picks[-1].point) - lower[-1].point) < gap:
             picks[-1] = lower[-1]
         else:
             picks.append(lower[-1])
@@ -1027,7 +979,7 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
         draw_posture(
             a,
             m,
-            np.asarray(r["q"]),
+            np.asarray(r.q),
             color=f"C{j}",
             alpha=0.75,
             highlight_limits=False,
@@ -1036,7 +988,7 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
         )
         a.annotate(
             f"{j + 1}",
-            r["point"],
+            r.point,
             xytext=(11, 0),
             textcoords="offset points",
             fontsize=9,
@@ -1050,7 +1002,7 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
         for ax in (a, b):
             ax.plot(*eff, "x", color="k", ms=9, mew=2, zorder=8, label="fixed end effector")
         a.legend(fontsize=8, loc="upper left")
-    full = _full_box(m, ref, [sc.q0] + [np.asarray(r["q"]) for r in picks], pad=0.04)
+    full = _full_box(m, ref, [sc.q0] + [np.asarray(r.q) for r in picks], pad=0.04)
     _style(
         a,
         "start posture (grey) and successive border postures 1–"
@@ -1076,7 +1028,7 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
     zoom = _region_box(ref, pts, pad=0.05)
     w = zoom[1] - zoom[0]
     _set_box(b, (zoom[0] - 0.45 * w, zoom[1] + 0.45 * w, zoom[2], zoom[3]))
-    run = _run_name(recs[0]["method"], recs[0]["backend"])
+    run = run_name(recs[0].method, recs[0].backend)
     note = "" if ref is not None else "\nreference region not available: border points only"
     _style(
         b,
@@ -1092,20 +1044,20 @@ def save_figures(cmp: Comparison, out_dir) -> list[Path]:
     """Draw every figure the comparison supports and write them as PNG into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    makers = {
+    makers: dict[str, Callable[[], Figure | None]] = {
         "fig5_two_link.png": lambda: fig5(cmp),
         "fig2_chain16.png": lambda: fig2(cmp),
         "fig6_arm3.png": lambda: fig6(cmp),
         "fig7_arm20.png": lambda: fig7(cmp),
         "fig8_arm20_fixed_end.png": lambda: fig8(cmp),
     }
-    protocols = sorted({r["protocol"] for r in cmp.points})
-    names = sorted({r["scenario"] for r in cmp.points})
+    protocols = sorted({r.protocol for r in cmp.points})
+    names = sorted({r.scenario for r in cmp.points})
     for name in names:
         for proto in protocols:
-            if any(r["scenario"] == name and r["protocol"] == proto for r in cmp.points):
-                makers[f"outline_{name}_{proto}.png"] = lambda name=name, proto=proto: (
-                    outline_figure(cmp, name, protocol=proto)
+            if any(r.scenario == name and r.protocol == proto for r in cmp.points):
+                makers[f"outline_{name}_{proto}.png"] = functools.partial(
+                    outline_figure, cmp, name, protocol=proto
                 )
     written = []
     for fname, make in makers.items():
@@ -1116,139 +1068,3 @@ def save_figures(cmp: Comparison, out_dir) -> list[Path]:
         fig.savefig(path)
         written.append(path)
     return written
-
-
-# --------------------------------------------------------------------------- loading
-def _cached_reference(sc, resolution, cache_dir, options):
-    """The cached reference region of ``sc`` as ``qpcom compare`` builds it, or None."""
-    from qpcom.region import reference as refmod
-
-    problem = refmod.RegionProblem(sc.model, sc.tasks)
-    q0 = sc.model.check_posture(sc.q0, "scenario.q0")
-    settings = {"resolution": 200, "samples": 60000, "seed": 0, "check_goals": 24}
-    settings.update({k: v for k, v in options.items() if k in settings})
-    if resolution is not None:
-        settings["resolution"] = int(resolution)
-    key = refmod._cache_key(problem, q0, settings)
-    cdir = Path(cache_dir) if cache_dir is not None else refmod.default_cache_dir()
-    path = cdir / f"reference-{refmod._safe(sc.name)}-{key}.npz"
-    if not (path.exists() and path.with_suffix(".json").exists()):
-        return None
-    return refmod.ReferenceRegion.load(path, problem)
-
-
-def load_comparison(source, *, cache_dir=None, reference_options=None) -> Comparison:
-    """A :class:`~qpcom.harness.compare.Comparison` rebuilt from a saved ``compare.json``.
-
-    Parameters
-    ----------
-    source : the ``compare.json`` file or the directory holding it.
-    cache_dir : the reference cache (default ``$QPCOM_CACHE`` or ``~/.cache/qpcom``).
-    reference_options : the ``reference_options`` the run was made with (default
-        :data:`qpcom.harness.compare.REFERENCE_OPTIONS`, those of ``qpcom compare``).
-
-    The scenarios are rebuilt by name; each border scenario's reference region is taken
-    from the cache only (never rebuilt here; missing ones are ``None`` with a note, and
-    the figures say so). Records of CoM paths saved without their step-by-step ``path``
-    (older files) get it by replaying the same deterministic solves; a replay whose final
-    points differ from the saved ones is noted and not used.
-
-    Raises
-    ------
-    InvalidInputError : no readable ``compare.json`` at ``source``.
-    """
-    from qpcom.harness.compare import REFERENCE_OPTIONS, Progress, _path_records
-    from qpcom.scenarios import scenario
-
-    p = Path(source)
-    if p.is_dir():
-        p = p / "compare.json"
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
-        raise InvalidInputError(
-            f"source: expected a readable compare.json (or its directory), got {str(p)!r}: {e}"
-        ) from e
-    settings = doc.get("settings", {})
-    cmp = Comparison(
-        points=doc.get("points", []),
-        outlines=doc.get("outlines", []),
-        effector=doc.get("effector", []),
-        paths=doc.get("paths", []),
-        claims=doc.get("claims", {}),
-        environment=doc.get("environment", {}),
-        settings=settings,
-        seconds=float(doc.get("seconds") or 0.0),
-        notes=list(doc.get("notes", [])),
-    )
-    names = list(settings.get("scenarios", []))
-    for r in cmp.points + cmp.effector + cmp.paths:
-        if r["scenario"] not in names:
-            names.append(r["scenario"])
-    for name in names:
-        cmp.scenarios[name] = scenario(name)
-    for name in sorted({r["scenario"] for r in cmp.points}):
-        ref = _cached_reference(
-            cmp.scenarios[name],
-            settings.get("resolution"),
-            cache_dir,
-            dict(REFERENCE_OPTIONS if reference_options is None else reference_options),
-        )
-        if ref is not None and "references" in doc and name in doc["references"]:
-            saved = np.asarray(doc["references"][name].get("extent"), dtype=float)
-            if saved.shape != (4,) or not np.allclose(saved, np.asarray(ref.extent), rtol=1e-12):
-                cmp.notes.append(f"figures: the cached reference of {name} is not the run's")
-                ref = None
-        elif ref is None:
-            cmp.notes.append(f"figures: no cached reference region of {name}")
-        cmp.references[name] = ref
-    missing = sorted({r["scenario"] for r in cmp.paths if r.get("path") is None})
-    opts = {k: v for k, v in settings.get("solve", {}).items() if v is not None}
-    for name in missing:
-        sc = cmp.scenarios[name]
-        saved = [r for r in cmp.paths if r["scenario"] == name]
-        runs = _method_runs(saved)
-        fins = [f for f in FINISH_LABELS if any(r["finish"] == f for r in saved)]
-        replay = _path_records(sc, runs, fins, opts, Progress(1, None))
-        index = {(r["method"], r["backend"], r["finish"], r["goal_index"]): r for r in replay}
-        tol = 1e-9 * sc.model.reach
-        for r in saved:
-            got = index.get((r["method"], r["backend"], r["finish"], r["goal_index"]))
-            if got is not None and np.allclose(got["point"], r["point"], rtol=0, atol=tol):
-                r["path"] = np.asarray(got["path"], dtype=float)
-            else:
-                cmp.notes.append(
-                    f"figures: replayed path of {name} {r['method']} {r['finish']} goal "
-                    f"{r['goal_index']} does not end at the saved point"
-                )
-    return cmp
-
-
-def main(argv=None) -> int:
-    """``python -m qpcom.viz.figures RESULTS [--out DIR]``: redraw the PNGs of a saved run."""
-    ap = argparse.ArgumentParser(
-        prog="python -m qpcom.viz.figures",
-        description="Redraw the figures of a saved qpcom compare run (compare.json) "
-        "without re-running it; references are read from the cache.",
-    )
-    ap.add_argument("source", help="compare.json or the directory holding it")
-    ap.add_argument("--out", help="where to write the PNGs (default: next to compare.json)")
-    ap.add_argument("--cache", help="reference cache directory (default ~/.cache/qpcom)")
-    args = ap.parse_args(argv)
-    try:
-        cmp = load_comparison(args.source, cache_dir=args.cache)
-        src = Path(args.source)
-        out = Path(args.out) if args.out else (src if src.is_dir() else src.parent)
-        written = save_figures(cmp, out)
-    except QpcomError as e:
-        print(f"qpcom.viz.figures: {e}", file=sys.stderr)
-        return 2
-    for note in cmp.notes:
-        print(f"note: {note}", file=sys.stderr)
-    for path in written:
-        print(path)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -362,6 +362,16 @@ PATH_COLUMNS = [
     "passes_mean",
     "seconds",
 ]
+EFFECTOR_MARKDOWN = [
+    c
+    for c in EFFECTOR_COLUMNS
+    if c not in ("stationarity", "limit_violation", "seconds", "point", "q")
+]
+"""The columns of the Fig. 5 table of ``report.md``."""
+PATH_MARKDOWN = [
+    c for c in PATH_COLUMNS if c not in ("goal", "stationarity", "passes_mean", "seconds")
+]
+"""The columns of the Fig. 2 table of ``report.md``."""
 
 COLUMN_HELP = """\
 columns of the outline table (one row per scenario, method, back end, finish, protocol):
@@ -412,34 +422,10 @@ def tables_markdown(cmp: Comparison) -> str:
             out.append("")
     if cmp.effector:
         out += ["## Fig. 5: effector to an unreachable target", ""]
-        cols = [
-            "scenario",
-            "method",
-            "backend",
-            "finish",
-            "status",
-            "steps",
-            "distance",
-            "reference_distance",
-            "global_error",
-            "limits",
-        ]
-        out += [markdown_table([r.as_dict() for r in cmp.effector], cols), ""]
+        out += [markdown_table([r.as_dict() for r in cmp.effector], EFFECTOR_MARKDOWN), ""]
     if cmp.paths:
         out += ["## Fig. 2: CoM through successive goals", ""]
-        cols = [
-            "scenario",
-            "method",
-            "backend",
-            "finish",
-            "goal_index",
-            "status",
-            "steps",
-            "steps_to_reach",
-            "path_ratio",
-            "error",
-        ]
-        out += [markdown_table([r.as_dict() for r in cmp.paths], cols), ""]
+        out += [markdown_table([r.as_dict() for r in cmp.paths], PATH_MARKDOWN), ""]
     if cmp.notes:
         out += ["## Not measured", ""] + [f"- {n}" for n in cmp.notes] + [""]
     out += ["## The paper's claims", ""]

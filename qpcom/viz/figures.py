@@ -144,21 +144,24 @@ def _style(ax, title: str | None = None, *, fontsize: float = 9.0) -> None:
         ax.set_title(title, fontsize=fontsize)
 
 
-def _draw_region(ax, ref, *, shade: str = "0.86") -> None:
-    """Draw the reference raster (light grey) and its outline (thin black lines)."""
-    if ref is None:
-        return
-    raster = np.asarray(ref.raster, dtype=float)
-    ext = [float(v) for v in np.asarray(ref.extent, dtype=float).reshape(-1)]
+def _shade(ax, mask: np.ndarray, extent, colour: str) -> None:
+    """Paint the ``True`` pixels of ``mask`` (ny, nx) over ``extent`` in one colour."""
     ax.imshow(
-        np.ma.masked_where(raster == 0, raster),
+        np.ma.masked_where(~mask, mask.astype(float)),
         origin="lower",
-        extent=ext,
-        cmap=ListedColormap([shade]),
+        extent=[float(v) for v in np.asarray(extent, dtype=float).reshape(-1)],
+        cmap=ListedColormap([colour]),
         interpolation="nearest",
         zorder=0,
         aspect="equal",
     )
+
+
+def _draw_region(ax, ref, *, shade: str = "0.86") -> None:
+    """Draw the reference raster (light grey) and its outline (thin black lines)."""
+    if ref is None:
+        return
+    _shade(ax, np.asarray(ref.raster, dtype=bool), ref.extent, shade)
     for line in ref.outline():
         line = np.asarray(line, dtype=float).reshape(-1, 2)
         ax.plot(line[:, 0], line[:, 1], "-", lw=0.7, color="k", zorder=0.5)
@@ -550,16 +553,7 @@ def fig5(cmp: Comparison):
 
     def common(ax):
         if cloud is not None:
-            mask, ext = cloud
-            ax.imshow(
-                np.ma.masked_where(~mask, mask.astype(float)),
-                origin="lower",
-                extent=ext,
-                cmap=ListedColormap([_REACH_SHADE]),
-                interpolation="nearest",
-                zorder=0,
-                aspect="equal",
-            )
+            _shade(ax, cloud[0], cloud[1], _REACH_SHADE)
         ax.plot(*target, "s", ms=8, color="k", zorder=5)
         if d_star is not None:
             ax.plot(

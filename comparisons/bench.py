@@ -45,8 +45,13 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import qpcom  # noqa: E402
-from qpcom.batch import radial_goals, solve_batch  # noqa: E402
-from qpcom.driver import DEFAULTS  # noqa: E402
+from qpcom.batch import solve_batch  # noqa: E402
+from qpcom.region.border import radial_goals  # noqa: E402
+from qpcom.settings import DriverSettings  # noqa: E402
+
+DEFAULTS = DriverSettings().as_dict()
+from qpcom.optimality import stationarity
+from qpcom.scenarios import custom_scenario
 
 STATIONARITY_BOUND = 1e-9  # the issue's convergence bound [length²/rad]
 LINES: list[str] = []
@@ -75,8 +80,7 @@ def make_bare_step(model: qpcom.PlanarChain, goal: np.ndarray, damping: float, m
     ``phi = cumsum(q)``; per-body CoM vectors ``u_k = R(phi_k) a_k``; the kinetic Jacobian
     ``J = z x suffix-sums(u)``; ``dq = Jᵀ (J Jᵀ + λ² I)⁻¹ e`` with ``e = g - G`` clamped.
     """
-    a = model._a
-    ax, ay = a[:, 0], a[:, 1]
+    ax, ay = model.com_lever.real.copy(), model.com_lever.imag.copy()
     lam2 = damping * damping
     eye = np.eye(2)
 
@@ -85,7 +89,7 @@ def make_bare_step(model: qpcom.PlanarChain, goal: np.ndarray, damping: float, m
         c, s = np.cos(phi), np.sin(phi)
         u = np.stack((c * ax - s * ay, s * ax + c * ay), axis=1)
         T = np.cumsum(u[::-1], axis=0)[::-1]
-        com = model.base + u.sum(axis=0)
+        com = np.array((model.com_origin.real, model.com_origin.imag)) + u.sum(axis=0)
         J = np.vstack((-T[:, 1], T[:, 0]))
         e = goal - com
         nrm = np.linalg.norm(e)
@@ -103,8 +107,8 @@ def make_tuned_bare_step(model, goal: np.ndarray, damping: float, max_step: floa
     system solved in scalar arithmetic. Shown beside the target's baseline (which is the
     step as a user writes it, the issue's ~25 µs calibration) so the ratio can be read
     against both."""
-    a_c = model._a_c
-    gc = complex(goal[0], goal[1]) - model._base_c
+    a_c = model.com_lever
+    gc = complex(goal[0], goal[1]) - model.com_origin
     lam2 = damping * damping
 
     def step(q):
@@ -194,15 +198,13 @@ def bench_steps(name: str, repeat: int) -> dict:
             tuned(qb)
 
     # Steps at the border (the steady state of tracking it: limits active, set known):
-    # raw (finish=None) and finished (each step after the first a Newton step), and the
-    # raw step through the general loop (fast_path=False) for context.
+    # raw (finish=None) and finished (each step after the first a Newton step).
     t = interleaved(
         {
             "bare": (bare_block, calls),
             "tuned": (tuned_block, calls),
             "raw": solve_with("raw", finish=None),
             "newton": solve_with("newton", finish="newton"),
-            "raw_general": solve_with("raw_general", finish=None, fast_path=False),
         },
         repeat,
     )
@@ -253,12 +255,8 @@ def bench_outline(K: int, repeat: int) -> dict:
         batch = solve_batch(m, goals, sc.q0)
         bwalls.append(time.perf_counter() - t0)
         bcpus.append(time.process_time() - c0)
-    stat_seq = np.array(
-        [qpcom.stationarity(m, [qpcom.CoMTask(g)], r.q) for g, r in zip(goals, seq)]
-    )
-    stat_batch = np.array(
-        [qpcom.stationarity(m, [qpcom.CoMTask(g)], q) for g, q in zip(goals, batch.q)]
-    )
+    stat_seq = np.array([stationarity(m, [qpcom.CoMTask(g)], r.q) for g, r in zip(goals, seq)])
+    stat_batch = np.array([stationarity(m, [qpcom.CoMTask(g)], q) for g, q in zip(goals, batch.q)])
     p_seq = np.array([m.com(r.q) for r in seq])
     return {
         "K": K,
@@ -285,7 +283,7 @@ def bench_growth(sizes, repeat: int) -> dict:
         L = np.full(n, 1.0 / n)
         lim = np.full(n, np.radians(10.0))
         m = qpcom.PlanarChain(L, L.copy(), -lim, lim)
-        sc = qpcom.custom_scenario(m, name=f"chain{n}")
+        sc = custom_scenario(m, name=f"chain{n}")
         goal = radial_goals(sc, 36)[5]
         border = qpcom.solve(m, [qpcom.CoMTask(goal)], sc.q0, max_iters=2000)
         bare = make_bare_step(m, goal, DEFAULTS["damping"], DEFAULTS["max_step"])
@@ -371,7 +369,7 @@ def bench_pink(K: int, steps: int, solvers) -> dict | None:
                 conf.integrate_inplace(v, 1.0)
                 step_times.append(time.perf_counter() - t0)
                 qq = np.clip(conf.q, m.lower, m.upper)
-                if qpcom.stationarity(m, [qpcom.CoMTask(g)], qq) <= STATIONARITY_BOUND:
+                if stationarity(m, [qpcom.CoMTask(g)], qq) <= STATIONARITY_BOUND:
                     converged += 1
                     break
         res["solvers"][solver] = {
@@ -387,7 +385,7 @@ def bench_pink(K: int, steps: int, solvers) -> dict | None:
     res["qpcom_step"] = float(np.median(np.concatenate([r.step_seconds for r in ours])))
     res["qpcom_converged"] = int(
         sum(
-            qpcom.stationarity(m, [qpcom.CoMTask(g)], r.q) <= STATIONARITY_BOUND
+            stationarity(m, [qpcom.CoMTask(g)], r.q) <= STATIONARITY_BOUND
             for g, r in zip(goals, ours)
         )
     )
@@ -457,9 +455,9 @@ def main(argv=None) -> int:
     out()
     out("## Target 1: one step on arm20 (and arm3) against a bare numpy DLS step")
     out(
-        "| model | bare DLS step | raw cic-active step (ratio, bound 1.5) | Newton finish step (ratio, bound 3) | ratios from CPU time (raw, Newton) | raw step, general loop (ratio) | raw step on the approach (ratio) | CIC passes/step raw: median (mean) | with finish: median (mean) |"
+        "| model | bare DLS step | raw cic-active step (ratio, bound 1.5) | Newton finish step (ratio, bound 3) | ratios from CPU time (raw, Newton) | raw step on the approach (ratio) | CIC passes/step raw: median (mean) | with finish: median (mean) |"
     )
-    out("|---|---|---|---|---|---|---|---|---|")
+    out("|---|---|---|---|---|---|---|---|")
     checks = []
     for name in ("arm20", "arm3"):
         r = bench_steps(name, args.repeat)
@@ -469,7 +467,6 @@ def main(argv=None) -> int:
             f"| {name} | {us(r['bare'])} | {us(r['raw'])} ({r['raw'] / r['bare']:.2f}) | "
             f"{us(r['newton'])} ({r['newton'] / r['bare']:.2f}) | "
             f"{t['raw'][1] / t['bare'][1]:.2f}, {t['newton'][1] / t['bare'][1]:.2f} | "
-            f"{us(t['raw_general'][0])} ({t['raw_general'][0] / r['bare']:.2f}) | "
             f"{us(r['approach'])} ({r['approach'] / r['bare']:.2f}) | {r['passes_raw_median']:g} "
             f"({r['passes_raw_mean']:.2f}) | {r['passes_fin_median']:g} ({r['passes_fin_mean']:.2f}) |"
         )
@@ -492,10 +489,9 @@ def main(argv=None) -> int:
     out(
         "raw/Newton step: a full driver step (kinematics, stationarity test, step, commit, "
         "safeguard) at a border posture, per step of 300-step solves with tol=0; blocks of "
-        "bare steps, raw, Newton and general-loop solves interleaved, medians over "
-        f"{args.repeat} repeats (wall clock; the CPU-time ratios are process_time's); the "
-        "general loop is solve(..., fast_path=False), the reference the fast path equals to "
-        "the bit; approach: mean step of raw solves (100 steps) from the zero posture to 36 "
+        "bare steps, raw and Newton solves interleaved, medians over "
+        f"{args.repeat} repeats (wall clock; the CPU-time ratios are process_time's); "
+        "approach: mean step of raw solves (100 steps) from the zero posture to 36 "
         "radial goals; passes on those 36 radial runs, raw (100 steps) and finished (to "
         "convergence)."
     )

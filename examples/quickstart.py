@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 import qpcom
+from qpcom.region.border import limit_state_label
 from qpcom.viz.drawing import draw_posture, new_figure
 
 
@@ -25,7 +26,7 @@ def main(out_dir: str = ".") -> dict:
         print(
             f"{method:10s} {res.status.value:9s} steps={res.iterations:3d} "
             f"CoM={sc.model.com(res.q).round(6)} stationarity={res.max_stationarity:.1e} "
-            f"at limits: {qpcom.limit_state_label(res.limits)}"
+            f"at limits: {limit_state_label(res.limits)}"
         )
 
     # A radial outline of the border: 72 goals on a circle well outside the region.

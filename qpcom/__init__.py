@@ -4,10 +4,20 @@ The method of Boulic, Mas and Thalmann (ICAR'97): the kinetic Jacobian of augmen
 bodies, Inverse Kinetics, cascaded priorities, the damped least-squares pseudo-inverse
 and Conditional Inverse Control; the same task stacks as prioritized QPs; and the tools
 to find the region the CoM can reach.
+
+``import qpcom`` loads the model, the tasks and the step driver (numpy only). The border
+tracer and the reference region load scipy, and are imported when first used
+(``qpcom.trace``, ``qpcom.reference_region``); everything else lives in its submodule
+(:mod:`qpcom.methods`, :mod:`qpcom.region`, :mod:`qpcom.harness`, :mod:`qpcom.viz`).
 """
 
-from qpcom.batch import BatchResult, solve_batch, trace_radial_batched
-from qpcom.driver import METHODS, solve
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from qpcom.batch import BatchResult, solve_batch
+from qpcom.driver import solve
 from qpcom.errors import (
     InvalidInputError,
     QpcomError,
@@ -15,86 +25,56 @@ from qpcom.errors import (
     SolverNotInstalledError,
     UnknownNameError,
 )
-from qpcom.harness.compare import Comparison
-from qpcom.harness.compare import compare as run_comparison
-from qpcom.methods.cic import CIC_VARIANTS, cic_step
-from qpcom.methods.pseudoinverse import (
-    cascade_optimal,
-    cascade_printed,
-    dls_pinv,
-    inverse_kinetics,
-    null_basis,
-    nullspace_projector,
-)
-from qpcom.methods.qp import FORMULATIONS, make_qp_solver
-from qpcom.methods.qp.backends import PRESETS as QP_PRESETS
-from qpcom.methods.qp.backends import installed_backends
-from qpcom.model import Frames, PlanarChain, PlanarTree, PointMass
-from qpcom.problem import StepProblem, StepSolution
-from qpcom.region.border import BorderPoint, Outline, limit_state_label, trace
-from qpcom.region.metrics import global_error, hausdorff, local_error, measure_point, stationarity
-from qpcom.region.reference import ReferenceRegion, reference_region
+from qpcom.model import PlanarChain, PlanarTree
 from qpcom.result import SolveResult, Status
-from qpcom.scenarios import SCENARIOS, Scenario, chain_scenario, custom_scenario, scenario
+from qpcom.scenarios import Scenario, scenario
+from qpcom.settings import DriverSettings, QPOptions
 from qpcom.tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
-from qpcom.viz.interactive import InteractiveSession, launch_interactive
 
-__version__ = "0.1.0"
+if TYPE_CHECKING:
+    from qpcom.region.border import trace
+    from qpcom.region.reference import reference_region
+
+__version__ = "0.2.0"
 
 __all__ = [
     "BatchResult",
-    "Comparison",
-    "run_comparison",
-    "CIC_VARIANTS",
-    "FORMULATIONS",
-    "QP_PRESETS",
-    "installed_backends",
-    "make_qp_solver",
-    "METHODS",
-    "SCENARIOS",
     "CoMTask",
+    "DriverSettings",
     "EffectorTask",
-    "Frames",
-    "InteractiveSession",
     "InvalidInputError",
     "OrientationTask",
     "PlanarChain",
     "PlanarTree",
-    "PointMass",
     "PostureTask",
+    "QPOptions",
     "QpcomError",
     "Scenario",
     "SolveResult",
     "SolverError",
     "SolverNotInstalledError",
     "Status",
-    "StepProblem",
-    "StepSolution",
     "Task",
     "UnknownNameError",
-    "cascade_optimal",
-    "cascade_printed",
-    "chain_scenario",
-    "cic_step",
-    "custom_scenario",
-    "dls_pinv",
-    "inverse_kinetics",
-    "launch_interactive",
-    "null_basis",
-    "nullspace_projector",
+    "reference_region",
     "scenario",
     "solve",
     "solve_batch",
-    "stationarity",
-    "trace_radial_batched",
-    "BorderPoint",
-    "Outline",
-    "ReferenceRegion",
-    "global_error",
-    "hausdorff",
-    "limit_state_label",
-    "local_error",
-    "measure_point",
-    "reference_region",
     "trace",
 ]
+
+_LAZY = {"trace": "qpcom.region.border", "reference_region": "qpcom.region.reference"}
+
+
+def __getattr__(name: str) -> Any:
+    """Import the scipy-backed entry points on first use (PEP 562)."""
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'qpcom' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    """The public names, the lazy ones included."""
+    return sorted(set(globals()) | set(__all__))

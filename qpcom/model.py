@@ -16,7 +16,8 @@ plus any point masses fixed on it; they are lumped into one mass ``M_k`` at one 
 point. With ``ma_k`` the mass of the augmented body of joint ``k`` (``k`` and all it
 carries), the total CoM is
 
-    G = base + sum_k R(phi_k) a_k,   a_k = (M_k c_k + sum_{c child of k} ma_c offset_c) / m
+    G = G_0 + sum_k R(phi_k) a_k,   a_k = (M_k c_k + sum_{c child of k} ma_c offset_c) / m,
+    G_0 = base + sum_{r root} ma_r offset_r / m
 
 and the per-body world vectors ``u_k = R(phi_k) a_k`` and their subtree sums
 ``T_j = sum_{k in subtree(j)} u_k`` give the kinetic Jacobian and its Hessian
@@ -27,14 +28,19 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
 from qpcom.errors import InvalidInputError
+from qpcom.kinematics import (
+    Frames,
+    effector_jacobian,
+    effector_point,
+    kinetic_jacobian,
+)
 from qpcom.validation import check_finite_vector
 
-__all__ = ["PlanarTree", "PlanarChain", "Frames", "PointMass"]
+__all__ = ["PlanarTree", "PlanarChain", "PointMass"]
 
 
 @dataclass(frozen=True)
@@ -44,74 +50,6 @@ class PointMass:
     body: int
     point: tuple[float, float]
     mass: float
-
-
-class Frames:
-    """Forward kinematics of one posture; every array is in world coordinates.
-
-    The quantities the CoM needs (``phi``, ``subtree``, ``com``) are computed at once;
-    the others on first access and then kept, so a hot loop that only needs the CoM and
-    its Jacobian pays for nothing else. Rotations are unit complex numbers
-    ``exp(i phi_k)`` internally; the arrays below are plain float views of them.
-
-    Attributes
-    ----------
-    q : (n,) joint angles [rad]
-    phi : (n,) absolute body angles [rad]
-    cos, sin : (n,) cosine and sine of ``phi``
-    origins : (n, 2) joint origins ``O_i`` [length]
-    u : (n, 2) per-body CoM contributions ``R(phi_k) a_k`` [length]
-    subtree : (n, 2) ``T_j = sum of u_k over the subtree of j`` [length]; the kinetic
-        Jacobian column ``j`` is ``z x T_j`` (paper eq. 7)
-    com : (2,) total centre of mass ``G`` [length]
-    """
-
-    def __init__(self, model: PlanarTree, q: np.ndarray):
-        self._model = model
-        self.q = q
-        phi = np.cumsum(q) if model.is_chain else model.ancestors @ q
-        self.phi = phi
-        rot = np.exp(1j * phi)
-        self._rot = rot
-        u = model._a_c * rot
-        self._u = u
-        if model.is_chain:
-            sub = np.cumsum(u[::-1])[::-1].copy()
-        else:
-            sub = model.ancestors.T @ u
-        self.subtree = sub.view(float).reshape(-1, 2)
-        g = u.sum()
-        self.com = np.array([model.base[0] + g.real, model.base[1] + g.imag])
-
-    @cached_property
-    def cos(self) -> np.ndarray:
-        return self._rot.real.copy()
-
-    @cached_property
-    def sin(self) -> np.ndarray:
-        return self._rot.imag.copy()
-
-    @cached_property
-    def u(self) -> np.ndarray:
-        return self._u.view(float).reshape(-1, 2)
-
-    @cached_property
-    def origins(self) -> np.ndarray:
-        model = self._model
-        rot = self._rot
-        if model.is_chain:
-            parent_rot = np.empty_like(rot)
-            parent_rot[0] = 1.0
-            parent_rot[1:] = rot[:-1]
-            o = np.cumsum(parent_rot * model._offsets_c)
-        else:
-            parent_rot = np.where(model.parents >= 0, rot[model.parents], 1.0)
-            o = model.ancestors @ (parent_rot * model._offsets_c)
-        o = o + model._base_c
-        return o.view(float).reshape(-1, 2)
-
-    def __repr__(self) -> str:
-        return f"<Frames n={self.q.shape[0]} com={self.com.tolist()}>"
 
 
 def _rotate(cos: np.ndarray, sin: np.ndarray, vec: np.ndarray) -> np.ndarray:
@@ -248,11 +186,17 @@ class PlanarTree:
             p = self.parents[c]
             if p >= 0:
                 a[p] += self.augmented_mass[c] * self.offsets[c]
-        self._a = a / total
-        # Complex forms for the kinematics: a + ib, offset + ib, base + ib.
-        self._a_c = self._a[:, 0] + 1j * self._a[:, 1]
-        self._offsets_c = self.offsets[:, 0] + 1j * self.offsets[:, 1]
-        self._base_c = complex(self.base[0], self.base[1])
+        lever = a / total
+        self.com_lever = lever[:, 0] + 1j * lever[:, 1]
+        """(n,) complex ``a_k``: body ``k``'s share of the CoM in its own frame [length]."""
+        self.offset_complex = self.offsets[:, 0] + 1j * self.offsets[:, 1]
+        self.base_complex = complex(self.base[0], self.base[1])
+        # A root's joint origin is fixed in the base frame: its augmented body's share of
+        # the CoM moves with the joint angles about that origin, which does not rotate.
+        roots = self.parents < 0
+        root_shift = (self.augmented_mass[roots] @ self.offset_complex[roots]) / total
+        self.com_origin = self.base_complex + complex(root_shift)
+        """The CoM's constant part: ``base + sum over roots r of (m_ar / m) offset_r``."""
         # deeper[i, j] = the deeper of i and j when one is an ancestor of the other, else -1.
         idx = np.arange(n)
         deep = np.maximum.outer(idx, idx)
@@ -362,14 +306,10 @@ class PlanarTree:
 
     def com_jacobian(self, q) -> np.ndarray:
         """Kinetic (CoM) Jacobian ``J_G(q)`` of paper eq. (7), shape (2, n) [length/rad]."""
-        from qpcom.kinematics import kinetic_jacobian
-
         return kinetic_jacobian(self.frames(self.check_posture(q)))
 
     def effector(self, q, body: int = -1, point=None) -> np.ndarray:
         """Position of a point fixed on ``body`` (default: the tip of the last body)."""
-        from qpcom.kinematics import effector_point
-
         b = self.body_index(body)
         return effector_point(
             self, self.frames(self.check_posture(q)), b, self.effector_local(b, point)
@@ -377,8 +317,6 @@ class PlanarTree:
 
     def effector_jacobian(self, q, body: int = -1, point=None) -> np.ndarray:
         """Position Jacobian of an effector point, shape (2, n) [length/rad]."""
-        from qpcom.kinematics import effector_jacobian
-
         b = self.body_index(body)
         fr = self.frames(self.check_posture(q))
         return effector_jacobian(self, fr, b, self.effector_local(b, point))

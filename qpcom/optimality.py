@@ -13,6 +13,7 @@ The posture level is a regulariser and is not measured.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -24,6 +25,7 @@ __all__ = [
     "LIMIT_ATOL",
     "limit_masks",
     "projected_gradient_violation",
+    "gradient_stationarity",
     "stationarity_levels",
     "stationarity",
 ]
@@ -40,14 +42,22 @@ def limit_masks(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, atol: float
 def projected_gradient_violation(
     grad: np.ndarray, at_lower: np.ndarray, at_upper: np.ndarray
 ) -> np.ndarray:
-    """Per joint, the part of ``grad`` that violates first-order optimality on the box."""
+    """The part of ``grad`` that violates first-order optimality on the box.
+
+    ``min(g, 0)`` at a lower limit, ``max(g, 0)`` at an upper limit (so 0 on a locked
+    joint, at both), ``g`` on a free joint. Any shape: (n,) or a stack (K, n).
+    """
     v = grad.copy()
-    lo_ok = at_lower & (grad > 0)
-    hi_ok = at_upper & (grad < 0)
-    v[lo_ok | hi_ok] = 0.0
-    both = at_lower & at_upper  # a locked joint (lower == upper) is always fine
-    v[both] = 0.0
+    np.minimum(v, 0.0, out=v, where=at_lower)
+    np.maximum(v, 0.0, out=v, where=at_upper)
     return v
+
+
+def gradient_stationarity(grad: np.ndarray, at_lower: np.ndarray, at_upper: np.ndarray) -> float:
+    """Norm of :func:`projected_gradient_violation` for one level's gradient (n,)."""
+    if np.count_nonzero(at_lower) or np.count_nonzero(at_upper):
+        grad = projected_gradient_violation(grad, at_lower, at_upper)
+    return math.sqrt(float(grad.dot(grad)))
 
 
 def stationarity_levels(
@@ -75,7 +85,7 @@ def stationarity_levels(
             if free.any():
                 mu, *_ = np.linalg.lstsq(Jh[:, free].T, -g[free], rcond=None)
                 g = g + Jh.T @ mu
-        out.append(float(np.linalg.norm(projected_gradient_violation(g, at_lo, at_hi))))
+        out.append(gradient_stationarity(g, at_lo, at_hi))
     return out
 
 

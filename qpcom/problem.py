@@ -8,7 +8,7 @@ therefore compares methods, not plumbing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
 
 import numpy as np
 
@@ -19,67 +19,134 @@ AT_UPPER = 1
 FROZEN = 2  # the paper's CIC: frozen where it stands, short of its limit
 
 
-@dataclass
 class StepProblem:
-    """The linearised task stack at posture ``q``.
+    """The linearised task stack at posture ``q``: what every method solves in one step.
+
+    Parameters
+    ----------
+    q : (n,) array
+        Current posture [rad].
+    lower, upper : (n,) arrays
+        Joint limits [rad], ``±inf`` allowed.
+    jacobians : list of (m_k, n) arrays
+        Task Jacobians, first = highest priority [task units/rad].
+    targets : list of (m_k,) arrays
+        Desired task displacements ``Δx_k`` (already clamped) [task units].
+    weights : list of float
+        Task weights for the weighted formulation.
+    posture : (n,) array or None
+        Joint-space task ``Δz`` [rad], solved last.
+    damping : float
+        λ >= 0 of the damped least-squares pseudo-inverse / Tikhonov term.
+    rank_tol : float
+        Relative rank threshold of the SVDs.
+    max_joint_step : float
+        Bound on ``|Δθ_i|`` [rad] (``inf`` for none).
+    cascade : {"optimal", "printed"}
+        Cascade form of the pseudo-inverse methods.
 
     Attributes
     ----------
-    q : (n,) current posture [rad].
-    lower, upper : (n,) joint limits [rad], ``+-inf`` allowed.
-    jacobians : list of (m_k, n) task Jacobians, first = highest priority.
-    targets : list of (m_k,) desired task displacements ``Δx_k`` (already clamped).
-    weights : list of float, task weights for the weighted formulation.
-    posture : (n,) joint-space task ``Δz``, or ``None``.
-    damping : λ >= 0 of the damped least-squares pseudo-inverse / Tikhonov term.
-    rank_tol : relative rank threshold of the SVDs.
-    max_joint_step : bound on ``|Δθ_i|`` [rad] (``inf`` for none).
-    cascade : ``"optimal"`` or ``"printed"``.
+    lb, ub : (n,) arrays
+        The step box ``max(lower - q, -max_joint_step)`` and
+        ``min(upper - q, max_joint_step)`` [rad], computed once.
     """
 
-    q: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    jacobians: list
-    targets: list
-    weights: list
-    posture: np.ndarray | None
-    damping: float
-    rank_tol: float
-    max_joint_step: float = np.inf
-    cascade: str = "optimal"
+    __slots__ = (
+        "q",
+        "lower",
+        "upper",
+        "jacobians",
+        "targets",
+        "weights",
+        "posture",
+        "damping",
+        "rank_tol",
+        "max_joint_step",
+        "cascade",
+        "lb",
+        "ub",
+    )
+
+    def __init__(
+        self,
+        q: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        jacobians: list[np.ndarray],
+        targets: list[np.ndarray],
+        weights: list[float],
+        posture: np.ndarray | None,
+        damping: float,
+        rank_tol: float,
+        max_joint_step: float = math.inf,
+        cascade: str = "optimal",
+    ):
+        self.q = q
+        self.lower = lower
+        self.upper = upper
+        self.jacobians = jacobians
+        self.targets = targets
+        self.weights = weights
+        self.posture = posture
+        self.damping = damping
+        self.rank_tol = rank_tol
+        self.max_joint_step = max_joint_step
+        self.cascade = cascade
+        lb = lower - q
+        ub = upper - q
+        if max_joint_step < math.inf:
+            lb = np.maximum(lb, -max_joint_step)
+            ub = np.minimum(ub, max_joint_step)
+        self.lb = lb
+        self.ub = ub
 
     @property
     def n(self) -> int:
+        """Number of joints."""
         return self.q.shape[0]
 
-    @property
-    def lb(self) -> np.ndarray:
-        """Lower bound on the step: ``max(lower - q, -max_joint_step)``."""
-        return np.maximum(self.lower - self.q, -self.max_joint_step)
-
-    @property
-    def ub(self) -> np.ndarray:
-        """Upper bound on the step: ``min(upper - q, max_joint_step)``."""
-        return np.minimum(self.upper - self.q, self.max_joint_step)
+    def __repr__(self) -> str:
+        """Sizes of the levels."""
+        rows = [J.shape[0] for J in self.jacobians]
+        return f"<StepProblem n={self.n} levels={rows} posture={self.posture is not None}>"
 
 
-@dataclass
 class StepSolution:
     """A method's answer to a :class:`StepProblem`.
 
-    Attributes
+    Parameters
     ----------
-    dq : (n,) joint step [rad]; ``q + dq`` is inside the limits.
-    passes : number of inner solves (CIC passes, or QP solves).
-    clamped : (n,) int, per joint ``-1`` ended at its lower limit, ``+1`` at its upper,
-        ``2`` frozen short of it (paper CIC), ``0`` free.
-    ok : False when the method could not solve the step (then ``info`` says why).
-    info : method-specific details (solver status, residuals, times).
+    dq : (n,) array
+        Joint step [rad]; ``q + dq`` is inside the limits.
+    passes : int
+        Number of inner solves (CIC passes, or QP solves).
+    clamped : (n,) int array or None
+        Per joint ``-1`` ended at its lower limit, ``+1`` at its upper, ``2`` frozen short
+        of it (paper CIC), ``0`` free.
+    ok : bool
+        False when the method could not solve the step (then ``info`` says why).
+    info : dict, optional
+        Method-specific details (solver status, residuals, times).
     """
 
-    dq: np.ndarray
-    passes: int = 1
-    clamped: np.ndarray | None = None
-    ok: bool = True
-    info: dict = field(default_factory=dict)
+    __slots__ = ("dq", "passes", "clamped", "ok", "info")
+
+    def __init__(
+        self,
+        dq: np.ndarray,
+        passes: int = 1,
+        clamped: np.ndarray | None = None,
+        ok: bool = True,
+        info: dict | None = None,
+    ):
+        self.dq = dq
+        self.passes = passes
+        self.clamped = clamped
+        self.ok = ok
+        self.info = {} if info is None else info
+
+    def __repr__(self) -> str:
+        """Passes, clamped joints and status."""
+        nclamped = 0 if self.clamped is None else int(np.count_nonzero(self.clamped))
+        return f"<StepSolution ok={self.ok} passes={self.passes} clamped={nclamped}>"

@@ -22,9 +22,9 @@ from qpcom.kinematics import (
     effector_hessian_contracted,
     effector_jacobian,
     effector_point,
-    kinetic_jacobian,
 )
-from qpcom.model import Frames, PlanarTree
+from qpcom.kinematics import Frames
+from qpcom.model import PlanarTree
 from qpcom.validation import check_finite_vector, check_positive
 
 __all__ = ["Task", "CoMTask", "EffectorTask", "OrientationTask", "PostureTask", "check_tasks"]
@@ -42,9 +42,17 @@ class Task:
     kind: str = "task"
     weight: float = 1.0
 
+    def error(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+        """The error ``e = x* - x(q)``, shape ``(m,)`` [task units]."""
+        raise NotImplementedError
+
+    def jacobian(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+        """The task Jacobian ``J = dx/dq``, shape ``(m, n)`` [task units/rad]."""
+        raise NotImplementedError
+
     def evaluate(self, model: PlanarTree, frames: Frames) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(error, jacobian)``: shapes ``(m,)`` and ``(m, n)``."""
-        raise NotImplementedError
+        return self.error(model, frames), self.jacobian(model, frames)
 
     def value(self, model: PlanarTree, frames: Frames) -> np.ndarray:
         """Current task value ``x(q)``."""
@@ -81,8 +89,11 @@ class CoMTask(Task):
     def value(self, model, frames):
         return frames.com
 
-    def evaluate(self, model, frames):
-        return self.goal - frames.com, kinetic_jacobian(frames)
+    def error(self, model, frames):
+        return self.goal - frames.com
+
+    def jacobian(self, model, frames):
+        return frames.com_jacobian
 
     def curvature(self, model, frames, r):
         return com_hessian_contracted(model, frames, r)
@@ -126,11 +137,13 @@ class EffectorTask(Task):
         b, p = self._resolve(model)
         return effector_point(model, frames, b, p)
 
-    def evaluate(self, model, frames):
+    def error(self, model, frames):
         b, p = self._resolve(model)
-        return self.target - effector_point(model, frames, b, p), effector_jacobian(
-            model, frames, b, p
-        )
+        return self.target - effector_point(model, frames, b, p)
+
+    def jacobian(self, model, frames):
+        b, p = self._resolve(model)
+        return effector_jacobian(model, frames, b, p)
 
     def curvature(self, model, frames, r):
         b, p = self._resolve(model)
@@ -164,9 +177,11 @@ class OrientationTask(Task):
     def value(self, model, frames):
         return frames.phi[model.body_index(self.body)][None]
 
-    def evaluate(self, model, frames):
-        b = model.body_index(self.body)
-        return np.array([self.angle - frames.phi[b]]), model.ancestors[b][None, :]
+    def error(self, model, frames):
+        return np.array([self.angle - frames.phi[model.body_index(self.body)]])
+
+    def jacobian(self, model, frames):
+        return model.ancestors[model.body_index(self.body)][None, :]
 
     def curvature(self, model, frames, r):
         return np.zeros((model.n, model.n))
@@ -211,8 +226,11 @@ class PostureTask(Task):
     def value(self, model, frames):
         return frames.q
 
-    def evaluate(self, model, frames):
-        return self.gain * (self.rest - frames.q), np.eye(model.n)
+    def error(self, model, frames):
+        return self.gain * (self.rest - frames.q)
+
+    def jacobian(self, model, frames):
+        return np.eye(model.n)
 
     def retarget(self, target):
         return PostureTask(target, self.gain, self.weight)

@@ -4,12 +4,36 @@ from __future__ import annotations
 
 import math
 import numbers
+from typing import Any
 
 import numpy as np
 
 from qpcom.errors import InvalidInputError
 
-__all__ = ["check_finite_vector", "check_positive", "check_int"]
+__all__ = ["as_float_array", "check_finite_vector", "check_positive", "check_int"]
+
+
+def as_float_array(name: str, value: Any, expected: str = "numbers") -> np.ndarray:
+    """A float copy of ``value`` (later edits of the caller's array do not reach it).
+
+    Raises
+    ------
+    InvalidInputError
+        For ragged, non-numeric or complex input, naming ``name`` and ``expected``.
+    """
+    try:
+        raw = np.asarray(value)
+        if raw.dtype.kind == "c":
+            raise InvalidInputError(f"{name}: expected real numbers, got complex values {value!r}")
+        if raw.dtype.kind not in "biuf":
+            raw = raw.astype(float)  # strings of numbers, objects: as numpy reads them
+        return np.array(raw, dtype=float)
+    except (TypeError, ValueError) as e:
+        if isinstance(e, InvalidInputError):
+            raise
+        raise InvalidInputError(
+            f"{name}: expected {expected}, got {type(value).__name__} {value!r}"
+        ) from e
 
 
 def check_finite_vector(name: str, value, size: int | None = None):
@@ -24,12 +48,7 @@ def check_finite_vector(name: str, value, size: int | None = None):
     size
         Expected length, or ``None`` for any length.
     """
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as e:
-        raise InvalidInputError(
-            f"{name}: expected a vector of numbers, got {type(value).__name__} {value!r}"
-        ) from e
+    arr = as_float_array(name, value, "a vector of numbers")
     if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
         want = f"shape ({size},)" if size is not None else "a 1-D vector"
         raise InvalidInputError(f"{name}: expected {want}, got shape {arr.shape}")

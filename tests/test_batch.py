@@ -1,5 +1,5 @@
-"""Speed paths (issue 6): the batched mode against goal by goal, the closed-form 2x2
-pseudo-inverse and single-level CIC kernel against the SVD reference, warm starts."""
+"""The batched kernel against the step driver, goal by goal; the closed-form 2x2
+pseudo-inverse and the CIC kernel's two-row path against the SVD reference; warm starts."""
 
 from __future__ import annotations
 
@@ -17,10 +17,12 @@ from tolerances import (
 )
 
 import qpcom
-from qpcom.batch import radial_goals, solve_batch, trace_radial_batched
-from qpcom.methods.cic import cic_step
+from qpcom.batch import solve_batch
+from qpcom.methods.cic import CIC_VARIANTS, cic_step
 from qpcom.methods.pseudoinverse import dls_pinv, dls_solve_2row
+from qpcom.optimality import stationarity
 from qpcom.problem import StepProblem
+from qpcom.region.border import radial_goals, trace
 
 EPS = np.finfo(float).eps
 
@@ -50,7 +52,7 @@ def test_batched_border_points_are_converged_and_stationary(radial):
     assert batch.converged.all()
     assert batch.stationarity.max() <= STATIONARITY
     for k in (0, len(goals) // 2):
-        assert qpcom.stationarity(sc.model, [qpcom.CoMTask(goals[k])], batch.q[k]) <= STATIONARITY
+        assert stationarity(sc.model, [qpcom.CoMTask(goals[k])], batch.q[k]) <= STATIONARITY
 
 
 def test_batch_result_per_goal_view(radial):
@@ -63,7 +65,7 @@ def test_batch_result_per_goal_view(radial):
     np.testing.assert_allclose(res.errors[0], ref[k].errors[0], atol=BATCH_ATOL)
 
 
-@pytest.mark.parametrize("method", qpcom.CIC_VARIANTS)
+@pytest.mark.parametrize("method", CIC_VARIANTS)
 def test_batched_raw_steps_equal_goal_by_goal(method):
     sc = qpcom.scenario("arm3")
     goals = radial_goals(sc, 12)
@@ -98,14 +100,6 @@ def test_batched_per_goal_start_postures():
         np.testing.assert_allclose(batch.q[k], ref.q, atol=BATCH_ATOL)
 
 
-def test_trace_radial_batched_is_the_radial_protocol():
-    sc = qpcom.scenario("arm3")
-    out = trace_radial_batched(sc, goals=6)
-    np.testing.assert_allclose(out.goals, radial_goals(sc, 6), atol=EXACT_ATOL)
-    assert np.all(np.linalg.norm(out.goals - sc.model.com(sc.q0), axis=1) > sc.model.reach)
-    assert out.converged.all()
-
-
 def test_batched_bad_input():
     sc = qpcom.scenario("arm3")
     with pytest.raises(qpcom.UnknownNameError, match="qp"):
@@ -118,8 +112,16 @@ def test_batched_bad_input():
         solve_batch(sc.model, [[5.0, 0.0]], np.zeros(4))
     with pytest.raises(qpcom.InvalidInputError, match=r"q0\[0\]"):
         solve_batch(sc.model, [[5.0, 0.0]], np.full(3, 2.0))
-    with pytest.raises(qpcom.InvalidInputError, match="single CoM task"):
-        trace_radial_batched(qpcom.scenario("arm20-fixed-end"), goals=4)
+    with pytest.raises(qpcom.InvalidInputError, match="max_step"):
+        solve_batch(sc.model, [[5.0, 0.0]], sc.q0, max_step=-1.0)
+    with pytest.raises(qpcom.InvalidInputError, match="backend"):
+        solve_batch(sc.model, [[5.0, 0.0]], sc.q0, backend="osqp")
+    with pytest.raises(qpcom.InvalidInputError, match="goals"):
+        solve_batch(sc.model, [["a", 0.0]], sc.q0)
+    with pytest.raises(qpcom.InvalidInputError, match="goals"):
+        solve_batch(sc.model, [[1.0, 0.0], [1.0]], sc.q0)
+    with pytest.raises(qpcom.InvalidInputError, match="q0"):
+        solve_batch(sc.model, [[5.0, 0.0]], ["a", 0.0, 0.0])
 
 
 # --- the closed-form 2x2 damped pseudo-inverse against the SVD ------------------------
@@ -167,7 +169,7 @@ def random_step(rng, model, damping):
     return StepProblem(q, model.lower, model.upper, [J], [e], [1.0], None, damping, 1e-12)
 
 
-@pytest.mark.parametrize("variant", qpcom.CIC_VARIANTS)
+@pytest.mark.parametrize("variant", CIC_VARIANTS)
 def test_single_level_kernel_equals_svd_reference(variant):
     rng = np.random.default_rng(5)
     for trial in range(40):
@@ -199,11 +201,33 @@ def test_warm_start_changes_only_the_pass_count():
             np.testing.assert_allclose(got.dq, ref.dq, atol=CIC_KERNEL_ATOL)
 
 
-def test_one_level_stationarity_of_the_driver_equals_the_metric():
-    from qpcom.driver import _stationarity_one
-    from qpcom.optimality import LIMIT_ATOL, stationarity_levels
+def literal_violation(g, q, lower, upper):
+    """SPEC section 5, joint by joint: free joints keep g; at a lower limit only g < 0
+    violates, at an upper limit only g > 0; a locked joint never does."""
+    out = []
+    for gi, qi, lo, hi in zip(g, q, lower, upper):
+        at_lo, at_hi = qi <= lo + 1e-12, qi >= hi - 1e-12
+        if at_lo and at_hi:
+            out.append(0.0)
+        elif at_lo:
+            out.append(min(gi, 0.0))
+        elif at_hi:
+            out.append(max(gi, 0.0))
+        else:
+            out.append(gi)
+    return np.array(out)
+
+
+def test_stationarity_is_the_projected_gradient_of_spec_section_5():
+    from qpcom.optimality import (
+        gradient_stationarity,
+        limit_masks,
+        projected_gradient_violation,
+        stationarity_levels,
+    )
 
     rng = np.random.default_rng(2)
+    stack_q, stack_g, masks = [], [], []
     for trial in range(30):
         model = random_tree(rng, 5, chain=trial % 2 == 0)
         q = random_posture(rng, model)
@@ -211,18 +235,29 @@ def test_one_level_stationarity_of_the_driver_equals_the_metric():
         q = np.where(at < 0.3, model.lower, np.where(at > 0.7, model.upper, q))
         q = np.clip(q, np.where(np.isfinite(model.lower), model.lower, -3), 3)
         e, J = qpcom.CoMTask(rng.normal(size=2)).evaluate(model, model.frames(q))
-        lo, hi = model.lower + LIMIT_ATOL, model.upper - LIMIT_ATOL
-        np.testing.assert_allclose(
-            _stationarity_one(J, e, q, lo, hi),
-            stationarity_levels([J], [e], q, model.lower, model.upper)[0],
-            rtol=0,
-            atol=EXACT_ATOL,
+        g = -(J.T @ e)
+        want = literal_violation(g, q, model.lower, model.upper)
+        lo, hi = limit_masks(q, model.lower, model.upper)
+        np.testing.assert_array_equal(projected_gradient_violation(g, lo, hi), want)
+        assert gradient_stationarity(g, lo, hi) == pytest.approx(
+            np.linalg.norm(want), abs=EXACT_ATOL
         )
+        assert stationarity_levels([J], [e], q, model.lower, model.upper)[0] == pytest.approx(
+            np.linalg.norm(want), abs=EXACT_ATOL
+        )
+        stack_q.append(want)
+        stack_g.append(g)
+        masks.append((lo, hi))
+    # The same function on a stack of gradients (the batched kernel's use).
+    n = 5
+    G = np.array([g for g in stack_g if g.size == n])
+    W = np.array([w for w in stack_q if w.size == n])
+    LO = np.array([m[0] for m, g in zip(masks, stack_g) if g.size == n])
+    HI = np.array([m[1] for m, g in zip(masks, stack_g) if g.size == n])
+    np.testing.assert_array_equal(projected_gradient_violation(G, LO, HI), W)
 
 
 def test_border_trace_batched_equals_goal_by_goal():
-    from qpcom.region.border import trace
-
     sc = qpcom.scenario("arm3")
     seq = trace(sc, goals=6)
     bat = trace(sc, goals=6, batched=True)
@@ -237,9 +272,9 @@ def test_border_trace_batched_equals_goal_by_goal():
         trace(qpcom.scenario("arm20-fixed-end"), goals=2, batched=True)
 
 
-# --- the driver's fast path (one CoM task, a CIC method) against the general loop ------
+# --- the batched kernel against the driver over the driver's options ----------------
 
-FAST_PATH_OPTIONS = [
+DRIVER_OPTIONS = [
     {},
     {"finish": None, "max_iters": 80},
     {"method": "cic", "finish": None, "safeguard": None, "max_iters": 80},
@@ -251,39 +286,23 @@ FAST_PATH_OPTIONS = [
 ]
 
 
-def assert_same_solve(a, b):
-    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=FAST_PATH_ATOL)
-    assert a.status == b.status
-    assert a.iterations == b.iterations
-    assert a.newton_steps == b.newton_steps
-    np.testing.assert_array_equal(a.passes, b.passes)
-    np.testing.assert_array_equal(a.limits, b.limits)
-    np.testing.assert_allclose(a.stationarity, b.stationarity, rtol=0, atol=FAST_PATH_ATOL)
-
-
-@pytest.mark.parametrize("options", FAST_PATH_OPTIONS, ids=lambda o: str(o) or "defaults")
-def test_fast_path_equals_general_loop_on_random_figures(options):
+@pytest.mark.parametrize("options", DRIVER_OPTIONS, ids=lambda o: str(o) or "defaults")
+def test_batched_kernel_takes_the_driver_steps_on_random_figures(options):
     rng = np.random.default_rng(13)
-    for trial in range(16):
+    for trial in range(12):
         model = random_tree(rng, int(rng.integers(1, 10)), chain=trial % 2 == 0)
         q0 = random_posture(rng, model)
-        tasks = [qpcom.CoMTask(model.com(q0) + rng.normal(size=2) * model.reach)]
-        fast = qpcom.solve(model, tasks, q0, **options)
-        ref = qpcom.solve(model, tasks, q0, fast_path=False, **options)
-        assert_same_solve(fast, ref)
-
-
-@pytest.mark.parametrize("name", ["arm3", "arm20", "chain16"])
-@pytest.mark.parametrize(
-    "options", [{}, {"finish": None, "max_iters": 60}], ids=["finished", "raw"]
-)
-def test_fast_path_equals_general_loop_on_the_paper_arms(name, options):
-    sc = qpcom.scenario(name)
-    for goal in radial_goals(sc, 6):
-        tasks = [qpcom.CoMTask(goal)]
-        fast = qpcom.solve(sc.model, tasks, sc.q0, **options)
-        ref = qpcom.solve(sc.model, tasks, sc.q0, fast_path=False, **options)
-        assert_same_solve(fast, ref)
+        goals = model.com(q0) + rng.normal(size=(3, 2)) * model.reach
+        ref = goal_by_goal(model, goals, q0, **options)
+        batch = solve_batch(model, goals, q0, **options)
+        for k, r in enumerate(ref):
+            if not r.converged:
+                continue  # off converged runs rounding differences may grow (see batch docs)
+            np.testing.assert_allclose(batch.q[k], r.q, rtol=0, atol=FAST_PATH_ATOL)
+            assert batch.status[k] == r.status
+            assert batch.iterations[k] == r.iterations
+            assert batch.newton_steps[k] == r.newton_steps
+            np.testing.assert_array_equal(batch.passes[k], r.passes)
 
 
 def test_joint_step_bound_on_unlimited_joints_is_not_snapped_to_infinity():
@@ -294,10 +313,8 @@ def test_joint_step_bound_on_unlimited_joints_is_not_snapped_to_infinity():
     goals = [[-3.0, 1.0], [0.5, -3.0]]
     batch = solve_batch(model, goals, np.zeros(3), max_joint_step=0.05)
     for k, goal in enumerate(goals):
-        for fast_path in (True, False):
-            res = qpcom.solve(model, [qpcom.CoMTask(goal)], np.zeros(3), max_joint_step=0.05,
-                              fast_path=fast_path)  # fmt: skip
-            assert np.all(np.isfinite(res.q))
-            assert res.converged
-            assert res.stationarity[0] <= STATIONARITY
-            np.testing.assert_allclose(batch.q[k], res.q, atol=BATCH_ATOL)
+        res = qpcom.solve(model, [qpcom.CoMTask(goal)], np.zeros(3), max_joint_step=0.05)
+        assert np.all(np.isfinite(res.q))
+        assert res.converged
+        assert res.stationarity[0] <= STATIONARITY
+        np.testing.assert_allclose(batch.q[k], res.q, atol=BATCH_ATOL)

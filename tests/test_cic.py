@@ -8,7 +8,10 @@ from conftest import random_posture, random_tree
 from tolerances import POSITION_ATOL, STATIONARITY
 
 import qpcom
+from qpcom.methods.cic import CIC_VARIANTS, cic_step
+from qpcom.methods.pseudoinverse import inverse_kinetics
 from qpcom.optimality import stationarity
+from qpcom.problem import StepProblem
 
 TWO_LINK_TARGET = np.array([1.8, 0.3])
 PAPER = {"finish": None, "safeguard": None}  # the paper's algorithm: no finish, no safeguard
@@ -75,15 +78,13 @@ def test_paper_cic_stops_short_of_the_limit_by_about_one_step():
         # the step CIC refused at the final posture
         J = sc.model.effector_jacobian(res.q)
         e = res.errors[0]
-        refused = qpcom.inverse_kinetics(
-            J, e * min(1.0, max_step / np.linalg.norm(e)), damping=1e-3
-        )
+        refused = inverse_kinetics(J, e * min(1.0, max_step / np.linalg.norm(e)), damping=1e-3)
         assert 0.0 < gap <= abs(refused[0])
         gaps.append(gap)
     assert gaps[0] > gaps[1] > gaps[2]
 
 
-@pytest.mark.parametrize("method", qpcom.CIC_VARIANTS)
+@pytest.mark.parametrize("method", CIC_VARIANTS)
 def test_every_step_keeps_every_joint_inside_its_limits(rng, method):
     model = random_tree(rng, 6, chain=bool(rng.integers(2)))
     q = random_posture(rng, model)
@@ -157,8 +158,8 @@ def test_cic_active_step_solves_the_box_constrained_least_squares(rng):
     dx = rng.normal(0, 0.5, 2)
     lam = 0.01
     lo, hi = model.lower, model.upper
-    problem = qpcom.StepProblem(q, lo, hi, [J], [dx], [1.0], None, lam, 1e-12)
-    sol = qpcom.cic_step(problem, "cic-active")
+    problem = StepProblem(q, lo, hi, [J], [dx], [1.0], None, lam, 1e-12)
+    sol = cic_step(problem, "cic-active")
     grad = J.T @ (J @ sol.dq - dx) + lam**2 * sol.dq
     at_lo = np.isclose(sol.dq, problem.lb, rtol=0, atol=1e-14)
     at_hi = np.isclose(sol.dq, problem.ub, rtol=0, atol=1e-14)

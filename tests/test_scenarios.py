@@ -7,11 +7,11 @@ import pytest
 from tolerances import EXACT_ATOL
 
 import qpcom
-from qpcom.scenarios import SPEC_FIXED_END_Q0_DEG, arm20_fixed_end
+from qpcom.scenarios import SCENARIOS, SPEC_FIXED_END_Q0_DEG, arm20_fixed_end, chain_scenario
 from qpcom.viz.drawing import draw_posture, new_figure
 
 
-@pytest.mark.parametrize("name", list(qpcom.SCENARIOS))
+@pytest.mark.parametrize("name", list(SCENARIOS))
 def test_scenario_is_well_formed(name):
     sc = qpcom.scenario(name)
     assert sc.name == name
@@ -45,7 +45,7 @@ def test_scenario_numbers_follow_the_spec():
 
 
 def test_chain_scenario_from_user_parameters():
-    sc = qpcom.chain_scenario(
+    sc = chain_scenario(
         [0.5, 0.5, 0.5], [1, 2, 3], [-30, -30, -30], [30, 30, 30], tip_mass=1.0, q0_deg=[10, 0, -10]
     )
     np.testing.assert_allclose(sc.q0, np.radians([10, 0, -10]), atol=EXACT_ATOL)

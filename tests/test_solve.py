@@ -7,6 +7,8 @@ import pytest
 from tolerances import EXACT_ATOL, POSITION_ATOL, STATIONARITY
 
 import qpcom
+from qpcom.methods.cic import CIC_VARIANTS
+from qpcom.scenarios import custom_scenario
 
 
 @pytest.fixture
@@ -46,7 +48,7 @@ def test_tol_zero_runs_every_step(arm20):
     assert res.status is qpcom.Status.MAX_ITERS
 
 
-@pytest.mark.parametrize("method", qpcom.CIC_VARIANTS)
+@pytest.mark.parametrize("method", CIC_VARIANTS)
 def test_reachable_goals_are_reached_and_the_error_falls(method):
     """Fig. 2: the CoM of chain16 reaches each successive goal, the error never rising."""
     sc = qpcom.scenario("chain16")
@@ -133,6 +135,6 @@ def test_user_built_chain_and_tree_solve():
         np.radians([45, 60, 60, 90]),
         point_masses=[(3, (0.4, 0.0), 0.7)],
     )
-    sc = qpcom.custom_scenario(model)
+    sc = custom_scenario(model)
     res = qpcom.solve(sc.model, sc.with_com_goal([3.0, 2.0]), sc.q0)
     assert res.converged and res.max_stationarity <= STATIONARITY

@@ -1,1 +1,51 @@
-"""The methods that solve one step of the driver: pseudo-inverse, CIC, Newton, QP."""
+"""The methods that solve one step of the driver: pseudo-inverse CIC variants and QPs.
+
+:func:`step_solver` turns a method name into ``step(problem: StepProblem) ->
+StepSolution``. The QP layer (:mod:`qpcom.methods.qp`) is loaded when it is first asked
+for, the way qpsolvers loads its back ends: ``import qpcom`` stays free of scipy and of
+every QP solver.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from collections.abc import Callable
+
+from qpcom.errors import UnknownNameError
+from qpcom.methods.cic import CIC_VARIANTS, cic_step
+from qpcom.problem import StepProblem, StepSolution
+from qpcom.settings import QPOptions
+
+__all__ = ["METHODS", "StepSolver", "step_solver"]
+
+METHODS = (*CIC_VARIANTS, "qp")
+
+StepSolver = Callable[[StepProblem], StepSolution]
+
+
+def step_solver(method: str, qp: QPOptions | None = None) -> StepSolver:
+    """The step solver of ``method``.
+
+    Parameters
+    ----------
+    method : str
+        One of :data:`METHODS`.
+    qp : QPOptions, optional
+        Back end, formulation and tolerance preset, for ``method="qp"``.
+
+    Returns
+    -------
+    callable
+        ``step(problem) -> StepSolution``. The CIC variants warm-start ``cic-active``'s
+        active set with the joints on a bound of the step box (only the pass count
+        changes; see :func:`~qpcom.methods.cic.cic_step`).
+    """
+    if method in CIC_VARIANTS:
+        return functools.partial(cic_step, variant=method, warm_start="bounds")
+    if method != "qp":
+        raise UnknownNameError("method", method, METHODS)
+    qp = QPOptions() if qp is None else qp
+    module = importlib.import_module("qpcom.methods.qp")
+    solver: StepSolver = module.make_qp_solver(qp.backend, qp.formulation, qp.tolerance)
+    return solver

@@ -24,36 +24,28 @@ __all__ = [
     "projected_search",
     "PD_RTOL",
     "ARMIJO",
+    "MAX_HALVINGS",
+    "ROUNDING",
+    "NEG_CURVATURE_RTOL",
+    "ESCAPE_RTOL",
+    "escape_saddle",
 ]
 
 PD_RTOL = 1e-10
 ARMIJO = 1e-4
 MAX_HALVINGS = 30
-ROUNDING = 1e3 * np.finfo(float).eps  # relative size of f below which decreases are noise
+ROUNDING = 1e3 * np.finfo(float).eps
+"""Relative size of ``f`` below which a decrease is rounding noise."""
+NEG_CURVATURE_RTOL = 1e-8
+"""An eigenvalue below ``-NEG_CURVATURE_RTOL · max(1, ‖H‖)`` is negative curvature."""
 
 
 def _cholesky_or_none(H: np.ndarray) -> np.ndarray | None:
-    """Lower Cholesky factor of ``H``, or ``None`` where ``H`` is not positive definite.
-
-    numpy's LAPACK gufunc with its errors silenced returns NaN for a failed factorisation,
-    which avoids the cost of raising and catching :class:`numpy.linalg.LinAlgError` on
-    every indefinite Hessian; :func:`numpy.linalg.cholesky` is the fallback.
-    """
-    if _CHOLESKY_LO is not None:
-        with np.errstate(all="ignore"):
-            L = _CHOLESKY_LO(H, signature="d->d")
-        return None if np.isnan(L[-1, -1]) else L
-    try:  # pragma: no cover - numpy without the private gufunc
+    """Lower Cholesky factor of ``H``, or ``None`` where ``H`` is not positive definite."""
+    try:
         return np.linalg.cholesky(H)
-    except np.linalg.LinAlgError:  # pragma: no cover
+    except np.linalg.LinAlgError:
         return None
-
-
-try:
-    from numpy.linalg._umath_linalg import cholesky_lo as _CHOLESKY_LO
-    from numpy.linalg._umath_linalg import solve1 as _SOLVE1
-except ImportError:  # pragma: no cover - other numpy layouts
-    _CHOLESKY_LO = _SOLVE1 = None
 
 
 def newton_direction_from(
@@ -86,9 +78,7 @@ def newton_direction_from(
         return None
     if L.diagonal().min() ** 2 <= PD_RTOL * max(float(H.diagonal().max()), 1e-300):
         return None
-    # H is positive definite: one LU solve costs less than two triangular ones through
-    # the generic solver, and agrees with them to rounding.
-    df = _solve(H, -gf)
+    df = np.linalg.solve(H, -gf)
     if free is None:
         d = df
     else:
@@ -97,17 +87,6 @@ def newton_direction_from(
     if g @ d >= 0.0:
         return None
     return d
-
-
-def _solve(H: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.linalg.solve(H, b)`` for a positive-definite ``H`` (n, n) and ``b`` (n,).
-
-    The LAPACK gufunc that :func:`numpy.linalg.solve` calls, without its Python wrapper
-    (the same numbers; ``H`` is already known to be non-singular here).
-    """
-    if _SOLVE1 is not None:
-        return _SOLVE1(H, b, signature="dd->d")
-    return np.linalg.solve(H, b)  # pragma: no cover - numpy without the private gufunc
 
 
 def projected_search(f, q: np.ndarray, f0: float, g: np.ndarray, d: np.ndarray, lower, upper):
@@ -168,4 +147,54 @@ def negative_curvature_direction(
     return d
 
 
-NEG_CURVATURE_RTOL = 1e-8
+ESCAPE_RTOL = 1e-10
+"""An escape from a maximum or saddle must lower the merit by this fraction of it."""
+
+
+def escape_saddle(
+    merit,
+    q: np.ndarray,
+    J: np.ndarray,
+    curvature: np.ndarray,
+    grad: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    atol: float,
+) -> np.ndarray | None:
+    """Leave a first-order stationary point that is a maximum or a saddle of ``f``.
+
+    Along the direction of most negative curvature (:func:`negative_curvature_direction`,
+    oriented downhill), projected on the box, the first ``α = 2^-k`` (from ``½``) that
+    lowers the ``merit`` by more than ``ESCAPE_RTOL`` of it gives the new posture.
+
+    Parameters
+    ----------
+    merit : callable
+        Posture (n,) -> merit value.
+    q : (n,) array
+        The stationary posture [rad].
+    J, curvature : (m, n) and (n, n) arrays
+        The task Jacobian and the curvature term of the Hessian at ``q``.
+    grad : (n,) array
+        The gradient of ``f`` at ``q``.
+    lower, upper : (n,) arrays
+        Joint limits [rad].
+    atol : float
+        Distance to a limit under which a joint counts as at it [rad].
+
+    Returns
+    -------
+    (n,) array or None
+        The new posture, or ``None`` at a local minimum.
+    """
+    d = negative_curvature_direction(J, curvature, q, lower, upper, atol, grad)
+    if d is None:
+        return None
+    f0 = merit(q)
+    alpha = 0.5
+    for _ in range(MAX_HALVINGS):
+        qn = np.clip(q + alpha * d, lower, upper)
+        if merit(qn) < f0 - ESCAPE_RTOL * max(f0, 1e-300):
+            return qn
+        alpha *= 0.5
+    return None

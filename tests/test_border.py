@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tolerances import OUTLINE_PIXELS, SINGULAR_BORDER_ATOL, STATIONARITY
+from tolerances import BATCH_ATOL, OUTLINE_PIXELS, SINGULAR_BORDER_ATOL, STATIONARITY
 
 from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.region import metrics
@@ -26,7 +26,31 @@ def arm3(arm3_reference):
 def test_limit_state_label():
     assert limit_state_label([1, 0, -1]) == "Max1 Min3"
     assert limit_state_label([0, 0]) == "free"
+    assert limit_state_label([0, 0], free="") == ""
     assert limit_state_label([-1, 1], names=["a", "b"]) == "Mina Maxb"
+
+
+def test_limit_state_label_compact_and_read_back():
+    assert limit_state_label([1] * 18 + [0, 0], compact=True) == "Max1\u201318"
+    assert limit_state_label([-1] * 9 + [0, 0, 1], compact=True) == "Min1\u20139 Max12"
+    assert limit_state_label([1, 1, 0, -1], compact=True) == "Max1 Max2 Min4"
+    # a record's label string is read back (the figures compact saved records)
+    assert limit_state_label("Max1 Max2 Max3 Max4 Min7", compact=True) == "Max1\u20134 Min7"
+    assert limit_state_label("Min3 Max1") == "Max1 Min3"
+    assert limit_state_label("", compact=True) == "free"
+    assert limit_state_label("free", free="") == ""
+    for bad in ("Max3 sideways", "Max0", "max3"):
+        with pytest.raises(InvalidInputError, match="limits"):
+            limit_state_label(bad)
+
+
+def test_one_radial_placement_for_the_batched_trace(arm3):
+    sc, ref = arm3
+    out = trace(sc, goals=6, reference=ref, batched=True)
+    np.testing.assert_array_equal(out.goals(), radial_goals(sc, 6, reference=ref))
+    one = trace(sc, goals=6, reference=ref)
+    np.testing.assert_allclose(out.points_xy(), one.points_xy(), atol=BATCH_ATOL)
+    assert out.statuses() == one.statuses()
 
 
 def test_radial_trace_lands_on_the_reference_border(arm3):
@@ -48,7 +72,7 @@ def test_radial_trace_lands_on_the_reference_border(arm3):
     for bp in out.points:
         assert bp.stationarity <= STATIONARITY
         m = metrics.measure_point(bp, ref, sc)
-        assert m.label == "border" and m.success and bp.label == "border"
+        assert m.label == "ok" and m.success and bp.label == "ok"
 
 
 def test_radial_goals_avoid_the_symmetry_axis(arm3):
@@ -73,10 +97,9 @@ def test_continuation_path_just_outside_and_warm_started(arm3):
         assert bp.status in ("converged", "max_iters", "stalled", "failed")
         m = metrics.measure_point(bp, ref, sc, local=False)
         assert m.label in metrics.LABELS
-        if m.label == "border":
-            assert m.global_error <= m.tol
+        assert (m.label == "ok") == (m.global_error <= m.tol)
     labels = [bp.label for bp in out.points]
-    assert labels.count("border") >= 8
+    assert labels.count("ok") >= 8
 
 
 def test_concave_goals_and_doubly_curved_start(arm3):
@@ -91,11 +114,11 @@ def test_concave_goals_and_doubly_curved_start(arm3):
     assert starts == ["q0"] * len(G) + ["doubly-curved"] * len(G)
     for bp in out.points:
         m = metrics.measure_point(bp, ref, sc, local=False)
-        # in a concavity a stationary point is either the nearest point or a local one
-        assert m.label in ("border", "local", "not-stationary")
-        assert (m.label == "border") == (
-            m.global_error <= m.tol and m.stationarity <= m.stationary_tol
-        )
+        # in a concavity (goal outside) a point is the nearest one, a local one, or neither
+        assert m.label in ("ok", "local", "not-stationary")
+        assert (m.label == "ok") == (m.global_error <= m.tol)
+        if m.label == "local":
+            assert m.stationarity <= m.stationary_tol
 
 
 def test_bad_arguments(arm3):

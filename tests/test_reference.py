@@ -10,7 +10,9 @@ from tolerances import DISTANCE_ATOL, EXACT_ATOL, OUTLINE_PIXELS
 import qpcom
 from qpcom.errors import InvalidInputError
 from qpcom.region.metrics import hausdorff
-from qpcom.region.reference import INSIDE_TOL, RegionProblem, reference_region
+from qpcom.region.problem import INSIDE_TOL, RegionProblem
+from qpcom.region.reference import reference_region
+from qpcom.scenarios import chain_scenario
 
 GRID = 41  # per joint: 68921 postures
 
@@ -117,7 +119,7 @@ def test_own_accuracy_is_measured(arm3):
 
 
 def test_cache_reused_and_rebuilt_on_change(tmp_path):
-    sc = qpcom.chain_scenario([1.0, 0.5], [1.0, 1.0], [-30, -60], [30, 60], name="tiny")
+    sc = chain_scenario([1.0, 0.5], [1.0, 1.0], [-30, -60], [30, 60], name="tiny")
     kw = dict(resolution=16, samples=400, check_goals=0, cache_dir=tmp_path)
     r1 = reference_region(sc, **kw)
     r2 = reference_region(sc, **kw)
@@ -125,18 +127,18 @@ def test_cache_reused_and_rebuilt_on_change(tmp_path):
     np.testing.assert_array_equal(r1.raster, r2.raster)
     np.testing.assert_array_equal(r1.boundary, r2.boundary)
     assert len(list(tmp_path.glob("*.npz"))) == 1
-    sc2 = qpcom.chain_scenario([1.0, 0.5], [1.0, 1.0], [-30, -61], [30, 60], name="tiny")
+    sc2 = chain_scenario([1.0, 0.5], [1.0, 1.0], [-30, -61], [30, 60], name="tiny")
     r3 = reference_region(sc2, **kw)
     assert r3.key != r1.key
     assert len(list(tmp_path.glob("*.npz"))) == 2
     # a moved goal of the same stack does not change the region
-    sc3 = qpcom.chain_scenario([1.0, 0.5], [1.0, 1.0], [-30, -60], [30, 60], name="tiny")
+    sc3 = chain_scenario([1.0, 0.5], [1.0, 1.0], [-30, -60], [30, 60], name="tiny")
     sc3.tasks = sc3.with_com_goal([5.0, 5.0])
     assert reference_region(sc3, **kw).key == r1.key
 
 
 def test_fixed_end_region_respects_the_constraint(tmp_path):
-    sc = qpcom.chain_scenario(
+    sc = chain_scenario(
         [0.25] * 4, [1.0] * 4, [-40] * 4, [40] * 4, q0_deg=[30, 30, -30, -30], name="fix4"
     )
     sc.tasks = [qpcom.EffectorTask(sc.model.effector(sc.q0)), qpcom.CoMTask([0.0, 0.0])]

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 import qpcom
-from qpcom.region.reference import INSIDE_TOL, RegionProblem, _reopen_holes
+from qpcom.region.build import Grid, reopen_holes
+from qpcom.region.problem import INSIDE_TOL, RegionProblem
 
 
 def test_a_reachable_hole_is_reopened():
@@ -22,35 +23,26 @@ def test_a_reachable_hole_is_reopened():
     ny = nx = 9
     c0 = sc.model.com(sc.q0)
     lo = c0 - pixel * (np.array([nx, ny]) / 2)
-    xs = lo[0] + (np.arange(nx) + 0.5) * pixel
-    ys = lo[1] + (np.arange(ny) + 0.5) * pixel
-
-    def centre_of(iy, ix):
-        return np.column_stack((xs[ix], ys[iy]))
+    grid = Grid(lo, pixel, nx, ny)
+    centre_of = grid.centre_of
 
     iy, ix = np.nonzero(np.ones((ny, nx), dtype=bool))
     Q, res = problem.gauss_newton(np.tile(sc.q0, (iy.size, 1)), centre_of(iy, ix), iters=60)
     assert np.all(res <= INSIDE_TOL * problem.scale)  # the whole patch is in the region
-    state = np.ones((ny, nx), dtype=np.int8)
-    inside_q = {(int(y), int(x)): q for y, x, q in zip(iy, ix, Q)}
+    for y, x, q in zip(iy, ix, Q):
+        grid.set_inside((int(y), int(x)), q)
     hole = [(y, x) for y in range(3, 6) for x in range(3, 6)]
-    dist = np.zeros((ny, nx))
-    near = np.full((ny, nx, 2), np.nan)
-    bq = {}
     for k in hole:  # what a failed polish leaves: outside, a positive d*, no posture
-        state[k] = -1
-        dist[k] = pixel
-        del inside_q[k]
-        bq[k] = sc.q0
-    reached, tried, left = _reopen_holes(
-        problem, state, dist, near, inside_q, bq, centre_of, np.random.default_rng(0)
-    )
+        del grid.inside_q[k]
+        grid.set_outside(k, pixel, np.full(2, np.nan), sc.q0)
+    assert (grid.state == -1).sum() == len(hole) and (grid.state == 1).sum() == nx * ny - len(hole)
+    reached, tried, left = reopen_holes(problem, grid, np.random.default_rng(0))
     assert reached == len(hole)
     assert tried >= len(hole)
     assert left.shape == (0, problem.n)
     for y, x in hole:
-        assert state[y, x] == 1 and dist[y, x] == 0.0 and (y, x) not in bq
-        q = inside_q[(y, x)]
+        assert grid.state[y, x] == 1 and grid.dist[y, x] == 0.0 and (y, x) not in grid.bq
+        q = grid.inside_q[(y, x)]
         x_, _, h, _ = problem.evaluate(q[None], jac=False)
         assert np.all(q >= problem.lower) and np.all(q <= problem.upper)
         assert np.linalg.norm(h[0]) <= INSIDE_TOL * problem.scale

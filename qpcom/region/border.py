@@ -28,14 +28,26 @@ stationarity and limit state are recomputed here from the returned posture.
 from __future__ import annotations
 
 import math
+import re
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from matplotlib.path import Path as MplPath
+from scipy import ndimage
+from scipy.spatial import ConvexHull
 
+from qpcom.batch import solve_batch
+from qpcom.driver import solve
 from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.optimality import LIMIT_ATOL, stationarity
-from qpcom.tasks import CoMTask, EffectorTask, PostureTask
+from qpcom.region.contours import level_curves
+from qpcom.region.raster import ReferenceRegion
+from qpcom.region.reference import reference_region
+from qpcom.result import SolveResult
+from qpcom.scenarios import Scenario
+from qpcom.tasks import CoMTask, EffectorTask, PostureTask, Task
 from qpcom.validation import check_int, check_positive
 
 __all__ = [
@@ -56,21 +68,66 @@ DEFAULT_PHASE = 0.1234
 """Fraction of the angular step added to the radial angles (keeps goals off the axes)."""
 
 
-def limit_state_label(limits, names=None, *, compact: bool = False) -> str:
-    """The paper's name of a limit state, e.g. ``"Max1 Min2"`` (joints 1-based).
+_LIMIT_TOKEN = re.compile(r"^(Min|Max)(\d+)$")
+
+
+def _limit_vector(label: str) -> np.ndarray:
+    """Read a label in the paper's names (``"Max1 Max2 Min5"``) back into a limit state."""
+    toks = label.split()
+    if not toks or toks == ["free"]:
+        return np.zeros(0, dtype=int)
+    state: dict[int, int] = {}
+    for t in toks:
+        m = _LIMIT_TOKEN.match(t)
+        if m is None or int(m.group(2)) < 1:
+            raise InvalidInputError(
+                f"limits: expected tokens like 'Max3' or 'Min12', got {t!r} in {label!r}"
+            )
+        state[int(m.group(2)) - 1] = -1 if m.group(1) == "Min" else 1
+    vec = np.zeros(max(state) + 1, dtype=int)
+    for i, v in state.items():
+        vec[i] = v
+    return vec
+
+
+def limit_state_label(
+    limits: Sequence[float] | np.ndarray | str,
+    names: Sequence[str] | None = None,
+    *,
+    compact: bool = False,
+    free: str = "free",
+) -> str:
+    """Return the paper's name of a limit state, e.g. ``"Max1 Min2"`` (joints 1-based).
 
     Parameters
     ----------
-    limits : (n,) int, -1 at the lower limit, +1 at the upper, 0 free.
-    names : optional joint names used instead of the 1-based index.
-    compact : write a run of three or more consecutive joints at the same limit as a
-        range, the way a reader names it: ``[+1] * 18 + [0, 0]`` -> ``"Max1–18"``,
-        ``[-1] * 9 + [0, 0, +1]`` -> ``"Min1–9 Max12"`` (en dash); runs of one or two
-        joints keep the paper's names (``"Min1 Min2"``).
+    limits : (n,) int, or str
+        -1 at the lower limit, +1 at the upper, 0 free; or a label in the paper's names
+        (``"Max1 Max2 Min5"``, ``""`` or ``"free"`` for none), read back, e.g. to
+        compact the labels of saved records.
+    names : sequence of str, optional
+        Joint names used instead of the 1-based index.
+    compact : bool
+        Write a run of three or more consecutive joints at the same limit as a range:
+        ``[+1] * 18 + [0, 0]`` -> ``"Max1–18"``, ``[-1] * 9 + [0, 0, +1]`` ->
+        ``"Min1–9 Max12"`` (en dash); runs of one or two joints keep the paper's names
+        (``"Min1 Min2"``).
+    free : str
+        The label when no joint is at a limit (records use ``""``).
 
-    Returns ``"free"`` when no joint is at a limit.
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    InvalidInputError
+        A label string with a token other than ``Min<k>``/``Max<k>`` (k >= 1).
     """
-    lim = np.sign(np.asarray(limits, dtype=float).reshape(-1)).astype(int)
+    if isinstance(limits, str):
+        lim = _limit_vector(limits)
+    else:
+        lim = np.sign(np.asarray(limits, dtype=float).reshape(-1)).astype(int)
 
     def tag(i: int) -> str:
         return names[i] if names is not None else str(i + 1)
@@ -89,7 +146,7 @@ def limit_state_label(limits, names=None, *, compact: bool = False) -> str:
             else:
                 parts.extend(f"{word}{tag(k)}" for k in range(i, j + 1))
         i = j + 1
-    return " ".join(parts) if parts else "free"
+    return " ".join(parts) if parts else free
 
 
 @dataclass
@@ -113,6 +170,7 @@ class BorderPoint:
         ``"warm"`` (previous posture) or ``"doubly-curved"``.
     index : position in the outline.
     label : filled by :func:`qpcom.region.metrics.measure_point` (e.g. ``"border"``, ``"fold"``).
+    info : ``{"finish": ...}`` of the solve.
     """
 
     goal: np.ndarray
@@ -137,10 +195,12 @@ class BorderPoint:
 
     @property
     def limit_label(self) -> str:
+        """The paper's name of the limit state (:func:`limit_state_label`)."""
         return limit_state_label(self.limits)
 
     @property
     def distance_to_goal(self) -> float:
+        """``|point - goal|`` [length]."""
         return float(np.linalg.norm(self.point - self.goal))
 
 
@@ -161,7 +221,7 @@ class Outline:
     backend: str | None
     protocol: str
     finish: str | None
-    points: list
+    points: list[BorderPoint]
     seconds: float
     settings: dict = field(default_factory=dict)
 
@@ -174,15 +234,23 @@ class Outline:
         return np.array([p.goal for p in self.points]).reshape(-1, 2)
 
     def statuses(self) -> list[str]:
+        """Return the solver status of each point."""
         return [p.status for p in self.points]
 
     def __len__(self) -> int:
+        """Return the number of points."""
         return len(self.points)
 
 
 # --------------------------------------------------------------------------- goals
-def moved_level(tasks) -> int:
-    """Index of the moved task: the CoM task, else the last non-posture effector task."""
+def moved_level(tasks: Sequence[Task]) -> int:
+    """Index of the moved task: the CoM task, else the last non-posture effector task.
+
+    Raises
+    ------
+    InvalidInputError
+        Neither is in ``tasks``.
+    """
     for i, t in enumerate(tasks):
         if isinstance(t, CoMTask):
             return i
@@ -198,33 +266,41 @@ def moved_level(tasks) -> int:
     )
 
 
-def _sample_centre(scenario, seed: int) -> tuple[np.ndarray, float]:
+def _sample_centre(scenario: Scenario, seed: int) -> tuple[np.ndarray, float]:
     """Centre and radius of a seeded sample of reachable points (no reference needed)."""
     model = scenario.model
     rng = np.random.default_rng(seed)
     lo = np.where(np.isfinite(model.lower), model.lower, -np.pi)
     hi = np.where(np.isfinite(model.upper), model.upper, np.pi)
-    k = moved_level(scenario.tasks)
-    task = scenario.tasks[k]
-    pts = []
-    for q in rng.uniform(lo, hi, (400, model.n)):
-        fr = model.frames(q)
-        pts.append(task.value(model, fr))
-    for s in (lo, hi):  # the stretched extremes
-        pts.append(task.value(model, model.frames(s)))
-    pts = np.array(pts)
-    c = pts.mean(axis=0)
-    return c, float(np.linalg.norm(pts - c, axis=1).max())
+    task = scenario.tasks[moved_level(scenario.tasks)]
+    pts = [task.value(model, model.frames(q)) for q in rng.uniform(lo, hi, (400, model.n))]
+    pts += [task.value(model, model.frames(s)) for s in (lo, hi)]  # the stretched extremes
+    P = np.array(pts)
+    c = P.mean(axis=0)
+    return c, float(np.linalg.norm(P - c, axis=1).max())
 
 
 def radial_goals(
-    scenario, k: int, *, radius=None, centre=None, phase=DEFAULT_PHASE, reference=None, seed=0
+    scenario: Scenario,
+    k: int,
+    *,
+    radius: float | None = None,
+    centre=None,
+    phase: float = DEFAULT_PHASE,
+    reference: ReferenceRegion | None = None,
+    seed: int = 0,
 ) -> np.ndarray:
-    """``k`` goals on a circle well outside the region (see the module docstring).
+    """Return ``k`` goals (k, 2) on a circle well outside the region (the radial protocol).
 
-    Default centre: the reference's centroid if given, else the mean of a seeded sample of
-    reachable points; default radius: the larger of twice the region's radius around the
-    centre and its radius plus a quarter of the model's reach.
+    The angles are ``2π (i + ½ + phase) / k``. Default centre: the reference's centroid
+    if given, else the mean of a seeded sample of reachable points; default radius: the
+    larger of twice the region's radius around the centre and its radius plus a quarter
+    of the model's reach.
+
+    Raises
+    ------
+    InvalidInputError
+        ``k < 1`` or a radius that is not positive.
     """
     k = check_int("goals", k, minimum=1)
     if reference is not None:
@@ -242,67 +318,8 @@ def radial_goals(
     return c + radius * np.column_stack((np.cos(a), np.sin(a)))
 
 
-def _level_curves(field_: np.ndarray, level: float, x0: float, y0: float, px: float):
-    """Closed level curves ``field == level`` of a grid sampled at pixel centres."""
-    F = field_
-    ny, nx = F.shape
-    segs: dict = {}
-
-    def add(a, b):
-        segs.setdefault(a, []).append(b)
-        segs.setdefault(b, []).append(a)
-
-    inside = F < level
-    for iy in range(ny - 1):
-        for ix in range(nx - 1):
-            c = (
-                int(inside[iy, ix])
-                | int(inside[iy, ix + 1]) << 1
-                | int(inside[iy + 1, ix + 1]) << 2
-                | int(inside[iy + 1, ix]) << 3
-            )
-            if c in (0, 15):
-                continue
-            n00, n01, n11, n10 = (iy, ix), (iy, ix + 1), (iy + 1, ix + 1), (iy + 1, ix)
-            eb, er, et, el = (n00, n01), (n01, n11), (n10, n11), (n00, n10)
-            table = {
-                1: [(el, eb)], 2: [(eb, er)], 3: [(el, er)], 4: [(er, et)],
-                5: [(el, et), (eb, er)], 6: [(eb, et)], 7: [(el, et)], 8: [(et, el)],
-                9: [(et, eb)], 10: [(et, er), (el, eb)], 11: [(et, er)], 12: [(er, el)],
-                13: [(er, eb)], 14: [(eb, el)],
-            }  # fmt: skip
-            for a, b in table[c]:
-                add(a, b)
-
-    def pos(e):
-        (ay, ax), (by, bx) = e
-        fa, fb = F[ay, ax], F[by, bx]
-        t = (level - fa) / (fb - fa) if fb != fa else 0.5
-        return np.array(
-            [x0 + (ax + 0.5 + t * (bx - ax)) * px, y0 + (ay + 0.5 + t * (by - ay)) * px]
-        )
-
-    curves, seen = [], set()
-    for s in list(segs):
-        if s in seen:
-            continue
-        path, prev, cur = [s], None, s
-        seen.add(s)
-        while True:
-            nxt = [e for e in segs[cur] if e != prev and e not in seen]
-            if not nxt:
-                break
-            prev, cur = cur, nxt[0]
-            seen.add(cur)
-            path.append(cur)
-        curves.append(np.array([pos(e) for e in path]))
-    return curves
-
-
-def _outside_distance(reference, pad: int):
-    """Distance of each (padded) pixel centre to the nearest inside centre [length]."""
-    from scipy import ndimage
-
+def _outside_distance(reference: ReferenceRegion, pad: int):
+    """Pad the raster; return it, each centre's distance to the nearest inside centre, corner."""
     R = np.pad(reference.raster, pad, constant_values=False)
     D = ndimage.distance_transform_edt(~R) * reference.pixel
     x0 = reference.extent[0] - pad * reference.pixel
@@ -327,19 +344,30 @@ def _resample_closed(curve: np.ndarray, k: int, start_angle: float, centre) -> n
     return np.column_stack((np.interp(t, s, P[:, 0]), np.interp(t, s, P[:, 1])))
 
 
-def _default_offset(reference) -> float:
+def _default_offset(reference: ReferenceRegion) -> float:
     ext = reference.extent
     size = max(ext[1] - ext[0], ext[3] - ext[2])
     return max(0.03 * size, 3.0 * reference.pixel)
 
 
-def continuation_goals(reference, k: int, *, offset=None, phase=DEFAULT_PHASE) -> np.ndarray:
-    """``k`` goals along the outer closed curve at distance ``offset`` outside the region."""
+def continuation_goals(
+    reference: ReferenceRegion, k: int, *, offset: float | None = None, phase: float = DEFAULT_PHASE
+) -> np.ndarray:
+    """Return ``k`` goals (k, 2) along the outer closed curve at distance ``offset`` outside the region.
+
+    The curve is the outermost level curve of the distance to the inside pixel centres;
+    the goals are equally spaced by arc length, counter-clockwise.
+
+    Raises
+    ------
+    InvalidInputError
+        ``k < 1``, a non-positive ``offset``, or no closed curve at that distance.
+    """
     k = check_int("goals", k, minimum=1)
     offset = _default_offset(reference) if offset is None else check_positive("offset", offset)
     pad = int(math.ceil(offset / reference.pixel)) + 3
     _, D, x0, y0 = _outside_distance(reference, pad)
-    curves = _level_curves(D, offset, x0, y0, reference.pixel)
+    curves = level_curves(D, offset, x0, y0, reference.pixel)
     if not curves:
         raise InvalidInputError(f"offset: no closed curve at distance {offset} outside the region")
     curve = max(curves, key=lambda c: float(np.ptp(c, axis=0).prod()))
@@ -347,12 +375,19 @@ def continuation_goals(reference, k: int, *, offset=None, phase=DEFAULT_PHASE) -
     return _resample_closed(curve, k, 2 * np.pi * (0.5 + phase) / k, c)
 
 
-def concave_goals(reference, k: int, *, offset=None, seed: int = 0) -> np.ndarray:
-    """Up to ``k`` goals in concavities and holes: outside centres in the convex hull,
-    at least ``offset / 2`` from the region, spread by farthest-point sampling."""
-    from matplotlib.path import Path
-    from scipy.spatial import ConvexHull
+def concave_goals(
+    reference: ReferenceRegion, k: int, *, offset: float | None = None, seed: int = 0
+) -> np.ndarray:
+    """Return up to ``k`` goals (m, 2) in the concavities and holes of the region.
 
+    Outside pixel centres inside the convex hull of the region, at least ``offset / 2``
+    from it, spread by farthest-point sampling, in angular order around the centroid.
+
+    Raises
+    ------
+    InvalidInputError
+        ``k < 1`` or a non-positive ``offset``.
+    """
     k = check_int("goals", k, minimum=1)
     offset = _default_offset(reference) if offset is None else check_positive("offset", offset)
     R, D, x0, y0 = _outside_distance(reference, 1)
@@ -363,11 +398,10 @@ def concave_goals(reference, k: int, *, offset=None, seed: int = 0) -> np.ndarra
     inside_pts = np.column_stack((xs[ix], ys[iy]))
     if len(inside_pts) < 3:
         return np.zeros((0, 2))
-    hull = ConvexHull(inside_pts)
-    path = Path(inside_pts[hull.vertices])
+    hull = MplPath(inside_pts[ConvexHull(inside_pts).vertices])
     oy, ox = np.nonzero(~R & (D >= 0.5 * offset))
     cand = np.column_stack((xs[ox], ys[oy]))
-    cand = cand[path.contains_points(cand)]
+    cand = cand[hull.contains_points(cand)]
     if len(cand) == 0:
         return cand
     rng = np.random.default_rng(seed)
@@ -386,8 +420,10 @@ def concave_goals(reference, k: int, *, offset=None, seed: int = 0) -> np.ndarra
 
 
 def doubly_curved_posture(model) -> np.ndarray:
-    """First half of the joints at Max, the second half at Min (the paper's Fig. 7a);
-    unlimited joints at ±π/4."""
+    """Return the posture with the first half of the joints at Max, the second half at Min.
+
+    The paper's Fig. 7a; unlimited joints at ``±π/4``.
+    """
     n = model.n
     hi = np.where(np.isfinite(model.upper), model.upper, np.pi / 4)
     lo = np.where(np.isfinite(model.lower), model.lower, -np.pi / 4)
@@ -396,7 +432,19 @@ def doubly_curved_posture(model) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- tracing
-def _border_point(scenario, tasks, level, res, goal, method, backend, protocol, start, idx):
+def _border_point(
+    scenario: Scenario,
+    tasks: list[Task],
+    level: int,
+    res: SolveResult,
+    goal: np.ndarray,
+    method: str,
+    backend: str | None,
+    protocol: str,
+    start: str,
+    idx: int,
+) -> BorderPoint:
+    """Record one solve, its point, errors, limits and stationarity recomputed."""
     model = scenario.model
     q = np.asarray(res.q, float)
     fr = model.frames(q)
@@ -410,7 +458,7 @@ def _border_point(scenario, tasks, level, res, goal, method, backend, protocol, 
         goal=np.asarray(goal, float).copy(),
         q=q.copy(),
         point=point,
-        status=str(res.status.value if hasattr(res.status, "value") else res.status),
+        status=res.status.value,
         steps=int(res.iterations),
         seconds=float(res.seconds),
         passes=np.asarray(res.passes, dtype=int),
@@ -428,12 +476,19 @@ def _border_point(scenario, tasks, level, res, goal, method, backend, protocol, 
     )
 
 
-def _trace_batched(scenario, plan, tasks0, level, method, backend, finish, protocol, options,
-                   progress):  # fmt: skip
-    """The goals of ``plan`` in one :func:`qpcom.batch.solve_batch` (issue 6)."""
-    from qpcom.batch import solve_batch
-    from qpcom.tasks import CoMTask
-
+def _trace_batched(
+    scenario: Scenario,
+    plan: list[tuple[np.ndarray, str]],
+    tasks0: list[Task],
+    level: int,
+    method: str,
+    backend: str | None,
+    finish: str | None,
+    protocol: str,
+    options: dict,
+    progress: Callable[[int, int], None] | None,
+) -> list[BorderPoint]:
+    """Solve the goals of ``plan`` together with :func:`qpcom.batch.solve_batch`."""
     if any(start != "q0" for _, start in plan):
         raise InvalidInputError(
             f"batched: expected goals solved from the start posture (radial), got protocol "
@@ -458,8 +513,41 @@ def _trace_batched(scenario, plan, tasks0, level, method, backend, finish, proto
     return points
 
 
+def _plan(
+    scenario: Scenario,
+    protocol: str,
+    k: int,
+    *,
+    radius: float | None,
+    seed: int,
+    reference: ReferenceRegion | None,
+    offset: float | None,
+    phase: float,
+    goal_points,
+) -> list[tuple[np.ndarray, str]]:
+    """Place the goals of a trace, each with its start (``"q0"``, ``"warm"``, ``"doubly-curved"``)."""
+    if goal_points is not None:
+        G = np.asarray(goal_points, float)
+        if G.ndim != 2 or G.shape[1] != 2 or not np.all(np.isfinite(G)):
+            raise InvalidInputError(f"goal_points: expected finite (K, 2), got shape {G.shape}")
+        start = "warm" if protocol == "continuation" else "q0"
+        return [(g, start) for g in G]
+    if protocol == "radial":
+        G = radial_goals(scenario, k, radius=radius, phase=phase, reference=reference, seed=seed)
+        return [(g, "q0") for g in G]
+    if reference is None:
+        reference = reference_region(scenario)
+    if protocol == "continuation":
+        G = continuation_goals(reference, k, offset=offset, phase=phase)
+        return [(g, "warm") for g in G]
+    G = concave_goals(reference, max(1, k // 2), offset=offset, seed=seed)
+    if len(G) == 0:  # convex region: the inner part uses the continuation path
+        G = continuation_goals(reference, max(1, k // 2), offset=offset, phase=phase)
+    return [(g, "q0") for g in G] + [(g, "doubly-curved") for g in G]
+
+
 def trace(
-    scenario,
+    scenario: Scenario,
     *,
     method: str = "cic-active",
     protocol: str = "radial",
@@ -468,11 +556,11 @@ def trace(
     finish: str | None = "newton",
     backend: str | None = None,
     seed: int = 0,
-    reference=None,
+    reference: ReferenceRegion | None = None,
     offset: float | None = None,
     phase: float = DEFAULT_PHASE,
     goal_points=None,
-    progress=None,
+    progress: Callable[[int, int], None] | None = None,
     batched: bool = False,
     **solve_options,
 ) -> Outline:
@@ -480,31 +568,48 @@ def trace(
 
     Parameters
     ----------
-    scenario : a :class:`qpcom.scenarios.Scenario`; its CoM task (or last effector task)
-        is moved, the other levels keep their targets.
-    method, finish, backend, **solve_options : passed to :func:`qpcom.solve`.
-    protocol : ``"radial"``, ``"continuation"`` or ``"concave"`` (module docstring).
-    goals : ``K``, the number of goals (``concave``: at most ``K``).
-    radius : radial circle radius [length]; default well outside (see :func:`radial_goals`).
-    seed : seeds the goal placement where it is random.
-    reference : a :class:`qpcom.region.reference.ReferenceRegion`; required by ``continuation``
-        and ``concave`` (built with default settings when None), used by ``radial`` for
-        the centre if given.
-    offset : distance outside the region of the continuation path / least depth of the
+    scenario : :class:`qpcom.scenarios.Scenario`
+        Its CoM task (or last effector task) is moved, the other levels keep their
+        targets.
+    method, finish, backend, **solve_options
+        Passed to :func:`qpcom.driver.solve` (after the scenario's ``solve_options``).
+    protocol : str
+        ``"radial"``, ``"continuation"`` or ``"concave"`` (module docstring).
+    goals : int
+        ``K``, the number of goals (``concave``: at most ``K``).
+    radius : float, optional
+        Radial circle radius [length]; default well outside (see :func:`radial_goals`).
+    seed : int
+        Seeds the goal placement where it is random.
+    reference : ReferenceRegion, optional
+        Required by ``continuation`` and ``concave`` (built with default settings when
+        None), used by ``radial`` for the centre if given.
+    offset : float, optional
+        Distance outside the region of the continuation path / least depth of the
         concave goals [length]; default 3 % of the raster's size (at least 3 pixels).
-    phase : radial/continuation angle offset as a fraction of the angular step.
-    goal_points : (K, 2) explicit goals instead of the protocol's placement.
-    progress : optional ``callback(done, total)``.
-    batched : solve all goals together with :func:`qpcom.batch.solve_batch` (vectorised,
-        the same points to rounding): goals solved from the start posture (``radial``,
-        or ``goal_points`` outside ``continuation``), a single CoM task, a CIC method.
+    phase : float
+        Radial/continuation angle offset as a fraction of the angular step.
+    goal_points : (K, 2) array, optional
+        Explicit goals instead of the protocol's placement.
+    progress : callable, optional
+        ``callback(done, total)``.
+    batched : bool
+        Solve all goals together with :func:`qpcom.batch.solve_batch` (vectorised, the
+        same points to rounding): goals solved from the start posture (``radial``, or
+        ``goal_points`` outside ``continuation``), a single CoM task, a CIC method.
 
     Returns
     -------
     Outline
-    """
-    from qpcom.driver import solve
 
+    Raises
+    ------
+    UnknownNameError
+        An unknown protocol.
+    InvalidInputError
+        Bad ``goals``, ``seed``, ``goal_points``, ``radius``, ``offset``, or a batched
+        trace of something other than the start-posture goals of a single CoM task.
+    """
     if protocol not in PROTOCOLS:
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
     k = check_int("goals", goals, minimum=1)
@@ -512,65 +617,50 @@ def trace(
     tasks0 = list(scenario.tasks)
     level = moved_level(tasks0)
     model = scenario.model
-    if goal_points is None and protocol in ("continuation", "concave") and reference is None:
-        from qpcom.region.reference import reference_region
-
-        reference = reference_region(scenario)
-    plan: list[tuple[np.ndarray, str]] = []  # (goal, start)
-    if goal_points is not None:
-        G = np.asarray(goal_points, float)
-        if G.ndim != 2 or G.shape[1] != 2 or not np.all(np.isfinite(G)):
-            raise InvalidInputError(f"goal_points: expected finite (K, 2), got shape {G.shape}")
-        start = "warm" if protocol == "continuation" else "q0"
-        plan = [(g, start) for g in G]
-    elif protocol == "radial":
-        G = radial_goals(scenario, k, radius=radius, phase=phase, reference=reference, seed=seed)
-        plan = [(g, "q0") for g in G]
-    elif protocol == "continuation":
-        G = continuation_goals(reference, k, offset=offset, phase=phase)
-        plan = [(g, "warm") for g in G]
-    else:
-        G = concave_goals(reference, max(1, k // 2), offset=offset, seed=seed)
-        if len(G) == 0:  # convex region: the inner part uses the continuation path
-            G = continuation_goals(reference, max(1, k // 2), offset=offset, phase=phase)
-        plan = [(g, "q0") for g in G] + [(g, "doubly-curved") for g in G]
+    plan = _plan(
+        scenario,
+        protocol,
+        k,
+        radius=radius,
+        seed=seed,
+        reference=reference,
+        offset=offset,
+        phase=phase,
+        goal_points=goal_points,
+    )
     q_dc = model.clip(doubly_curved_posture(model))
-    points: list[BorderPoint] = []
-    t0 = time.perf_counter()
-    q_prev = np.asarray(scenario.q0, float)
-    q_dc_prev = q_dc
     options = dict(getattr(scenario, "solve_options", {}) or {})
     options.update(solve_options)
+    t0 = time.perf_counter()
     if batched:
-        points = _trace_batched(scenario, plan, tasks0, level, method, backend, finish,
-                                protocol, options, progress)  # fmt: skip
-        plan = []  # done
-    for i, (g, start) in enumerate(plan):
-        tasks = list(tasks0)
-        tasks[level] = tasks[level].retarget(g)
-        if start == "q0":
-            qs = scenario.q0
-        elif start == "warm":
-            qs = q_prev
-        else:
-            qs = q_dc_prev
-        res = solve(
-            model,
-            tasks,
-            qs,
-            method=method,
-            finish=finish,
-            backend=backend,
-            **options,
+        points = _trace_batched(
+            scenario, plan, tasks0, level, method, backend, finish, protocol, options, progress
         )
-        bp = _border_point(scenario, tasks, level, res, g, method, backend, protocol, start, i)
-        points.append(bp)
-        if start == "warm":
-            q_prev = bp.q
-        elif start == "doubly-curved":
-            q_dc_prev = bp.q
-        if progress is not None:
-            progress(i + 1, len(plan))
+    else:
+        points = []
+        previous = {
+            "q0": scenario.q0,
+            "warm": np.asarray(scenario.q0, float),
+            "doubly-curved": q_dc,
+        }
+        for i, (g, start) in enumerate(plan):
+            tasks = list(tasks0)
+            tasks[level] = tasks[level].retarget(g)
+            res = solve(
+                model,
+                tasks,
+                previous[start],
+                method=method,
+                finish=finish,
+                backend=backend,
+                **options,
+            )
+            bp = _border_point(scenario, tasks, level, res, g, method, backend, protocol, start, i)
+            points.append(bp)
+            if start != "q0":  # warm starts continue from the last posture of their kind
+                previous[start] = bp.q
+            if progress is not None:
+                progress(i + 1, len(plan))
     seconds = time.perf_counter() - t0
     return Outline(
         scenario=getattr(scenario, "name", "custom"),

@@ -434,7 +434,7 @@ def doubly_curved_posture(model) -> np.ndarray:
 # --------------------------------------------------------------------------- tracing
 def _border_point(
     scenario: Scenario,
-    tasks: list[Task],
+    tasks: Sequence[Task],
     level: int,
     res: SolveResult,
     goal: np.ndarray,

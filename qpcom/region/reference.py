@@ -13,7 +13,8 @@ code, and not even the model's own forward kinematics. The design, one module ea
 - :mod:`qpcom.region.cache`: the files the regions are kept in.
 
 This module is the entry: :func:`reference_region` builds or loads a region,
-:func:`load_cached` only loads one. How it is computed and how accurate it is:
+:func:`load_cached` only loads one; the result is a
+:class:`~qpcom.region.raster.ReferenceRegion`. How it is computed and how accurate it is:
 ``docs/region.md``.
 """
 
@@ -21,37 +22,16 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
 from qpcom.errors import InvalidInputError
-from qpcom.region.build import build_region
-from qpcom.region.cache import (
-    REFERENCE_VERSION,
-    CacheWarning,
-    cache_key,
-    cache_path,
-    default_cache_dir,
-    load,
-    save,
-)
-from qpcom.region.problem import INSIDE_TOL, RegionProblem, blas_single_thread
-from qpcom.region.raster import Query, ReferenceRegion
+from qpcom.region.build import Progress, build_region
+from qpcom.region.cache import cache_key, cache_path, default_cache_dir, load, save
+from qpcom.region.problem import RegionProblem, blas_single_thread
+from qpcom.region.raster import ReferenceRegion
 from qpcom.validation import check_int
 
-__all__ = [
-    "REFERENCE_VERSION",
-    "INSIDE_TOL",
-    "CacheWarning",
-    "Query",
-    "ReferenceRegion",
-    "RegionProblem",
-    "blas_single_thread",
-    "default_cache_dir",
-    "load_cached",
-    "reference_region",
-    "stderr_progress",
-]
+__all__ = ["DEFAULT_SAMPLES", "load_cached", "reference_region", "stderr_progress"]
 
 DEFAULT_SAMPLES = 60000
 """Default size of the random parts of the posture cloud."""
@@ -103,7 +83,7 @@ def reference_region(
     seed: int = 0,
     cache_dir: str | os.PathLike | None = None,
     refresh: bool = False,
-    progress: Callable[[str, int, int], None] | None = None,
+    progress: Progress | None = None,
     check_goals: int = 24,
 ) -> ReferenceRegion:
     """Return the reference region of ``scenario``, loaded from the cache or built.

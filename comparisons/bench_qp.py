@@ -4,7 +4,7 @@ Measures the step only (a prebuilt StepProblem handed to the method), not the dr
 States: the first step from the zero posture towards a far CoM goal, and a step at the
 border point the solve settles on (nine joints on their limit). Every route is timed
 round-robin in the same run (so machine load hits all alike); the figure is the median
-over repeats. Issue 6 target 2: fastest back end <= 3x cic-active, ProxSuite <= 5x.
+over repeats. Targets: fastest back end <= 3x cic-active, ProxSuite <= 5x.
 
 Run: ``python comparisons/bench_qp.py [--repeats N]``; writes comparisons/results/bench_qp.md.
 """
@@ -21,16 +21,19 @@ from pathlib import Path
 import numpy as np
 
 import qpcom
-from qpcom.driver import DEFAULTS
 from qpcom.methods.cic import cic_step
 from qpcom.methods.qp import make_qp_solver
 from qpcom.methods.qp.backends import PRESETS, installed_backends, native_settings, versions
 from qpcom.problem import StepProblem
+from qpcom.settings import DriverSettings
 
 warnings.simplefilter("ignore")
 
 
-def problem_at(model, q, goal, max_step=DEFAULTS["max_step"], damping=DEFAULTS["damping"]):
+DEFAULTS = DriverSettings()
+
+
+def problem_at(model, q, goal, max_step=DEFAULTS.max_step, damping=DEFAULTS.damping):
     fr = model.frames(q)
     e, J = qpcom.CoMTask(goal).evaluate(model, fr)
     nrm = np.linalg.norm(e)
@@ -83,7 +86,8 @@ def main() -> None:
             f"{s}: {native_settings(s, args.tolerance)}" for s in ("proxsuite", "osqp", "daqp")
         ),
         "",
-        f"Settings: damping {DEFAULTS['damping']:g}, step clamp {DEFAULTS['max_step']:g} (the driver defaults), CoM goal (0.2, 0.9) (outside the region), "
+        f"Settings: damping {DEFAULTS.damping:g}, step clamp {DEFAULTS.max_step:g} (the driver "
+        "defaults), CoM goal (0.2, 0.9) (outside the region), "
         f"median over {args.repeats} repeats, routes timed round-robin in the same run. "
         "The step includes building the level QP, the solve, the recomputed certificate, "
         "the polish where needed, the projection and the clamped flags.",

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import ast
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -10,7 +13,10 @@ from tolerances import QP_PROXSUITE_ATOL
 
 import qpcom
 from qpcom.methods.qp import backends
-from qpcom.methods.qp.backends import LevelQP, make_backend, native_settings
+from qpcom.methods.qp.backends import make_backend, native_settings
+from qpcom.methods.qp.backends.base import LevelQP
+from qpcom.methods.qp.levels import solve_level
+from qpcom.settings import TOLERANCE_PRESETS
 
 
 def test_installed_lists_fast_paths_and_qpsolvers_solvers():
@@ -62,11 +68,9 @@ def test_every_backend_solves_a_box_qp_with_infinite_bounds(name):
     ans = make_backend(name, "high").solve(level)
     assert ans.solved, ans.status
     np.testing.assert_allclose(ans.y, np.clip(c, lo, hi), rtol=0, atol=1e3 * QP_PROXSUITE_ATOL)
-    step = qpcom.methods.qp.formulations._solve_level(
-        make_backend(name, "default"), level, backends.PRESETS["default"]
-    )
-    assert step["ok"]
-    np.testing.assert_allclose(step["y"], np.clip(c, lo, hi), rtol=0, atol=QP_PROXSUITE_ATOL)
+    step = solve_level(make_backend(name, "default"), level, backends.PRESETS["default"])
+    assert step.ok
+    np.testing.assert_allclose(step.y, np.clip(c, lo, hi), rtol=0, atol=QP_PROXSUITE_ATOL)
 
 
 @pytest.mark.parametrize("name", backends.installed_backends())
@@ -82,3 +86,33 @@ def test_no_foreign_warnings(name):
         warnings.simplefilter("error")
         for level in (box, rows):
             assert be.solve(level).solved
+
+
+SOLVER_PACKAGES = ("proxsuite", "osqp", "daqp", "qpsolvers")
+
+
+def _loaded_after(code: str) -> list[str]:
+    """The solver packages imported by ``code`` in a fresh interpreter."""
+    probe = (
+        f"{code}\nimport sys\n"
+        f"print(sorted({{m.split('.')[0] for m in sys.modules}} & {set(SOLVER_PACKAGES)!r}))"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    return ast.literal_eval(out.stdout.strip().splitlines()[-1])
+
+
+def test_importing_the_qp_layer_loads_no_solver():
+    assert _loaded_after("import qpcom.methods.qp, qpcom.methods.qp.backends") == []
+
+
+@pytest.mark.parametrize(
+    "name", [n for n in backends.FAST_PATHS if n in backends.installed_backends()]
+)
+def test_a_fast_path_loads_only_its_own_solver(name):
+    assert _loaded_after(
+        f"from qpcom.methods.qp.backends import make_backend; make_backend({name!r})"
+    ) == [backends.FAST_PATHS[name]]
+
+
+def test_preset_names_are_the_settings_names():
+    assert tuple(backends.PRESETS) == TOLERANCE_PRESETS

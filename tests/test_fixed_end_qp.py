@@ -17,9 +17,8 @@ from tolerances import QP_BOX_ATOL, QP_PROXSUITE_ATOL
 
 import qpcom
 from qpcom.methods.pseudoinverse import null_basis
-from qpcom.methods.qp import backends
-from qpcom.methods.qp import formulations as qp
-from qpcom.methods.qp.backends import LevelQP
+from qpcom.methods.qp import backends, levels
+from qpcom.methods.qp.backends.base import LevelQP
 from qpcom.region import border
 from qpcom.result import Status
 
@@ -81,10 +80,10 @@ def test_refined_active_set_is_certified_from_any_start():
             np.zeros(level.p),
             np.full(level.p, np.nan),
         ):
-            (y, z), *rest = list(qp._refine_active_set(level, y0))
+            (y, z), *rest = list(levels.refine_active_set(level, y0))
             assert not rest
-            cert = qp.certify_level(level, y, z)
-            assert qp._within(cert, preset), cert
+            cert = levels.certify(level, y, z)
+            assert cert.within(preset), cert
 
 
 def test_proxsuite_answer_does_not_depend_on_the_objective_size():
@@ -100,7 +99,7 @@ def test_proxsuite_answer_does_not_depend_on_the_objective_size():
         a_unit, a_small = be.solve(unit), be.solve(small)
         assert a_unit.solved and a_small.solved, (a_unit.status, a_small.status)
         np.testing.assert_allclose(a_small.y, a_unit.y, atol=QP_PROXSUITE_ATOL, rtol=0)
-        out = qp._solve_level(be, small, preset)
-        assert out["ok"]
-        (y, _), *_ = list(qp._refine_active_set(small, out["y"]))
-        np.testing.assert_allclose(out["y"], y, atol=QP_PROXSUITE_ATOL, rtol=0)
+        out = levels.solve_level(be, small, preset)
+        assert out.ok
+        (y, _), *_ = list(levels.refine_active_set(small, out.y))
+        np.testing.assert_allclose(out.y, y, atol=QP_PROXSUITE_ATOL, rtol=0)

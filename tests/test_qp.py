@@ -18,11 +18,14 @@ from tolerances import (
 )
 
 import qpcom
-import qpcom.methods.qp.backends
+import qpcom.settings
 from qpcom.methods.cic import cic_step
 from qpcom.methods.pseudoinverse import cascade_optimal
-from qpcom.methods.qp import make_qp_solver
-from qpcom.methods.qp.backends import installed_backends
+from qpcom.methods.qp import FORMULATIONS, formulations, make_qp_solver
+from qpcom.methods.qp.backends import PRESETS, installed_backends, make_backend
+from qpcom.methods.qp.backends.base import LevelQP
+from qpcom.methods.qp.levels import ACCEPTED, certify, solve_level
+from qpcom.methods.qp.thresholds import WEIGHTED_POSTURE_WEIGHT
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
 
 HAVE_DAQP = "daqp" in installed_backends()
@@ -45,7 +48,9 @@ def _stack(model, q, rng, levels: int, posture: bool):
     return tasks, evals, dz
 
 
-def _problem(model, q, evals, dz, scale, damping=1e-3, lower=None, upper=None):
+def _problem(
+    model, q, evals, dz, scale, damping=1e-3, lower=None, upper=None, max_joint_step=np.inf
+):
     targets = [scale * e / max(np.linalg.norm(e), 1e-300) for e, _ in evals]
     return StepProblem(
         q=q,
@@ -57,6 +62,7 @@ def _problem(model, q, evals, dz, scale, damping=1e-3, lower=None, upper=None):
         posture=dz,
         damping=damping,
         rank_tol=1e-12,
+        max_joint_step=max_joint_step,
     )
 
 
@@ -70,9 +76,9 @@ def _free_problem(seed: int, levels: int, chain: bool):
     ref = cascade_optimal(p.jacobians, p.targets, dz, p.damping, p.rank_tol)
     # widen the limits so that no bound is active (the cascade step strictly inside)
     margin = 10 * np.abs(ref) + 0.1
-    p.lower = np.minimum(model.lower, q - margin)
-    p.upper = np.maximum(model.upper, q + margin)
-    return p, ref
+    lower = np.minimum(model.lower, q - margin)
+    upper = np.maximum(model.upper, q + margin)
+    return _problem(model, q, evals, dz, 1e-3, lower=lower, upper=upper), ref
 
 
 CASES = [(s, lv, ch) for s in range(2) for lv in (1, 2, 3) for ch in (True, False)]
@@ -140,9 +146,7 @@ def _limited_problems():
         q = random_posture(rng, model)
         for levels, posture in ((1, False), (2, True)):
             _, evals, dz = _stack(model, q, rng, levels, posture)
-            p = _problem(model, q, evals, dz, 0.5)
-            p.max_joint_step = 0.2
-            out.append(p)
+            out.append(_problem(model, q, evals, dz, 0.5, max_joint_step=0.2))
     return out
 
 
@@ -263,6 +267,69 @@ def test_weighted_approaches_prioritized_and_differs_when_tasks_conflict(fixed_e
     assert np.linalg.norm(J1 @ prio.dq - targets[0]) < np.linalg.norm(J1 @ w1.dq - targets[0])
 
 
+@pytest.mark.parametrize("seed,levels,chain", CASES[::3])
+def test_weighted_posture_term_uses_the_documented_weight(seed, levels, chain):
+    """No bound active: the weighted step is the closed-form minimiser of
+    ½Σw_k|J_k Δθ - Δx_k|² + ½λ²|Δθ|² + ½w_z|Δθ - Δz|², w_z = WEIGHTED_POSTURE_WEIGHT."""
+    p, _ = _free_problem(seed, levels, chain)
+    p.weights = [2.0**k for k in range(levels)]
+    wz = WEIGHTED_POSTURE_WEIGHT
+    H = sum(w * J.T @ J for J, w in zip(p.jacobians, p.weights))
+    H = H + (p.damping**2 + wz) * np.eye(p.n)
+    rhs = sum(w * J.T @ dx for J, dx, w in zip(p.jacobians, p.targets, p.weights))
+    ref = np.linalg.solve(H, rhs + wz * p.posture)
+    sol = make_qp_solver("proxsuite", "weighted")(p)
+    assert sol.ok and sol.passes == 1, sol.info
+    np.testing.assert_allclose(sol.dq, ref, rtol=0, atol=QP_PROXSUITE_ATOL)
+    assert not sol.clamped.any()
+
+
+def test_formulations_defined_once():
+    assert FORMULATIONS is qpcom.settings.FORMULATIONS
+    assert tuple(formulations._ROUTES) == FORMULATIONS
+
+
+def test_step_info_is_plain_data_from_the_typed_results():
+    """``info`` holds plain dictionaries (no arrays, no dataclasses); each level's entry
+    is its LevelResult, and the step's residuals are the largest over the levels."""
+    p = LIMITED[1]
+    sol = make_qp_solver("daqp" if HAVE_DAQP else "osqp")(p)
+    assert sol.ok, sol.info
+    levels = sol.info["levels"]
+    assert len(levels) == sol.passes
+    for d in levels:
+        assert d["accepted"] in ACCEPTED
+        assert all(not isinstance(v, np.ndarray) for v in d.values())
+    for key, level_key in (
+        ("primal_residual", "primal"),
+        ("dual_residual", "dual"),
+        ("complementarity", "complementarity"),
+        ("bound_violation_before_projection", "projected_away"),
+    ):
+        assert sol.info[key] == max(d[level_key] for d in levels)
+
+
+def test_certificate_recomputed_from_problem_and_answer():
+    """certify(level, y, z) is the one certificate: the level's own, and a step moved off
+    the optimum or a multiplier of the wrong sign shows in it."""
+    rng = np.random.default_rng(11)
+    A = rng.normal(size=(6, 4))
+    level = LevelQP(
+        A.T @ A + 1e-2 * np.eye(4),
+        -A.T @ rng.normal(size=6),
+        None,
+        -0.1 * np.ones(4),
+        0.1 * np.ones(4),
+    )
+    res = solve_level(make_backend("osqp", "high"), level, PRESETS["high"])
+    assert res.ok
+    cert = certify(level, res.y, res.z)
+    assert cert == res.certificate and cert.within(PRESETS["high"])
+    assert not certify(level, res.y + 1e-3, res.z).within(PRESETS["high"])
+    if np.count_nonzero(res.z):
+        assert not certify(level, res.y, -res.z).within(PRESETS["high"])
+
+
 @pytest.mark.skipif(not HAVE_DAQP, reason="daqp (optional extra) not installed")
 def test_daqp_checked_against_the_other_two():
     """DAQP through its fast path (prioritized, one QP per level) and through its native
@@ -310,12 +377,14 @@ def test_daqp_hierarchy_in_normalised_units_fails_visibly(monkeypatch):
     problem, and the level-by-level certificate must reject DAQP's answer, not hand it
     back ("raw" preset: with polish, the exact solve on the active set DAQP found, empty
     here, would give the right step whatever DAQP's numbers)."""
-    real = qpcom.methods.qp.backends.DAQPBackend.solve_hierarchy
+    from qpcom.methods.qp.backends.daqp import DAQPBackend
+
+    real = DAQPBackend.solve_hierarchy
 
     def uniform(self, A, lo, hi, break_points, rho):
         return real(self, A, lo, hi, break_points, np.zeros_like(rho))
 
-    monkeypatch.setattr(qpcom.methods.qp.backends.DAQPBackend, "solve_hierarchy", uniform)
+    monkeypatch.setattr(DAQPBackend, "solve_hierarchy", uniform)
     p, _ = _free_problem(0, 2, True)
     h = make_qp_solver("daqp", "hierarchical", tolerance="raw")(p)
     assert not h.ok
@@ -340,9 +409,9 @@ def test_daqp_hierarchy_settles_at_the_same_border_point():
 
 @pytest.mark.skipif(not HAVE_DAQP, reason="daqp (optional extra) not installed")
 def test_daqp_hierarchy_needs_soft_weights(monkeypatch):
-    monkeypatch.setattr(
-        qpcom.methods.qp.backends.DAQPBackend, "has_hierarchy", property(lambda self: False)
-    )
+    from qpcom.methods.qp.backends.daqp import DAQPBackend
+
+    monkeypatch.setattr(DAQPBackend, "has_hierarchy", property(lambda self: False))
     with pytest.raises(qpcom.SolverNotInstalledError, match="pip install -U daqp"):
         make_qp_solver("daqp", "hierarchical")
 
@@ -355,7 +424,7 @@ def test_failure_is_visible_not_silent(monkeypatch):
     q = random_posture(rng, model)
     _, evals, dz = _stack(model, q, rng, 1, False)
     p = _problem(model, q, evals, dz, 0.5)
-    monkeypatch.setitem(qpcom.methods.qp.backends.PRESETS["raw"]["osqp"], "max_iter", 1)
+    monkeypatch.setitem(PRESETS["raw"]["osqp"], "max_iter", 1)
     sol = make_qp_solver("osqp", tolerance="raw")(p)
     assert not sol.ok
     assert sol.info["status"] == "failed" and "level 1" in sol.info["reason"]

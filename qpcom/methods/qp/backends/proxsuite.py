@@ -1,0 +1,100 @@
+"""ProxSuite's dense API (``proxsuite.proxqp.dense.QP``), loaded when first requested.
+
+The box of a box level is passed as a box (``box_constraints=True``); one workspace per
+problem shape is kept and reused with ``update``; a failed solve is retried once in a
+fresh workspace (a stale workspace never ends a feasible level as "infeasible"). The
+objective is divided by :func:`objective_scale` before the call, so that ProxSuite's
+absolute ``eps_abs`` is relative to the level's size; the multipliers are scaled back.
+Bounds beyond ``1e20`` (ProxSuite's infinity) are clipped to it.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from proxsuite import proxqp
+
+from qpcom.methods.qp.backends.base import Backend, LevelQP, QPAnswer
+
+__all__ = ["BACKEND", "ProxSuiteBackend", "objective_scale"]
+
+
+def objective_scale(level: LevelQP) -> float:
+    """``s = max(|H|_max, |g|_max)``, 1 if that is 0 or not finite.
+
+    ProxSuite gets ``H / s``, ``g / s``: the same minimiser, multipliers ``z / s``, and an
+    answer that does not depend on the size of the objective (docs/qp.md measures it).
+    """
+    s = max(level.absmax)
+    return s if 0.0 < s < np.inf else 1.0
+
+
+class ProxSuiteBackend(Backend):
+    """ProxSuite dense API, a workspace per shape, the box as a box."""
+
+    name = "proxsuite"
+    solver = "proxsuite"
+    exact_answers = False  # proximal augmented Lagrangian: stops at eps_abs
+    infinity = 1e20
+
+    def __init__(self, settings: dict[str, Any]):
+        super().__init__(settings)
+        self._solved = proxqp.QPSolverOutput.PROXQP_SOLVED
+        self._work: dict[tuple[int, int | None], Any] = {}
+        self._status_names: dict[Any, str] = {}
+
+    def _new(self, level: LevelQP) -> Any:
+        p = level.p
+        if level.C is None:
+            qp = proxqp.dense.QP(p, 0, 0, True)
+        else:
+            qp = proxqp.dense.QP(p, 0, level.C.shape[0], False)
+        for k, v in self.settings.items():
+            setattr(qp.settings, k, v)
+        qp.settings.verbose = False
+        return qp
+
+    def _run(self, qp: Any, level: LevelQP, fresh: bool, s: float) -> Any:
+        lo, hi = self.finite(level.lo), self.finite(level.hi)
+        call = qp.init if fresh else qp.update
+        H, g = level.H / s, level.g / s
+        if level.C is None:
+            call(H, g, None, None, None, None, None, lo, hi)
+        else:
+            call(H, g, None, None, level.C, lo, hi)
+        qp.solve()
+        return qp.results
+
+    def solve(self, level: LevelQP) -> QPAnswer:
+        """Solve ``level`` in the workspace of its shape (retried cold on failure)."""
+        t0 = time.perf_counter()
+        key = level.shape_key
+        qp = self._work.get(key)
+        fresh = qp is None
+        if fresh:
+            qp = self._work[key] = self._new(level)
+        s = objective_scale(level)
+        res = self._run(qp, level, fresh, s)
+        retried = False
+        if res.info.status != self._solved:
+            retried = True
+            qp = self._work[key] = self._new(level)
+            res = self._run(qp, level, True, s)
+        status = res.info.status
+        name = self._status_names.get(status)
+        if name is None:
+            name = self._status_names[status] = str(status).split(".")[-1]
+        return QPAnswer(
+            np.array(res.x, dtype=float),
+            res.z[: level.rows] * s,  # a new array (the workspace's is reused)
+            status == self._solved,
+            name,
+            int(res.info.iter),
+            time.perf_counter() - t0,
+            extra={"retried_cold": retried, "objective_scale": s},
+        )
+
+
+BACKEND = ProxSuiteBackend

@@ -1,0 +1,439 @@
+"""One level QP's certified answer: a back end's answer is never trusted as returned.
+
+Given a :class:`~qpcom.methods.qp.backends.base.LevelQP` and an answer ``(y, z)``
+(``H y + g + Cᵀz = 0``, ``z < 0`` at a lower bound, ``z > 0`` at an upper one),
+:func:`certify` recomputes
+
+* ``primal``: the largest bound violation ``max(lo - C y, C y - hi, 0)``;
+* ``dual``: ``|H y + g + Cᵀz|_inf``, with ``z`` zeroed where its sign is wrong or its row is
+  off its bound by more than :data:`~qpcom.methods.qp.thresholds.ACTIVE_ATOL`, so that
+  sign errors count;
+* ``complementarity``: ``Σ |z_i| · min(slack_i, ACTIVE_ATOL)`` over the kept multipliers.
+
+:func:`accept` turns an answer into a :class:`LevelResult`. With ``polish`` in the preset,
+the active set the solver found is solved exactly (equality-constrained least squares)
+and kept only when its certificate holds; failing that, a primal active-set method
+started at the solver's answer (:func:`refine_active_set`) finishes the job; otherwise
+the solver's own answer is kept. The level is ``ok`` when the kept answer's residuals are
+within the preset's ``accept_primal`` / ``accept_dual`` (relative to the level's scale)
+and either the solver said solved or a polished candidate was accepted.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.linalg.lapack import dposv
+from scipy.optimize import nnls
+
+from qpcom.methods.qp.backends.base import Backend, LevelQP, QPAnswer
+from qpcom.methods.qp.thresholds import (
+    ACTIVE_ATOL,
+    EXACT,
+    OUTWARD_MULTIPLIER,
+    REFINE_ITERS_PER_ROW,
+    REFINE_ZERO,
+)
+
+__all__ = [
+    "ACCEPTED",
+    "Certificate",
+    "LevelResult",
+    "accept",
+    "certify",
+    "refine_active_set",
+    "sign_multipliers",
+    "solve_level",
+]
+
+ACCEPTED = ("solver", "active set", "refined active set")
+"""Which candidate a level kept: the solver's answer, the exact solve on the solver's
+active set, or the active-set refinement's KKT point."""
+
+
+@dataclass(slots=True)
+class Certificate:
+    """Residuals of an answer to a level QP, recomputed from the problem data (read-only).
+
+    Attributes
+    ----------
+    primal : largest bound violation of ``C y`` (row units).
+    dual : stationarity residual ``|H y + g + Cᵀz|_inf`` (objective units).
+    complementarity : ``Σ |z_i| min(slack_i, ACTIVE_ATOL)`` (objective units).
+    scale : the level's scale ``max(1, |H|_max, |g|_max)``.
+    """
+
+    primal: float
+    dual: float
+    complementarity: float
+    scale: float
+
+    def within(self, preset: dict[str, Any]) -> bool:
+        """Whether the residuals are within the preset's acceptance thresholds."""
+        s = self.scale
+        return (
+            self.primal <= preset["accept_primal"] * s
+            and self.dual <= preset["accept_dual"] * s
+            and self.complementarity <= preset["accept_dual"] * s
+        )
+
+    @property
+    def exact(self) -> bool:
+        """Whether every residual is at round-off (:data:`~qpcom.methods.qp.thresholds.EXACT`)."""
+        return max(self.primal, self.dual, self.complementarity) <= EXACT * self.scale
+
+
+@dataclass(slots=True)
+class LevelResult:
+    """One level's certified answer (read-only).
+
+    Attributes
+    ----------
+    y : (p,) the kept answer.
+    z : (r,) its row multipliers, or ``None``.
+    certificate : the kept answer's residuals (:func:`certify`).
+    ok : whether the level is accepted (see the module docstring).
+    accepted : which candidate was kept, one of :data:`ACCEPTED`.
+    status : the solver's status.
+    solver_solved : the solver's own verdict.
+    iterations : the solver's iterations.
+    seconds : the solver's wall time [s].
+    extra : solver-specific details.
+    """
+
+    y: np.ndarray
+    z: np.ndarray | None
+    certificate: Certificate
+    ok: bool
+    accepted: str
+    status: str
+    solver_solved: bool
+    iterations: int
+    seconds: float
+    extra: dict[str, Any]
+
+    @property
+    def polished(self) -> bool:
+        """Whether a polished candidate replaced the solver's answer."""
+        return self.accepted != "solver"
+
+    def as_dict(self) -> dict[str, Any]:
+        """Return everything but ``y`` and ``z`` as a plain dictionary (for ``info``)."""
+        c = self.certificate
+        out = {
+            "ok": self.ok,
+            "accepted": self.accepted,
+            "status": self.status,
+            "solver_solved": self.solver_solved,
+            "iterations": self.iterations,
+            "seconds": self.seconds,
+            "primal": c.primal,
+            "dual": c.dual,
+            "complementarity": c.complementarity,
+            "scale": c.scale,
+        }
+        if self.extra:
+            out["extra"] = dict(self.extra)
+        return out
+
+
+def sign_multipliers(
+    level: LevelQP, grad: np.ndarray, act_lo: np.ndarray, act_hi: np.ndarray
+) -> np.ndarray:
+    """Multipliers (r,) of the rows ``act_lo`` (at ``lo``) and ``act_hi`` (at ``hi``).
+
+    ``grad = H y + g``. On a box level ``z_A = -grad_A``; on general rows the multipliers
+    of the right signs closest to stationarity, ``z_lo = -s``, ``z_hi = s``, ``s >= 0`` by
+    nonnegative least squares (degenerate active sets, more active rows than freedom, are
+    the rule below the first level). Zero on the other rows.
+    """
+    act = act_lo | act_hi
+    z = np.zeros(level.rows)
+    if not np.count_nonzero(act):
+        return z
+    if level.C is None:
+        z[act] = -grad[act]
+        return z
+    sign = np.where(act_lo[act], -1.0, 1.0)
+    s, _ = nnls((level.C[act] * sign[:, None]).T, -grad)
+    z[act] = sign * s
+    return z
+
+
+def certify(
+    level: LevelQP,
+    y: np.ndarray,
+    z: np.ndarray | None,
+    slacks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> Certificate:
+    """Recompute the residuals of ``(y, z)`` for ``level`` (see the module docstring).
+
+    Parameters
+    ----------
+    level : the level QP.
+    y : (p,) answer.
+    z : (r,) multipliers, or ``None``: then those of :func:`sign_multipliers` on the rows
+        within ``ACTIVE_ATOL`` of a bound.
+    slacks : ``level.slacks(y)`` when already computed.
+    """
+    _, slack_lo, slack_hi = level.slacks(y) if slacks is None else slacks
+    primal = -min(float(slack_lo.min()), float(slack_hi.min()), 0.0) if slack_lo.size else 0.0
+    grad = level.H.dot(y)
+    grad += level.g
+    if z is None:
+        act_lo = slack_lo <= ACTIVE_ATOL
+        z = sign_multipliers(level, grad, act_lo, (slack_hi <= ACTIVE_ATOL) & ~act_lo)
+    if not np.count_nonzero(z):
+        # no multiplier: stationarity is the gradient itself and the complementarity is
+        # zero, what the general formulas below give for z = 0, for less work
+        stat = grad
+        comp = 0.0
+    else:
+        # a multiplier of the wrong sign (or on a row off its bound) certifies nothing:
+        # drop it, so that it shows in `dual`
+        off = np.where(z < 0, slack_lo, slack_hi) > ACTIVE_ATOL
+        zc = z * ~off
+        stat = grad + zc if level.C is None else grad + level.C.T.dot(zc)
+        # zc != 0 only where the slack on its side is <= the active tolerance (finite)
+        comp = float(
+            np.abs(zc).dot(np.maximum(np.minimum(np.minimum(slack_lo, slack_hi), ACTIVE_ATOL), 0.0))
+        )
+    return Certificate(primal, float(np.abs(stat).max()) if stat.size else 0.0, comp, level.scale)
+
+
+def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A⁻¹ b`` for a symmetric ``A``.
+
+    One Cholesky solve (LAPACK ``dposv``, the upper triangle) when ``A`` is positive
+    definite, as every box level's ``H = JᵀJ + λ²I`` (and its principal submatrices) is
+    for ``λ > 0``; otherwise LU, and least squares for a singular ``A``.
+    """
+    _, x, info = dposv(A, b)
+    if info == 0:
+        return x
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+def _box_polish(
+    level: LevelQP, act_lo: np.ndarray, act: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Solve a box level exactly with the rows ``act`` on their bounds.
+
+    Rows ``act`` sit on ``lo`` where ``act_lo``, else on ``hi``: ``y_A = b``,
+    ``H_FF y_F = -(g_F + H_FA b)``, multipliers ``z_A = -(H y + g)_A`` (zero on the free
+    rows). An empty active set is one solve ``H y = -g``.
+    """
+    H, g = level.H, level.g
+    z = np.zeros(level.p)
+    if not np.count_nonzero(act):
+        return _spd_solve(H, -g), z
+    ai = np.flatnonzero(act)
+    b = np.where(act_lo, level.lo, level.hi)[ai]
+    y = np.zeros(level.p)
+    y[ai] = b
+    fi = np.flatnonzero(~act)
+    if fi.size:
+        rhs = -(g[fi] + H[np.ix_(fi, ai)].dot(b))
+        y[fi] = _spd_solve(H[np.ix_(fi, fi)], rhs)
+    z[ai] = -(H[ai].dot(y) + g[ai])
+    return y, z
+
+
+def _rows_polish(
+    level: LevelQP, C: np.ndarray, act_lo: np.ndarray, act: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Solve a general-rows level (rows ``C = level.C``) exactly with ``act`` on their bounds.
+
+    The KKT system ``[H Caᵀ; Ca 0] (y, ·) = (-g, b)`` in least squares (the active rows
+    may be dependent), multipliers by :func:`sign_multipliers`.
+    """
+    b = np.where(act_lo, level.lo, level.hi)[act]
+    Ca = C[act]
+    m = Ca.shape[0]
+    K = np.block([[level.H, Ca.T], [Ca, np.zeros((m, m))]])
+    y = np.linalg.lstsq(K, np.concatenate((-level.g, b)), rcond=None)[0][: level.p]
+    if not m:
+        return y, np.zeros(level.rows)
+    return y, sign_multipliers(level, level.H @ y + level.g, act_lo & act, act & ~act_lo)
+
+
+def _polish_candidates(
+    level: LevelQP, answer: QPAnswer, slacks: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Exact solves on the active set the solver found: yields ``(y, z)`` candidates.
+
+    First every row within ``ACTIVE_ATOL`` of a bound whose multiplier does not point
+    inward, then only those with a strictly outward multiplier, then the rows whose
+    multiplier points outward by more than ``OUTWARD_MULTIPLIER`` times the level's scale,
+    at any distance from their bound (a first-order solver can stop a few 1e-6 short of a
+    bound whose multiplier is clearly outward). A set equal to the one before it is not
+    solved twice.
+    """
+    _, slack_lo, slack_hi = slacks
+    z = answer.z if answer.z is not None else np.zeros(level.rows)
+    near_lo = slack_lo <= ACTIVE_ATOL
+    near_hi = slack_hi <= ACTIVE_ATOL
+    zt = OUTWARD_MULTIPLIER * level.scale
+    third = (z < -zt, z > zt)
+    if np.count_nonzero(near_lo) or np.count_nonzero(near_hi):
+        first = (near_lo & (z <= 0), near_hi & (z >= 0))
+        second = (near_lo & (z < 0), near_hi & (z > 0))
+    else:  # no row near a bound: the first two sets are both empty
+        first = second = (near_lo, near_hi)
+    tries = [first]
+    for cand in (second, third):
+        prev = tries[-1]
+        if cand is not prev and (
+            np.count_nonzero(cand[0] ^ prev[0]) or np.count_nonzero(cand[1] ^ prev[1])
+        ):
+            tries.append(cand)
+    for act_lo, act_hi in tries:
+        act_lo = act_lo & ~act_hi
+        if level.C is None:
+            yield _box_polish(level, act_lo, act_lo | act_hi)
+        else:
+            yield _rows_polish(level, level.C, act_lo, act_lo | act_hi)
+
+
+def refine_active_set(level: LevelQP, y0: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Run a primal active-set method from ``y0``; yield one ``(y, z)`` KKT point.
+
+    The start is ``y0`` (non-finite entries zeroed) shrunk towards the zero step,
+    ``y = t y0`` with the largest ``t <= 1`` that is feasible (``lo <= 0 <= hi``, so
+    ``t = 0`` always is). Then the textbook iteration (Nocedal & Wright, Alg. 16.3) with
+    an empty working set ``W``: the equality-constrained step ``p`` of
+    ``min ½(y+p)ᵀH(y+p) + gᵀ(y+p)`` s.t. ``C_W p = 0`` (KKT system, least squares); if
+    ``p ≠ 0``, move ``y += α p`` with the largest feasible ``α <= 1`` and add the blocking
+    row; if ``p = 0``, the multipliers ``λ`` of ``H y + g + C_Wᵀλ = 0`` either all point
+    outward (``λ <= 0`` at ``lo``, ``>= 0`` at ``hi``: optimal, yielded) or the most
+    inward one leaves ``W`` (while steps have zero length, the first one: Bland's rule,
+    no cycling on degenerate vertices). Iterates stay feasible, and ``W`` stays linearly
+    independent even where the rows are not (below the first level ``C = Z`` has ``n``
+    dependent rows for ``n - r`` unknowns). At most
+    :data:`~qpcom.methods.qp.thresholds.REFINE_ITERS_PER_ROW` × rows iterations; nothing
+    is yielded if they run out. Like every candidate, the pair is certified by the caller.
+    """
+    lo, hi = level.lo, level.hi
+    rows = level.rows
+    C = np.eye(level.p) if level.C is None else level.C
+    H, g = level.H, level.g
+    y = np.where(np.isfinite(y0), y0, 0.0)
+    cy = C @ y
+    t = 1.0
+    over, under = cy > hi, cy < lo
+    if over.any():
+        t = min(t, float((hi[over] / cy[over]).min()))
+    if under.any():
+        t = min(t, float((lo[under] / cy[under]).min()))
+    y = max(t, 0.0) * y
+    cy = C @ y
+    side = np.zeros(rows, dtype=np.int8)  # working set: -1 at lo, +1 at hi
+    stalled = False
+    for _ in range(REFINE_ITERS_PER_ROW * rows + 2):
+        act = side != 0
+        Ca = C[act]
+        m = Ca.shape[0]
+        K = np.block([[H, Ca.T], [Ca, np.zeros((m, m))]])
+        rhs = np.concatenate((-(H @ y + g), np.zeros(m)))
+        try:
+            sol = np.linalg.solve(K, rhs)
+        except np.linalg.LinAlgError:  # singular H (no damping) on the working set
+            sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+        step, lam = sol[: level.p], sol[level.p :]  # λ: multipliers at y + step
+        size = float(np.abs(step).max(initial=0.0))
+        if size > REFINE_ZERO * max(1.0, float(np.abs(y).max(initial=0.0))):
+            cp = C @ step
+            moving = ~act & (np.abs(cp) > REFINE_ZERO * size)
+            room = np.full(rows, np.inf)
+            up = moving & (cp > 0)
+            dn = moving & (cp < 0)
+            room[up] = (hi[up] - cy[up]) / cp[up]
+            room[dn] = (lo[dn] - cy[dn]) / cp[dn]
+            k = int(np.argmin(room)) if rows else 0
+            if rows and room[k] < 1.0:  # blocked: the row enters the working set
+                alpha = max(float(room[k]), 0.0)
+                y = y + alpha * step
+                cy = C @ y
+                side[k] = 1 if cp[k] > 0 else -1
+                stalled = alpha == 0.0
+                continue
+            y = y + step  # the working set's minimiser, where λ holds
+            cy = C @ y
+        stalled = False
+        sign = side[act].astype(float)
+        if m == 0 or bool(np.all(lam * sign >= 0)):
+            z = np.zeros(rows)
+            z[act] = lam
+            yield y, z
+            return
+        wrong = np.flatnonzero(act)[lam * sign < 0]
+        side[wrong[0] if stalled else np.flatnonzero(act)[int(np.argmin(lam * sign))]] = 0
+
+
+def accept(
+    level: LevelQP, answer: QPAnswer, preset: dict[str, Any], exact_answers: bool = True
+) -> LevelResult:
+    """Certify ``answer`` to ``level``, polished where the preset says so.
+
+    With ``polish`` on, a polished candidate replaces the solver's answer whenever its
+    own certificate holds: a first-order solver's residual ``ε`` can leave an error
+    ``ε/λ²`` in the step along the nearly singular directions of ``H = JᵀJ + λ²I``, the
+    polish removes it. A solved answer whose residuals are already at round-off (an
+    active-set solver's usually are, ``exact_answers``) is kept as it is; the answer of a
+    first-order solver (``exact_answers=False``) goes to the polish directly and is
+    certified only if no polished candidate is accepted.
+    """
+    y, z = answer.y, answer.z
+    polish = bool(preset["polish"])
+    finite = np.count_nonzero(np.isfinite(y)) == y.shape[0]
+    cert = None
+    slacks = None
+    if finite:
+        slacks = level.slacks(y)
+        if not polish or exact_answers:
+            cert = certify(level, y, z, slacks)
+    else:
+        cert = Certificate(np.inf, np.inf, np.inf, level.scale)
+    accepted = "solver"
+    ok = None
+    if polish and not (answer.solved and cert is not None and cert.exact):
+        routes: list[tuple[str, Iterator[tuple[np.ndarray, np.ndarray]]]] = []
+        if slacks is not None:
+            routes.append(("active set", _polish_candidates(level, answer, slacks)))
+        start = y if finite else np.zeros(level.p)
+        routes.append(("refined active set", refine_active_set(level, start)))
+        for route, candidates in routes:
+            for cy, cz in candidates:
+                ccert = certify(level, cy, cz)
+                if ccert.within(preset):
+                    y, z, cert, accepted, ok = cy, cz, ccert, route, True
+                    break
+            if accepted != "solver":
+                break
+    if cert is None:  # a first-order answer that no polished candidate replaced
+        cert = certify(level, y, z, slacks)
+    if ok is None:  # the solver's answer kept
+        ok = answer.solved and cert.within(preset)
+    return LevelResult(
+        y,
+        z,
+        cert,
+        ok,
+        accepted,
+        answer.status,
+        answer.solved,
+        answer.iterations,
+        answer.seconds,
+        answer.extra,
+    )
+
+
+def solve_level(backend: Backend, level: LevelQP, preset: dict[str, Any]) -> LevelResult:
+    """Solve ``level`` with ``backend`` and certify the answer (:func:`accept`)."""
+    return accept(level, backend.solve(level), preset, backend.exact_answers)

@@ -262,6 +262,32 @@ def test_key_s_saves_trail_figure_and_drag(tmp_path):
     assert (tmp_path / "arm20-2-trail.csv").exists()
 
 
+def test_key_s_with_a_folder_that_cannot_be_made_leaves_a_message(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    s = _session(out_dir=blocker / "out")
+    _drag(s, np.linspace(s.com, [0.2, 0.45], 5))
+    assert s.on_key(KeyEvent("key_press_event", s.view.fig.canvas, "s")) is True
+    assert "could not save" in s.message and str(blocker / "out") in s.message
+    assert s.view.message_text.get_text().startswith("could not save")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_key_s_failing_on_the_png_keeps_the_window_drawing(tmp_path):
+    (tmp_path / "arm20-1.png").mkdir()  # the PNG cannot be written: a folder has its name
+    s = _session(out_dir=tmp_path, autodraw=True)
+    _drag(s, np.linspace(s.com, [0.2, 0.45], 5))
+    _key(s, "s")
+    assert "could not save" in s.message and "arm20-1.png" in s.message
+    assert all(a.get_animated() for a in [*s.view.polys, s.view.com_square, s.view.status_text])
+    assert s.view.background is not None  # redrawn in full after the failed save
+    _drag(s, np.linspace(s.com, [0.0, 0.6], 6))  # later frames blit over a clean background
+    img = np.asarray(s.view.fig.canvas.buffer_rgba())
+    x, y = s.view.ax.transData.transform(s.com)
+    assert np.all(img[img.shape[0] - int(round(y)), int(round(x)), :3] < 40)
+    assert "could not save" in s.view.message_text.get_text()
+
+
 def test_unknown_key_is_ignored():
     s = _session()
     q, goal, method = s.q.copy(), s.goal, s.method

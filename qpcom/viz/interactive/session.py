@@ -465,6 +465,13 @@ class InteractiveSession:
         self._say(f"saved {trail_path}, {png_path} and {drag_path}")
         return trail_path, png_path, drag_path
 
+    def _save_from_key(self) -> None:
+        """Save (the ``s`` key); a folder or file that cannot be written becomes a message."""
+        try:
+            self.save()
+        except OSError as e:
+            self._say(f"could not save in {self.out_dir}: {type(e).__name__}: {e}")
+
     # ------------------------------------------------------------------ events
     def connect(self, canvas: FigureCanvasBase | None = None) -> None:
         """Listen to mouse and key events of ``canvas`` (default the figure's)."""
@@ -583,7 +590,7 @@ class InteractiveSession:
             self.reset()
             self._say("posture and goals reset")
         elif key == "s":
-            self.save()
+            self._save_from_key()
         elif key == "e":
             self.toggle_drag_target()
         elif key == "q":

@@ -322,7 +322,12 @@ class SessionView:
             self.redraw()
 
     def save_png(self, path: Path) -> None:
-        """Write the whole figure, moving artists included, as a PNG at the figure's dpi."""
+        """Write the whole figure, moving artists included, as a PNG at the figure's dpi.
+
+        Saving paints the figure into the canvas's buffer; when blitting, a full redraw
+        follows (also when writing the file failed), so the window shows the session's
+        state again. Raises the ``OSError`` of a file that cannot be written.
+        """
         self._saving = True
         try:
             for a in self._dynamic + self._texts:
@@ -332,5 +337,5 @@ class SessionView:
             for a in self._dynamic + self._texts:
                 a.set_animated(True)
             self._saving = False
-        if self.use_blit:
-            self.redraw()
+            if self.use_blit:
+                self.redraw()

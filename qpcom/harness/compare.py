@@ -65,7 +65,6 @@ from qpcom.validation import check_int
 
 __all__ = [
     "compare",
-    "Comparison",
     "Progress",
     "DEFAULT_GOALS",
     "DEFAULT_SCENARIOS",

@@ -6,40 +6,11 @@ end, finish and protocol on one scenario), one per effector solve and per path g
 This module turns them into text without touching the numbers: every value printed is a
 field of a record, formatted, never recomputed.
 
-Columns of the border-point records (one per goal):
-
-==================  ==========================================================================
-scenario, method    the scenario and the method (``qp`` rows also carry ``backend``)
-finish              ``raw`` (the method alone) or ``newton`` (with the second-order finish)
-protocol            ``radial``, ``continuation`` or ``concave`` (:mod:`qpcom.region.border`)
-goal, q, point      CoM goal, final posture [rad], final CoM ``G(θ)`` [length]
-status, steps       the solver's :class:`~qpcom.result.Status` and number of steps
-passes_mean/max     inner solves per step (CIC passes, QP solves)
-seconds             wall time of the point's solve [s]; step_seconds: median per step [s]
-stationarity        SPEC section 5 projected-gradient norm [length²/rad]
-local_error         ``|p − p_loc|``, ``p_loc`` from polishing θ with an independent
-                    bound-constrained optimiser [length]
-reference_distance  ``d*(g)``, distance from the goal to the reference region [length]
-distance            ``|p − g|`` [length]; global_error: ``|p − g| − d*(g)`` [length]
-limits              limit state, the paper's names (``"Max1 Min2"``), ``""`` if none
-limit_violation     largest joint-limit violation of θ [rad] (0 when the limits hold)
-level_errors        norm of every task level's error at θ (first = highest priority)
-label               :data:`qpcom.region.metrics.LABELS`: ``ok`` (global error within the
-                    success tolerance), ``fold`` (stationary, goal inside the region: a fold
-                    of the posture map), ``local`` (stationary on another border arc: a
-                    local minimum), ``not-stationary`` (the solve stopped before a
-                    stationary point), ``no-reference``
-on_axis             the goal has two mirror nearest points (kept out of the accuracy
-                    summaries)
-==================  ==========================================================================
-
-The outline summaries (:class:`~qpcom.harness.records.OutlineSummary`) add, per
-(scenario, method, back end, finish, protocol): the success rate, the median and worst
-global and local errors, the worst stationarity, the Hausdorff distance between the
-traced points and the reference's nearest points of the same goals (and ``to_outline``,
-the largest distance from a traced point to the whole reference outline), the reference
-pixel, median steps per point, mean inner passes per step, median time per step and per
-point, the whole outline's time and border points per second.
+The columns are the fields of the records (their docstrings say what each is, with its
+unit): :data:`POINT_COLUMNS` of :class:`~qpcom.harness.records.PointRecord`,
+:data:`OUTLINE_COLUMNS` of :class:`~qpcom.harness.records.OutlineSummary`,
+:data:`EFFECTOR_COLUMNS` and :data:`PATH_COLUMNS`; :data:`COLUMN_HELP` explains the
+headline table on ``qpcom compare --help``.
 
 The environment block states what the numbers depend on: the qpcom, numpy, scipy and
 solver versions, the driver and solver tolerances, the machine and the date.

@@ -129,3 +129,11 @@ def test_bad_arguments(arm3):
         trace(sc, goals=0, reference=ref)
     with pytest.raises(InvalidInputError, match="goal_points"):
         trace(sc, goal_points=np.zeros((2, 3)), reference=ref)
+    for phase in (float("nan"), float("inf"), "0.1", None, True):
+        with pytest.raises(InvalidInputError, match="phase"):
+            trace(sc, phase=phase, reference=ref)
+        with pytest.raises(InvalidInputError, match="phase"):
+            continuation_goals(ref, 4, phase=phase)
+    for centre in ([0.0, float("nan")], [1.0, 2.0, 3.0], "centre"):
+        with pytest.raises(InvalidInputError, match="centre"):
+            radial_goals(sc, 4, centre=centre)

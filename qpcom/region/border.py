@@ -28,6 +28,7 @@ stationarity and limit state are recomputed here from the returned posture.
 from __future__ import annotations
 
 import math
+import numbers
 import re
 import time
 from collections.abc import Callable, Sequence
@@ -48,7 +49,7 @@ from qpcom.region.reference import reference_region
 from qpcom.result import SolveResult
 from qpcom.scenarios import Scenario
 from qpcom.tasks import CoMTask, EffectorTask, PostureTask, Task
-from qpcom.validation import check_int, check_positive
+from qpcom.validation import check_finite_vector, check_int, check_positive
 
 __all__ = [
     "PROTOCOLS",
@@ -243,6 +244,15 @@ class Outline:
 
 
 # --------------------------------------------------------------------------- goals
+def _check_phase(phase) -> float:
+    """Return ``phase`` as a float, or raise :class:`InvalidInputError` naming it."""
+    if isinstance(phase, bool) or not isinstance(phase, numbers.Real) or not math.isfinite(phase):
+        raise InvalidInputError(
+            f"phase: expected a finite number (a fraction of the angular step), got {phase!r}"
+        )
+    return float(phase)
+
+
 def moved_level(tasks: Sequence[Task]) -> int:
     """Index of the moved task: the CoM task, else the last non-posture effector task.
 
@@ -303,6 +313,7 @@ def radial_goals(
         ``k < 1`` or a radius that is not positive.
     """
     k = check_int("goals", k, minimum=1)
+    phase = _check_phase(phase)
     if reference is not None:
         c = reference.centroid
         pts = reference.outline_points()
@@ -310,11 +321,11 @@ def radial_goals(
     else:
         c, rr = _sample_centre(scenario, seed)
     if centre is not None:
-        c = np.asarray(centre, float)
+        c = check_finite_vector("centre", centre, 2)
     if radius is None:
         radius = max(2.0 * rr, rr + 0.25 * float(scenario.model.reach))
     radius = check_positive("radius", radius)
-    a = 2 * np.pi * (np.arange(k) + 0.5 + float(phase)) / k
+    a = 2 * np.pi * (np.arange(k) + 0.5 + phase) / k
     return c + radius * np.column_stack((np.cos(a), np.sin(a)))
 
 
@@ -364,6 +375,7 @@ def continuation_goals(
         ``k < 1``, a non-positive ``offset``, or no closed curve at that distance.
     """
     k = check_int("goals", k, minimum=1)
+    phase = _check_phase(phase)
     offset = _default_offset(reference) if offset is None else check_positive("offset", offset)
     pad = int(math.ceil(offset / reference.pixel)) + 3
     _, D, x0, y0 = _outside_distance(reference, pad)
@@ -614,6 +626,7 @@ def trace(
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
     k = check_int("goals", goals, minimum=1)
     seed = check_int("seed", seed, minimum=0)
+    phase = _check_phase(phase)
     tasks0 = list(scenario.tasks)
     level = moved_level(tasks0)
     model = scenario.model

@@ -76,5 +76,5 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    """The public names, the lazy ones included."""
+    """List the public names, the lazy ones included."""
     return sorted(set(globals()) | set(__all__))

@@ -108,7 +108,7 @@ class BatchResult:
         return np.array([s is Status.CONVERGED for s in self.status], dtype=bool)
 
     def __len__(self) -> int:
-        """The number of goals."""
+        """Return the number of goals."""
         return self.q.shape[0]
 
     def result(self, k: int, joint_names: tuple = ()) -> SolveResult:
@@ -145,8 +145,7 @@ def _stationarity(g: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray) -> np.nda
 def _hessian(
     j0: np.ndarray, j1: np.ndarray, s: np.ndarray, free: np.ndarray, model: PlanarTree
 ) -> np.ndarray:
-    """Stack (K, n, n) of ``JᵀJ + Σ_d r_d ∂²G_d``, identity on the rows and columns of
-    joints not in ``free``.
+    """Stack (K, n, n) of ``JᵀJ + Σ_d r_d ∂²G_d``, identity off the ``free`` joints.
 
     ``s`` (K, n) is ``T_j · e`` (``e = g - G``), so the curvature term ``-T_d · r`` with
     ``r = -e`` is ``s`` at the deeper index of each pair (:mod:`qpcom.kinematics`).
@@ -212,7 +211,7 @@ class _Batch:
         return 0.5 * (e.real**2 + e.imag**2)
 
     def escape(self, k: int) -> np.ndarray | None:
-        """The driver's escape from a maximum or saddle, for goal ``k``."""
+        """Escape a maximum or saddle for goal ``k``, as the driver does."""
         model, q = self.model, self.Q[k]
         task = CoMTask(self.G[k])
         fr = Frames(model, q)
@@ -279,8 +278,11 @@ class _Batch:
         return acc, qn_out
 
     def first_order(self, rows, q, e, J, f0):
-        """The method's step for the goals ``rows``: the CIC kernel goal by goal, then the
-        commit and the backtracking safeguard, vectorised. Returns the new postures."""
+        """Take the method's step for the goals ``rows``; return their new postures.
+
+        The CIC kernel goal by goal, then the commit and the backtracking safeguard,
+        vectorised.
+        """
         model, s = self.model, self.s
         lower, upper = model.lower, model.upper
         nrm = np.abs(e)
@@ -375,7 +377,7 @@ class _Batch:
 
 
 def _goals_and_starts(model: PlanarTree, goals: Any, q0: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Validated goals (K, 2) and start postures (K, n), copied."""
+    """Validate and copy the goals (K, 2) and the start postures (K, n)."""
     G = as_float_array("goals", goals, "(K, 2) numbers")
     if G.ndim != 2 or G.shape[1] != 2 or G.shape[0] == 0:
         raise InvalidInputError(f"goals: expected shape (K, 2) with K >= 1, got {G.shape}")
@@ -439,6 +441,11 @@ def solve_batch(
     if not isinstance(base, DriverSettings):
         raise InvalidInputError(f"settings: expected a DriverSettings, got {base!r}")
     s = base.replace(**options) if options else base
+    if not isinstance(model, PlanarTree):
+        raise InvalidInputError(
+            f"model: expected a PlanarTree or PlanarChain, got {type(model).__name__}"
+            + (" (pass scenario.model)" if hasattr(model, "model") else "")
+        )
     G, Q = _goals_and_starts(model, goals, q0)
     batch = _Batch(model, G, Q, method, s)
     step_times: list[float] = []

@@ -55,7 +55,7 @@ def settings_from(
     qp: QPOptions | None,
     options: dict[str, Any],
 ) -> tuple[DriverSettings, QPOptions | None]:
-    """Validated settings of a solve from its keywords.
+    """Validate the settings of a solve given by its keywords.
 
     Parameters
     ----------
@@ -136,8 +136,11 @@ def commit_step(
     upper: np.ndarray,
     snap: tuple[np.ndarray, np.ndarray],
 ) -> np.ndarray:
-    """``clip(q + dq)``, then the clamped joints within the ``snap`` thresholds put on their
-    limit (see :func:`snap_thresholds`); returns the new posture (n,) [rad]."""
+    """Commit a step: ``clip(q + dq)``, the clamped joints put on their limit.
+
+    A joint the method clamped that lands within the ``snap`` thresholds of its limit is
+    put exactly on it (see :func:`snap_thresholds`). Returns the new posture (n,) [rad].
+    """
     qn = np.minimum(np.maximum(q + dq, lower), upper)
     if clamped is not None and np.count_nonzero(clamped):
         at = clamped == AT_LOWER
@@ -189,7 +192,7 @@ class _Evaluator:
         return value
 
     def merit(self, q: np.ndarray) -> float:
-        """The merit at posture ``q``."""
+        """Return the merit at posture ``q``."""
         return self.merit_of(self.at(q))
 
 
@@ -235,6 +238,11 @@ def solve(
     """
     t_start = time.perf_counter()
     s, qp_options = settings_from(method, settings, qp, options)
+    if not isinstance(model, PlanarTree):
+        raise InvalidInputError(
+            f"model: expected a PlanarTree or PlanarChain, got {type(model).__name__}"
+            + (" (pass scenario.model)" if hasattr(model, "model") else "")
+        )
     levels, posture = check_tasks(model, tasks)
     q = model.check_posture(q0, "q0", within_limits=True)
     return _drive(model, levels, posture, q, method, step_solver(method, qp_options), s,
@@ -252,7 +260,7 @@ def _drive(
     qp: QPOptions | None,
     t_start: float,
 ) -> SolveResult:
-    """The step loop of :func:`solve` (see the module docstring)."""
+    """Run the step loop of :func:`solve` (see the module docstring)."""
     lower, upper = model.lower, model.upper
     lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
     snap = snap_thresholds(lower, upper)

@@ -35,7 +35,8 @@ class UnknownNameError(QpcomError, KeyError):
         self.valid = tuple(valid)
         super().__init__(f"unknown {kind} {name!r}; expected one of: {', '.join(self.valid)}")
 
-    def __str__(self) -> str:  # KeyError would otherwise print the repr of the message
+    def __str__(self) -> str:
+        """Return the message itself (``KeyError`` would print its repr)."""
         return str(self.args[0])
 
 

@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from qpcom.errors import InvalidInputError
 from qpcom.kinematics import (
@@ -38,7 +39,7 @@ from qpcom.kinematics import (
     effector_point,
     kinetic_jacobian,
 )
-from qpcom.validation import check_finite_vector
+from qpcom.validation import as_float_array, check_finite_vector, check_positive
 
 __all__ = ["PlanarTree", "PlanarChain", "PointMass"]
 
@@ -90,11 +91,11 @@ class PlanarTree:
 
     def __init__(
         self,
-        parents: Sequence[int],
-        lengths: Sequence[float],
-        masses: Sequence[float],
-        lower: Sequence[float],
-        upper: Sequence[float],
+        parents: npt.ArrayLike,
+        lengths: npt.ArrayLike,
+        masses: npt.ArrayLike,
+        lower: npt.ArrayLike,
+        upper: npt.ArrayLike,
         *,
         coms=None,
         offsets=None,
@@ -151,46 +152,53 @@ class PlanarTree:
         if len(self.names) != n:
             raise InvalidInputError(f"names: expected {n} names, got {len(self.names)}")
 
-        # Lump point masses into each body: mass M_k at local point c_k.
-        lumped_mass = self.masses.copy()
-        moment = self.masses[:, None] * self.coms
-        for pm in self.point_masses:
-            lumped_mass[pm.body] += pm.mass
-            moment[pm.body] += pm.mass * np.asarray(pm.point)
-        total = float(lumped_mass.sum())
-        if not total > 0.0:
-            raise InvalidInputError(
-                f"masses: expected a total mass > 0 (segment and point masses), got {total}"
-            )
-        self.total_mass = total
-        self.body_mass = lumped_mass
-        with np.errstate(invalid="ignore", divide="ignore"):
-            self.body_com = np.where(
-                lumped_mass[:, None] > 0, moment / lumped_mass[:, None], self.coms
-            )
+        # Lump point masses into each body: mass M_k at local point c_k. Sizes so large
+        # that a mass moment overflows are refused below, by name.
+        with np.errstate(over="ignore", invalid="ignore"):
+            lumped_mass = self.masses.copy()
+            moment = self.masses[:, None] * self.coms
+            for pm in self.point_masses:
+                lumped_mass[pm.body] += pm.mass
+                moment[pm.body] += pm.mass * np.asarray(pm.point)
+            total = float(lumped_mass.sum())
+            if not total > 0.0:
+                raise InvalidInputError(
+                    f"masses: expected a total mass > 0 (segment and point masses), got {total}"
+                )
+            self.total_mass = total
+            self.body_mass = lumped_mass
+            with np.errstate(invalid="ignore", divide="ignore"):
+                self.body_com = np.where(
+                    lumped_mass[:, None] > 0, moment / lumped_mass[:, None], self.coms
+                )
 
-        # Ancestor matrix: A[k, j] = 1 when j is k or an ancestor of k.
-        anc = np.zeros((n, n))
-        for k in range(n):
-            anc[k, k] = 1.0
-            p = self.parents[k]
-            if p >= 0:
-                anc[k] += anc[p]
-        self.ancestors = anc
-        self.is_chain = bool(np.array_equal(self.parents, np.arange(n) - 1))
-        # Augmented-body masses ma_j = sum of M_k over the subtree of j.
-        self.augmented_mass = anc.T @ lumped_mass
-        # a_k in body frame: own moment plus each child's augmented mass at its offset.
-        a = moment.copy()
-        for c in range(n):
-            p = self.parents[c]
-            if p >= 0:
-                a[p] += self.augmented_mass[c] * self.offsets[c]
-        lever = a / total
+            # Ancestor matrix: A[k, j] = 1 when j is k or an ancestor of k.
+            anc = np.zeros((n, n))
+            for k in range(n):
+                anc[k, k] = 1.0
+                p = self.parents[k]
+                if p >= 0:
+                    anc[k] += anc[p]
+            self.ancestors = anc
+            self.is_chain = bool(np.array_equal(self.parents, np.arange(n) - 1))
+            # Augmented-body masses ma_j = sum of M_k over the subtree of j.
+            self.augmented_mass = anc.T @ lumped_mass
+            # a_k in body frame: own moment plus each child's augmented mass at its offset.
+            a = moment.copy()
+            for c in range(n):
+                p = self.parents[c]
+                if p >= 0:
+                    a[p] += self.augmented_mass[c] * self.offsets[c]
+            lever = a / total
         self.com_lever = lever[:, 0] + 1j * lever[:, 1]
         """(n,) complex ``a_k``: body ``k``'s share of the CoM in its own frame [length]."""
         self.offset_complex = self.offsets[:, 0] + 1j * self.offsets[:, 1]
         self.base_complex = complex(self.base[0], self.base[1])
+        if not (np.all(np.isfinite(lever)) and np.isfinite(total)):
+            raise InvalidInputError(
+                "lengths/masses: expected sizes whose mass moments are finite, got values "
+                f"that overflow (largest length {self.lengths.max():g}, total mass {total:g})"
+            )
         # A root's joint origin is fixed in the base frame: its augmented body's share of
         # the CoM moves with the joint angles about that origin, which does not rotate.
         roots = self.parents < 0
@@ -217,7 +225,7 @@ class PlanarTree:
 
     @staticmethod
     def _matrix(name: str, value, n: int) -> np.ndarray:
-        arr = np.asarray(value, dtype=float)
+        arr = as_float_array(name, value, f"({n}, 2) numbers")
         if arr.shape != (n, 2):
             raise InvalidInputError(f"{name}: expected shape ({n}, 2), got {arr.shape}")
         if not np.all(np.isfinite(arr)):
@@ -226,8 +234,8 @@ class PlanarTree:
 
     @staticmethod
     def _limits(lower, upper, n: int) -> tuple[np.ndarray, np.ndarray]:
-        lo = np.asarray(lower, dtype=float)
-        hi = np.asarray(upper, dtype=float)
+        lo = as_float_array("lower", lower, f"{n} joint limits")
+        hi = as_float_array("upper", upper, f"{n} joint limits")
         for name, arr in (("lower", lo), ("upper", hi)):
             if arr.shape != (n,):
                 raise InvalidInputError(
@@ -257,15 +265,9 @@ class PlanarTree:
                     f"point_masses[{i}]: expected PointMass or (body, (x, y), mass), got {pm!r}"
                 ) from e
             pm = PointMass(body, tuple(point), mass)
-        body = int(pm.body) if pm.body >= 0 else self.n + int(pm.body)
-        if not 0 <= body < self.n:
-            raise InvalidInputError(
-                f"point_masses[{i}].body: expected an index in [0, {self.n}), got {pm.body}"
-            )
+        body = self.body_index(pm.body, f"point_masses[{i}].body")
         point = check_finite_vector(f"point_masses[{i}].point", pm.point, 2)
-        mass = float(pm.mass)
-        if not (np.isfinite(mass) and mass >= 0):
-            raise InvalidInputError(f"point_masses[{i}].mass: expected >= 0, got {pm.mass!r}")
+        mass = check_positive(f"point_masses[{i}].mass", pm.mass, allow_zero=True)
         return PointMass(body, (float(point[0]), float(point[1])), mass)
 
     def check_posture(self, q, name: str = "q", *, within_limits: bool = False) -> np.ndarray:
@@ -379,6 +381,7 @@ class PlanarTree:
         return float((self.ancestors @ norms + tip_len).max())
 
     def __repr__(self) -> str:
+        """Kind, size and mass."""
         kind = "chain" if self.is_chain else "tree"
         return f"<{type(self).__name__} {kind} n={self.n} mass={self.total_mass:g}>"
 
@@ -404,9 +407,7 @@ class PlanarChain(PlanarTree):
         n = lengths_arr.shape[0]
         if n == 0:
             raise InvalidInputError("lengths: expected at least one segment, got none")
-        tip = float(tip_mass)
-        if not (np.isfinite(tip) and tip >= 0):
-            raise InvalidInputError(f"tip_mass: expected a finite number >= 0, got {tip_mass!r}")
+        tip = check_positive("tip_mass", tip_mass, allow_zero=True)
         pms = list(kwargs.pop("point_masses", ()))
         if tip > 0:
             pms.append(PointMass(n - 1, (float(lengths_arr[-1]), 0.0), tip))

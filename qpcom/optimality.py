@@ -42,7 +42,7 @@ def limit_masks(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, atol: float
 def projected_gradient_violation(
     grad: np.ndarray, at_lower: np.ndarray, at_upper: np.ndarray
 ) -> np.ndarray:
-    """The part of ``grad`` that violates first-order optimality on the box.
+    """Return the part of ``grad`` that violates first-order optimality on the box.
 
     ``min(g, 0)`` at a lower limit, ``max(g, 0)`` at an upper limit (so 0 on a locked
     joint, at both), ``g`` on a free joint. Any shape: (n,) or a stack (K, n).

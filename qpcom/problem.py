@@ -147,6 +147,6 @@ class StepSolution:
         self.info = {} if info is None else info
 
     def __repr__(self) -> str:
-        """Passes, clamped joints and status."""
+        """Show the passes, clamped joints and status."""
         nclamped = 0 if self.clamped is None else int(np.count_nonzero(self.clamped))
         return f"<StepSolution ok={self.ok} passes={self.passes} clamped={nclamped}>"

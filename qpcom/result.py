@@ -19,6 +19,7 @@ class Status(str, Enum):
     FAILED = "failed"  # a method could not solve a step (e.g. a QP solver failure)
 
     def __str__(self) -> str:
+        """Return the status's name."""
         return self.value
 
 
@@ -63,6 +64,7 @@ class SolveResult:
 
     @property
     def converged(self) -> bool:
+        """Whether the solve converged (stationarity at most ``tol``)."""
         return self.status is Status.CONVERGED
 
     @property
@@ -72,6 +74,7 @@ class SolveResult:
 
     @property
     def max_stationarity(self) -> float:
+        """The largest stationarity over the task levels."""
         return max(self.stationarity) if self.stationarity else 0.0
 
     @property
@@ -84,6 +87,7 @@ class SolveResult:
         }
 
     def __repr__(self) -> str:
+        """Status, method, iterations, stationarity, errors and limits."""
         return (
             f"<SolveResult {self.status.value} method={self.method} iterations={self.iterations} "
             f"stationarity={self.max_stationarity:.2e} errors={[f'{x:.3g}' for x in self.error_norms]} "

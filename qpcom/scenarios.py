@@ -71,7 +71,7 @@ class Scenario:
         return -1
 
     def with_com_goal(self, goal) -> list[Task]:
-        """The task stack with the CoM goal moved to ``goal``."""
+        """Return the task stack with the CoM goal moved to ``goal``."""
         k = self.com_level
         if k < 0:
             raise UnknownNameError("task kind", "com", [t.kind for t in self.tasks])
@@ -83,8 +83,11 @@ class Scenario:
 def custom_scenario(
     model: PlanarTree, q0=None, tasks=None, name: str = "custom", description: str = ""
 ) -> Scenario:
-    """A scenario from any model: start posture default zero clipped into the limits,
-    tasks default a CoM task at the start CoM."""
+    """Build a scenario from any model.
+
+    The start posture defaults to zero clipped into the limits, the tasks to a CoM task
+    at the start CoM.
+    """
     q = (
         model.clip(np.zeros(model.n))
         if q0 is None
@@ -108,7 +111,7 @@ def chain_scenario(
     name: str = "chain",
     description: str = "",
 ) -> Scenario:
-    """A chain scenario from user parameters, limits and start posture in degrees."""
+    """Build a chain scenario from user parameters, limits and start posture in degrees."""
     model = PlanarChain(
         lengths, masses, np.radians(lower_deg), np.radians(upper_deg), tip_mass=tip_mass
     )
@@ -131,7 +134,7 @@ def _two_link() -> Scenario:
         name="two-link",
         description="Fig. 5: 2 dofs, θ1 ∈ [90°, 180°], effector to an unreachable target",
     )
-    sc.tasks = [EffectorTask([1.8, 0.3])]
+    sc.tasks = [EffectorTask(np.array([1.8, 0.3]))]
     return sc
 
 
@@ -170,8 +173,11 @@ builds the SPEC's version.
 
 
 def arm20_fixed_end(q0_deg=FIXED_END_Q0_DEG) -> Scenario:
-    """Paper Fig. 8: ``arm20`` with ±15° limits, the tip held at its start position
-    (first priority) while the CoM moves (second), from start posture ``q0_deg``."""
+    """Build the paper's Fig. 8: ``arm20`` with ±15° limits and the tip held.
+
+    The tip is held at its start position (first priority) while the CoM moves
+    (second), from the start posture ``q0_deg`` [deg].
+    """
     L, m, lo, hi = _uniform(20, 15.0)
     sc = chain_scenario(
         L,
@@ -215,6 +221,8 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
 
 def scenario(name: str) -> Scenario:
     """Build a named scenario (a fresh copy every call)."""
+    if not isinstance(name, str):
+        raise UnknownNameError("scenario", name, list(SCENARIOS))
     try:
         return SCENARIOS[name]()
     except KeyError:

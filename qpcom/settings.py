@@ -103,16 +103,16 @@ class DriverSettings:
         set_(self, "max_joint_step", mjs)
 
     def replace(self, **changes: Any) -> DriverSettings:
-        """A copy with ``changes`` applied (and validated)."""
+        """Return a copy with ``changes`` applied (and validated)."""
         return replace(self, **changes)
 
     def as_dict(self) -> dict[str, Any]:
-        """The settings as a plain dictionary (for reports and JSON)."""
+        """Return the settings as a plain dictionary (for reports and JSON)."""
         return asdict(self)
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
-        """The field names, the keywords :func:`qpcom.solve` accepts for them."""
+        """Return the field names: the keywords :func:`qpcom.solve` accepts for them."""
         return tuple(f.name for f in fields(cls))
 
 
@@ -146,10 +146,10 @@ class QPOptions:
         _choice("tolerance", self.tolerance, TOLERANCE_PRESETS)
 
     def as_dict(self) -> dict[str, Any]:
-        """The options as a plain dictionary (for reports and JSON)."""
+        """Return the options as a plain dictionary (for reports and JSON)."""
         return asdict(self)
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
-        """The field names, the keywords :func:`qpcom.solve` accepts for them."""
+        """Return the field names: the keywords :func:`qpcom.solve` accepts for them."""
         return tuple(f.name for f in fields(cls))

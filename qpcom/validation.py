@@ -14,7 +14,7 @@ __all__ = ["as_float_array", "check_finite_vector", "check_positive", "check_int
 
 
 def as_float_array(name: str, value: Any, expected: str = "numbers") -> np.ndarray:
-    """A float copy of ``value`` (later edits of the caller's array do not reach it).
+    """Return a float copy of ``value`` (later edits of the caller's array do not reach it).
 
     Raises
     ------
@@ -60,6 +60,8 @@ def check_finite_vector(name: str, value, size: int | None = None):
 
 def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a float after checking it is finite and positive."""
+    if isinstance(value, (str, bytes)):
+        raise InvalidInputError(f"{name}: expected a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError) as e:

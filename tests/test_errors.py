@@ -117,3 +117,106 @@ def test_every_error_is_a_qpcom_error():
         qpcom.SolverNotInstalledError,
     ):
         assert issubclass(cls, qpcom.QpcomError)
+
+
+# --- issue 12 item 15: every bad input a qpcom error naming the parameter -------------
+
+
+@pytest.mark.parametrize(
+    ("overrides", "pattern"),
+    [
+        ({"lower": ["a", -1.0]}, r"lower: expected"),
+        ({"upper": [1.0, "b"]}, r"upper: expected"),
+        ({"tip_mass": "heavy"}, r"tip_mass: expected a number"),
+        ({"tip_mass": "2"}, r"tip_mass: expected a number"),
+        ({"tip_mass": [1.0]}, r"tip_mass: expected a number"),
+        ({"tip_mass": None}, r"tip_mass: expected a number"),
+        ({"point_masses": [("tip", (0.0, 0.0), 1.0)]}, r"point_masses\[0\]\.body"),
+        ({"point_masses": [(1, (0.0, 0.0), "x")]}, r"point_masses\[0\]\.mass"),
+        ({"lengths": [1e308, 1e308], "masses": [1e308, 1e308]}, r"lengths/masses: .*overflow"),
+        ({"lengths": [1.0 + 1j, 1.0]}, r"lengths: expected real numbers"),
+        ({"offsets": [[0.0, "x"], [1.0, 0.0]]}, r"offsets: expected"),
+    ],
+)
+def test_bad_model_parameters_of_every_type(overrides, pattern):
+    with pytest.raises(qpcom.InvalidInputError, match=pattern):
+        chain(**overrides)
+
+
+@pytest.mark.parametrize(
+    ("options", "pattern"),
+    [
+        ({"max_joint_step": "big"}, r"max_joint_step: expected a number > 0 or inf"),
+        ({"max_joint_step": None}, r"max_joint_step: expected a number > 0 or inf"),
+        ({"max_step": "0.1"}, r"max_step: expected a number"),
+        ({"formulation": "weighted"}, r"formulation: only used with method='qp'"),
+        ({"tolerance": "high"}, r"tolerance: only used with method='qp'"),
+        ({"backend": "osqp"}, r"backend: only used with method='qp'"),
+        ({"stepsize": 0.1}, r"stepsize: not a setting of solve"),
+        ({"settings": {"tol": 1e-3}}, r"settings: expected a DriverSettings"),
+    ],
+)
+def test_bad_solve_options(options, pattern):
+    m = chain()
+    with pytest.raises(qpcom.InvalidInputError, match=pattern):
+        qpcom.solve(m, [qpcom.CoMTask([1.0, 1.0])], np.zeros(2), **options)
+
+
+@pytest.mark.parametrize("model", [None, "arm3", 3.0])
+def test_solve_needs_a_model(model):
+    with pytest.raises(qpcom.InvalidInputError, match="model: expected a PlanarTree"):
+        qpcom.solve(model, [qpcom.CoMTask([1.0, 1.0])], np.zeros(2))
+
+
+def test_a_scenario_passed_as_the_model_is_named():
+    sc = qpcom.scenario("arm3")
+    with pytest.raises(qpcom.InvalidInputError, match=r"pass scenario\.model"):
+        qpcom.solve(sc, sc.tasks, sc.q0)
+    with pytest.raises(qpcom.InvalidInputError, match=r"pass scenario\.model"):
+        qpcom.solve_batch(sc, [[5.0, 0.0]], sc.q0)
+
+
+def test_scenario_needs_a_name():
+    with pytest.raises(qpcom.UnknownNameError, match="unknown scenario"):
+        qpcom.scenario(["arm3"])
+
+
+def test_complex_input_is_refused_not_cast():
+    with pytest.raises(qpcom.InvalidInputError, match="goal: expected real numbers"):
+        qpcom.CoMTask([1.0 + 2j, 0.0])
+    with pytest.raises(qpcom.InvalidInputError, match="q0: expected real numbers"):
+        qpcom.solve(chain(), [qpcom.CoMTask([1.0, 1.0])], np.zeros(2, dtype=complex))
+
+
+@pytest.mark.parametrize(
+    ("J", "kw", "pattern"),
+    [
+        (np.array([[np.nan, 1.0]]), {}, r"J: expected finite values"),
+        (np.array([1.0, 2.0]), {}, r"J: expected a 2-D matrix"),
+        (np.eye(2), {"damping": -1.0}, r"damping: expected a finite number >= 0"),
+        (np.eye(2), {"rank_tol": 0.0}, r"rank_tol: expected a finite number > 0"),
+        ([["a"]], {}, r"J: expected"),
+    ],
+)
+def test_bad_pseudo_inverse_input(J, kw, pattern):
+    from qpcom.methods.pseudoinverse import dls_pinv
+
+    with pytest.raises(qpcom.InvalidInputError, match=pattern):
+        dls_pinv(J, **kw)
+
+
+def test_driver_settings_are_validated_and_recorded():
+    s = qpcom.DriverSettings(max_step=0.1, finish=None)
+    assert s.replace(tol=1e-6).tol == 1e-6
+    with pytest.raises(qpcom.InvalidInputError, match="damping"):
+        s.replace(damping=-1.0)
+    with pytest.raises(qpcom.UnknownNameError, match="safeguard"):
+        qpcom.DriverSettings(safeguard="linesearch")
+    with pytest.raises(qpcom.UnknownNameError, match="formulation"):
+        qpcom.QPOptions(formulation="lexicographic")
+    m = chain()
+    res = qpcom.solve(m, [qpcom.CoMTask([1.0, 1.0])], np.zeros(2), settings=s, tol=1e-8)
+    assert res.settings == {**s.as_dict(), "tol": 1e-8}
+    qp = qpcom.solve(m, [qpcom.CoMTask([1.0, 1.0])], np.zeros(2), method="qp",
+                     qp=qpcom.QPOptions(tolerance="high"))  # fmt: skip
+    assert qp.settings["qp"]["tolerance"] == "high"

@@ -25,7 +25,7 @@ StepSolver = Callable[[StepProblem], StepSolution]
 
 
 def step_solver(method: str, qp: QPOptions | None = None) -> StepSolver:
-    """The step solver of ``method``.
+    """Return the step solver of ``method``.
 
     Parameters
     ----------

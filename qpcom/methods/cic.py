@@ -68,8 +68,10 @@ def _two_row_solver(problem: StepProblem) -> FreeSolver:
 
 
 def _cascade_solver(problem: StepProblem) -> FreeSolver:
-    """Pass solver for any stack: the cascade on the free columns, the fixed joints'
-    steps moved into the targets."""
+    """Pass solver for any stack: the cascade on the free columns.
+
+    The fixed joints' steps are moved into the targets.
+    """
     jacobians, targets = problem.jacobians, problem.targets
 
     def solve(free: np.ndarray, fixed_dq: np.ndarray, moved: bool) -> np.ndarray:

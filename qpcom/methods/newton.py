@@ -123,7 +123,7 @@ def negative_curvature_direction(
     atol: float,
     grad: np.ndarray | None = None,
 ) -> np.ndarray | None:
-    """Unit direction of negative curvature of ``f`` on the joints inside their limits.
+    """Return a unit direction of negative curvature of ``f`` on the free joints.
 
     At a first-order stationary point that is a maximum or a saddle of ``f`` (the
     stretched arm pointing away from a goal behind it is one), the Hessian on the free

@@ -21,6 +21,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from qpcom.errors import InvalidInputError
+from qpcom.validation import as_float_array, check_positive
+
 __all__ = [
     "DEFAULT_RANK_TOL",
     "dls_pinv",
@@ -44,15 +47,8 @@ def _rank(s: np.ndarray, rank_tol: float) -> int:
     return int(np.count_nonzero(s > rank_tol * s[0]))
 
 
-def dls_pinv(J: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:
-    """Damped least-squares pseudo-inverse of ``J`` (m, n), shape (n, m).
-
-    Parameters
-    ----------
-    J : (m, n) matrix.
-    damping : λ >= 0, in the units of ``J``; 0 gives the Moore-Penrose pseudo-inverse.
-    rank_tol : relative threshold below which singular values count as zero.
-    """
+def _pinv(J: np.ndarray, damping: float, rank_tol: float) -> np.ndarray:
+    """:func:`dls_pinv` without the input checks (the methods' inner loops)."""
     m, n = J.shape
     if m == 0 or n == 0:
         return np.zeros((n, m))
@@ -62,6 +58,37 @@ def dls_pinv(J: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK
     sr = s[:r]
     f[:r] = sr / (sr * sr + damping * damping) if damping > 0 else 1.0 / sr
     return (Vt.T * f) @ U.T
+
+
+def dls_pinv(J: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:
+    """Damped least-squares pseudo-inverse ``V diag(σ/(σ² + λ²)) Uᵀ`` of ``J``.
+
+    Parameters
+    ----------
+    J : (m, n) array
+        The matrix, finite.
+    damping : float
+        λ >= 0, in the units of ``J``; 0 gives the Moore-Penrose pseudo-inverse.
+    rank_tol : float
+        Relative threshold (of ``σ_max``) at or below which singular values count as zero.
+
+    Returns
+    -------
+    (n, m) array
+
+    Raises
+    ------
+    InvalidInputError
+        ``J`` not a finite 2-D array, ``damping < 0`` or ``rank_tol <= 0``.
+    """
+    A = as_float_array("J", J, "a 2-D matrix of numbers")
+    if A.ndim != 2:
+        raise InvalidInputError(f"J: expected a 2-D matrix, got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise InvalidInputError("J: expected finite values, got NaN or inf")
+    return _pinv(
+        A, check_positive("damping", damping, allow_zero=True), check_positive("rank_tol", rank_tol)
+    )
 
 
 def dls_solve_2row(
@@ -143,7 +170,7 @@ def inverse_kinetics(
     rank_tol: float = DEFAULT_RANK_TOL,
 ) -> np.ndarray:
     """Paper eq. (8): ``Δθ = J⁺Δx + (I - J⁺J)Δz`` (the projector undamped)."""
-    dq = dls_pinv(J, damping, rank_tol) @ dx
+    dq = _pinv(J, damping, rank_tol) @ dx
     if dz is not None:
         dq = dq + nullspace_projector(J, rank_tol) @ dz
     return dq
@@ -160,7 +187,7 @@ def cascade_printed(
     n = jacobians[0].shape[1]
     inner = np.zeros(n) if dz is None else np.asarray(dz, dtype=float)
     for J, dx in zip(reversed(jacobians), reversed(targets)):
-        inner = dls_pinv(J, damping, rank_tol) @ dx + nullspace_projector(J, rank_tol) @ inner
+        inner = _pinv(J, damping, rank_tol) @ dx + nullspace_projector(J, rank_tol) @ inner
     return inner
 
 
@@ -185,7 +212,7 @@ def cascade_optimal(
         if Z.shape[1] == 0:
             break
         JZ = J @ Z
-        dq = dq + Z @ (dls_pinv(JZ, damping, rank_tol) @ (dx - J @ dq))
+        dq = dq + Z @ (_pinv(JZ, damping, rank_tol) @ (dx - J @ dq))
         stacked = np.vstack((stacked, J))
         if k + 1 < len(jacobians) or dz is not None:
             Z = null_basis(stacked, rank_tol)

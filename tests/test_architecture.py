@@ -114,7 +114,7 @@ def test_the_cycle_finder_finds_a_cycle():
 
 
 def test_no_module_imports_the_package_root():
-    for name, (path, tree) in modules().items():
+    for path, tree in modules().values():
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module == "qpcom":
                 raise AssertionError(f"{path}:{node.lineno} imports from the package root")

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from qpcom.driver import BACKTRACK_HALVINGS, BACKTRACK_SLACK, snap_thresholds
+from qpcom.driver import BACKTRACK_HALVINGS, BACKTRACK_SLACK, finish_scope, snap_thresholds
 from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.kinematics import Frames, com_terms, subtree_sums
 from qpcom.methods.cic import CIC_VARIANTS, cic_step
@@ -84,6 +84,8 @@ class BatchResult:
         The driver settings (:meth:`DriverSettings.as_dict`).
     method : str
         The CIC variant.
+    finish : str or None
+        As :attr:`SolveResult.finish`: ``"newton"``, ``None``, or why it did not apply.
     limits : (K, n) int array
         -1 / +1 for a joint ending at its lower / upper limit, else 0.
     """
@@ -100,6 +102,7 @@ class BatchResult:
     step_seconds: np.ndarray
     settings: dict
     method: str = "cic-active"
+    finish: str | None = "newton"
     limits: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=int))
 
     @property
@@ -125,7 +128,7 @@ class BatchResult:
             method=self.method,
             passes=self.passes[k],
             newton_steps=int(self.newton_steps[k]),
-            finish=self.settings["finish"],
+            finish=self.finish,
             limits=self.limits[k].copy(),
             errors=[e],
             stationarity=[float(self.stationarity[k])],
@@ -204,6 +207,7 @@ class _Batch:
         self.lo_a = model.lower + LIMIT_ATOL
         self.hi_a = model.upper - LIMIT_ATOL
         self.snap = snap_thresholds(model.lower, model.upper)
+        self.finish_note, self.newton_ok = finish_scope(s.finish, 1, model.n)
 
     def merit(self, rows: np.ndarray, Qr: np.ndarray) -> np.ndarray:
         """(len(rows),) ``½|g - G(q)|²`` of the postures ``Qr`` of goals ``rows``."""
@@ -327,7 +331,7 @@ class _Batch:
         J = np.stack((-T.imag, T.real), axis=1)  # (k, 2, n)
         g = -(e.real[:, None] * J[:, 0] + e.imag[:, None] * J[:, 1])
         at_lo, at_hi = q <= self.lo_a, q >= self.hi_a
-        newton_ok = s.finish == "newton"
+        newton_ok = self.newton_ok
         # Converged goals: escape a maximum or saddle (goal by goal), else stop.
         conv = _stationarity(g, at_lo, at_hi) <= s.tol if s.tol > 0 else np.zeros(rows.size, bool)
         for j in np.flatnonzero(conv):
@@ -474,5 +478,6 @@ def solve_batch(
         step_seconds=np.asarray(step_times),
         settings=s.as_dict(),
         method=method,
+        finish=batch.finish_note,
         limits=np.where(at_lo, -1, np.where(at_hi, 1, 0)),
     )

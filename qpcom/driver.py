@@ -24,13 +24,15 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from typing import Any
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, UnknownNameError
+from qpcom.errors import InvalidInputError, QpcomWarning, UnknownNameError
 from qpcom.kinematics import Frames
 from qpcom.methods import METHODS, StepSolver, step_solver
+from qpcom.methods.newton import MAX_JOINTS as NEWTON_MAX_JOINTS
 from qpcom.methods.newton import escape_saddle, newton_direction_from, projected_search
 from qpcom.model import PlanarTree
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, stationarity_levels
@@ -39,7 +41,7 @@ from qpcom.result import SolveResult, Status
 from qpcom.settings import DriverSettings, QPOptions
 from qpcom.tasks import PostureTask, Task, check_tasks
 
-__all__ = ["METHODS", "solve", "settings_from", "snap_thresholds", "commit_step"]
+__all__ = ["METHODS", "solve", "settings_from", "finish_scope", "snap_thresholds", "commit_step"]
 
 BACKTRACK_HALVINGS = 30
 """Halvings of a step the backtracking safeguard tries before the solve stalls."""
@@ -150,6 +152,39 @@ def commit_step(
         if np.count_nonzero(at):
             np.copyto(qn, upper, where=at & (qn >= snap[1]))
     return qn
+
+
+def finish_scope(finish: str | None, levels: int, n: int) -> tuple[str | None, bool]:
+    """Whether the second-order finish applies, and what the result records about it.
+
+    Parameters
+    ----------
+    finish : {"newton", None}
+        The setting.
+    levels : int
+        Task levels of the stack (the posture level not counted).
+    n : int
+        Joints of the figure.
+
+    Returns
+    -------
+    (str or None, bool)
+        ``finish`` itself where the finish applies (or is off), else a sentence saying
+        why not; and whether it applies. Above :data:`~qpcom.methods.newton.MAX_JOINTS`
+        joints a :class:`~qpcom.errors.QpcomWarning` says so too.
+    """
+    if finish != "newton":
+        return finish, False
+    if levels != 1:
+        return f"newton not applied: {levels} task levels (scope: one level + posture)", False
+    if n > NEWTON_MAX_JOINTS:
+        note = (
+            f"newton not applied: {n} joints > {NEWTON_MAX_JOINTS} (its dense factorisation "
+            "costs O(n³) a step); the method's own steps were taken"
+        )
+        warnings.warn(note, QpcomWarning, stacklevel=4)
+        return note, False
+    return finish, True
 
 
 def _clamp(e: np.ndarray, max_norm: float) -> np.ndarray:
@@ -265,10 +300,7 @@ def _drive(
     lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
     snap = snap_thresholds(lower, upper)
     single = len(levels) == 1
-    newton_ok = s.finish == "newton" and single
-    finish_note = s.finish
-    if s.finish == "newton" and not single:
-        finish_note = f"newton not applied: {len(levels)} task levels (scope: one level + posture)"
+    finish_note, newton_ok = finish_scope(s.finish, len(levels), model.n)
     weights = [t.weight for t in levels]
     tol, max_step, backtrack = s.tol, s.max_step, s.safeguard == "backtrack"
     ev = _Evaluator(model, levels, q)

@@ -12,6 +12,7 @@ __all__ = [
     "UnknownNameError",
     "SolverNotInstalledError",
     "SolverError",
+    "QpcomWarning",
 ]
 
 
@@ -42,6 +43,10 @@ class UnknownNameError(QpcomError, KeyError):
 
 class SolverNotInstalledError(QpcomError, ImportError):
     """A QP back end was requested that is not importable on this machine."""
+
+
+class QpcomWarning(UserWarning):
+    """Root of every warning qpcom issues (something done differently than asked)."""
 
 
 class SolverError(QpcomError, RuntimeError):

@@ -138,3 +138,22 @@ def test_user_built_chain_and_tree_solve():
     sc = custom_scenario(model)
     res = qpcom.solve(sc.model, sc.with_com_goal([3.0, 2.0]), sc.q0)
     assert res.converged and res.max_stationarity <= STATIONARITY
+
+
+def test_the_finish_steps_aside_on_very_large_figures():
+    from qpcom.methods.newton import MAX_JOINTS
+
+    n = MAX_JOINTS + 1
+    L = np.full(n, 1.0 / n)
+    lim = np.full(n, np.radians(5.0))
+    model = qpcom.PlanarChain(L, L.copy(), -lim, lim)
+    goal = [0.2, 0.6]
+    with pytest.warns(qpcom.errors.QpcomWarning, match="newton not applied"):
+        res = qpcom.solve(model, [qpcom.CoMTask(goal)], np.zeros(n), max_iters=5)
+    assert res.newton_steps == 0
+    assert res.finish.startswith(f"newton not applied: {n} joints")
+    with pytest.warns(qpcom.errors.QpcomWarning, match="newton not applied"):
+        out = qpcom.solve_batch(model, [goal], np.zeros(n), max_iters=5)
+    assert out.newton_steps[0] == 0
+    assert out.result(0).finish == res.finish
+    np.testing.assert_allclose(out.q[0], res.q, atol=1e-12)

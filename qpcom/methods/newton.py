@@ -28,6 +28,7 @@ __all__ = [
     "ROUNDING",
     "NEG_CURVATURE_RTOL",
     "ESCAPE_RTOL",
+    "MAX_JOINTS",
     "escape_saddle",
 ]
 
@@ -146,6 +147,11 @@ def negative_curvature_direction(
         d = -d
     return d
 
+
+MAX_JOINTS = 600
+"""Largest figure the finish runs on: its dense factorisation costs O(n³) a step (about
+0.1 s at 2000 joints on one core), so above this the driver takes the method's steps and
+says so (a :class:`~qpcom.errors.QpcomWarning` and the result's ``finish``)."""
 
 ESCAPE_RTOL = 1e-10
 """An escape from a maximum or saddle must lower the merit by this fraction of it."""

@@ -26,6 +26,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from qpcom.errors import QpcomWarning
 from qpcom.region.problem import RegionProblem
 from qpcom.region.raster import ReferenceRegion
 
@@ -56,7 +57,7 @@ _READ_ERRORS = (
 )
 
 
-class CacheWarning(UserWarning):
+class CacheWarning(QpcomWarning):
     """A cached reference region could not be used or written (it is rebuilt or not kept)."""
 
 

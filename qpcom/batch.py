@@ -45,11 +45,11 @@ from qpcom.methods.newton import (
     ROUNDING,
     escape_saddle,
 )
-from qpcom.model import PlanarTree
+from qpcom.model import PlanarTree, check_model
 from qpcom.optimality import LIMIT_ATOL, projected_gradient_violation
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
 from qpcom.result import SolveResult, Status
-from qpcom.settings import DriverSettings
+from qpcom.settings import DriverSettings, check_option_names
 from qpcom.tasks import CoMTask
 from qpcom.validation import as_float_array
 
@@ -435,21 +435,9 @@ def solve_batch(
     t_start = time.perf_counter()
     if method not in CIC_VARIANTS:
         raise UnknownNameError("method (batched mode)", method, CIC_VARIANTS)
-    unknown = sorted(set(options) - set(DriverSettings.names()))
-    if unknown:
-        raise InvalidInputError(
-            f"{unknown[0]}: not a setting of solve_batch; expected one of "
-            f"{', '.join(DriverSettings.names())}"
-        )
-    base = DriverSettings() if settings is None else settings
-    if not isinstance(base, DriverSettings):
-        raise InvalidInputError(f"settings: expected a DriverSettings, got {base!r}")
-    s = base.replace(**options) if options else base
-    if not isinstance(model, PlanarTree):
-        raise InvalidInputError(
-            f"model: expected a PlanarTree or PlanarChain, got {type(model).__name__}"
-            + (" (pass scenario.model)" if hasattr(model, "model") else "")
-        )
+    check_option_names(options, DriverSettings.names(), "solve_batch")
+    s = DriverSettings.merged(settings, options)
+    check_model(model)
     G, Q = _goals_and_starts(model, goals, q0)
     batch = _Batch(model, G, Q, method, s)
     step_times: list[float] = []

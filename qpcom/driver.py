@@ -34,11 +34,11 @@ from qpcom.kinematics import Frames
 from qpcom.methods import METHODS, StepSolver, step_solver
 from qpcom.methods.newton import MAX_JOINTS as NEWTON_MAX_JOINTS
 from qpcom.methods.newton import escape_saddle, newton_direction_from, projected_search
-from qpcom.model import PlanarTree
+from qpcom.model import PlanarTree, check_model
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, stationarity_levels
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
 from qpcom.result import SolveResult, Status
-from qpcom.settings import DriverSettings, QPOptions
+from qpcom.settings import DriverSettings, QPOptions, check_option_names
 from qpcom.tasks import PostureTask, Task, check_tasks
 
 __all__ = ["METHODS", "solve", "settings_from", "finish_scope", "snap_thresholds", "commit_step"]
@@ -83,17 +83,8 @@ def settings_from(
         raise UnknownNameError("method", method, METHODS)
     driver_keys = DriverSettings.names()
     qp_keys = QPOptions.names()
-    unknown = sorted(set(options) - set(driver_keys) - set(qp_keys))
-    if unknown:
-        raise InvalidInputError(
-            f"{unknown[0]}: not a setting of solve; expected one of "
-            f"{', '.join(driver_keys + qp_keys)}"
-        )
-    base = DriverSettings() if settings is None else settings
-    if not isinstance(base, DriverSettings):
-        raise InvalidInputError(f"settings: expected a DriverSettings, got {base!r}")
-    driver = {k: v for k, v in options.items() if k in driver_keys}
-    s = base.replace(**driver) if driver else base
+    check_option_names(options, driver_keys + qp_keys, "solve")
+    s = DriverSettings.merged(settings, {k: v for k, v in options.items() if k in driver_keys})
     given_qp = {k: v for k, v in options.items() if k in qp_keys}
     if method != "qp":
         # A QP option at its default value (``backend=None``) says nothing: callers that
@@ -273,11 +264,7 @@ def solve(
     """
     t_start = time.perf_counter()
     s, qp_options = settings_from(method, settings, qp, options)
-    if not isinstance(model, PlanarTree):
-        raise InvalidInputError(
-            f"model: expected a PlanarTree or PlanarChain, got {type(model).__name__}"
-            + (" (pass scenario.model)" if hasattr(model, "model") else "")
-        )
+    check_model(model)
     levels, posture = check_tasks(model, tasks)
     q = model.check_posture(q0, "q0", within_limits=True)
     return _drive(model, levels, posture, q, method, step_solver(method, qp_options), s,

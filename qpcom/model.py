@@ -41,7 +41,7 @@ from qpcom.kinematics import (
 )
 from qpcom.validation import as_float_array, check_finite_vector, check_positive
 
-__all__ = ["PlanarTree", "PlanarChain", "PointMass"]
+__all__ = ["PlanarTree", "PlanarChain", "PointMass", "check_model"]
 
 
 @dataclass(frozen=True)
@@ -384,6 +384,22 @@ class PlanarTree:
         """Kind, size and mass."""
         kind = "chain" if self.is_chain else "tree"
         return f"<{type(self).__name__} {kind} n={self.n} mass={self.total_mass:g}>"
+
+
+def check_model(model: object) -> PlanarTree:
+    """Return ``model`` if it is a :class:`PlanarTree`, else raise naming what came.
+
+    Raises
+    ------
+    InvalidInputError
+        Anything else; a scenario passed in its place is told to pass ``scenario.model``.
+    """
+    if not isinstance(model, PlanarTree):
+        raise InvalidInputError(
+            f"model: expected a PlanarTree or PlanarChain, got {type(model).__name__}"
+            + (" (pass scenario.model)" if hasattr(model, "model") else "")
+        )
+    return model
 
 
 class PlanarChain(PlanarTree):

@@ -24,6 +24,7 @@ __all__ = [
     "TOLERANCE_PRESETS",
     "DriverSettings",
     "QPOptions",
+    "check_option_names",
 ]
 
 FINISHES = ("newton", None)
@@ -102,6 +103,20 @@ class DriverSettings:
             )
         set_(self, "max_joint_step", mjs)
 
+    @classmethod
+    def merged(cls, settings: DriverSettings | None, options: dict[str, Any]) -> DriverSettings:
+        """Return ``settings`` (defaults where ``None``) with its fields in ``options`` set.
+
+        Raises
+        ------
+        InvalidInputError
+            ``settings`` is not a :class:`DriverSettings`, or a field value is invalid.
+        """
+        base = cls() if settings is None else settings
+        if not isinstance(base, cls):
+            raise InvalidInputError(f"settings: expected a DriverSettings, got {base!r}")
+        return base.replace(**options) if options else base
+
     def replace(self, **changes: Any) -> DriverSettings:
         """Return a copy with ``changes`` applied (and validated)."""
         return replace(self, **changes)
@@ -114,6 +129,15 @@ class DriverSettings:
     def names(cls) -> tuple[str, ...]:
         """Return the field names: the keywords :func:`qpcom.solve` accepts for them."""
         return tuple(f.name for f in fields(cls))
+
+
+def check_option_names(options: dict[str, Any], valid: tuple[str, ...], caller: str) -> None:
+    """Raise :class:`InvalidInputError` naming the first keyword of ``options`` not in ``valid``."""
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise InvalidInputError(
+            f"{unknown[0]}: not a setting of {caller}; expected one of {', '.join(valid)}"
+        )
 
 
 @dataclass(frozen=True)

@@ -387,19 +387,30 @@ def test_user_model_and_bad_input():
         launch_interactive(42)
 
 
-def test_cli_registers_the_subcommand():
-    from qpcom.cli import build_parser
+def test_cli_runs_the_subcommand(monkeypatch, capsys):
+    from qpcom import cli
 
-    args = build_parser().parse_args(
-        ["interactive", "--scenario", "arm3", "--method", "cic", "--gui", "webagg", "--no-browser"]
-    )
-    assert args.func is qi.run
-    assert (args.scenario, args.method, args.gui, args.no_browser) == (
-        "arm3",
-        "cic",
-        "webagg",
-        True,
-    )
+    seen = {}
+
+    def fake_launch(target, **kw):
+        seen.update(kw, target=target)
+        s = _session(target, method=kw["method"])
+        _drag(s, np.linspace(s.com, [0.3, 0.4], 4))
+        return s
+
+    monkeypatch.setattr(cli, "launch_interactive", fake_launch)
+    argv = ["interactive", "--scenario", "arm3", "--method", "cic", "--gui", "webagg"]
+    assert cli.main([*argv, "--no-browser", "--port", "0"]) == 0
+    expected = {"target": "arm3", "method": "cic", "gui": "webagg", "port": 0}
+    assert {k: seen[k] for k in expected} == expected
+    assert seen["open_browser"] is False and seen["steps_per_frame"] == 3
+    assert "trail points" in capsys.readouterr().out
+    monkeypatch.undo()
+    try:
+        code = cli.main(["interactive", "--gui", "qt9"])
+    except SystemExit as e:  # argparse's own check of the choices
+        code = e.code
+    assert code == 2
 
 
 def test_webagg_page_and_socket_drive_the_session():

@@ -376,6 +376,10 @@ def test_user_model_and_bad_input():
         InteractiveSession(chain, solve_options={"max_iters": 3})
     with pytest.raises(qpcom.UnknownNameError, match="solve_options"):
         InteractiveSession(chain, solve_options={"fast_path": True})
+    with pytest.raises(qpcom.InvalidInputError, match="damping"):
+        InteractiveSession(chain, solve_options={"damping": -1.0})
+    with pytest.raises(qpcom.UnknownNameError, match="tolerance"):
+        InteractiveSession(chain, solve_options={"tolerance": "loose"})
     with pytest.raises(qpcom.InvalidInputError, match="sc"):
         InteractiveSession("arm20")
     orient = custom_scenario(chain, tasks=[qpcom.OrientationTask(0.2)])

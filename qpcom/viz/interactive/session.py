@@ -183,6 +183,8 @@ class InteractiveSession:
         self.solve_options = opts
         self._driver_options = {k: v for k, v in opts.items() if k not in QPOptions.names()}
         self._qp_options = {k: v for k, v in opts.items() if k in QPOptions.names()}
+        DriverSettings(**self._driver_options)  # validate the values now, not at a drag
+        QPOptions(**self._qp_options)
         self.method = method
         self.backend = backend
         self.out_dir = Path(out_dir)
@@ -206,9 +208,7 @@ class InteractiveSession:
         self._canvas: FigureCanvasBase | None = None
         self._cids: list[int] = []
         self._timer: TimerBase | None = None
-        self.q = np.array(sc.q0, dtype=float)
-        self.tasks = list(sc.tasks)
-        self._unsettle()
+        self.reset()
         if fig is None:
             fig, ax = make_figure(sc)
         self.view = SessionView(

@@ -1,0 +1,682 @@
+"""The second-order finish for prioritized stacks: an SQP (Newton–KKT) step (SPEC section 7).
+
+A stack ``T_1 > … > T_K`` with errors ``e_k = x_k* - x_k(θ)`` and Jacobians ``J_k``.
+When the levels above the last are satisfiable, the last level is minimised on the
+manifold where they hold::
+
+    min_θ  f(θ) = ½|e_K|²   s.t.  c(θ) = x_h(θ) - x_h* = 0 (h < K),   lo <= θ <= hi.
+
+With ``r = -e_K``, ``A = ∂c/∂θ`` (the stacked ``J_h``) and multipliers ``λ``, the
+Lagrangian ``L = f + λᵀc`` has the gradient ``∇L = J_Kᵀ r + Aᵀλ`` and the Hessian
+
+    W = J_Kᵀ J_K + Σ_d r_d ∂²x_{K,d} + Σ_i λ_i ∂²c_i
+
+(``Task.curvature`` gives each sum in closed form; a posture level is linear). On the
+free joints ``F`` one step solves the KKT system
+
+    [ W_FF  A_Fᵀ ] [d_F]   [ -∇f_F ]
+    [ A_F    0   ] [ λ ] = [  -c   ]
+
+by the null-space method: ``A_F = U S Vᵀ`` (rank-revealing: singular values below
+``RANK_RTOL · σ_max`` are dropped, a singular held posture gets the least-squares
+multipliers), ``d_F = d_R + Z y`` with the minimum-norm range step ``d_R = -A_F⁺ c`` and
+``(Zᵀ W_FF Z + τ I) y = -Zᵀ(∇f_F + W_FF d_R)``, where ``τ >= 0`` lifts the reduced
+Hessian's smallest eigenvalue to ``max(PD_RTOL ‖H_Z‖, ‖Zᵀ∇f‖)`` (a Levenberg shift that
+vanishes at a nondegenerate minimum, so the step is Newton's there). At a stationary
+point with negative curvature on the null space, the step follows its eigenvector.
+
+Active set: joints at a limit whose Lagrangian gradient (least-squares ``λ``) points
+inward are released; joints the step would carry across a bound are stopped on it and
+the step is solved again on the others. Acceptance: the exact penalty
+``φ = f + μ|c|₁`` with ``μ = PENALTY_FACTOR · |λ|∞`` (above the multipliers, so the last
+level can never buy progress with a higher level's error), Armijo along ``q + α d``
+projected on the box; every trial point gets a second-order correction (Gauss–Newton
+restoration of ``c`` with the Jacobian at the trial point), which also avoids the
+Maratos effect; and no trial is accepted that raises a higher level's ``|c_h|`` above
+``max(|c_h(q)|, hold)``. Near a nondegenerate solution the steps are Newton's and
+converge quadratically.
+
+Higher levels that are not satisfiable (an effector target out of reach) are finished
+lexicographically by :func:`stack_finish_step`: level 1 is minimised first; once it is
+stationary its value is held (the constraint becomes ``x_1(θ) = x_1(θ_now)``: every
+posture with that value has the same, minimal, level-1 error, so level 1's first-order
+optimality is kept), and the next level is minimised on that manifold, and so on.
+
+Functions over arrays and tasks only: no driver state.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from qpcom.errors import InvalidInputError
+from qpcom.kinematics import Frames
+from qpcom.methods.newton import ARMIJO, ESCAPE_RTOL, MAX_HALVINGS, NEG_CURVATURE_RTOL, ROUNDING
+from qpcom.model import PlanarTree
+from qpcom.optimality import LIMIT_ATOL, limit_masks, stationarity_levels
+from qpcom.tasks import PostureTask, Task
+
+__all__ = [
+    "HOLD_RTOL",
+    "RANK_RTOL",
+    "PD_RTOL",
+    "PENALTY_FACTOR",
+    "DRIVE_RADIUS",
+    "RESTORE_ITERS",
+    "TRUST_RADIUS",
+    "lagrangian_hessian",
+    "level_satisfiable",
+    "higher_levels_satisfiable",
+    "stack_sqp_step",
+    "stack_finish_step",
+    "finish_loop",
+]
+
+HOLD_RTOL = 1e-13
+"""A higher level is held when ``|c_h| <= HOLD_RTOL · reach`` [length / length]."""
+RANK_RTOL = 1e-9
+"""Singular values of ``A_F`` below ``RANK_RTOL · σ_max`` count as zero."""
+PD_RTOL = 1e-12
+"""Smallest eigenvalue kept in the reduced Hessian, relative to its norm."""
+PENALTY_FACTOR = 2.0
+"""The penalty weight ``μ`` of the merit is this multiple of ``|λ|∞``."""
+DRIVE_RADIUS = 0.1
+"""Largest Gauss–Newton correction [rad] for which a higher level counts as satisfiable."""
+TRUST_RADIUS = 1.0
+"""The Levenberg shift keeps the null-space step ``|y|`` below this [rad] (far from a
+solution; near a nondegenerate one the shift is zero)."""
+RESTORE_ITERS = 8
+"""Gauss–Newton restorations of ``c`` at each trial point (the second-order correction)."""
+
+
+@dataclass
+class _Constraints:
+    """The held levels of one step: residual ``c`` (m,), Jacobian ``A`` (m, n), slices."""
+
+    c: np.ndarray
+    A: np.ndarray
+    slices: list[slice]
+    targets: list[np.ndarray]  # the value each held level keeps [task units]
+    tasks: list[Task]
+
+    def residual(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+        """``c`` at another posture (m,): ``x_h - target`` stacked."""
+        if not self.tasks:
+            return np.zeros(0)
+        return np.concatenate(
+            [t.value(model, frames) - x for t, x in zip(self.tasks, self.targets)]
+        )
+
+    def level_norms(self, c: np.ndarray) -> list[float]:
+        """``|c_h|`` of each held level."""
+        return [math.sqrt(float(c[s].dot(c[s]))) for s in self.slices]
+
+
+def _error(task: Task, model: PlanarTree, frames: Frames) -> np.ndarray:
+    """``x* - x(θ)`` (m,): a posture level's unscaled ``rest - q`` (its Jacobian is I)."""
+    if isinstance(task, PostureTask):
+        return task.rest - frames.q
+    return task.error(model, frames)
+
+
+def _unscaled(levels: Sequence[Task], errors: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Return the errors with a posture level's gain divided out (see :func:`_error`)."""
+    return [e / t.gain if isinstance(t, PostureTask) else e for t, e in zip(levels, errors)]
+
+
+def _curvature(task: Task, model: PlanarTree, frames: Frames, r: np.ndarray) -> np.ndarray | None:
+    """``Σ_d r_d ∂²x_d/∂θ∂θ`` (n, n); zeros for a posture level (linear), ``None`` if unknown."""
+    if isinstance(task, PostureTask):
+        return np.zeros((model.n, model.n))
+    return task.curvature(model, frames, r)
+
+
+def lagrangian_hessian(
+    model: PlanarTree,
+    levels: Sequence[Task],
+    frames: Frames,
+    errors: Sequence[np.ndarray],
+    jacobians: Sequence[np.ndarray],
+    multipliers: np.ndarray,
+) -> np.ndarray | None:
+    """Hessian ``W`` (n, n) of ``L = ½|e_K|² + λᵀ(x_h - x_h*)`` over the levels ``h < K``.
+
+    ``W = J_KᵀJ_K + Σ_d (-e_K)_d ∂²x_{K,d} + Σ_i λ_i ∂²x_{h,i}`` [task units²/rad²].
+    ``multipliers`` (Σ_{h<K} m_h,) are stacked in level order. ``None`` when a task has
+    no closed-form curvature.
+    """
+    J = jacobians[-1]
+    W = J.T @ J
+    C = _curvature(levels[-1], model, frames, -errors[-1])
+    if C is None:
+        return None
+    W = W + C
+    i = 0
+    for t, e in zip(levels[:-1], errors[:-1]):
+        m = e.shape[0]
+        C = _curvature(t, model, frames, multipliers[i : i + m])
+        if C is None:
+            return None
+        W = W + C
+        i += m
+    return W
+
+
+def _range_split(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rank-revealing SVD of ``A`` (m, p): ``(U_r, s_r, V_r, Z)``, ``Z`` spans its null space."""
+    m, p = A.shape
+    if m == 0 or p == 0:
+        return np.zeros((m, 0)), np.zeros(0), np.zeros((p, 0)), np.eye(p)
+    U, s, Vt = np.linalg.svd(A, full_matrices=True)
+    r = int(np.count_nonzero(s > RANK_RTOL * s[0])) if s[0] > 0 else 0
+    return U[:, :r], s[:r], Vt[:r].T, Vt[r:].T
+
+
+def level_satisfiable(c: np.ndarray, A_free: np.ndarray, hold: float) -> bool:
+    """Whether ``c = 0`` holds, or one Gauss–Newton correction nearly reaches it.
+
+    True when ``|c| <= hold``, or when the part of ``c`` outside the range of ``A_free``
+    (m, p) is at most ``hold`` and the minimum-norm correction ``A_free⁺ c`` is at most
+    :data:`DRIVE_RADIUS` [rad].
+    """
+    if math.sqrt(float(c.dot(c))) <= hold:
+        return True
+    Ur, s, _, _ = _range_split(A_free)
+    coef = Ur.T @ c
+    outside = c - Ur @ coef
+    if math.sqrt(float(outside.dot(outside))) > hold:
+        return False
+    return bool(np.linalg.norm(coef / s) <= DRIVE_RADIUS) if s.size else False
+
+
+def higher_levels_satisfiable(
+    errors: Sequence[np.ndarray],
+    jacobians: Sequence[np.ndarray],
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    scale: float,
+    atol: float = LIMIT_ATOL,
+) -> bool:
+    """Whether every level above the last is satisfiable (see :func:`level_satisfiable`).
+
+    Level ``k`` is tested with the Jacobian of levels ``1..k`` stacked, on the joints off
+    their limits; ``hold = HOLD_RTOL · scale`` (``scale`` the figure's reach [length]).
+    """
+    at_lo, at_hi = limit_masks(q, lower, upper, atol)
+    free = ~(at_lo | at_hi)
+    hold = HOLD_RTOL * scale
+    for k in range(len(errors) - 1):
+        c = -np.concatenate(errors[: k + 1])
+        A = np.vstack(jacobians[: k + 1])[:, free]
+        if not level_satisfiable(c, A, hold):
+            return False
+    return True
+
+
+def _kkt_direction(
+    W: np.ndarray,
+    g: np.ndarray,
+    A: np.ndarray,
+    c: np.ndarray,
+    free: np.ndarray,
+    d: np.ndarray,
+    escape: bool,
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Solve the KKT system on ``free`` with ``d`` fixed elsewhere (null-space method).
+
+    Returns ``(d_F, λ, λ_min)`` with ``λ_min`` the reduced Hessian's smallest eigenvalue,
+    or ``None`` (for ``escape``: when there is no negative curvature to follow).
+    """
+    fixed = ~free
+    WF = W[np.ix_(free, free)]
+    gF = g[free] + W[np.ix_(free, fixed)] @ d[fixed]
+    cF = c + A[:, fixed] @ d[fixed]
+    Ur, s, Vr, Z = _range_split(A[:, free])
+    dR = -Vr @ ((Ur.T @ cF) / s)
+    gZ = Z.T @ (gF + WF @ dR)
+    if Z.shape[1]:
+        HZ = Z.T @ WF @ Z
+        w, V = np.linalg.eigh(0.5 * (HZ + HZ.T))
+        norm = max(float(np.abs(w).max()), 1e-300)
+        w_min = float(w[0])
+        if escape:
+            if w_min >= -NEG_CURVATURE_RTOL * max(1.0, norm):
+                return None
+            y = V[:, 0] if gZ @ V[:, 0] <= 0 else -V[:, 0]
+            dF = Z @ y
+        else:
+            floor = max(PD_RTOL * norm, math.sqrt(float(gZ.dot(gZ))) / TRUST_RADIUS)
+            shift = max(floor - w_min, 0.0)
+            y = -V @ ((V.T @ gZ) / (w + shift))
+            dF = dR + Z @ y
+    else:
+        if escape:
+            return None
+        w_min = math.inf
+        dF = dR
+    lam = -Ur @ ((Vr.T @ (gF + WF @ dF)) / s)
+    return dF, lam, w_min
+
+
+def _held_step(
+    model: PlanarTree,
+    levels: Sequence[Task],
+    q: np.ndarray,
+    frames: Frames,
+    errors: Sequence[np.ndarray],
+    jacobians: Sequence[np.ndarray],
+    cons: _Constraints,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    hold: float,
+    atol: float,
+    escape: bool,
+) -> tuple[np.ndarray, dict[str, Any]] | None:
+    """One SQP step of ``½|e_K|²`` with the constraints ``cons`` (see the module docstring)."""
+    n = q.shape[0]
+    J = jacobians[-1]
+    g = -(J.T @ errors[-1])  # ∇f
+    c, A = cons.c, cons.A
+    at_lo, at_hi = limit_masks(q, lower, upper, atol)
+    free = ~(at_lo | at_hi)
+    lam0 = np.zeros(c.shape[0])
+    if c.shape[0] and free.any():
+        lam0 = np.linalg.lstsq(A[:, free].T, -g[free], rcond=None)[0]
+    gL = g + A.T @ lam0
+    free |= (at_lo & ~at_hi & (gL < 0)) | (at_hi & ~at_lo & (gL > 0))
+    free0 = free.copy()
+    W = lagrangian_hessian(model, levels, frames, errors, jacobians, lam0)
+    if W is None or not free.any():
+        return None
+    d = np.zeros(n)
+    lam, w_min = lam0, math.inf
+    out = None
+    for _ in range(n):
+        # Joints on a bound that the step would push across it are held, and the step is
+        # solved again on the others.
+        d[:] = 0.0
+        out = _kkt_direction(W, g, A, c, free, d, escape)
+        if out is None:
+            break
+        d[free] = out[0]
+        outward = free & ((at_lo & (d < 0)) | (at_hi & (d > 0)))
+        if not outward.any():
+            break
+        free &= ~outward
+        out = None
+        if not free.any():
+            break
+    directions: list[tuple[np.ndarray, float]] = []
+    if out is not None:
+        lam, w_min = out[1], out[2]
+        # The largest α <= 1 inside the box: the joint that blocks stops on its bound
+        # (and is held from the next step on); the projection arc from α = 1 next.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(d > 0, (upper - q) / d, np.where(d < 0, (lower - q) / d, np.inf))
+        alpha_max = float(min(1.0, room.min()))
+        if alpha_max > 0.0:
+            directions.append((d, alpha_max))
+        if alpha_max < 1.0:
+            directions.append((d, 1.0))
+    if not escape:
+        directions.append((_gradient_direction(g, A, c, free0), 1.0))
+    mu = PENALTY_FACTOR * max(
+        float(np.abs(lam).max(initial=0.0)), float(np.abs(lam0).max(initial=0.0))
+    )
+    f0 = 0.5 * float(errors[-1].dot(errors[-1]))
+    caps = [max(v, hold) for v in cons.level_norms(c)]
+    for k, (d, alpha0) in enumerate(directions):
+        if not np.count_nonzero(d):
+            continue
+        found = _search(model, levels[-1], cons, q, g, d, alpha0, f0, mu, caps, lower, upper,
+                        hold, atol, escape)  # fmt: skip
+        if found is not None:
+            qt, halvings, merits = found
+            info = {
+                "multipliers": lam,
+                "free": int(np.count_nonzero(free)),
+                "halvings": halvings,
+                "direction": ("newton", "arc", "gradient")[k]
+                if k < 2 or escape is False
+                else "gradient",
+                "min_curvature": w_min,
+                "penalty": mu,
+                "merit": merits,
+                "escape": escape,
+            }
+            return qt, info
+    return None
+
+
+def _gradient_direction(
+    g: np.ndarray, A: np.ndarray, c: np.ndarray, free: np.ndarray
+) -> np.ndarray:
+    """Steepest descent on the linearised manifold: ``d_F = -A_F⁺c - TRUST_RADIUS Z ĝ``.
+
+    ``ĝ`` is the unit null-space gradient ``ZZᵀ∇f_F / |ZZᵀ∇f_F|``; ``d`` is zero off
+    ``free``. The last direction tried, where the Newton directions find no decrease.
+    """
+    Ur, s, Vr, Z = _range_split(A[:, free])
+    gZ = Z @ (Z.T @ g[free])
+    nrm = math.sqrt(float(gZ.dot(gZ)))
+    d = np.zeros(g.shape[0])
+    d[free] = -Vr @ ((Ur.T @ c) / s) - (TRUST_RADIUS / nrm if nrm > 0 else 0.0) * gZ
+    return d
+
+
+def _search(
+    model: PlanarTree,
+    objective: Task,
+    cons: _Constraints,
+    q: np.ndarray,
+    g: np.ndarray,
+    d: np.ndarray,
+    alpha0: float,
+    f0: float,
+    mu: float,
+    caps: list[float],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    hold: float,
+    atol: float,
+    escape: bool,
+) -> tuple[np.ndarray, int, tuple[float, float]] | None:
+    """Armijo search on ``φ = f + μ|c|₁`` along ``P(q + α d)`` with restoration.
+
+    ``α = α0, α0/2, …`` (from ``α0/2`` for ``escape``, which asks a decrease of
+    ``ESCAPE_RTOL φ``). The slope of a trial is ``gᵀs - μ|c|₁`` with ``s`` its displacement,
+    projected and restored (the restoration aims at ``c = 0``); negative to qualify. Returns
+    ``(q_new, halvings, (φ0, φ))`` or ``None``.
+    """
+    c = cons.c
+    c_norm1 = float(np.abs(c).sum())
+    phi0 = f0 + mu * c_norm1
+    alpha = 0.5 * alpha0 if escape else alpha0
+    for halvings in range(MAX_HALVINGS):
+        qp = np.clip(q + alpha * d, lower, upper)
+        if halvings == 0 and alpha0 < 1.0:
+            # The blocking joints land on their bounds up to rounding: put them on them.
+            near = np.abs(alpha0 * d) > 0
+            np.copyto(qp, lower, where=near & (qp - lower <= atol))
+            np.copyto(qp, upper, where=near & (upper - qp <= atol))
+        qt, et, ct = _restored(model, objective, cons, qp, lower, upper, hold, atol)
+        s = qt - q
+        slope = float(g @ s) - mu * c_norm1
+        phi = 0.5 * float(et.dot(et)) + mu * float(np.abs(ct).sum())
+        if np.count_nonzero(s) and all(v <= cap for v, cap in zip(cons.level_norms(ct), caps)):
+            if escape:
+                ok = phi < phi0 - ESCAPE_RTOL * max(phi0, 1e-300)
+            else:
+                rounding = ROUNDING * abs(phi0)
+                ok = (slope < 0.0 and phi <= phi0 + ARMIJO * slope) or (
+                    -rounding <= slope <= rounding and phi <= phi0 + rounding
+                )
+            if ok:
+                return qt, halvings, (phi0, phi)
+        alpha *= 0.5
+    return None
+
+
+def _restored(
+    model: PlanarTree,
+    objective: Task,
+    cons: _Constraints,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    hold: float,
+    atol: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Second-order correction: Gauss–Newton on ``c`` at a trial posture, inside the box.
+
+    Up to :data:`RESTORE_ITERS` minimum-norm corrections ``-A_F⁺ c`` on the joints off
+    their limits, each kept only if it lowers ``|c|``. Returns ``(q, e_K, c)`` there.
+    """
+    fr = Frames(model, q)
+    c = cons.residual(model, fr)
+    for _ in range(RESTORE_ITERS if c.shape[0] else 0):
+        cn = math.sqrt(float(c.dot(c)))
+        if cn <= 0.1 * hold:
+            break
+        at_lo, at_hi = limit_masks(q, lower, upper, atol)
+        free = ~(at_lo | at_hi)
+        if not free.any():
+            break
+        A = np.vstack([t.jacobian(model, fr) for t in cons.tasks])[:, free]
+        Ur, s, Vr, _ = _range_split(A)
+        qt = q.copy()
+        qt[free] -= Vr @ ((Ur.T @ c) / s)
+        qt = np.clip(qt, lower, upper)
+        frt = Frames(model, qt)
+        ct = cons.residual(model, frt)
+        if math.sqrt(float(ct.dot(ct))) >= cn:
+            break
+        q, fr, c = qt, frt, ct
+    return q, _error(objective, model, fr), c
+
+
+def stack_sqp_step(
+    model: PlanarTree,
+    levels: Sequence[Task],
+    q: np.ndarray,
+    frames: Frames,
+    errors: Sequence[np.ndarray],
+    jacobians: Sequence[np.ndarray],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    *,
+    atol: float = LIMIT_ATOL,
+    hold: float | None = None,
+    escape: bool = False,
+) -> tuple[np.ndarray, dict[str, Any]] | None:
+    """One SQP step for a stack whose levels above the last are satisfiable.
+
+    Minimises ``½|e_K|²`` subject to ``e_h = 0`` for ``h < K`` and the box (the module
+    docstring gives the step, the active set and the merit).
+
+    Parameters
+    ----------
+    model : PlanarTree
+        The figure.
+    levels : sequence of Task
+        The stack's task levels, first = highest (a posture level may be last).
+    q : (n,) array
+        Posture inside the limits [rad].
+    frames : Frames
+        ``model.frames(q)``.
+    errors, jacobians : sequences of arrays
+        Per level ``e_k = x_k* - x_k(q)`` (m_k,) and ``J_k`` (m_k, n), at ``q``.
+    lower, upper : (n,) arrays
+        Joint limits [rad].
+    atol : float
+        Distance to a limit under which a joint counts as at it [rad].
+    hold : float, optional
+        A held level is never raised above ``max(|e_h(q)|, hold)`` [task units]
+        (default ``HOLD_RTOL · model.reach``).
+    escape : bool
+        Only follow negative curvature of the reduced Hessian (for a first-order
+        stationary posture: ``None`` then means a local minimum).
+
+    Returns
+    -------
+    (q_new, info) or None
+        The accepted posture (n,) and a dict (``multipliers``, ``free``, ``halvings``,
+        ``min_curvature``, ``penalty``, ``merit``, ``escape``); ``None`` when no step is
+        acceptable (the caller then takes its first-order step).
+    """
+    K = len(levels)
+    if K == 0 or len(errors) != K or len(jacobians) != K:
+        raise InvalidInputError(
+            f"levels, errors, jacobians: expected equal non-zero lengths, got "
+            f"{K}, {len(errors)}, {len(jacobians)}"
+        )
+    if hold is None:
+        hold = HOLD_RTOL * model.reach
+    errors = _unscaled(levels, errors)
+    cons = _constraints(levels[:-1], frames, model, errors[:-1], jacobians[:-1], None)
+    return _held_step(model, levels, q, frames, errors, jacobians, cons, lower, upper,
+                      hold, atol, escape)  # fmt: skip
+
+
+def _constraints(
+    tasks: Sequence[Task],
+    frames: Frames,
+    model: PlanarTree,
+    errors: Sequence[np.ndarray],
+    jacobians: Sequence[np.ndarray],
+    held_value: Sequence[bool] | None,
+) -> _Constraints:
+    """Build the held levels: each keeps its target, or (``held_value``) its current value."""
+    slices, targets, cs = [], [], []
+    i = 0
+    for k, (t, e) in enumerate(zip(tasks, errors)):
+        m = e.shape[0]
+        slices.append(slice(i, i + m))
+        i += m
+        x = t.value(model, frames)
+        if held_value is not None and held_value[k]:
+            targets.append(x.copy())
+            cs.append(np.zeros(m))
+        else:
+            targets.append(x + e)
+            cs.append(-e)
+    n = model.n
+    return _Constraints(
+        c=np.concatenate(cs) if cs else np.zeros(0),
+        A=np.vstack(list(jacobians)) if len(jacobians) else np.zeros((0, n)),
+        slices=slices,
+        targets=targets,
+        tasks=list(tasks),
+    )
+
+
+def stack_finish_step(
+    model: PlanarTree,
+    levels: Sequence[Task],
+    q: np.ndarray,
+    frames: Frames,
+    errors: Sequence[np.ndarray],
+    jacobians: Sequence[np.ndarray],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    tol: float,
+    *,
+    atol: float = LIMIT_ATOL,
+    escape: bool = False,
+) -> tuple[np.ndarray, dict[str, Any]] | None:
+    """One step of the lexicographic finish, for satisfiable or unsatisfiable levels.
+
+    Going down the stack, a higher level ``h`` is held at its target when it is
+    satisfiable (:func:`level_satisfiable`, with levels ``1..h`` stacked), held at its
+    current value when it is not but the sub-stack ``1..h`` is stationary
+    (:func:`~qpcom.optimality.stationarity_levels` of level ``h`` at most ``tol``), and
+    otherwise becomes the objective of this step (with the levels above it held). With
+    every higher level satisfiable this is :func:`stack_sqp_step`.
+
+    Parameters are those of :func:`stack_sqp_step`, plus ``tol``, the stationarity below
+    which an unsatisfiable level counts as minimised [task units²/rad]. The ``info`` of
+    the result also has ``objective`` (the index of the level minimised) and
+    ``held_value`` (per held level, whether it keeps its current value).
+    """
+    K = len(levels)
+    if K == 0 or len(errors) != K or len(jacobians) != K:
+        raise InvalidInputError(
+            f"levels, errors, jacobians: expected equal non-zero lengths, got "
+            f"{K}, {len(errors)}, {len(jacobians)}"
+        )
+    hold = HOLD_RTOL * model.reach
+    errors = _unscaled(levels, errors)
+    at_lo, at_hi = limit_masks(q, lower, upper, atol)
+    free = ~(at_lo | at_hi)
+    held_value: list[bool] = []
+    objective = K - 1
+    for h in range(K - 1):
+        c = -np.concatenate(
+            [np.zeros_like(e) if v else e for e, v in zip(errors[:h], held_value)] + [errors[h]]
+        )
+        A = np.vstack(jacobians[: h + 1])[:, free]
+        if level_satisfiable(c, A, hold):
+            held_value.append(False)
+            continue
+        stat = stationarity_levels(jacobians[: h + 1], errors[: h + 1], q, lower, upper, atol)[-1]
+        if stat <= tol:
+            held_value.append(True)
+            continue
+        objective = h
+        break
+    sub = list(levels[: objective + 1])
+    cons = _constraints(sub[:-1], frames, model, errors[:objective], jacobians[:objective],
+                        held_value[:objective])  # fmt: skip
+    out = _held_step(model, sub, q, frames, errors[: objective + 1], jacobians[: objective + 1],
+                     cons, lower, upper, hold, atol, escape)  # fmt: skip
+    if out is None:
+        return None
+    out[1]["objective"] = objective
+    out[1]["held_value"] = held_value[:objective]
+    return out
+
+
+def finish_loop(
+    model: PlanarTree,
+    levels: Sequence[Task],
+    q0: np.ndarray,
+    fallback: Callable[[np.ndarray], np.ndarray],
+    *,
+    tol: float,
+    max_iters: int,
+    atol: float = LIMIT_ATOL,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Iterate :func:`stack_finish_step`, with ``fallback(q) -> q`` where it returns ``None``.
+
+    The loop the driver runs with the finish on, stripped to the finish: stop when every
+    level's stationarity is at most ``tol`` and no negative curvature is left to follow
+    (``escape``), or after ``max_iters`` steps, or when the fallback does not move.
+
+    Returns
+    -------
+    (q, info)
+        The final posture and ``{"steps", "sqp_steps", "fallback_steps", "stationarity",
+        "converged", "history"}`` (``history``: the largest stationarity before each step).
+    """
+    lower, upper = model.lower, model.upper
+    q = np.array(q0, dtype=float)
+    sqp = fb = 0
+    history: list[float] = []
+    converged = False
+    for _ in range(max_iters + 1):
+        fr = Frames(model, q)
+        errors = [t.error(model, fr) for t in levels]
+        jacobians = [t.jacobian(model, fr) for t in levels]
+        stat = max(stationarity_levels(jacobians, errors, q, lower, upper, atol))
+        history.append(stat)
+        if len(history) > max_iters:
+            break
+        escape = stat <= tol
+        out = stack_finish_step(model, levels, q, fr, errors, jacobians, lower, upper, tol,
+                                atol=atol, escape=escape)  # fmt: skip
+        if out is not None:
+            q = out[0]
+            sqp += 1
+            continue
+        if escape:
+            converged = True
+            break
+        qn = fallback(q)
+        fb += 1
+        if not np.count_nonzero(qn != q):
+            break
+        q = qn
+    return q, {
+        "steps": sqp + fb,
+        "sqp_steps": sqp,
+        "fallback_steps": fb,
+        "stationarity": history[-1],
+        "converged": converged,
+        "history": history,
+    }

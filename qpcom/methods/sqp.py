@@ -58,7 +58,7 @@ from qpcom.errors import InvalidInputError
 from qpcom.kinematics import Frames
 from qpcom.methods.newton import ARMIJO, ESCAPE_RTOL, MAX_HALVINGS, NEG_CURVATURE_RTOL, ROUNDING
 from qpcom.model import PlanarTree
-from qpcom.optimality import LIMIT_ATOL, limit_masks, stationarity_levels
+from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, limit_masks
 from qpcom.tasks import PostureTask, Task
 
 __all__ = [
@@ -74,6 +74,7 @@ __all__ = [
     "higher_levels_satisfiable",
     "stack_sqp_step",
     "stack_finish_step",
+    "stack_stationarity",
     "finish_loop",
 ]
 
@@ -95,26 +96,66 @@ RESTORE_ITERS = 8
 
 
 @dataclass
-class _Constraints:
-    """The held levels of one step: residual ``c`` (m,), Jacobian ``A`` (m, n), slices."""
+class _Held:
+    """The held levels of one step, each by its target or by its first-order optimality.
 
-    c: np.ndarray
-    A: np.ndarray
-    slices: list[slice]
-    targets: list[np.ndarray]  # the value each held level keeps [task units]
+    A level held by its target contributes ``c_h = x_h - x_h*`` (m_h,) with Jacobian
+    ``J_h``; an unsatisfiable level held by its optimality contributes its gradient on
+    the joints ``rows``, ``c_h = (J_hᵀ(x_h - x_h*))_rows``, with Jacobian the rows of its
+    Hessian ``(J_hᵀJ_h + Σ_d (x_h - x_h*)_d ∂²x_{h,d})_rows``.
+    """
+
     tasks: list[Task]
+    optimal: list[bool]
+    rows: np.ndarray
 
-    def residual(self, model: PlanarTree, frames: Frames) -> np.ndarray:
-        """``c`` at another posture (m,): ``x_h - target`` stacked."""
-        if not self.tasks:
-            return np.zeros(0)
-        return np.concatenate(
-            [t.value(model, frames) - x for t, x in zip(self.tasks, self.targets)]
-        )
+    def evaluate(
+        self, model: PlanarTree, frames: Frames
+    ) -> tuple[np.ndarray, np.ndarray, list[slice], list[float]]:
+        """Return ``(c, A, slices, objective norms |e_h|)`` at the posture of ``frames``."""
+        n = model.n
+        cs, As, slices, norms = [], [], [], []
+        i = 0
+        for t, opt in zip(self.tasks, self.optimal):
+            e = _error(t, model, frames)
+            norms.append(math.sqrt(float(e.dot(e))))
+            if opt:
+                J = t.jacobian(model, frames)
+                cs.append(-(J.T @ e)[self.rows])
+                C = _curvature(t, model, frames, -e)
+                H = J.T @ J + (0.0 if C is None else C)
+                As.append(H[self.rows])
+            else:
+                cs.append(-e)
+                As.append(t.jacobian(model, frames))
+            slices.append(slice(i, i + cs[-1].shape[0]))
+            i += cs[-1].shape[0]
+        c = np.concatenate(cs) if cs else np.zeros(0)
+        A = np.vstack(As) if As else np.zeros((0, n))
+        return c, A, slices, norms
 
-    def level_norms(self, c: np.ndarray) -> list[float]:
-        """``|c_h|`` of each held level."""
-        return [math.sqrt(float(c[s].dot(c[s]))) for s in self.slices]
+    def within(
+        self,
+        c: np.ndarray,
+        slices: list[slice],
+        norms: list[float],
+        caps: list[float],
+    ) -> bool:
+        """Whether no held level is degraded: ``|c_h| <= cap_h`` (target) or ``|e_h| <= cap_h``."""
+        for opt, sl, nrm, cap in zip(self.optimal, slices, norms, caps):
+            v = nrm if opt else math.sqrt(float(c[sl].dot(c[sl])))
+            if v > cap:
+                return False
+        return True
+
+    def caps(
+        self, c: np.ndarray, slices: list[slice], norms: list[float], hold: float
+    ) -> list[float]:
+        """Return the bounds of :meth:`within` at the current posture."""
+        out = []
+        for opt, sl, nrm in zip(self.optimal, slices, norms):
+            out.append(nrm + hold if opt else max(math.sqrt(float(c[sl].dot(c[sl]))), hold))
+        return out
 
 
 def _error(task: Task, model: PlanarTree, frames: Frames) -> np.ndarray:
@@ -271,29 +312,46 @@ def _held_step(
     frames: Frames,
     errors: Sequence[np.ndarray],
     jacobians: Sequence[np.ndarray],
-    cons: _Constraints,
+    optimal: Sequence[bool],
     lower: np.ndarray,
     upper: np.ndarray,
     hold: float,
     atol: float,
     escape: bool,
+    locked: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]] | None:
-    """One SQP step of ``½|e_K|²`` with the constraints ``cons`` (see the module docstring)."""
+    """One SQP step of ``½|e_K|²`` with the levels above held (see the module docstring).
+
+    ``errors`` are unscaled (:func:`_unscaled`); ``optimal[h]`` says whether level ``h``
+    is held by its first-order optimality instead of its target; ``locked`` joints (at a
+    limit) are never released.
+    """
     n = q.shape[0]
     J = jacobians[-1]
     g = -(J.T @ errors[-1])  # ∇f
-    c, A = cons.c, cons.A
     at_lo, at_hi = limit_masks(q, lower, upper, atol)
     free = ~(at_lo | at_hi)
+    held = _Held(list(levels[:-1]), list(optimal), free.copy())
+    c, A, slices, norms = held.evaluate(model, frames)
     lam0 = np.zeros(c.shape[0])
     if c.shape[0] and free.any():
         lam0 = np.linalg.lstsq(A[:, free].T, -g[free], rcond=None)[0]
     gL = g + A.T @ lam0
-    free |= (at_lo & ~at_hi & (gL < 0)) | (at_hi & ~at_lo & (gL > 0))
+    release = (at_lo & ~at_hi & (gL < 0)) | (at_hi & ~at_lo & (gL > 0))
+    if locked is not None:
+        release &= ~locked
+    free |= release
     free0 = free.copy()
-    W = lagrangian_hessian(model, levels, frames, errors, jacobians, lam0)
-    if W is None or not free.any():
+    C = _curvature(levels[-1], model, frames, -errors[-1])
+    if C is None or not free.any():
         return None
+    W = J.T @ J + C
+    for t, opt, sl in zip(levels[:-1], optimal, slices):
+        if not opt:  # an optimality level's curvature term needs third derivatives
+            Ct = _curvature(t, model, frames, lam0[sl])
+            if Ct is None:
+                return None
+            W += Ct
     d = np.zeros(n)
     lam, w_min = lam0, math.inf
     out = None
@@ -312,7 +370,7 @@ def _held_step(
         out = None
         if not free.any():
             break
-    directions: list[tuple[np.ndarray, float]] = []
+    directions: list[tuple[str, np.ndarray, float]] = []
     if out is not None:
         lam, w_min = out[1], out[2]
         # The largest α <= 1 inside the box: the joint that blocks stops on its bound
@@ -321,30 +379,28 @@ def _held_step(
             room = np.where(d > 0, (upper - q) / d, np.where(d < 0, (lower - q) / d, np.inf))
         alpha_max = float(min(1.0, room.min()))
         if alpha_max > 0.0:
-            directions.append((d, alpha_max))
+            directions.append(("newton", d, alpha_max))
         if alpha_max < 1.0:
-            directions.append((d, 1.0))
+            directions.append(("arc", d, 1.0))
     if not escape:
-        directions.append((_gradient_direction(g, A, c, free0), 1.0))
+        directions.append(("gradient", _gradient_direction(g, A, c, free0), 1.0))
     mu = PENALTY_FACTOR * max(
         float(np.abs(lam).max(initial=0.0)), float(np.abs(lam0).max(initial=0.0))
     )
     f0 = 0.5 * float(errors[-1].dot(errors[-1]))
-    caps = [max(v, hold) for v in cons.level_norms(c)]
-    for k, (d, alpha0) in enumerate(directions):
+    caps = held.caps(c, slices, norms, hold)
+    for name, d, alpha0 in directions:
         if not np.count_nonzero(d):
             continue
-        found = _search(model, levels[-1], cons, q, g, d, alpha0, f0, mu, caps, lower, upper,
-                        hold, atol, escape)  # fmt: skip
+        found = _search(model, levels[-1], held, q, g, c, d, alpha0, f0, mu, caps, lower,
+                        upper, hold, atol, escape)  # fmt: skip
         if found is not None:
             qt, halvings, merits = found
             info = {
                 "multipliers": lam,
                 "free": int(np.count_nonzero(free)),
                 "halvings": halvings,
-                "direction": ("newton", "arc", "gradient")[k]
-                if k < 2 or escape is False
-                else "gradient",
+                "direction": name,
                 "min_curvature": w_min,
                 "penalty": mu,
                 "merit": merits,
@@ -373,9 +429,10 @@ def _gradient_direction(
 def _search(
     model: PlanarTree,
     objective: Task,
-    cons: _Constraints,
+    held: _Held,
     q: np.ndarray,
     g: np.ndarray,
+    c: np.ndarray,
     d: np.ndarray,
     alpha0: float,
     f0: float,
@@ -391,10 +448,10 @@ def _search(
 
     ``α = α0, α0/2, …`` (from ``α0/2`` for ``escape``, which asks a decrease of
     ``ESCAPE_RTOL φ``). The slope of a trial is ``gᵀs - μ|c|₁`` with ``s`` its displacement,
-    projected and restored (the restoration aims at ``c = 0``); negative to qualify. Returns
+    projected and restored (the restoration aims at ``c = 0``); negative to qualify. A
+    trial that degrades a held level (:meth:`_Held.within`) is refused. Returns
     ``(q_new, halvings, (φ0, φ))`` or ``None``.
     """
-    c = cons.c
     c_norm1 = float(np.abs(c).sum())
     phi0 = f0 + mu * c_norm1
     alpha = 0.5 * alpha0 if escape else alpha0
@@ -402,20 +459,22 @@ def _search(
         qp = np.clip(q + alpha * d, lower, upper)
         if halvings == 0 and alpha0 < 1.0:
             # The blocking joints land on their bounds up to rounding: put them on them.
-            near = np.abs(alpha0 * d) > 0
-            np.copyto(qp, lower, where=near & (qp - lower <= atol))
-            np.copyto(qp, upper, where=near & (upper - qp <= atol))
-        qt, et, ct = _restored(model, objective, cons, qp, lower, upper, hold, atol)
+            moved = d != 0
+            np.copyto(qp, lower, where=moved & (qp - lower <= atol))
+            np.copyto(qp, upper, where=moved & (upper - qp <= atol))
+        qt, et, ct, slices, norms = _restored(model, objective, held, qp, lower, upper, hold,
+                                              atol)  # fmt: skip
         s = qt - q
         slope = float(g @ s) - mu * c_norm1
         phi = 0.5 * float(et.dot(et)) + mu * float(np.abs(ct).sum())
-        if np.count_nonzero(s) and all(v <= cap for v, cap in zip(cons.level_norms(ct), caps)):
+        if np.count_nonzero(s) and held.within(ct, slices, norms, caps):
             if escape:
-                ok = phi < phi0 - ESCAPE_RTOL * max(phi0, 1e-300)
+                ok = bool(phi < phi0 - ESCAPE_RTOL * max(phi0, 1e-300))
             else:
                 rounding = ROUNDING * abs(phi0)
-                ok = (slope < 0.0 and phi <= phi0 + ARMIJO * slope) or (
-                    -rounding <= slope <= rounding and phi <= phi0 + rounding
+                ok = bool(
+                    (slope < 0.0 and phi <= phi0 + ARMIJO * slope)
+                    or (-rounding <= slope <= rounding and phi <= phi0 + rounding)
                 )
             if ok:
                 return qt, halvings, (phi0, phi)
@@ -426,20 +485,21 @@ def _search(
 def _restored(
     model: PlanarTree,
     objective: Task,
-    cons: _Constraints,
+    held: _Held,
     q: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
     hold: float,
     atol: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[slice], list[float]]:
     """Second-order correction: Gauss–Newton on ``c`` at a trial posture, inside the box.
 
     Up to :data:`RESTORE_ITERS` minimum-norm corrections ``-A_F⁺ c`` on the joints off
-    their limits, each kept only if it lowers ``|c|``. Returns ``(q, e_K, c)`` there.
+    their limits, each kept only if it lowers ``|c|``. Returns ``(q, e_K, c, slices,
+    objective norms)`` there.
     """
     fr = Frames(model, q)
-    c = cons.residual(model, fr)
+    c, A, slices, norms = held.evaluate(model, fr)
     for _ in range(RESTORE_ITERS if c.shape[0] else 0):
         cn = math.sqrt(float(c.dot(c)))
         if cn <= 0.1 * hold:
@@ -448,17 +508,27 @@ def _restored(
         free = ~(at_lo | at_hi)
         if not free.any():
             break
-        A = np.vstack([t.jacobian(model, fr) for t in cons.tasks])[:, free]
-        Ur, s, Vr, _ = _range_split(A)
+        Ur, s, Vr, _ = _range_split(A[:, free])
         qt = q.copy()
         qt[free] -= Vr @ ((Ur.T @ c) / s)
         qt = np.clip(qt, lower, upper)
         frt = Frames(model, qt)
-        ct = cons.residual(model, frt)
+        ct, At, slt, nt = held.evaluate(model, frt)
         if math.sqrt(float(ct.dot(ct))) >= cn:
             break
-        q, fr, c = qt, frt, ct
-    return q, _error(objective, model, fr), c
+        q, fr, c, A, slices, norms = qt, frt, ct, At, slt, nt
+    return q, _error(objective, model, fr), c, slices, norms
+
+
+def _check_lengths(levels: Sequence[Task], errors: Sequence, jacobians: Sequence) -> int:
+    """Return ``K``; raise :class:`InvalidInputError` unless the three lengths agree."""
+    K = len(levels)
+    if K == 0 or len(errors) != K or len(jacobians) != K:
+        raise InvalidInputError(
+            f"levels, errors, jacobians: expected equal non-zero lengths, got "
+            f"{K}, {len(errors)}, {len(jacobians)}"
+        )
+    return K
 
 
 def stack_sqp_step(
@@ -491,7 +561,8 @@ def stack_sqp_step(
     frames : Frames
         ``model.frames(q)``.
     errors, jacobians : sequences of arrays
-        Per level ``e_k = x_k* - x_k(q)`` (m_k,) and ``J_k`` (m_k, n), at ``q``.
+        Per level ``e_k = x_k* - x_k(q)`` (m_k,) and ``J_k`` (m_k, n), at ``q``, as
+        :meth:`Task.error` and :meth:`Task.jacobian` give them.
     lower, upper : (n,) arrays
         Joint limits [rad].
     atol : float
@@ -507,53 +578,90 @@ def stack_sqp_step(
     -------
     (q_new, info) or None
         The accepted posture (n,) and a dict (``multipliers``, ``free``, ``halvings``,
-        ``min_curvature``, ``penalty``, ``merit``, ``escape``); ``None`` when no step is
-        acceptable (the caller then takes its first-order step).
+        ``direction``, ``min_curvature``, ``penalty``, ``merit``, ``escape``); ``None``
+        when no step is acceptable (the caller then takes its first-order step).
     """
-    K = len(levels)
-    if K == 0 or len(errors) != K or len(jacobians) != K:
-        raise InvalidInputError(
-            f"levels, errors, jacobians: expected equal non-zero lengths, got "
-            f"{K}, {len(errors)}, {len(jacobians)}"
-        )
+    K = _check_lengths(levels, errors, jacobians)
     if hold is None:
         hold = HOLD_RTOL * model.reach
-    errors = _unscaled(levels, errors)
-    cons = _constraints(levels[:-1], frames, model, errors[:-1], jacobians[:-1], None)
-    return _held_step(model, levels, q, frames, errors, jacobians, cons, lower, upper,
-                      hold, atol, escape)  # fmt: skip
+    return _held_step(model, levels, q, frames, _unscaled(levels, errors), jacobians,
+                      [False] * (K - 1), lower, upper, hold, atol, escape)  # fmt: skip
 
 
-def _constraints(
-    tasks: Sequence[Task],
-    frames: Frames,
+def _classify(
     model: PlanarTree,
+    levels: Sequence[Task],
+    q: np.ndarray,
+    frames: Frames,
     errors: Sequence[np.ndarray],
     jacobians: Sequence[np.ndarray],
-    held_value: Sequence[bool] | None,
-) -> _Constraints:
-    """Build the held levels: each keeps its target, or (``held_value``) its current value."""
-    slices, targets, cs = [], [], []
-    i = 0
-    for k, (t, e) in enumerate(zip(tasks, errors)):
-        m = e.shape[0]
-        slices.append(slice(i, i + m))
-        i += m
-        x = t.value(model, frames)
-        if held_value is not None and held_value[k]:
-            targets.append(x.copy())
-            cs.append(np.zeros(m))
-        else:
-            targets.append(x + e)
-            cs.append(-e)
-    n = model.n
-    return _Constraints(
-        c=np.concatenate(cs) if cs else np.zeros(0),
-        A=np.vstack(list(jacobians)) if len(jacobians) else np.zeros((0, n)),
-        slices=slices,
-        targets=targets,
-        tasks=list(tasks),
-    )
+    lower: np.ndarray,
+    upper: np.ndarray,
+    tol: float,
+    atol: float,
+) -> tuple[list[float], list[bool], int, np.ndarray]:
+    """Lexicographic stationarity of each level, and how each held level is held.
+
+    Going down the stack, level ``h`` is measured with the levels above held (target
+    rows ``J``, optimality rows of the Hessian), exactly like SPEC section 7 when all
+    are held by target. Returns ``(stationarity per level, optimal per held
+    level, objective)``: ``optimal[h]`` is True when level ``h`` is not satisfiable but
+    stationary (``<= tol``), so the levels below keep its first-order optimality;
+    ``objective`` is the first level neither satisfiable nor stationary (else the last),
+    the one a step minimises; ``locked`` (n,) marks the joints at a limit that an
+    unsatisfiable held level presses on (they are not measured, nor moved, below it).
+    """
+    hold = HOLD_RTOL * model.reach
+    at_lo, at_hi = limit_masks(q, lower, upper, atol)
+    free = ~(at_lo | at_hi)
+    K = len(levels)
+    stats: list[float] = []
+    optimal: list[bool] = []
+    locked = np.zeros(q.shape[0], dtype=bool)
+    for h in range(K):
+        held = _Held(list(levels[:h]), optimal[:h], free)
+        c, A, _, _ = held.evaluate(model, frames)
+        grad = -(jacobians[h].T @ errors[h])
+        if h and free.any():
+            mu = np.linalg.lstsq(A[:, free].T, -grad[free], rcond=None)[0]
+            grad = grad + A.T @ mu
+        stats.append(gradient_stationarity(np.where(locked, 0.0, grad), at_lo, at_hi))
+        if h == K - 1:
+            break
+        e_h = -errors[h]
+        sat = level_satisfiable(np.concatenate([c, e_h]), np.vstack([A, jacobians[h]])[:, free],
+                                hold)  # fmt: skip
+        if not sat and stats[-1] > tol:
+            stats.extend([math.inf] * (K - 1 - h))  # below a level still moving: unmeasured
+            return stats, optimal, h, locked
+        optimal.append(not sat)
+        if not sat:
+            # A bound this level presses on (its multiplier above tol) is kept by the
+            # levels below: leaving it would raise this level to first order.
+            locked |= (at_lo & (grad > tol)) | (at_hi & (grad < -tol))
+    return stats, optimal, K - 1, locked
+
+
+def stack_stationarity(
+    model: PlanarTree,
+    levels: Sequence[Task],
+    q: np.ndarray,
+    tol: float,
+    atol: float = LIMIT_ATOL,
+) -> list[float]:
+    """Lexicographic stationarity of each level at ``q`` [task units²/rad].
+
+    Equal to :func:`~qpcom.optimality.stationarity_levels` while the higher levels are
+    satisfiable. Below an unsatisfiable level that is stationary (``<= tol``), the
+    multipliers act on that level's Hessian rows (its first-order optimality is the
+    constraint), not on its Jacobian; below one that is not stationary the value is
+    ``inf``. A posture level is measured on its unscaled error ``rest - q``.
+    """
+    fr = Frames(model, q)
+    errors = [_error(t, model, fr) for t in levels]
+    jacobians = [t.jacobian(model, fr) for t in levels]
+    return _classify(model, levels, q, fr, errors, jacobians, model.lower, model.upper, tol,
+                     atol)[0]  # fmt: skip
 
 
 def stack_finish_step(
@@ -572,53 +680,28 @@ def stack_finish_step(
 ) -> tuple[np.ndarray, dict[str, Any]] | None:
     """One step of the lexicographic finish, for satisfiable or unsatisfiable levels.
 
-    Going down the stack, a higher level ``h`` is held at its target when it is
-    satisfiable (:func:`level_satisfiable`, with levels ``1..h`` stacked), held at its
-    current value when it is not but the sub-stack ``1..h`` is stationary
-    (:func:`~qpcom.optimality.stationarity_levels` of level ``h`` at most ``tol``), and
-    otherwise becomes the objective of this step (with the levels above it held). With
-    every higher level satisfiable this is :func:`stack_sqp_step`.
+    Going down the stack (:func:`_classify`), a higher level is held by its target when
+    it is satisfiable (:func:`level_satisfiable`), by its first-order optimality when it
+    is not but is stationary (at most ``tol``), and otherwise becomes the objective of
+    this step, with the levels above it held. With every higher level satisfiable this
+    is :func:`stack_sqp_step`.
 
     Parameters are those of :func:`stack_sqp_step`, plus ``tol``, the stationarity below
     which an unsatisfiable level counts as minimised [task units²/rad]. The ``info`` of
     the result also has ``objective`` (the index of the level minimised) and
-    ``held_value`` (per held level, whether it keeps its current value).
+    ``optimal`` (per held level, whether it is held by its optimality).
     """
-    K = len(levels)
-    if K == 0 or len(errors) != K or len(jacobians) != K:
-        raise InvalidInputError(
-            f"levels, errors, jacobians: expected equal non-zero lengths, got "
-            f"{K}, {len(errors)}, {len(jacobians)}"
-        )
-    hold = HOLD_RTOL * model.reach
+    _check_lengths(levels, errors, jacobians)
     errors = _unscaled(levels, errors)
-    at_lo, at_hi = limit_masks(q, lower, upper, atol)
-    free = ~(at_lo | at_hi)
-    held_value: list[bool] = []
-    objective = K - 1
-    for h in range(K - 1):
-        c = -np.concatenate(
-            [np.zeros_like(e) if v else e for e, v in zip(errors[:h], held_value)] + [errors[h]]
-        )
-        A = np.vstack(jacobians[: h + 1])[:, free]
-        if level_satisfiable(c, A, hold):
-            held_value.append(False)
-            continue
-        stat = stationarity_levels(jacobians[: h + 1], errors[: h + 1], q, lower, upper, atol)[-1]
-        if stat <= tol:
-            held_value.append(True)
-            continue
-        objective = h
-        break
-    sub = list(levels[: objective + 1])
-    cons = _constraints(sub[:-1], frames, model, errors[:objective], jacobians[:objective],
-                        held_value[:objective])  # fmt: skip
-    out = _held_step(model, sub, q, frames, errors[: objective + 1], jacobians[: objective + 1],
-                     cons, lower, upper, hold, atol, escape)  # fmt: skip
+    _, optimal, objective, locked = _classify(model, levels, q, frames, errors, jacobians,
+                                              lower, upper, tol, atol)  # fmt: skip
+    k = objective + 1
+    out = _held_step(model, levels[:k], q, frames, errors[:k], jacobians[:k], optimal, lower,
+                     upper, HOLD_RTOL * model.reach, atol, escape, locked)  # fmt: skip
     if out is None:
         return None
     out[1]["objective"] = objective
-    out[1]["held_value"] = held_value[:objective]
+    out[1]["optimal"] = optimal
     return out
 
 
@@ -635,8 +718,9 @@ def finish_loop(
     """Iterate :func:`stack_finish_step`, with ``fallback(q) -> q`` where it returns ``None``.
 
     The loop the driver runs with the finish on, stripped to the finish: stop when every
-    level's stationarity is at most ``tol`` and no negative curvature is left to follow
-    (``escape``), or after ``max_iters`` steps, or when the fallback does not move.
+    level's :func:`stack_stationarity` is at most ``tol`` and no negative curvature is
+    left to follow (``escape``), or after ``max_iters`` steps, or when the fallback does
+    not move.
 
     Returns
     -------
@@ -653,11 +737,12 @@ def finish_loop(
         fr = Frames(model, q)
         errors = [t.error(model, fr) for t in levels]
         jacobians = [t.jacobian(model, fr) for t in levels]
-        stat = max(stationarity_levels(jacobians, errors, q, lower, upper, atol))
-        history.append(stat)
+        stats, _, _, _ = _classify(model, levels, q, fr, _unscaled(levels, errors), jacobians, lower,
+                             upper, tol, atol)  # fmt: skip
+        history.append(max(stats))
         if len(history) > max_iters:
             break
-        escape = stat <= tol
+        escape = history[-1] <= tol
         out = stack_finish_step(model, levels, q, fr, errors, jacobians, lower, upper, tol,
                                 atol=atol, escape=escape)  # fmt: skip
         if out is not None:

@@ -8,15 +8,19 @@ library functions. Nothing in the package imports this module.
 
 Exit codes: :data:`EXIT_OK` (0) success; :data:`EXIT_CHECK_FAILED` (1) the job ran but a
 result failed its check; :data:`EXIT_USAGE` (2) bad arguments or input (a
-:class:`~qpcom.errors.QpcomError`); :data:`EXIT_MISSING_SOLVER` (3) a required solver is
-not installed.
+:class:`~qpcom.errors.QpcomError`, an output folder that cannot be written);
+:data:`EXIT_MISSING_SOLVER` (3) a required solver is not installed; :data:`EXIT_INTERRUPTED`
+(130) stopped by Ctrl-C (one line on stderr, no traceback).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import socket
 import sys
+import tempfile
 from importlib import metadata
 from pathlib import Path
 
@@ -28,14 +32,18 @@ from qpcom.harness.compare import DEFAULT_GOALS, compare
 from qpcom.harness.records import load_comparison
 from qpcom.harness.tables import (
     COLUMN_HELP,
+    EFFECTOR_COLUMNS,
     OUTLINE_COLUMNS,
+    PATH_COLUMNS,
+    POINT_COLUMNS,
     csv_text,
     json_doc,
     json_text,
     tables_markdown,
     write_tables,
 )
-from qpcom.region.border import PROTOCOLS
+from qpcom.methods.qp.backends import DEFAULT_BACKEND, make_backend
+from qpcom.region.border import PROTOCOLS, moved_level
 from qpcom.scenarios import SCENARIOS, scenario
 from qpcom.viz.figures import save_figures
 from qpcom.viz.interactive import launch_interactive
@@ -47,6 +55,7 @@ __all__ = [
     "EXIT_CHECK_FAILED",
     "EXIT_USAGE",
     "EXIT_MISSING_SOLVER",
+    "EXIT_INTERRUPTED",
     "REFERENCE_OPTIONS",
 ]
 
@@ -58,6 +67,8 @@ EXIT_USAGE = 2
 """Bad arguments or input."""
 EXIT_MISSING_SOLVER = 3
 """A required solver is not installed."""
+EXIT_INTERRUPTED = 130
+"""Stopped by Ctrl-C (128 + SIGINT, the shell's convention)."""
 
 REFERENCE_OPTIONS: dict = {}
 """Extra keywords of :func:`qpcom.region.reference.reference_region` for ``qpcom compare``."""
@@ -71,7 +82,52 @@ _FLAGS = {
     "goals": "--goals",
     "seed": "--seed",
     "resolution": "--resolution",
+    "port": "--port",
+    "address": "--address",
+    "out": "--out",
 }
+
+
+def _flag_message(e: QpcomError) -> tuple[str, str] | None:
+    """Return the command-line flag a qpcom error is about and its message without the name.
+
+    ``InvalidInputError("resolution: expected ...")`` gives ``("--resolution", "expected
+    ...")``; None when the error names no flag of :data:`_FLAGS`.
+    """
+    if isinstance(e, UnknownNameError):
+        what, text = e.kind, str(e)
+    else:
+        what, sep, rest = str(e).partition(":")
+        if not sep:
+            return None
+        text = rest.strip()
+    flag = _FLAGS.get(what.strip().split(" ")[0]) if what.strip() else None
+    return None if flag is None else (flag, text)
+
+
+def _probe_writable(parser: argparse.ArgumentParser, flag: str, path: str | os.PathLike) -> None:
+    """Exit 2 naming ``flag`` unless ``path`` is (or can be made) a writable folder.
+
+    The nearest existing folder on the path must be a folder in which a file can be
+    created (a file is created and removed there: mode bits say nothing to root).
+    """
+    target = Path(path)
+    probe = target
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        parser.error(
+            f"argument {flag}: expected a writable folder, got {str(target)!r} "
+            f"({str(probe)!r} is not a folder)"
+        )
+    try:
+        fd, name = tempfile.mkstemp(dir=probe, prefix=".qpcom-probe-")
+    except OSError as e:
+        parser.error(
+            f"argument {flag}: expected a writable folder, got {str(target)!r} ({e.strerror or e})"
+        )
+    os.close(fd)
+    os.unlink(name)
 
 
 def _split(values: list[str] | None) -> list[str] | None:
@@ -85,6 +141,15 @@ def _split(values: list[str] | None) -> list[str] | None:
 
 
 # --------------------------------------------------------------------------- compare
+_CSV_TABLES = {
+    "outlines": ("outlines", OUTLINE_COLUMNS),
+    "points": ("points", POINT_COLUMNS),
+    "effector": ("effector", EFFECTOR_COLUMNS),
+    "paths": ("paths", PATH_COLUMNS),
+}
+"""``--table`` name -> (the :class:`~qpcom.harness.records.Comparison` field, columns)."""
+
+
 def _register_compare(sub) -> None:
     p = sub.add_parser(
         "compare",
@@ -120,7 +185,9 @@ def _register_compare(sub) -> None:
         "--protocol",
         action="append",
         metavar="NAME",
-        help=f"border protocols: {', '.join(PROTOCOLS)} (default radial)",
+        help=f"border protocols: {', '.join(PROTOCOLS)} (default radial); concave traces "
+        "2 x floor(K/2) points: floor(K/2) goals in the region's concavities (fewer if they "
+        "hold fewer pixels), each from the start and from the doubly curved posture",
     )
     p.add_argument("--finish", action="append", metavar="NAME", help="raw, newton (default both)")
     p.add_argument(
@@ -140,7 +207,16 @@ def _register_compare(sub) -> None:
         "--format",
         default="md",
         choices=("md", "csv", "json"),
-        help="stdout format (default md); json: one document",
+        help="stdout format (default md). md: the report (every table, the claims, the "
+        "environment); json: one document with every record, the claims and the "
+        "environment; csv: one table, the one --table names",
+    )
+    p.add_argument(
+        "--table",
+        default=None,
+        choices=tuple(_CSV_TABLES),
+        help="the table --format csv prints (default: outlines when the run traced border "
+        "outlines, else effector, else paths); --out writes them all",
     )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
     p.add_argument(
@@ -157,7 +233,14 @@ def _register_compare(sub) -> None:
         help="reference cache directory (default the reference module's)",
     )
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
-    p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes building reference regions not in the cache (default one per core)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_run_compare, parser=p)
 
 
@@ -167,6 +250,10 @@ def _run_compare(args: argparse.Namespace) -> int:
         parser.error(f"argument --goals: expected an integer >= 3, got {args.goals}")  # exits 2
     if args.seed < 0:
         parser.error(f"argument --seed: expected an integer >= 0, got {args.seed}")
+    if args.jobs is not None and args.jobs < 1:
+        parser.error(f"argument --jobs: expected an integer >= 1, got {args.jobs}")
+    if args.out:
+        _probe_writable(parser, "--out", args.out)
     try:
         cmp = compare(
             scenarios=_split(args.scenario),
@@ -180,13 +267,13 @@ def _run_compare(args: argparse.Namespace) -> int:
             resolution=args.resolution,
             reference_options=REFERENCE_OPTIONS,
             progress=None if args.quiet else sys.stderr,
+            jobs=args.jobs,
         )
     except (UnknownNameError, InvalidInputError) as e:
-        what = e.kind if isinstance(e, UnknownNameError) else str(e).split(":", 1)[0]
-        flag = _FLAGS.get(what.split()[0])
-        if flag is None:
+        named = _flag_message(e)
+        if named is None:
             raise
-        parser.error(f"argument {flag}: {e}")  # exits 2
+        parser.error(f"argument {named[0]}: {named[1]}")  # exits 2
     if args.out:
         write_tables(cmp, args.out)
         if not args.no_figures:
@@ -194,9 +281,14 @@ def _run_compare(args: argparse.Namespace) -> int:
     if args.format == "json":
         sys.stdout.write(json_text(json_doc(cmp)))
     elif args.format == "csv":
-        sys.stdout.write(csv_text([o.as_dict() for o in cmp.outlines], OUTLINE_COLUMNS))
+        table = args.table or next(
+            (t for t in ("outlines", "effector", "paths") if getattr(cmp, t)), "outlines"
+        )
+        field, columns = _CSV_TABLES[table]
+        sys.stdout.write(csv_text([r.as_dict() for r in getattr(cmp, field)], columns))
     else:
         sys.stdout.write(tables_markdown(cmp))
+    _explain_concave(cmp, args.goals)
     records = [(r.limit_violation, r.status) for r in cmp.points]
     records += [(r.limit_violation, r.status) for r in cmp.effector]
     bad = [v for v, _ in records if v > 0]
@@ -212,6 +304,26 @@ def _run_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _explain_concave(cmp, goals: int) -> None:
+    """Say on stderr why a concave outline has fewer points than ``--goals``."""
+    short = sorted(
+        {
+            (o.scenario, o.points)
+            for o in cmp.outlines
+            if o.protocol == "concave" and o.points < goals
+        }
+    )
+    if short:
+        got = ", ".join(f"{name}: {n}" for name, n in short)
+        print(
+            f"qpcom compare: the concave protocol traced fewer points than --goals {goals} "
+            f"({got}): it places floor(K/2) = {goals // 2} goals in the region's concavities "
+            "(fewer when they hold fewer pixel centres) and solves each twice, from the start "
+            "posture and warm-started from the doubly curved posture",
+            file=sys.stderr,
+        )
+
+
 # --------------------------------------------------------------------------- figures
 def _register_figures(sub) -> None:
     p = sub.add_parser(
@@ -223,13 +335,14 @@ def _register_figures(sub) -> None:
     p.add_argument("source", help="compare.json or the directory holding it")
     p.add_argument("--out", help="where to write the PNGs (default: next to compare.json)")
     p.add_argument("--cache", help="reference cache directory (default ~/.cache/qpcom)")
-    p.set_defaults(func=_run_figures)
+    p.set_defaults(func=_run_figures, parser=p)
 
 
 def _run_figures(args: argparse.Namespace) -> int:
-    cmp = load_comparison(args.source, cache_dir=args.cache)
     src = Path(args.source)
     out = Path(args.out) if args.out else (src if src.is_dir() else src.parent)
+    _probe_writable(args.parser, "--out", out)
+    cmp = load_comparison(args.source, cache_dir=args.cache)
     written = save_figures(cmp, out)
     for note in cmp.notes:
         print(f"note: {note}", file=sys.stderr)
@@ -239,6 +352,36 @@ def _run_figures(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- interactive
+def _port(text: str) -> int:
+    """``--port``: an integer in [0, 65535] (0: any free port)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer in [0, 65535], got {text!r}"
+        ) from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, 65535], got {port}")
+    return port
+
+
+def _check_address(parser: argparse.ArgumentParser, address: str) -> None:
+    """Exit 2 naming ``--address`` unless this machine can listen on ``address``."""
+    try:
+        infos = socket.getaddrinfo(address, None, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except (OSError, UnicodeError) as e:
+        parser.error(f"argument --address: cannot resolve {address!r} ({e})")
+    family, _, _, _, sockaddr = infos[0]
+    try:
+        with socket.socket(family, socket.SOCK_STREAM) as sock:
+            sock.bind((sockaddr[0], 0))
+    except OSError as e:
+        parser.error(
+            f"argument --address: cannot listen on {address!r} ({e.strerror or e}); "
+            "give an address of this machine, e.g. 127.0.0.1 or 0.0.0.0"
+        )
+
+
 def _register_interactive(sub) -> None:
     p = sub.add_parser(
         "interactive",
@@ -250,20 +393,31 @@ def _register_interactive(sub) -> None:
             "window for the keys. --gui tk needs a display; --gui webagg serves the window "
             "to a browser (for headless servers, needs tornado)."
         ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--scenario", default="arm20", choices=list(SCENARIOS))
-    p.add_argument("--method", default="cic-active", choices=list(METHODS))
-    p.add_argument("--backend", default=None, help="QP back end (used with --method qp)")
-    p.add_argument("--gui", default="auto", help="auto, tk or webagg (default auto)")
+    p.add_argument("--scenario", default="arm20", choices=list(SCENARIOS), help="scenario")
+    p.add_argument("--method", default="cic-active", choices=list(METHODS), help="method")
+    p.add_argument(
+        "--backend",
+        default=None,
+        help=f"QP back end for --method qp (None: {DEFAULT_BACKEND})",
+    )
+    p.add_argument("--gui", default="auto", choices=("auto", "tk", "webagg"), help="window")
     p.add_argument("--steps-per-frame", type=int, default=3, help="solver steps per frame")
-    p.add_argument("--out-dir", default=".", help="where the s key saves (default: here)")
-    p.add_argument("--port", type=int, default=8988, help="WebAgg port (0: any free port)")
+    p.add_argument("--out-dir", default=".", help="where the s key saves")
+    p.add_argument("--port", type=_port, default=8988, help="WebAgg port (0: any free port)")
     p.add_argument("--address", default="127.0.0.1", help="WebAgg address to listen on")
     p.add_argument("--no-browser", action="store_true", help="WebAgg: do not open a browser")
-    p.set_defaults(func=_run_interactive)
+    p.set_defaults(func=_run_interactive, parser=p)
 
 
 def _run_interactive(args: argparse.Namespace) -> int:
+    parser: argparse.ArgumentParser = args.parser
+    if args.backend is not None or args.method == "qp":
+        make_backend(args.backend)  # not installed: exit 3 before any window opens
+    if args.gui != "tk":
+        _check_address(parser, args.address)
+    _probe_writable(parser, "--out-dir", args.out_dir)
     session = launch_interactive(
         args.scenario,
         method=args.method,
@@ -283,35 +437,60 @@ def _run_interactive(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- solve
+_SOLVE_EPILOG = """\
+exit status: 0 converged (stationarity <= tol: the goal reached, or the nearest reachable
+point found); 1 did not converge: stalled (the step vanished at a non-stationary point),
+max_iters (the budget ran out) or failed; 2 bad arguments; 3 solver not installed.
+Postures are printed in degrees, unlimited joints wrapped to (-180, 180]; --json gives the
+radians as solved.
+"""
+
+
 def _register_solve(sub) -> None:
     p = sub.add_parser(
         "solve",
-        help="drive one scenario's CoM to a goal and print the result",
-        description="Drive the CoM of a named scenario to GOAL (x y) from its start posture.",
+        help="drive one scenario's moved task (its CoM, else its effector) to a goal",
+        description="Drive the moved task of a named scenario (its CoM task, else its last "
+        "effector task) to GOAL (x y) from its start posture, and print the result.",
+        epilog=_SOLVE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--scenario", default="arm20", choices=list(SCENARIOS))
     p.add_argument("--method", default="cic-active", choices=list(METHODS))
-    p.add_argument("--backend", default=None, help="QP back end (with --method qp)")
+    p.add_argument("--backend", default=None, help=f"QP back end (default {DEFAULT_BACKEND})")
     p.add_argument(
         "--goal",
         nargs=2,
         type=float,
         metavar=("X", "Y"),
         default=None,
-        help="CoM goal; default 10 units along +y, far outside every scenario's region",
+        help="goal of the moved task; default: for a CoM task 10 units along +y (far "
+        "outside every scenario's region), else the scenario's own target",
     )
     p.add_argument("--no-finish", action="store_true", help="raw method, no second-order finish")
-    p.add_argument("--max-iters", type=int, default=500)
+    p.add_argument("--max-iters", type=int, default=500, help="step budget (default 500)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run_solve)
 
 
+def _wrapped_degrees(model, q: np.ndarray) -> list[float]:
+    """``q`` in degrees, joints without limits wrapped to (-180, 180]."""
+    deg = np.degrees(q)
+    free = ~(np.isfinite(model.lower) & np.isfinite(model.upper))
+    deg[free] = 180.0 - np.mod(180.0 - deg[free], 360.0)
+    return deg.round(4).tolist()
+
+
 def _run_solve(args: argparse.Namespace) -> int:
     sc = scenario(args.scenario)
-    if sc.com_level < 0:
-        tasks = sc.tasks
-    else:
-        tasks = sc.with_com_goal(args.goal if args.goal is not None else [0.0, 10.0])
+    level = moved_level(sc.tasks)
+    task = sc.tasks[level]
+    goal = args.goal
+    if goal is None and task.kind == "com":
+        goal = [0.0, 10.0]
+    tasks = list(sc.tasks)
+    if goal is not None:
+        tasks[level] = task.retarget(goal)
     res = solve(
         sc.model,
         tasks,
@@ -321,16 +500,24 @@ def _run_solve(args: argparse.Namespace) -> int:
         finish=None if args.no_finish else "newton",
         max_iters=args.max_iters,
     )
-    point = sc.model.com(res.q)
+    backend = res.backend if res.backend or res.method != "qp" else DEFAULT_BACKEND
+    frames = sc.model.frames(res.q)
+    point = np.asarray(tasks[level].value(sc.model, frames), dtype=float)
+    com = sc.model.com(res.q)
     if args.json:
         doc = {
             "scenario": sc.name,
             "method": res.method,
-            "backend": res.backend,
+            "backend": backend,
+            "task": tasks[level].kind,
+            "goal": np.asarray(
+                getattr(tasks[level], "goal", getattr(tasks[level], "target", None)), dtype=float
+            ).tolist(),
             "status": res.status.value,
             "iterations": res.iterations,
             "q": res.q.tolist(),
-            "com": point.tolist(),
+            "point": point.tolist(),
+            "com": com.tolist(),
             "stationarity": res.stationarity,
             "errors": [e.tolist() for e in res.errors],
             "at_limits": res.at_limits,
@@ -340,17 +527,19 @@ def _run_solve(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         print(f"scenario   {sc.name}: {sc.description}")
-        print(f"method     {res.method}" + (f" ({res.backend})" if res.backend else ""))
+        print(f"method     {res.method}" + (f" ({backend})" if backend else ""))
         print(
             f"status     {res.status.value} after {res.iterations} steps "
             f"({res.newton_steps} Newton), {res.seconds * 1e3:.2f} ms"
         )
-        print(f"CoM        ({point[0]:.9f}, {point[1]:.9f})")
+        if tasks[level].kind != "com":
+            print(f"{tasks[level].kind:10s} ({point[0]:.9f}, {point[1]:.9f})")
+        print(f"CoM        ({com[0]:.9f}, {com[1]:.9f})")
         print("errors     " + ", ".join(f"{x:.9f}" for x in res.error_norms))
         print(f"stationarity {res.max_stationarity:.2e} (length^2/rad)")
-        print(f"posture    {np.degrees(res.q).round(4).tolist()} deg")
+        print(f"posture    {_wrapped_degrees(sc.model, res.q)} deg")
         print(f"at limits  {res.at_limits or 'none'}")
-    return EXIT_OK if res.status.value in ("converged", "stalled") else EXIT_CHECK_FAILED
+    return EXIT_OK if res.status.value == "converged" else EXIT_CHECK_FAILED
 
 
 # --------------------------------------------------------------------------- scenarios
@@ -386,18 +575,20 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``qpcom`` with ``argv`` (default ``sys.argv[1:]``); the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
-        return EXIT_USAGE
     try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
         return int(args.func(args))
-    except SolverNotInstalledError as e:
-        print(f"qpcom: {e}", file=sys.stderr)
-        return EXIT_MISSING_SOLVER
+    except KeyboardInterrupt:
+        print("qpcom: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except QpcomError as e:
-        print(f"qpcom: {e}", file=sys.stderr)
-        return EXIT_USAGE
+        named = _flag_message(e)
+        text = str(e) if named is None else f"argument {named[0]}: {named[1]}"
+        print(f"qpcom: {text}", file=sys.stderr)
+        return EXIT_MISSING_SOLVER if isinstance(e, SolverNotInstalledError) else EXIT_USAGE
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -22,6 +22,7 @@ from tolerances import (
 
 import qpcom
 from qpcom.harness import compare as cmpmod
+from qpcom.harness import references
 from qpcom.harness import tables
 from qpcom.harness.records import Comparison, PointRecord
 from qpcom.harness.tables import csv_text, format_value, json_text, markdown_table
@@ -330,7 +331,8 @@ def test_a_failed_reference_is_reported_not_hidden(monkeypatch):
     def fail(*args, **kwargs):
         raise qpcom.SolverError("reference: no polished start satisfied the constraints")
 
-    monkeypatch.setattr(cmpmod, "_reference", fail)
+    monkeypatch.setattr(references, "load_cached", lambda *a, **k: None)
+    monkeypatch.setattr(references, "reference_region", fail)
     cmp = cmpmod.compare(["arm3"], methods=["cic-active"], goals=3, finishes=["newton"])
     assert cmp.notes and "arm3" in cmp.notes[0]
     assert {r.label for r in cmp.points} == {"no-reference"}

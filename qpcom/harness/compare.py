@@ -33,7 +33,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from qpcom.driver import METHODS, solve
-from qpcom.errors import InvalidInputError, SolverError, SolverNotInstalledError, UnknownNameError
+from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.harness.claims import claims
 from qpcom.harness.records import (
     Comparison,
@@ -43,6 +43,7 @@ from qpcom.harness.records import (
     PointRecord,
     run_name,
 )
+from qpcom.harness.references import reference_regions
 from qpcom.harness.tables import environment
 from qpcom.methods.qp import backends as qp_backends
 from qpcom.model import PlanarTree
@@ -57,7 +58,6 @@ from qpcom.region.metrics import (
     success_tolerance,
 )
 from qpcom.region.raster import ReferenceRegion
-from qpcom.region.reference import reference_region
 from qpcom.scenarios import SCENARIOS, Scenario, scenario
 from qpcom.settings import DriverSettings
 from qpcom.tasks import Task
@@ -89,7 +89,11 @@ PREFERRED_METHODS = ("cic-active", "qp", "cic-clamp", "cic", "naive")
 
 
 class Progress:
-    """A plain-text progress bar on a stream (stderr); silent when ``stream`` is None."""
+    """A plain-text progress bar on a stream (stderr); silent when ``stream`` is None.
+
+    On a terminal one line is redrawn, with the time left (elapsed time per job done times
+    the jobs left); elsewhere one line per job.
+    """
 
     def __init__(self, total: int, stream: IO[str] | None = None, width: int = 28):
         self.total = max(int(total), 1)
@@ -107,7 +111,9 @@ class Progress:
         frac = self.done / self.total
         bar = "#" * int(round(frac * self.width))
         elapsed = time.perf_counter() - self.t0
-        line = f"[{bar:<{self.width}}] {self.done}/{self.total} {elapsed:6.1f}s {what}"[:118]
+        left = elapsed / self.done * (self.total - self.done) if self.done else math.nan
+        eta = f" ~{left:.0f}s left" if self.tty and self.done < self.total else ""
+        line = f"[{bar:<{self.width}}] {self.done}/{self.total} {elapsed:6.1f}s{eta} {what}"[:118]
         if self.tty:
             self.stream.write("\r" + line.ljust(118))
             if self.done == self.total:
@@ -119,18 +125,17 @@ class Progress:
 
 # --------------------------------------------------------------------------- arguments
 def _check_backends(names: Sequence[str]) -> list[str]:
-    """Validate back-end names against :mod:`qpcom.methods.qp.backends`'s registry."""
-    known = qp_backends.available_backends()
-    installed = set(qp_backends.installed_backends())
+    """Validate back-end names by building each (the registry's errors and install hints).
+
+    Raises
+    ------
+    UnknownNameError
+        A name the registry does not know.
+    SolverNotInstalledError
+        A known back end that is not installed (the message says what to pip install).
+    """
     for b in names:
-        if b in installed:
-            continue
-        if b in known or f"qpsolvers:{b}" in known:
-            raise SolverNotInstalledError(
-                f"backend: {b!r} is not installed; installed back ends: "
-                f"{', '.join(sorted(installed)) or 'none'} (pip install {b.split(':')[-1]})"
-            )
-        raise UnknownNameError("backend", b, sorted(known))
+        qp_backends.make_backend(b)
     return list(names)
 
 
@@ -170,25 +175,6 @@ def _as_list(value, default: Sequence, kind: str, valid: Sequence | None) -> lis
 
 
 # --------------------------------------------------------------------------- border
-def _reference(
-    sc: Scenario, resolution: int | None, cache_dir, options: dict, progress: IO[str] | None
-) -> ReferenceRegion:
-    kw: dict[str, Any] = {"cache_dir": cache_dir, **options}
-    if resolution is not None:
-        kw["resolution"] = resolution
-    if progress is not None:
-        stream = progress
-
-        def report(stage: str, done: int, total: int) -> None:
-            if stream.isatty() or done >= total:
-                end = "\n" if done >= total else ""
-                stream.write(f"\rreference {sc.name}: {stage} {done}/{total}   {end}")
-                stream.flush()
-
-        kw["progress"] = report
-    return reference_region(sc, **kw)
-
-
 def _border_records(
     sc: Scenario,
     ref: ReferenceRegion | None,
@@ -435,6 +421,7 @@ def compare(
     reference_options: dict | None = None,
     progress: IO[str] | None = None,
     solve_options: dict | None = None,
+    jobs: int | None = None,
 ) -> Comparison:
     """Run every method on every scenario and measure it (module docstring).
 
@@ -461,6 +448,9 @@ def compare(
         Where the progress bar goes (e.g. ``sys.stderr``).
     solve_options : dict, optional
         Extra keywords of :func:`qpcom.driver.solve` for every solve.
+    jobs : int, optional
+        Worker processes for the reference regions to build
+        (:func:`qpcom.harness.references.reference_regions`; default one per free core).
 
     Returns
     -------
@@ -490,7 +480,6 @@ def compare(
 
     kinds = [_scenario_kind(sc) for sc in scs]
     total = sum(len(runs) * len(fins) * (len(protos) if k == "border" else 1) for k in kinds)
-    prog = Progress(total, progress)
     cmp = Comparison(
         settings={
             "scenarios": [sc.name for sc in scs],
@@ -512,6 +501,15 @@ def compare(
     }
     if bks:
         tolerances["QP presets"] = qp_backends.PRESETS
+    regions = reference_regions(
+        [sc for sc, kind in zip(scs, kinds) if kind == "border"],
+        resolution=resolution,
+        cache_dir=cache_dir,
+        options=reference_options,
+        stream=progress,
+        jobs=jobs,
+    )
+    prog = Progress(total, progress)
     for sc, kind in zip(scs, kinds):
         cmp.scenarios[sc.name] = sc
         if kind == "effector":
@@ -520,15 +518,15 @@ def compare(
         if kind == "path":
             cmp.paths += _path_records(sc, runs, fins, opts, prog)
             continue
-        ref: ReferenceRegion | None
-        try:
-            ref = _reference(sc, resolution, cache_dir, dict(reference_options or {}), progress)
-        except SolverError as e:
+        built = regions[sc.name]
+        ref: ReferenceRegion | None = None
+        if isinstance(built, str):
             # No reference, no reference measures: the records say no-reference.
-            ref = None
-            cmp.notes.append(f"reference region of {sc.name} failed: {e}")
+            cmp.notes.append(f"reference region of {sc.name} failed: {built}")
             if progress is not None:
-                progress.write(f"\nqpcom compare: {cmp.notes[-1]}\n")
+                progress.write(f"qpcom compare: {cmp.notes[-1]}\n")
+        else:
+            ref = built
         cmp.references[sc.name] = ref
         tol = success_tolerance(sc.model, ref)
         tolerances[f"success tolerance {sc.name}"] = tol

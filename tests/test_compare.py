@@ -338,3 +338,38 @@ def test_a_failed_reference_is_reported_not_hidden(monkeypatch):
     assert {r.label for r in cmp.points} == {"no-reference"}
     assert all(math.isnan(r.global_error) for r in cmp.points)
     assert "Not measured" in tables.tables_markdown(cmp)
+
+
+def test_speed_claim_has_no_constant_column():
+    """The paper's 10 images/s is quoted in the claim's text, not printed as a measurement."""
+    from types import SimpleNamespace
+
+    from qpcom.harness.claims import claims
+
+    outline = SimpleNamespace(
+        scenario="arm20",
+        method="cic-active",
+        backend=None,
+        finish="raw",
+        protocol="radial",
+        points=4,
+        outline_seconds=0.1,
+        points_per_second=40.0,
+        step_seconds_median=1e-4,
+    )
+    speed = claims(Comparison(outlines=[outline]))["arm20_speed"]  # type: ignore[list-item]
+    cmp = Comparison(claims={"arm20_speed": speed}, environment=tables.environment())
+    row = speed["measured"][0]
+    assert set(row) == {
+        "method",
+        "backend",
+        "finish",
+        "protocol",
+        "points",
+        "outline_seconds",
+        "points_per_second",
+        "steps_per_second",
+    }
+    text = tables.tables_markdown(cmp)
+    assert "images_per_second" not in text
+    assert "10 images/s" in text  # the quotation stays

@@ -88,15 +88,15 @@ def _arm20_speed(cmp: Comparison) -> dict:
                 "outline_seconds": o.outline_seconds,
                 "points_per_second": o.points_per_second,
                 "steps_per_second": sps,
-                "images_per_second_1997": 10.0,
             }
         )
     return {
         "paper": "20-dof reachable-space outline at interactive rates, 10 images/s (SGI Indigo "
         "II, 100 MHz R4000)",
         "measured": rows,
-        "how": "one image of the paper is one simulation step; steps_per_second = 1 / median "
-        "step time; points_per_second = border points / summed solve time of the outline",
+        "how": "one image of the paper is one simulation step, so steps_per_second (1 / median "
+        "step time) compares with the paper's 10 images/s; points_per_second = border points "
+        "/ summed solve time of the outline",
     }
 
 

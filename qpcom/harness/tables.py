@@ -458,7 +458,6 @@ def tables_markdown(cmp: Comparison) -> str:
                     "outline_seconds",
                     "points_per_second",
                     "steps_per_second",
-                    "images_per_second_1997",
                 ],
             ),
             "",

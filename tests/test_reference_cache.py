@@ -250,3 +250,25 @@ def test_bad_cache_dir():
         reference_region(tiny(), cache_dir=3, **KW)
     with pytest.raises(InvalidInputError, match="cache_dir"):
         load_cached(tiny(), cache_dir=3.5, **KW)
+
+
+def test_content_that_differs_from_its_hash(cached):
+    # a consistent edit (shapes, dtypes, d* = 0 inside still right): only the hash sees it
+    sc, ref, npz = cached
+    with np.load(npz) as z:
+        arrays = {k: z[k] for k in z.files}
+    iy, ix = np.argwhere(np.isfinite(arrays["dist"]) & ~arrays["raster"])[0]
+    arrays["dist"][iy, ix] *= 1.5
+    np.savez_compressed(npz, **arrays)
+    with pytest.warns(CacheWarning, match="hash"):
+        assert load_cached(sc, cache_dir=npz.parent, **KW) is None
+    assert_rebuilt(sc, ref, npz.parent)
+
+
+def test_the_json_records_version_key_and_content_hash(cached):
+    sc, ref, npz = cached
+    meta = json.loads(npz.with_suffix(".json").read_text())
+    assert meta["version"] == REFERENCE_VERSION and meta["key"] == ref.key
+    with np.load(npz) as z:
+        arrays = {k: z[k] for k in z.files}
+    assert meta["content_sha256"] == cache.content_hash(meta, arrays)

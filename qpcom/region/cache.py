@@ -3,11 +3,16 @@
 A region is stored as ``reference-<name>-<key>.npz`` and ``.json`` in the cache folder
 (:func:`default_cache_dir`). The key (:func:`cache_key`) hashes the model, the tasks,
 the start posture, the build settings and :data:`REFERENCE_VERSION`, so a changed
-scenario or builder gets a new file. Reading never trusts the files: a file that cannot
-be read, does not parse, or holds anything but the region of that key with consistent
-shapes gives a :class:`CacheWarning` and counts as absent (the caller rebuilds). Files
-are written under a unique temporary name in the cache folder, then renamed over the
-target (atomic on POSIX), so concurrent builders never see half a file.
+scenario or builder gets a new file. The ``.json`` also records
+:func:`content_hash` of everything stored. Reading never trusts the files: a file that
+cannot be read, does not parse, holds anything but the region of that key with
+consistent shapes, or whose content does not match its recorded hash gives a
+:class:`CacheWarning` and counts as absent (the caller rebuilds). Files are written
+under a unique temporary name in the cache folder, then renamed over the target (atomic
+on POSIX), so concurrent builders never see half a file.
+
+The regions shipped with the package (:data:`SHIPPED_DIR`, one per scenario name:
+:func:`shipped_path`) are files of the same format, read by the same :func:`load`.
 """
 
 from __future__ import annotations
@@ -36,12 +41,19 @@ __all__ = [
     "default_cache_dir",
     "cache_key",
     "cache_path",
+    "content_hash",
     "load",
     "save",
+    "shipped_path",
+    "shipped_settings",
+    "SHIPPED_DIR",
 ]
 
-REFERENCE_VERSION = 3
+REFERENCE_VERSION = 4
 """Version of the builder and of the file format: part of the key, checked on load."""
+
+SHIPPED_DIR = Path(__file__).resolve().parent / "data"
+"""Folder of the reference regions shipped with the package (``comparisons/build_references.py``)."""
 
 _ARRAYS = ("raster", "dist", "near", "boundary", "boundary_q", "cloud_x", "cloud_q")
 
@@ -85,8 +97,47 @@ def cache_key(problem: RegionProblem, q0: np.ndarray, settings: dict) -> str:
 
 def cache_path(cache_dir: str | os.PathLike, name: str, key: str) -> Path:
     """Return the ``.npz`` path of a region (its ``.json`` sits beside it)."""
-    safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in str(name))
-    return Path(cache_dir) / f"reference-{safe}-{key}.npz"
+    return Path(cache_dir) / f"reference-{_safe(name)}-{key}.npz"
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in str(name))
+
+
+def shipped_path(name: str) -> Path:
+    """Return the ``.npz`` path of the shipped region of scenario ``name`` (it may not exist)."""
+    return SHIPPED_DIR / f"reference-{_safe(name)}.npz"
+
+
+def shipped_settings(name: str) -> dict | None:
+    """Return the build settings recorded by the shipped region of ``name``.
+
+    None when nothing is shipped under that name or its ``.json`` cannot be read as an
+    object with settings (:func:`load` then says why, with a :class:`CacheWarning`).
+    """
+    try:
+        with open(shipped_path(name).with_suffix(".json"), "rb") as fh:
+            meta = json.load(fh)
+    except _READ_ERRORS:
+        return None
+    settings = meta.get("settings") if isinstance(meta, dict) else None
+    return settings if isinstance(settings, dict) else None
+
+
+def content_hash(meta: dict, arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 (hex) of a region's stored content.
+
+    Hashes ``meta`` (the ``.json`` fields but the hash itself, as sorted JSON) and, for
+    each array of the ``.npz``, its name, dtype, shape and C-order bytes.
+    """
+    h = hashlib.sha256()
+    body = {k: v for k, v in meta.items() if k != "content_sha256"}
+    h.update(json.dumps(body, sort_keys=True, default=float).encode())
+    for name in _ARRAYS:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"\n{name} {a.dtype.str} {a.shape}\n".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def _warn(message: str) -> None:
@@ -127,8 +178,10 @@ def save(region: ReferenceRegion, path: str | os.PathLike) -> bool:
         "seconds": region.seconds,
         "version": REFERENCE_VERSION,
     }
-    text = json.dumps(meta, indent=2, default=float).encode()
     arrays = {k: getattr(region, k) for k in _ARRAYS}
+    meta = json.loads(json.dumps(meta, default=float))  # as it will read back
+    meta["content_sha256"] = content_hash(meta, arrays)
+    text = json.dumps(meta, indent=2).encode()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         _write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
@@ -155,8 +208,9 @@ def load(
     Returns
     -------
     The region, or None when the files are absent, or unusable: unreadable, damaged,
-    not parsing, or holding another key, version, settings or inconsistent arrays (each
-    of these with a :class:`CacheWarning` naming the file and the reason).
+    not parsing, holding another key, version, settings or inconsistent arrays, or
+    content that differs from its recorded :func:`content_hash` (each of these with a
+    :class:`CacheWarning` naming the file and the reason).
     """
     path = Path(path)
     try:
@@ -279,3 +333,8 @@ def _check(meta: Any, arrays: dict, problem: RegionProblem, key: str, settings: 
             bool(np.all(q >= problem.lower - 1e-9) and np.all(q <= problem.upper + 1e-9)),
             f"expected {name} within the joint limits",
         )
+    recorded = meta.get("content_sha256")
+    _expect(
+        recorded == content_hash(meta, arrays),
+        f"the content does not match its recorded hash {recorded!r}",
+    )

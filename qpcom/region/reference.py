@@ -14,8 +14,9 @@ code, and not even the model's own forward kinematics. The design, one module ea
 
 This module is the entry: :func:`reference_region` builds or loads a region,
 :func:`load_cached` only loads one; the result is a
-:class:`~qpcom.region.raster.ReferenceRegion`. How it is computed and how accurate it is:
-``docs/region.md``.
+:class:`~qpcom.region.raster.ReferenceRegion`. Both look first at the regions shipped
+with the package (:data:`SHIPPED`), then in the user's cache. How it is computed and how
+accurate it is: ``docs/region.md``.
 """
 
 from __future__ import annotations
@@ -26,15 +27,37 @@ from pathlib import Path
 
 from qpcom.errors import InvalidInputError
 from qpcom.region.build import Progress, build_region
-from qpcom.region.cache import cache_key, cache_path, default_cache_dir, load, save
+from qpcom.region.cache import (
+    cache_key,
+    cache_path,
+    default_cache_dir,
+    load,
+    save,
+    shipped_path,
+    shipped_settings,
+)
 from qpcom.region.problem import RegionProblem, blas_single_thread
 from qpcom.region.raster import ReferenceRegion
 from qpcom.validation import check_int
 
-__all__ = ["DEFAULT_SAMPLES", "load_cached", "reference_region", "stderr_progress"]
+__all__ = [
+    "DEFAULT_SAMPLES",
+    "SHIPPED",
+    "load_cached",
+    "reference_region",
+    "stderr_progress",
+]
 
 DEFAULT_SAMPLES = 60000
 """Default size of the random parts of the posture cloud."""
+
+SHIPPED = ("arm3", "arm20", "arm20-fixed-end")
+"""Scenarios whose region is shipped with the package, at the default settings.
+
+The border scenarios of ``qpcom compare`` (``resolution=200``, ``samples``
+:data:`DEFAULT_SAMPLES`, ``seed=0``, ``check_goals=24``), written into
+:data:`qpcom.region.cache.SHIPPED_DIR` by ``comparisons/build_references.py``.
+"""
 
 
 def stderr_progress(stage: str, done: int, total: int) -> None:
@@ -75,6 +98,22 @@ def _prepare(scenario, resolution, samples, seed, check_goals, cache_dir):
     return problem, q0, settings, key, name, path
 
 
+def _load(problem, settings, key, name, path) -> ReferenceRegion | None:
+    """Return the shipped region of ``name`` if built with ``settings``, else the cached one.
+
+    A shipped region built with other settings is not looked at; one built with these
+    settings but holding another key (another scenario of that name, or an older
+    :data:`~qpcom.region.cache.REFERENCE_VERSION`), or damaged, is rejected by
+    :func:`~qpcom.region.cache.load` with a :class:`~qpcom.region.cache.CacheWarning`.
+    """
+    shipped = shipped_path(name)
+    if shipped.with_suffix(".json").exists() and shipped_settings(name) in (settings, None):
+        region = load(shipped, problem, key=key, settings=settings)
+        if region is not None:
+            return region
+    return load(path, problem, key=key, settings=settings)
+
+
 def reference_region(
     scenario,
     *,
@@ -86,7 +125,15 @@ def reference_region(
     progress: Progress | None = None,
     check_goals: int = 24,
 ) -> ReferenceRegion:
-    """Return the reference region of ``scenario``, loaded from the cache or built.
+    """Return the reference region of ``scenario``: shipped, cached, or built.
+
+    Looked for, in this order: the region shipped with the package (the scenarios of
+    :data:`SHIPPED`, at the default settings: ``resolution=200``, ``samples=60000``,
+    ``seed=0``, ``check_goals=24``; any other setting or scenario is not shipped); the
+    user's cache; else it is built (minutes for 20 joints) and written to the cache.
+    Shipped and cached files are held to the same checks (key, version, content hash,
+    shapes): one that fails them gives a :class:`~qpcom.region.cache.CacheWarning` and
+    the next source is tried.
 
     Parameters
     ----------
@@ -108,7 +155,7 @@ def reference_region(
         :class:`~qpcom.region.cache.CacheWarning` and is rebuilt; one that cannot be
         written gives a warning too.
     refresh : bool
-        Rebuild even if cached.
+        Build even if shipped or cached (the result goes to the cache).
     progress : callable, optional
         ``callback(stage, done, total)`` called while building (e.g.
         :func:`stderr_progress`).
@@ -128,7 +175,7 @@ def reference_region(
         scenario, resolution, samples, seed, check_goals, cache_dir
     )
     if not refresh:
-        region = load(path, problem, key=key, settings=settings)
+        region = _load(problem, settings, key, name, path)
         if region is not None:
             return region
     with blas_single_thread():
@@ -146,14 +193,14 @@ def load_cached(
     cache_dir: str | os.PathLike | None = None,
     check_goals: int = 24,
 ) -> ReferenceRegion | None:
-    """Return the cached reference region of ``scenario``, or None; never builds.
+    """Return the shipped or cached reference region of ``scenario``, or None; never builds.
 
     The parameters are those of :func:`reference_region` (same defaults, so
-    ``load_cached(sc)`` finds what ``reference_region(sc)`` built). None when the cache
-    holds no such region, or holds one that cannot be used (then with a
-    :class:`~qpcom.region.cache.CacheWarning`).
+    ``load_cached(sc)`` finds what ``reference_region(sc)`` built or the package
+    ships). None when neither holds such a region, or holds one that cannot be used
+    (then with a :class:`~qpcom.region.cache.CacheWarning`).
     """
-    problem, _, settings, key, _, path = _prepare(
+    problem, _, settings, key, name, path = _prepare(
         scenario, resolution, samples, seed, check_goals, cache_dir
     )
-    return load(path, problem, key=key, settings=settings)
+    return _load(problem, settings, key, name, path)

@@ -1,4 +1,4 @@
-"""The QP formulation (issue 3): where it equals the pseudo-inverse cascade, and where not."""
+"""The QP formulation: where it equals the pseudo-inverse cascade, and where not."""
 
 from __future__ import annotations
 

@@ -3,11 +3,13 @@ overlaps, redrawing from a saved compare.json, and Fig. 8 with and without a reg
 
 from __future__ import annotations
 
+import io
 import json
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from matplotlib.patches import Rectangle
 from tolerances import EXACT_ATOL, REFERENCE_TEST_OPTIONS, REFERENCE_TEST_RESOLUTION
 
 import qpcom
@@ -173,7 +175,7 @@ def test_a_missing_cached_reference_is_a_note(run, tmp_path):
     assert loaded.references["arm3"] is None
     assert any("arm3" in n for n in loaded.notes)
     assert figures.fig6(loaded) is None
-    assert "not measured" in figures.outline_figure(loaded, "arm3")._suptitle.get_text()
+    assert "not measured" in figures.outline_figure(loaded, "arm3").get_suptitle()
 
 
 def _fake_fixed_end(goals: int = 6):
@@ -227,3 +229,113 @@ def test_fig8_draws_with_a_region_and_says_so_without_one():
         assert sorted(t.get_text() for t in _arc_texts(right)) == want
         out = figures.outline_figure(cmp, sc.name)
         assert len(out.axes) == 1  # one method, one finish
+
+
+# --------------------------------------------------------------------------- geometry (issue 12 item 14)
+@pytest.fixture(scope="module")
+def run4(run):
+    """Four methods on arm3 and chain16 (the reference cache of ``run``)."""
+    return cmpmod.compare(
+        ["arm3", "chain16"],
+        methods=["naive", "cic", "cic-clamp", "cic-active"],
+        goals=4,
+        cache_dir=run[1],
+        resolution=REFERENCE_TEST_RESOLUTION,
+        reference_options=REFERENCE_TEST_OPTIONS,
+    )
+
+
+def _drawn(fig):
+    """Draw ``fig`` as it is saved; return its renderer."""
+    fig.savefig(io.BytesIO(), format="png")
+    return fig.canvas.get_renderer()
+
+
+def _visible(t) -> bool:
+    return bool(
+        t.get_visible() and t.get_text().strip() and (t.axes is None or t.axes.get_visible())
+    )
+
+
+def _texts(fig) -> list:
+    """Titles, panel texts, axis labels and legend entries (tick labels aside)."""
+    out = list(fig.texts)
+    for ax in fig.axes:
+        out += [ax.title, ax.xaxis.label, ax.yaxis.label, *ax.texts]
+        if ax.get_legend() is not None:
+            out += ax.get_legend().get_texts()
+    for leg in fig.legends:
+        out += leg.get_texts()
+    return [t for t in out if _visible(t)]
+
+
+def _check_geometry(fig, what: str) -> None:
+    """Every text inside the figure; figure legends and titles clear of the panels."""
+    renderer = _drawn(fig)
+    frame = fig.bbox
+    for t in _texts(fig):
+        b = t.get_window_extent(renderer)
+        inside = (
+            b.x0 >= frame.x0 - 1
+            and b.x1 <= frame.x1 + 1
+            and b.y0 >= frame.y0 - 1
+            and b.y1 <= frame.y1 + 1
+        )
+        assert inside, (what, t.get_text(), b.bounds, frame.bounds)
+    panels = [ax.get_window_extent(renderer) for ax in fig.axes if ax.get_visible() and ax.axison]
+    titles = [ax.title.get_window_extent(renderer) for ax in fig.axes if _visible(ax.title)]
+    for leg in fig.legends:
+        lb = leg.get_window_extent(renderer)
+        assert not any(lb.overlaps(p) for p in panels), (what, "legend over a panel")
+    for t in fig.texts:  # the suptitle
+        if _visible(t):
+            tb = t.get_window_extent(renderer)
+            assert not any(tb.overlaps(p) for p in panels + titles), (what, t.get_text())
+    for i, a in enumerate(titles):
+        assert not any(a.overlaps(b) for b in titles[i + 1 :]), (what, "titles overlap")
+
+
+def test_outline_figures_with_few_methods_are_not_clipped(run, run4):
+    one = figures.outline_figure(run[0], "arm3")
+    _check_geometry(one, "outline, one method")
+    assert one.bbox.width >= 7.0 * one.dpi - 1  # a minimum width
+    _check_geometry(figures.outline_figure(run4, "arm3"), "outline, four methods")
+
+
+def test_every_figure_keeps_its_texts_inside(run, run4):
+    for name in ("fig5", "fig6", "fig2"):
+        fig = getattr(figures, name)(run[0])
+        _check_geometry(fig, name)
+    _check_geometry(figures.fig2(run4), "fig2, four methods")
+
+
+def test_fig2_small_panels_read_row_by_row(run4):
+    fig = figures.fig2(run4)
+    renderer = _drawn(fig)
+    small = fig.axes[1:]
+    names = [ax.get_title().split(":")[0] for ax in small]
+    assert names == ["naive", "cic", "cic-clamp", "cic-active"]
+    boxes = [ax.get_window_extent(renderer) for ax in small]
+    assert boxes[0].y0 == pytest.approx(boxes[1].y0) and boxes[0].x0 < boxes[1].x0
+    assert boxes[2].y1 < boxes[0].y0 and boxes[2].x0 == pytest.approx(boxes[0].x0)
+
+
+def test_fig8_numbers_beside_the_com_squares_and_titles_inside():
+    sc, recs, disc = _fake_fixed_end(16)
+    for ref in (disc, None):
+        cmp = Comparison(points=recs, scenarios={sc.name: sc}, references={sc.name: ref})
+        fig = figures.fig8(cmp)
+        _check_geometry(fig, "fig8")
+        renderer = _drawn(fig)
+        left = fig.axes[0]
+        numbers = [t for t in left.texts if t.get_text() in {"1", "2", "3"}]
+        assert len(numbers) >= 2
+        squares = [
+            p.get_window_extent(renderer)
+            for p in left.patches
+            if isinstance(p, Rectangle) and tuple(p.get_facecolor()[:3]) == (0.0, 0.0, 0.0)
+        ]
+        assert len(squares) == len(numbers) + 1  # the start posture's CoM and the numbered
+        for t in numbers:
+            b = t.get_window_extent(renderer)
+            assert not any(b.overlaps(s) for s in squares), t.get_text()

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import functools
 import math
+import textwrap
 import weakref
 from collections.abc import Callable
 from pathlib import Path
@@ -47,6 +48,7 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.text import Text
 from matplotlib.transforms import Bbox
 
 from qpcom.harness.compare import FINISH_LABELS, PREFERRED_METHODS
@@ -102,6 +104,7 @@ _REACH_SHADE = "#dfe8f3"
 _REGION_CMAP = "Greys"
 _DPI = 110
 _MAX_WIDTH = 16.0  # inches
+_MIN_WIDTH = 7.0  # inches: the legend and the title of an outline figure fit in one line or two
 _PENDING: weakref.WeakKeyDictionary[Figure, list] = weakref.WeakKeyDictionary()
 """Arc labels of each figure, ``(ax, specs, points)``, placed by :func:`_finish` once the
 layout is fixed."""
@@ -281,8 +284,54 @@ def _draw_arcs(
     _PENDING.setdefault(fig, []).append((ax, specs, pts))
 
 
+def _wrap(text: Text, width_px: float, renderer) -> None:
+    """Re-wrap ``text`` (at spaces, each of its lines) until it is at most ``width_px`` wide."""
+    lines = text.get_text().split("\n")
+    for _ in range(8):
+        width = text.get_window_extent(renderer).width
+        if width <= width_px:
+            return
+        longest = max(len(line) for line in text.get_text().split("\n"))
+        chars = max(int(longest * width_px / width * 0.95), 8)
+        text.set_text("\n".join(textwrap.fill(line, chars) for line in lines))
+
+
+def _fit_texts(fig) -> None:
+    """Wrap the figure's titles to the figure's width and each panel's title to its cell.
+
+    A panel's room is its grid cell (the axes box itself can be narrower, at equal aspect).
+    """
+    renderer = fig.canvas.get_renderer()
+    for t in fig.texts:  # the suptitle among them
+        _wrap(t, 0.97 * fig.bbox.width, renderer)
+    for ax in fig.axes:
+        spec = ax.get_subplotspec()
+        if spec is None or not ax.get_title():
+            continue
+        _wrap(ax.title, 0.95 * spec.get_position(fig).width * fig.bbox.width, renderer)
+
+
+def _fig_legend(fig, handles, *, ncol: int, fontsize: float = 8.0):
+    """Draw a legend below the panels, in as many columns (at most ``ncol``) as fit."""
+    renderer = fig.canvas.get_renderer()
+    ncol = max(min(ncol, len(handles)), 1)
+    while True:
+        leg = fig.legend(
+            handles=handles,
+            loc="outside lower center",
+            ncol=ncol,
+            fontsize=fontsize,
+            frameon=False,
+        )
+        if ncol == 1 or leg.get_window_extent(renderer).width <= 0.97 * fig.bbox.width:
+            return leg
+        leg.remove()
+        ncol -= 1
+
+
 def _finish(fig):
-    """Fix the layout, then place the queued arc labels without overlaps."""
+    """Fit the titles, fix the layout, then place the queued labels without overlaps."""
+    _fit_texts(fig)
     pending = _PENDING.pop(fig, [])
     if not pending:
         return fig
@@ -326,6 +375,7 @@ def _place(ax, specs, pts, renderer) -> None:
                     *to_data(pos),
                     spec["text"],
                     fontsize=spec["size"],
+                    fontweight=spec.get("weight", "normal"),
                     color=spec["color"],
                     ha=ha,
                     va=va,
@@ -400,7 +450,8 @@ def outline_figure(cmp: Comparison, scenario: str, *, protocol: str = "radial"):
     if pw * len(runs) > _MAX_WIDTH:  # keep the figure readable at its printed size
         ph *= _MAX_WIDTH / (pw * len(runs))
         pw = _MAX_WIDTH / len(runs)
-    fig = _figure((pw * len(runs), ph * len(finishes) + 1.0))
+    width = max(pw * len(runs), _MIN_WIDTH)  # room for the title and the legend
+    fig = _figure((width, ph * len(finishes) + 1.4))
     axes = np.atleast_2d(fig.subplots(len(finishes), len(runs), squeeze=False))
     summaries = {
         (o.method, o.backend, o.finish): o
@@ -479,20 +530,14 @@ def outline_figure(cmp: Comparison, scenario: str, *, protocol: str = "radial"):
         )
     else:
         handles.append(Line2D([], [], color="0.6", lw=0.7, label="points joined in goal order"))
-    fig.legend(
-        handles=handles,
-        loc="outside lower center",
-        ncol=min(len(handles), 4),
-        fontsize=8,
-        frameon=False,
-    )
+    _fig_legend(fig, handles, ncol=4)
     note = "" if ref is not None else " (no reference region: points only, not measured)"
     fig.suptitle(
         f"{scenario}: border points of every method, {protocol} protocol, K = "
         f"{len(sel)} goals; rows raw / with the second-order finish{note}",
         fontsize=10,
     )
-    return fig
+    return _finish(fig)
 
 
 # --------------------------------------------------------------------------- Fig. 5
@@ -617,9 +662,9 @@ def fig5(cmp: Comparison):
         Patch(fc=LIMIT_COLOR, ec="k", label="segment of a joint at its limit"),
         Patch(fc=_REACH_SHADE, ec="none", label="reachable effector positions (joint grid)"),
     ]
-    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
+    _fig_legend(fig, handles, ncol=4)
     fig.suptitle(f"{sc.name}: {sc.description}", fontsize=10)
-    return fig
+    return _finish(fig)
 
 
 # --------------------------------------------------------------------------- Fig. 2
@@ -670,8 +715,8 @@ def fig2(cmp: Comparison):
         fontsize=8.5,
     )
     _set_box(ax, box)
-    for j, (m, b) in enumerate(runs):
-        axp = fig.add_subplot(gs[j % 2, 2 + j // 2])
+    for j, (m, b) in enumerate(runs):  # row by row
+        axp = fig.add_subplot(gs[j // ncol, 2 + j % ncol])
         sel = [r for r in recs if (r.method, r.backend) == (m, b)]
         for gi, r in enumerate(sel):
             path = np.asarray(r.path).reshape(-1, 2)
@@ -689,7 +734,7 @@ def fig2(cmp: Comparison):
         "goal, grey squares the goals, steps to reach each goal",
         fontsize=10,
     )
-    return fig
+    return _finish(fig)
 
 
 # --------------------------------------------------------------------------- Fig. 6
@@ -980,18 +1025,7 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
             zorder=2.0 + 0.5 * j,
             com_size=com_size,
         )
-        a.annotate(
-            f"{j + 1}",
-            r.point,
-            xytext=(11, 0),
-            textcoords="offset points",
-            fontsize=9,
-            fontweight="bold",
-            color=f"C{j}",
-            ha="left",
-            va="center",
-            zorder=9,
-        )
+    _number_postures(fig, a, c0, [np.asarray(r.point, dtype=float) for r in picks], com_size)
     if eff is not None:
         for ax in (a, b):
             ax.plot(*eff, "x", color="k", ms=9, mew=2, zorder=8, label="fixed end effector")
@@ -1015,7 +1049,9 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
             zorder=2,
             label="border points joined in goal order",
         )
-        b.legend(fontsize=7.5, loc="lower left")
+        b.legend(  # below the panel, clear of the points and their labels
+            fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, frameon=False
+        )
     _draw_arcs(
         fig, b, recs, m.n, centre=ref.centroid if ref is not None else None, fontsize=8, ms=4.5
     )
@@ -1031,6 +1067,37 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
     )
     fig.suptitle(f"{sc.name}: {sc.description}", fontsize=11)
     return _finish(fig)
+
+
+def _number_postures(fig, ax, start: np.ndarray, coms: list[np.ndarray], side: float) -> None:
+    """Queue the numbers 1, 2, ... of the successive postures beside their CoM squares.
+
+    Placed by :func:`_finish` like the arc labels: pushed outward from the squares' middle,
+    clear of every CoM square (its corners and centre are the points to avoid), with a
+    leader line when pushed away.
+    """
+    if not coms:
+        return
+    centres = np.vstack([start] + coms)
+    middle = centres.mean(axis=0)
+    corners = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1], [0, 0]], dtype=float) * 0.5 * side
+    avoid = (centres[:, None, :] + corners[None]).reshape(-1, 2)
+    specs = []
+    for j, p in enumerate(coms):
+        d = p - middle
+        d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-12 else np.array([1.0, 0.0])
+        specs.append(
+            {
+                "text": f"{j + 1}",
+                "xy": p,
+                "dir": d,
+                "color": f"C{j}",
+                "size": 9,
+                "weight": "bold",
+                "n": len(coms) - j,
+            }
+        )
+    _PENDING.setdefault(fig, []).append((ax, specs, avoid))
 
 
 # --------------------------------------------------------------------------- output

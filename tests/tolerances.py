@@ -88,3 +88,10 @@ QP_DAQP_HIERARCHY_RAW_ATOL = 1e-6
 # The driver's fast path (one CoM task, a CIC method) runs the general loop's operations on
 # the same numbers (bitwise equal, measured); the issue's bound for "the same iterates".
 FAST_PATH_ATOL = 1e-12
+# SQP finish for stacks (issue 10). A held level ends at most this fraction of the reach
+# above its start (the issue's 1e-12 x reach; each step keeps it below 1e-13 x reach).
+HELD_RTOL = 1e-12
+# One SQP step from a perturbed solution: |q1 - q*| <= C |q0 - q*|² (rad⁻¹); C is about
+# the reduced Hessian's conditioning: measured <= 8.2 (48 perturbations of 16 border
+# points of arm20-fixed-end, both starts, sizes 1e-4..1e-3 rad).
+SQP_QUADRATIC_RATIO = 100.0

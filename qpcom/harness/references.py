@@ -11,7 +11,8 @@ in this process. Each build is the same call of
 thread), so the regions are the same bit for bit.
 
 While building, the stream gets a status line: on a terminal one line rewritten twice a
-second (regions built out of the total, elapsed time, time left by the estimate); on
+second (regions built out of the total, elapsed time, time left by the estimate, the
+estimate rescaled by how long the finished builds took against theirs); on
 anything else (a file, a pipe) one line every :data:`TICK_SECONDS` seconds and one when
 each region is done. The total is the number of regions to build and never changes.
 """
@@ -100,6 +101,8 @@ class _Status:
         self.total = len(names)
         self.running = list(names)
         self.planned = planned
+        self.actual = 0.0
+        self.estimated = 0.0
         self.stream = stream
         self.tty = bool(stream.isatty())
         self.t0 = time.perf_counter()
@@ -109,7 +112,9 @@ class _Status:
 
     def line(self) -> str:
         elapsed = time.perf_counter() - self.t0
-        left = self.planned - elapsed
+        # the plan rescaled by how the finished builds compared with their estimates
+        ratio = self.actual / self.estimated if self.estimated > 0 else 1.0
+        left = self.planned * ratio - elapsed
         eta = f"about {_duration(left)} left" if left > 0 else "longer than estimated"
         return (
             f"references: {self.total - len(self.running)}/{self.total} built, "
@@ -142,6 +147,8 @@ class _Status:
 
     def done(self, name: str, seconds: float, estimate: float, failed: str | None) -> None:
         self.running.remove(name)
+        self.actual += seconds
+        self.estimated += estimate
         what = f"failed ({failed})" if failed else "built"
         self._write(
             f"reference {name} {what} in {_duration(seconds)} (estimated {_duration(estimate)}); "

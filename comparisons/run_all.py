@@ -12,12 +12,14 @@ What it does:
 2. ``qpcom compare --protocol radial,continuation,concave`` on the border scenarios with
    the pseudo-inverse method of the project and the fastest QP route, into
    ``comparisons/results/protocols`` — inner borders, folds and lobes.
-3. ``timing.json`` in the results: wall times of each run (and of a cold first run with
-   ``--cold``: references rebuilt in a temporary cache), the command lines, the versions
-   and the machine.
+3. ``timing.json`` in the results: wall times of each run (and of a first run with
+   ``--cold``: an empty temporary cache, so the regions shipped with the package are
+   loaded and only the others are built, in parallel when cores are free), the command
+   lines, the cores used, the versions and the machine.
 
-The reference regions are cached (``$QPCOM_CACHE`` or ``~/.cache/qpcom``), so only the
-first run builds them.
+The reference regions of the default scenarios ship with the package
+(``qpcom/region/data``); others are cached (``$QPCOM_CACHE`` or ``~/.cache/qpcom``), so
+only the first run that needs them builds them.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from pathlib import Path
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from qpcom.cli import main as qpcom_main  # noqa: E402 (after the matplotlib back end)
+from qpcom.harness.references import free_cores  # noqa: E402
 from qpcom.harness.tables import environment  # noqa: E402
 from qpcom.methods.qp import backends  # noqa: E402
 
@@ -76,7 +79,7 @@ def main() -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    timing: dict = {"environment": environment(), "runs": []}
+    timing: dict = {"environment": environment(), "cores_used": free_cores(), "runs": []}
 
     if args.cold:
         with tempfile.TemporaryDirectory() as cache:
@@ -84,7 +87,7 @@ def main() -> int:
             code, secs, _ = _run(argv)
             timing["runs"].append(
                 {
-                    "what": "cold first run (references built)",
+                    "what": "first run, empty cache (shipped references loaded, others built)",
                     "argv": argv,
                     "exit": code,
                     "seconds": [secs],

@@ -131,8 +131,6 @@ class RouteOutcome:
     def reason(self, preset: dict[str, Any]) -> str:
         """Why the route failed: the first level not accepted, its status and residuals."""
         bad = next((i for i, lv in enumerate(self.levels) if not lv.ok), len(self.levels) - 1)
-        if bad < 0:
-            return "no level solved"
         lv = self.levels[bad]
         c = lv.certificate
         return (

@@ -1,4 +1,4 @@
-"""Every threshold of the QP layer, in one place.
+"""Every threshold and fixed constant of the QP layer, in one place.
 
 The acceptance thresholds of a level's certificate are per tolerance preset
 (:data:`qpcom.methods.qp.backends.PRESETS`); the solvers' own stand-ins for infinity are

@@ -328,3 +328,24 @@ def test_mismatched_inputs_are_refused():
     errors = [t.error(m, fr) for t in sc.tasks]
     with pytest.raises(InvalidInputError, match="levels, errors, jacobians"):
         stack_sqp_step(m, sc.tasks, sc.q0, fr, errors, [], m.lower, m.upper)
+
+
+def test_escape_leaves_a_stationary_maximum():
+    """A straight chain pointing away from a CoM goal behind it, its first link's tip
+    held: first-order stationary, negative curvature on the held manifold."""
+    m = qpcom.PlanarChain([1.0, 1.0, 1.0], [1.0, 1.0, 1.0], [-3.0] * 3, [3.0] * 3)
+    q = np.zeros(3)
+    tasks = [qpcom.EffectorTask(m.effector(q, 0), body=0), qpcom.CoMTask([-5.0, 0.0])]
+    assert max(stack_stationarity(m, tasks, q, STATIONARITY)) <= STATIONARITY
+    fr = m.frames(q)
+    errors = [t.error(m, fr) for t in tasks]
+    jacobians = [t.jacobian(m, fr) for t in tasks]
+    out = stack_finish_step(
+        m, tasks, q, fr, errors, jacobians, m.lower, m.upper, STATIONARITY, escape=True
+    )
+    assert out is not None and out[1]["min_curvature"] < 0
+    assert out[1]["merit"][1] < out[1]["merit"][0]
+    q, info = finish_loop(m, tasks, q, lambda x: x, tol=STATIONARITY, max_iters=MAX_ITERS)
+    assert info["converged"] and info["fallback_steps"] == 0
+    assert np.linalg.norm(tasks[0].error(m, m.frames(q))) <= HELD_RTOL * m.reach
+    assert np.linalg.norm(tasks[1].error(m, m.frames(q))) < np.linalg.norm(errors[1])

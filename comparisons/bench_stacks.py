@@ -16,6 +16,7 @@ markdown table and writes comparisons/results/bench_stacks.md.
 from __future__ import annotations
 
 import argparse
+import math
 import platform
 import time
 import warnings
@@ -51,7 +52,8 @@ def goal_sets(sc, reference, far: int, near: int, concave: int, seed: int):
     rad = 0.03 * np.sqrt(rng.uniform(0, 1, near))
     out = [("far", g) for g in radial_goals(sc, far, seed=seed)]
     out += [("near", c0 + r * np.array([np.cos(a), np.sin(a)])) for a, r in zip(ang, rad)]
-    out += [("concave", g) for g in concave_goals(reference, concave, seed=seed)]
+    if reference is not None:
+        out += [("concave", g) for g in concave_goals(reference, concave, seed=seed)]
     return out
 
 
@@ -62,14 +64,15 @@ def measure(sc, tasks, q, steps, seconds, reference, tol_global):
     jacobians = [t.jacobian(m, fr) for t in tasks]
     stat = max(stationarity_levels(jacobians, errors, q, m.lower, m.upper))
     goal = tasks[1].target
-    d_star = float(reference.distance(goal[None])[0])
-    glob = float(np.linalg.norm(errors[1])) - d_star
+    glob = math.nan
+    if reference is not None:
+        glob = float(np.linalg.norm(errors[1])) - float(reference.distance(goal[None])[0])
     return {
         "stationarity": stat,
         "drift": float(np.linalg.norm(errors[0])),
         "steps": steps,
         "seconds": seconds,
-        "global": glob <= tol_global,
+        "global": glob <= tol_global if reference is not None else math.nan,
         "inside": bool(np.all(m.lower <= q) and np.all(q <= m.upper)),
     }
 
@@ -91,6 +94,11 @@ def run_route(sc, tasks, method, qp, finish, max_iters):
     return q, info["steps"], time.perf_counter() - t0
 
 
+def pct(x: float) -> str:
+    """Return a share as a percentage, or a dash where it was not measured."""
+    return "–" if math.isnan(x) else f"{100 * x:.0f} %"
+
+
 def summary(rows):
     st = np.array([r["stationarity"] for r in rows])
     return {
@@ -108,6 +116,11 @@ def main() -> None:
     ap.add_argument("--far", type=int, default=16)
     ap.add_argument("--near", type=int, default=12)
     ap.add_argument("--concave", type=int, default=12)
+    ap.add_argument(
+        "--no-reference",
+        action="store_true",
+        help="skip the reference region: no concave goals, no global-optimum column",
+    )
     ap.add_argument("--max-iters", type=int, default=DriverSettings().max_iters)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_stacks.md"))
     args = ap.parse_args()
@@ -121,7 +134,7 @@ def main() -> None:
     by_start: dict[tuple[str, str, str], list[dict]] = {}
     n_goals = 0
     for si, (start, sc) in enumerate(starts.items()):
-        ref = reference_region(sc)
+        ref = None if args.no_reference else reference_region(sc)
         tol_global = success_tolerance(sc.model, ref)
         goals = goal_sets(sc, ref, args.far, args.near, args.concave, seed=si)
         n_goals += len(goals)
@@ -151,7 +164,7 @@ def main() -> None:
         s = summary(rows)
         lines.append(
             f"| {label} | {fin} | {100 * s['stationary']:.0f} % | {s['drift']:.1e} | "
-            f"{s['steps']:.0f} | {s['seconds']:.3f} | {100 * s['global']:.0f} % | "
+            f"{s['steps']:.0f} | {s['seconds']:.3f} | {pct(s['global'])} | "
             f"{'yes' if s['inside'] else 'NO'} |"
         )
     lines += ["", "Per goal kind (stationary ≤ 1e-9 / at the global optimum):", ""]
@@ -162,8 +175,7 @@ def main() -> None:
             rows = kinds.get((label, fin, kind), [])
             if rows:
                 s = summary(rows)
-                cells.append(f"{100 * s['stationary']:.0f} % / {100 * s['global']:.0f} % "
-                             f"({len(rows)})")  # fmt: skip
+                cells.append(f"{pct(s['stationary'])} / {pct(s['global'])} ({len(rows)})")
             else:
                 cells.append("–")
         lines.append(f"| {label} | {fin} | " + " | ".join(cells) + " |")

@@ -21,26 +21,32 @@ by the null-space method: ``A_F = U S Vᵀ`` (rank-revealing: singular values be
 ``RANK_RTOL · σ_max`` are dropped, a singular held posture gets the least-squares
 multipliers), ``d_F = d_R + Z y`` with the minimum-norm range step ``d_R = -A_F⁺ c`` and
 ``(Zᵀ W_FF Z + τ I) y = -Zᵀ(∇f_F + W_FF d_R)``, where ``τ >= 0`` lifts the reduced
-Hessian's smallest eigenvalue to ``max(PD_RTOL ‖H_Z‖, ‖Zᵀ∇f‖)`` (a Levenberg shift that
-vanishes at a nondegenerate minimum, so the step is Newton's there). At a stationary
-point with negative curvature on the null space, the step follows its eigenvector.
+Hessian's smallest eigenvalue to ``max(PD_RTOL ‖H_Z‖, ‖Zᵀ∇f‖ / TRUST_RADIUS)`` (a
+Levenberg shift that vanishes near a nondegenerate minimum, so the step is Newton's
+there, and that keeps ``|y| <= TRUST_RADIUS`` where ``H_Z`` is indefinite or singular).
+At a stationary point with negative curvature on the null space (``escape``), the step
+follows its eigenvector instead.
 
 Active set: joints at a limit whose Lagrangian gradient (least-squares ``λ``) points
-inward are released; joints the step would carry across a bound are stopped on it and
-the step is solved again on the others. Acceptance: the exact penalty
-``φ = f + μ|c|₁`` with ``μ = PENALTY_FACTOR · |λ|∞`` (above the multipliers, so the last
-level can never buy progress with a higher level's error), Armijo along ``q + α d``
-projected on the box; every trial point gets a second-order correction (Gauss–Newton
-restoration of ``c`` with the Jacobian at the trial point), which also avoids the
-Maratos effect; and no trial is accepted that raises a higher level's ``|c_h|`` above
-``max(|c_h(q)|, hold)``. Near a nondegenerate solution the steps are Newton's and
-converge quadratically.
+inward are released; joints on a bound that the step would push across it are held and
+the step solved again; the step is then cut at the first bound it reaches (that joint
+stops on it, and is held from the next step on), else searched along its projection on
+the box, else replaced by projected steepest descent on the linearised manifold.
+Acceptance: the exact penalty ``φ = f + μ|c|₁`` with ``μ = PENALTY_FACTOR · |λ|∞``
+(above the multipliers, so the last level can never buy progress with a higher level's
+error), Armijo on halvings of ``α``; every trial point gets a second-order correction
+(Gauss–Newton restoration of ``c`` with the Jacobian at the trial point), which also
+avoids the Maratos effect; and no trial is accepted that raises a higher level's
+``|c_h|`` above ``max(|c_h(θ)|, HOLD_RTOL · reach)``.
 
 Higher levels that are not satisfiable (an effector target out of reach) are finished
-lexicographically by :func:`stack_finish_step`: level 1 is minimised first; once it is
-stationary its value is held (the constraint becomes ``x_1(θ) = x_1(θ_now)``: every
-posture with that value has the same, minimal, level-1 error, so level 1's first-order
-optimality is kept), and the next level is minimised on that manifold, and so on.
+lexicographically by :func:`stack_finish_step`: going down the stack, the first level
+that is neither satisfiable nor stationary is minimised with the levels above held;
+a satisfiable level is held by its target, an unsatisfiable stationary one by its
+first-order optimality (its gradient on the free joints stays zero: the constraint's
+Jacobian is the rows of its Hessian), with the bounds it presses on locked for the
+levels below (Escande, Mansard & Wieber 2014; Pfeiffer, Escande & Kheddar, nonlinear
+hierarchical least squares). The coverage is in ``docs/stacks.md``.
 
 Functions over arrays and tasks only: no driver state.
 """

@@ -46,10 +46,10 @@ __all__ = [
 
 BUILD_RESOLUTION = 200
 """The resolution :data:`BUILD_SECONDS` were measured at."""
-BUILD_SECONDS = {"arm3": 36.0, "arm20": 317.0, "arm20-fixed-end": 330.0}
-"""Measured wall time [s] of one build of each named scenario's reference at
-:data:`BUILD_RESOLUTION` with the default samples, one build at a time on a busy
-two-core machine (``docs/harness.md`` says how to measure them again)."""
+BUILD_SECONDS = {"arm3": 36.0, "arm20": 317.0, "arm20-fixed-end": 490.0}
+"""Wall time [s] of one build of each named scenario's reference at
+:data:`BUILD_RESOLUTION` with the default samples on the project's two-core machine
+(``docs/harness.md``: where each number comes from and how to measure it again)."""
 SECONDS_PER_JOINT = 16.0
 """Estimate [s per joint at :data:`BUILD_RESOLUTION`] for scenarios not in
 :data:`BUILD_SECONDS` (arm3: 12, arm20: 16)."""

@@ -22,8 +22,7 @@ from tolerances import (
 
 import qpcom
 from qpcom.harness import compare as cmpmod
-from qpcom.harness import references
-from qpcom.harness import tables
+from qpcom.harness import references, tables
 from qpcom.harness.records import Comparison, PointRecord
 from qpcom.harness.tables import csv_text, format_value, json_text, markdown_table
 from qpcom.optimality import stationarity

@@ -366,20 +366,27 @@ def _port(text: str) -> int:
 
 
 def _check_address(parser: argparse.ArgumentParser, address: str) -> None:
-    """Exit 2 naming ``--address`` unless this machine can listen on ``address``."""
+    """Exit 2 naming ``--address`` unless this machine can listen on ``address``.
+
+    The address must resolve, and one of the addresses it resolves to must be bindable
+    (a socket is bound to a free port of it and closed).
+    """
     try:
         infos = socket.getaddrinfo(address, None, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
     except (OSError, UnicodeError) as e:
         parser.error(f"argument --address: cannot resolve {address!r} ({e})")
-    family, _, _, _, sockaddr = infos[0]
-    try:
-        with socket.socket(family, socket.SOCK_STREAM) as sock:
-            sock.bind((sockaddr[0], 0))
-    except OSError as e:
-        parser.error(
-            f"argument --address: cannot listen on {address!r} ({e.strerror or e}); "
-            "give an address of this machine, e.g. 127.0.0.1 or 0.0.0.0"
-        )
+    failure = ""
+    for family, _, _, _, sockaddr in infos:
+        try:
+            with socket.socket(family, socket.SOCK_STREAM) as sock:
+                sock.bind((sockaddr[0], 0))
+            return
+        except OSError as e:
+            failure = str(e.strerror or e)
+    parser.error(
+        f"argument --address: cannot listen on {address!r} ({failure}); "
+        "give an address of this machine, e.g. 127.0.0.1 or 0.0.0.0"
+    )
 
 
 def _register_interactive(sub) -> None:

@@ -127,21 +127,23 @@ def commit_step(
     clamped: np.ndarray | None,
     lower: np.ndarray,
     upper: np.ndarray,
-    snap: tuple[np.ndarray, np.ndarray],
+    snap: tuple[np.ndarray, np.ndarray] | None,
 ) -> np.ndarray:
     """Commit a step: ``clip(q + dq)``, the clamped joints put on their limit.
 
     A joint the method clamped that lands within the ``snap`` thresholds of its limit is
-    put exactly on it (see :func:`snap_thresholds`). Returns the new posture (n,) [rad].
+    put exactly on it (see :func:`snap_thresholds`). ``snap=None`` says that the step box
+    is the joint limits (no joint step bound), so every clamped joint is at its limit
+    (within rounding) and is put on it. Returns the new posture (n,) [rad].
     """
     qn = np.minimum(np.maximum(q + dq, lower), upper)
     if clamped is not None and np.count_nonzero(clamped):
-        at = clamped == AT_LOWER
-        if np.count_nonzero(at):
-            np.copyto(qn, lower, where=at & (qn <= snap[0]))
-        at = clamped == AT_UPPER
-        if np.count_nonzero(at):
-            np.copyto(qn, upper, where=at & (qn >= snap[1]))
+        if snap is None:
+            np.copyto(qn, lower, where=clamped == AT_LOWER)
+            np.copyto(qn, upper, where=clamped == AT_UPPER)
+        else:
+            np.copyto(qn, lower, where=(clamped == AT_LOWER) & (qn <= snap[0]))
+            np.copyto(qn, upper, where=(clamped == AT_UPPER) & (qn >= snap[1]))
     return qn
 
 
@@ -178,12 +180,6 @@ def finish_scope(finish: str | None, levels: int, n: int) -> tuple[str | None, b
     return finish, True
 
 
-def _clamp(e: np.ndarray, max_norm: float) -> np.ndarray:
-    """``e`` scaled down to norm ``max_norm`` where it is longer (the error clamp)."""
-    nrm = math.sqrt(float(e.dot(e)))
-    return e * (max_norm / nrm) if nrm > max_norm else e
-
-
 class _Evaluator:
     """The task stack at one posture at a time: errors first, Jacobians on demand.
 
@@ -209,17 +205,18 @@ class _Evaluator:
             self.errors = [t.error(self.model, fr) for t in self.levels]
         return self.errors
 
-    def merit_of(self, errors: list[np.ndarray]) -> float:
-        """``½|e|²`` for one level; for a stack ``½|e_K|² + ρ Σ_{k<K} |e_k|``."""
+    def merit(self, q: np.ndarray) -> float:
+        """Return the merit at ``q``: ``½|e|²`` for one level, ``½|e_K|² + ρ Σ_{k<K} |e_k|`` for a stack."""
+        if q is not self.q:
+            fr = Frames(self.model, q)
+            self.q, self.frames = q, fr
+            self.errors = [t.error(self.model, fr) for t in self.levels]
+        errors = self.errors
         e = errors[-1]
         value = 0.5 * float(e.dot(e))
         for h in errors[:-1]:
             value += self.penalty * math.sqrt(float(h.dot(h)))
         return value
-
-    def merit(self, q: np.ndarray) -> float:
-        """Return the merit at posture ``q``."""
-        return self.merit_of(self.at(q))
 
 
 def solve(
@@ -285,11 +282,13 @@ def _drive(
     """Run the step loop of :func:`solve` (see the module docstring)."""
     lower, upper = model.lower, model.upper
     lo_atol, hi_atol = lower + LIMIT_ATOL, upper - LIMIT_ATOL
-    snap = snap_thresholds(lower, upper)
+    # With no joint step bound every clamp is at a joint limit: no thresholds needed.
+    snap = snap_thresholds(lower, upper) if math.isfinite(s.max_joint_step) else None
     single = len(levels) == 1
     finish_note, newton_ok = finish_scope(s.finish, len(levels), model.n)
     weights = [t.weight for t in levels]
     tol, max_step, backtrack = s.tol, s.max_step, s.safeguard == "backtrack"
+    max_step2 = max_step * max_step
     ev = _Evaluator(model, levels, q)
     merit = ev.merit
     count = np.count_nonzero
@@ -335,12 +334,13 @@ def _drive(
             break
         t0 = perf()
         iterations += 1
+        sq = [float(e.dot(e)) for e in errors]  # for the merit, the penalty, the clamp
+        f0 = 0.5 * sq[-1]
         if not single:
             # ρ above the higher levels' multipliers: moving the lower level can never pay
             # for a higher one.
-            e_last = errors[-1]
-            ev.penalty = 10.0 * max(math.sqrt(float(e_last.dot(e_last))), 1e-12)
-        f0 = ev.merit_of(errors)
+            ev.penalty = 10.0 * max(math.sqrt(sq[-1]), 1e-12)
+            f0 += ev.penalty * sum(map(math.sqrt, sq[:-1]))
         accepted = None
         if newton_ok and iterations > 1:
             curvature = levels[0].curvature(model, frames, -errors[0])
@@ -364,7 +364,7 @@ def _drive(
                 lower,
                 upper,
                 jacobians,
-                [_clamp(e, max_step) for e in errors],
+                [e * (max_step / math.sqrt(x)) if x > max_step2 else e for e, x in zip(errors, sq)],
                 weights,
                 None if posture is None else posture.error(model, frames),
                 s.damping,

@@ -32,7 +32,6 @@ region keeps its own on purpose).
 
 from __future__ import annotations
 
-from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -60,7 +59,7 @@ def body_angles(model: PlanarTree, q: np.ndarray) -> np.ndarray:
     A cumulative sum for a chain, one product with the ancestor matrix for a tree.
     """
     if model.is_chain:
-        return q.cumsum(axis=-1)
+        return q.cumsum(-1)
     return q @ model.ancestors.T
 
 
@@ -94,6 +93,7 @@ class Frames:
     q : (n,) joint angles [rad]
     phi : (n,) absolute body angles [rad]
     com : (2,) total centre of mass ``G`` [length]
+    com_complex : complex, the same as ``G_x + i G_y``
     cos, sin : (n,) cosine and sine of ``phi``
     origins : (n, 2) joint origins ``O_i`` [length]
     u : (n, 2) per-body CoM contributions ``R(phi_k) a_k`` [length]
@@ -101,54 +101,75 @@ class Frames:
     com_jacobian : (2, n) kinetic Jacobian ``z x T_j`` [length/rad]
     """
 
+    __slots__ = ("model", "q", "phi", "com_complex", "_com", "_rot", "_u", "_t", "_subtree",
+                 "_jacobian", "_origins")  # fmt: skip
+
     def __init__(self, model: PlanarTree, q: np.ndarray):
         self.model = model
         self.q = q
         self.phi = body_angles(model, q)
         self._rot = np.exp(1j * self.phi)
         self._u = model.com_lever * self._rot
-        g = model.com_origin + complex(self._u.sum())
-        self.com = np.array((g.real, g.imag))
+        self.com_complex = model.com_origin + complex(self._u.sum())
+        # Computed on first use and kept (plain caching: the CoM alone is the hot path).
+        self._com: np.ndarray | None = None
+        self._t: np.ndarray | None = None
         self._subtree: np.ndarray | None = None
         self._jacobian: np.ndarray | None = None
+        self._origins: np.ndarray | None = None
+
+    @property
+    def com(self) -> np.ndarray:
+        """(2,) total centre of mass ``G`` [length]."""
+        if self._com is None:
+            g = self.com_complex
+            self._com = np.array((g.real, g.imag))
+        return self._com
+
+    def _subtree_complex(self) -> np.ndarray:
+        if self._t is None:
+            self._t = subtree_sums(self.model, self._u)
+        return self._t
 
     @property
     def subtree(self) -> np.ndarray:
         """(n, 2) subtree sums ``T_j`` [length]."""
-        if self._subtree is None:  # computed on first use (plain caching: a hot path)
-            t = subtree_sums(self.model, self._u)
-            self._subtree = np.ascontiguousarray(t).view(float).reshape(-1, 2)
+        if self._subtree is None:
+            t = np.ascontiguousarray(self._subtree_complex())
+            self._subtree = t.view(float).reshape(-1, 2)
         return self._subtree
 
     @property
     def com_jacobian(self) -> np.ndarray:
         """(2, n) kinetic Jacobian ``J_G`` of paper eq. (7) [length/rad]."""
         if self._jacobian is None:
-            t = subtree_sums(self.model, self._u)
+            t = self._subtree_complex()
             J = np.empty((2, t.shape[0]))
             np.negative(t.imag, out=J[0])
             J[1] = t.real
             self._jacobian = J
         return self._jacobian
 
-    @cached_property
+    @property
     def cos(self) -> np.ndarray:
         """(n,) ``cos(phi)``."""
         return self._rot.real.copy()
 
-    @cached_property
+    @property
     def sin(self) -> np.ndarray:
         """(n,) ``sin(phi)``."""
         return self._rot.imag.copy()
 
-    @cached_property
+    @property
     def u(self) -> np.ndarray:
         """(n, 2) per-body CoM contributions [length]."""
         return self._u.view(float).reshape(-1, 2)
 
-    @cached_property
+    @property
     def origins(self) -> np.ndarray:
         """(n, 2) joint origins ``O_i`` in world coordinates [length]."""
+        if self._origins is not None:
+            return self._origins
         model = self.model
         rot = self._rot
         if model.is_chain:
@@ -160,7 +181,8 @@ class Frames:
             parent_rot = np.where(model.parents >= 0, rot[model.parents], 1.0)
             o = model.ancestors @ (parent_rot * model.offset_complex)
         o = o + model.base_complex
-        return o.view(float).reshape(-1, 2)
+        self._origins = o.view(float).reshape(-1, 2)
+        return self._origins
 
     def __repr__(self) -> str:
         """Short description with the CoM."""

@@ -53,11 +53,24 @@ def projected_gradient_violation(
     return v
 
 
+def _violation_sq(grad: np.ndarray, at_lower: np.ndarray, at_upper: np.ndarray) -> float:
+    """Return ``|projected_gradient_violation|²`` of one (n,) gradient.
+
+    A masked pass runs for a side only where that side has a joint (the same numbers).
+    """
+    lo, hi = np.count_nonzero(at_lower), np.count_nonzero(at_upper)
+    if lo or hi:
+        grad = grad.copy()
+        if lo:
+            np.minimum(grad, 0.0, out=grad, where=at_lower)
+        if hi:
+            np.maximum(grad, 0.0, out=grad, where=at_upper)
+    return float(grad.dot(grad))
+
+
 def gradient_stationarity(grad: np.ndarray, at_lower: np.ndarray, at_upper: np.ndarray) -> float:
     """Norm of :func:`projected_gradient_violation` for one level's gradient (n,)."""
-    if np.count_nonzero(at_lower) or np.count_nonzero(at_upper):
-        grad = projected_gradient_violation(grad, at_lower, at_upper)
-    return math.sqrt(float(grad.dot(grad)))
+    return math.sqrt(_violation_sq(grad, at_lower, at_upper))
 
 
 def stationarity_levels(

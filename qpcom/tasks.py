@@ -102,7 +102,8 @@ class CoMTask(Task):
 
     def error(self, model: PlanarTree, frames: Frames) -> np.ndarray:
         """Return ``goal - G(q)`` (2,) [length]."""
-        return self.goal - frames.com
+        g = frames.com_complex
+        return np.array((self.goal[0] - g.real, self.goal[1] - g.imag))
 
     def jacobian(self, model: PlanarTree, frames: Frames) -> np.ndarray:
         """Return the kinetic Jacobian ``J_G`` (2, n) [length/rad]."""

@@ -8,7 +8,6 @@ every QP solver.
 
 from __future__ import annotations
 
-import functools
 import importlib
 from collections.abc import Callable
 
@@ -42,7 +41,11 @@ def step_solver(method: str, qp: QPOptions | None = None) -> StepSolver:
         changes; see :func:`~qpcom.methods.cic.cic_step`).
     """
     if method in CIC_VARIANTS:
-        return functools.partial(cic_step, variant=method, warm_start="bounds")
+
+        def step(problem: StepProblem) -> StepSolution:
+            return cic_step(problem, method, True, "bounds")
+
+        return step
     if method != "qp":
         raise UnknownNameError("method", method, METHODS)
     qp = QPOptions() if qp is None else qp

@@ -169,7 +169,6 @@ def _advance_to_bound(dq, z, lb, ub, below, above, released, free, fixed_dq, cla
 def cic_step(
     problem: StepProblem,
     variant: str = "cic-active",
-    *,
     closed_form: bool = True,
     warm_start: np.ndarray | str | None = None,
 ) -> StepSolution:
@@ -210,7 +209,6 @@ def cic_step(
         solve_free = _cascade_solver(problem)
     count = np.count_nonzero  # cheaper than ndarray.any() on small arrays
     fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
-    clamped = np.zeros(n, dtype=int)
     if warm_start is not None and variant == "cic-active" and single and problem.damping > 0:
         lo, hi = lb == 0.0, ub == 0.0
         if not isinstance(warm_start, str):
@@ -218,6 +216,8 @@ def cic_step(
             hi &= warm_start == AT_UPPER
         clamped = hi.astype(int)
         clamped[lo] = AT_LOWER
+    else:
+        clamped = np.zeros(n, dtype=int)
     free = clamped == 0
     moved = False  # whether a fixed joint has a non-zero step (else no target shift)
 
@@ -226,7 +226,8 @@ def cic_step(
     while True:
         passes += 1
         dq = solve_free(free, fixed_dq, moved)
-        violating = ((dq < lb) | (dq > ub)) & free
+        # A fixed joint's step is its fixed value, inside the box: only free joints violate.
+        violating = (dq < lb) | (dq > ub)
         if not count(violating):
             break
         below = violating & (dq < lb)

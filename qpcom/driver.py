@@ -371,6 +371,7 @@ def _drive(
                 s.rank_tol,
                 s.max_joint_step,
                 s.cascade,
+                1.0 if posture is None else posture.weight,
             )
             sol = solve_step(problem)
             passes.append(sol.passes)

@@ -44,6 +44,9 @@ class StepProblem:
         Bound on ``|Δθ_i|`` [rad] (``inf`` for none).
     cascade : {"optimal", "printed"}
         Cascade form of the pseudo-inverse methods.
+    posture_weight : float
+        Weight ``w_z`` of the posture term in the weighted formulation (the
+        :class:`~qpcom.tasks.PostureTask`'s weight).
 
     Attributes
     ----------
@@ -64,6 +67,7 @@ class StepProblem:
         "rank_tol",
         "max_joint_step",
         "cascade",
+        "posture_weight",
         "lb",
         "ub",
     )
@@ -81,6 +85,7 @@ class StepProblem:
         rank_tol: float,
         max_joint_step: float = math.inf,
         cascade: str = "optimal",
+        posture_weight: float = 1.0,
     ):
         self.q = q
         self.lower = lower
@@ -93,6 +98,7 @@ class StepProblem:
         self.rank_tol = rank_tol
         self.max_joint_step = max_joint_step
         self.cascade = cascade
+        self.posture_weight = posture_weight
         lb = lower - q
         ub = upper - q
         if max_joint_step < math.inf:

@@ -25,7 +25,6 @@ from qpcom.methods.qp import FORMULATIONS, formulations, make_qp_solver
 from qpcom.methods.qp.backends import PRESETS, installed_backends, make_backend
 from qpcom.methods.qp.backends.base import LevelQP
 from qpcom.methods.qp.levels import ACCEPTED, certify, solve_level
-from qpcom.methods.qp.thresholds import WEIGHTED_POSTURE_WEIGHT
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
 
 HAVE_DAQP = "daqp" in installed_backends()
@@ -268,12 +267,12 @@ def test_weighted_approaches_prioritized_and_differs_when_tasks_conflict(fixed_e
 
 
 @pytest.mark.parametrize("seed,levels,chain", CASES[::3])
-def test_weighted_posture_term_uses_the_documented_weight(seed, levels, chain):
+def test_weighted_posture_term_uses_the_posture_weight(seed, levels, chain):
     """No bound active: the weighted step is the closed-form minimiser of
-    ½Σw_k|J_k Δθ - Δx_k|² + ½λ²|Δθ|² + ½w_z|Δθ - Δz|², w_z = WEIGHTED_POSTURE_WEIGHT."""
+    ½Σw_k|J_k Δθ - Δx_k|² + ½λ²|Δθ|² + ½w_z|Δθ - Δz|², w_z the posture task's weight."""
     p, _ = _free_problem(seed, levels, chain)
     p.weights = [2.0**k for k in range(levels)]
-    wz = WEIGHTED_POSTURE_WEIGHT
+    p.posture_weight = wz = 0.25
     H = sum(w * J.T @ J for J, w in zip(p.jacobians, p.weights))
     H = H + (p.damping**2 + wz) * np.eye(p.n)
     rhs = sum(w * J.T @ dx for J, dx, w in zip(p.jacobians, p.targets, p.weights))

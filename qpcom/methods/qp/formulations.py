@@ -21,8 +21,8 @@ Formulations
     ``λ``): ``y = (J_k Z)⁺_λ (Δx_k - J_k Δθ_{k-1})``.
 ``"weighted"``
     one box QP ``min ½Σ_k w_k|J_k Δθ - Δx_k|² + ½λ²|Δθ|² + ½w_z|Δθ - Δz|²``, the soft
-    priorities of Pink and mink, ``w_z`` =
-    :data:`~qpcom.methods.qp.thresholds.WEIGHTED_POSTURE_WEIGHT`.
+    priorities of Pink and mink, ``w_z`` the posture task's weight
+    (:attr:`~qpcom.problem.StepProblem.posture_weight`).
 ``"hierarchical"`` (DAQP only)
     the prioritized step through DAQP's native hierarchy in one call. DAQP solves a
     hierarchical least-distance problem: level 0 hard; each later level's rows soft,
@@ -71,7 +71,6 @@ from qpcom.methods.qp.thresholds import (
     HIERARCHY_TASK_RHO,
     HIERARCHY_TASK_RHO_FLOOR,
     SNAP_ATOL,
-    WEIGHTED_POSTURE_WEIGHT,
 )
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
 from qpcom.settings import FORMULATIONS
@@ -231,8 +230,8 @@ def _weighted(problem: StepProblem, backend: Backend, preset: dict[str, Any]) ->
         g -= w * (J.T @ np.asarray(dx, float))
     H.flat[:: n + 1] += problem.damping**2
     if problem.posture is not None:
-        H.flat[:: n + 1] += WEIGHTED_POSTURE_WEIGHT
-        g -= WEIGHTED_POSTURE_WEIGHT * np.asarray(problem.posture, float)
+        H.flat[:: n + 1] += problem.posture_weight
+        g -= problem.posture_weight * np.asarray(problem.posture, float)
     res = solve_level(backend, LevelQP(H, g, None, lb, ub), preset)
     if not res.ok:
         return RouteOutcome(np.zeros(n), (res,), (), False, 1, res.seconds)

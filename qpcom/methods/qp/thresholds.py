@@ -22,7 +22,6 @@ __all__ = [
     "REFINE_ITERS_PER_ROW",
     "REFINE_ZERO",
     "SNAP_ATOL",
-    "WEIGHTED_POSTURE_WEIGHT",
 ]
 
 ACTIVE_ATOL = 1e-7
@@ -63,7 +62,3 @@ HIERARCHY_FLAGS = (1, 2, 3)
 """DAQP exit flags whose answer goes on to certification: 1 optimal, 2 optimal with soft
 rows violated (always, here), 3 a degenerate "constrained point" (a level that cycled,
 the point of the levels above; kept only if every level certifies)."""
-
-WEIGHTED_POSTURE_WEIGHT = 1.0
-"""Weight ``w_z`` of the posture term ``½w_z|Δθ - Δz|²`` of the weighted formulation
-(:class:`~qpcom.problem.StepProblem` carries no posture weight)."""

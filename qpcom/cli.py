@@ -407,7 +407,7 @@ def _register_interactive(sub) -> None:
     p.add_argument(
         "--backend",
         default=None,
-        help=f"QP back end for --method qp (None: {DEFAULT_BACKEND})",
+        help=f"QP back end for --method qp; None means the registry's default, {DEFAULT_BACKEND}",
     )
     p.add_argument("--gui", default="auto", choices=("auto", "tk", "webagg"), help="window")
     p.add_argument("--steps-per-frame", type=int, default=3, help="solver steps per frame")
@@ -485,7 +485,7 @@ def _wrapped_degrees(model, q: np.ndarray) -> list[float]:
     deg = np.degrees(q)
     free = ~(np.isfinite(model.lower) & np.isfinite(model.upper))
     deg[free] = 180.0 - np.mod(180.0 - deg[free], 360.0)
-    return deg.round(4).tolist()
+    return (deg.round(4) + 0.0).tolist()  # + 0.0: no "-0.0"
 
 
 def _run_solve(args: argparse.Namespace) -> int:

@@ -11,10 +11,14 @@ README = Path(__file__).resolve().parent.parent / "README.md"
 def test_library_example_runs(capsys):
     text = README.read_text(encoding="utf-8")
     section = text[text.index("## As a library") :]
-    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    section = section[: section.index("\n## ", 1)]
+    blocks = re.findall(r"```python\n(.*?)```", section, re.S)
+    assert len(blocks) >= 2
     namespace: dict = {}
-    exec(compile(code, str(README), "exec"), namespace)  # noqa: S102 - our own README
+    for code in blocks:  # every block of the section, in order, as a reader runs them
+        exec(compile(code, str(README), "exec"), namespace)  # noqa: S102 - our own README
     assert str(namespace["res"].status) == "converged"
     assert str(namespace["qp"].status) == "converged"
     assert len(namespace["outline"].points) == 360
     assert "converged" in capsys.readouterr().out
+    assert namespace["res"].settings["max_step"] == 0.02

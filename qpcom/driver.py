@@ -264,8 +264,8 @@ def solve(
     check_model(model)
     levels, posture = check_tasks(model, tasks)
     q = model.check_posture(q0, "q0", within_limits=True)
-    return _drive(model, levels, posture, q, method, step_solver(method, qp_options), s,
-                  qp_options, t_start)  # fmt: skip
+    step, qp_used = step_solver(method, qp_options)
+    return _drive(model, levels, posture, q, method, step, s, qp_used, t_start)
 
 
 def _drive(

@@ -157,3 +157,13 @@ def test_the_finish_steps_aside_on_very_large_figures():
     assert out.newton_steps[0] == 0
     assert out.result(0).finish == res.finish
     np.testing.assert_allclose(out.q[0], res.q, atol=1e-12)
+
+
+def test_a_qp_result_names_the_back_end_it_used():
+    sc = qpcom.scenario("arm3")
+    res = qpcom.solve(sc.model, [qpcom.CoMTask([1.0, 2.5])], sc.q0, method="qp")
+    assert res.backend == "proxsuite"
+    assert res.settings["qp"] == {"backend": "proxsuite", "formulation": "prioritized",
+                                  "tolerance": "default"}  # fmt: skip
+    raw = qpcom.solve(sc.model, [qpcom.CoMTask([1.0, 2.5])], sc.q0)
+    assert raw.backend is None and "qp" not in raw.settings

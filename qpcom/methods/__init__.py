@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from dataclasses import replace
 
 from qpcom.errors import UnknownNameError
 from qpcom.methods.cic import CIC_VARIANTS, cic_step
@@ -23,7 +24,7 @@ METHODS = (*CIC_VARIANTS, "qp")
 StepSolver = Callable[[StepProblem], StepSolution]
 
 
-def step_solver(method: str, qp: QPOptions | None = None) -> StepSolver:
+def step_solver(method: str, qp: QPOptions | None = None) -> tuple[StepSolver, QPOptions | None]:
     """Return the step solver of ``method``.
 
     Parameters
@@ -35,20 +36,21 @@ def step_solver(method: str, qp: QPOptions | None = None) -> StepSolver:
 
     Returns
     -------
-    callable
-        ``step(problem) -> StepSolution``. The CIC variants warm-start ``cic-active``'s
-        active set with the joints on a bound of the step box (only the pass count
-        changes; see :func:`~qpcom.methods.cic.cic_step`).
+    (callable, QPOptions or None)
+        ``step(problem) -> StepSolution``, and for ``"qp"`` the options with the back end
+        that was actually built named (the default resolved). The CIC variants
+        warm-start ``cic-active``'s active set with the joints on a bound of the step box
+        (only the pass count changes; see :func:`~qpcom.methods.cic.cic_step`).
     """
     if method in CIC_VARIANTS:
 
         def step(problem: StepProblem) -> StepSolution:
             return cic_step(problem, method, True, "bounds")
 
-        return step
+        return step, None
     if method != "qp":
         raise UnknownNameError("method", method, METHODS)
     qp = QPOptions() if qp is None else qp
     module = importlib.import_module("qpcom.methods.qp")
-    solver: StepSolver = module.make_qp_solver(qp.backend, qp.formulation, qp.tolerance)
-    return solver
+    solver = module.make_qp_solver(qp.backend, qp.formulation, qp.tolerance)
+    return solver, replace(qp, backend=solver.backend.name)

@@ -62,7 +62,14 @@ from qpcom.errors import InvalidInputError, SolverNotInstalledError, UnknownName
 from qpcom.methods.pseudoinverse import null_basis
 from qpcom.methods.qp.backends import check_preset, make_backend, versions
 from qpcom.methods.qp.backends.base import Backend, LevelQP, QPAnswer
-from qpcom.methods.qp.levels import LevelResult, accept, sign_multipliers, solve_level
+from qpcom.methods.qp.levels import (
+    LevelResult,
+    accept,
+    failed_level,
+    sign_multipliers,
+    solve_level,
+    worst,
+)
 from qpcom.methods.qp.thresholds import (
     ACTIVE_ATOL,
     HIERARCHY_BOX_RHO,
@@ -93,6 +100,9 @@ class RouteOutcome:
     ok : whether every level was accepted.
     passes : QP solves (one per level, or one for a single-call route).
     solver_seconds : the solver's wall time over the route [s].
+    posture_fallback : why the posture level failed, when it did: the step is then the
+        task levels' step (the posture level is a regulariser), the failed posture level
+        is the last of ``levels`` and counts in no residual; ``None`` otherwise.
     """
 
     dq: np.ndarray
@@ -101,42 +111,57 @@ class RouteOutcome:
     ok: bool
     passes: int
     solver_seconds: float
+    posture_fallback: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """Status, per-level results and the largest residuals, as a plain dictionary."""
+        """Status, per-level results and the largest residuals, as a plain dictionary.
+
+        The residuals are NaN-propagating maxima (:func:`~qpcom.methods.qp.levels.worst`)
+        over the levels the step is made of (not a failed posture level that was fallen
+        back from); ``posture_fallback`` is there when set.
+        """
         levels = []
         primal = dual = comp = 0.0
+        counted = len(self.levels) - (self.posture_fallback is not None)
         for i, lv in enumerate(self.levels):
             d = lv.as_dict()
             if i < len(self.projected_away):
                 d["projected_away"] = self.projected_away[i]
             levels.append(d)
+            if i >= counted:
+                continue
             c = lv.certificate
             if i == 0:
                 primal, dual, comp = c.primal, c.dual, c.complementarity
             else:
-                primal, dual = max(primal, c.primal), max(dual, c.dual)
-                comp = max(comp, c.complementarity)
+                primal, dual = worst(primal, c.primal), worst(dual, c.dual)
+                comp = worst(comp, c.complementarity)
+        extra = {} if self.posture_fallback is None else {"posture_fallback": self.posture_fallback}
         return {
             "status": "solved" if self.ok else "failed",
             "levels": levels,
             "primal_residual": primal,
             "dual_residual": dual,
             "complementarity": comp,
-            "bound_violation_before_projection": max(self.projected_away, default=0.0),
+            "bound_violation_before_projection": worst(0.0, *self.projected_away),
             "solve_seconds": self.solver_seconds,
+            **extra,
         }
 
     def reason(self, preset: dict[str, Any]) -> str:
         """Why the route failed: the first level not accepted, its status and residuals."""
         bad = next((i for i, lv in enumerate(self.levels) if not lv.ok), len(self.levels) - 1)
-        lv = self.levels[bad]
-        c = lv.certificate
-        return (
-            f"level {bad + 1}: solver status {lv.status!r}, primal residual {c.primal:.3g}, "
-            f"dual residual {c.dual:.3g} (accepted: {preset['accept_primal']:.0e} / "
-            f"{preset['accept_dual']:.0e} x scale {c.scale:.3g})"
-        )
+        return _level_reason(bad, self.levels[bad], preset)
+
+
+def _level_reason(bad: int, lv: LevelResult, preset: dict[str, Any]) -> str:
+    """``"level k: solver status ..., residuals (accepted: ...)"`` for level ``bad`` (0-based)."""
+    c = lv.certificate
+    return (
+        f"level {bad + 1}: solver status {lv.status!r}, primal residual {c.primal:.3g}, "
+        f"dual residual {c.dual:.3g} (accepted: {preset['accept_primal']:.0e} / "
+        f"{preset['accept_dual']:.0e} x scale {c.scale:.3g})"
+    )
 
 
 def _null_bases(problem: StepProblem) -> list[np.ndarray | None]:
@@ -180,12 +205,15 @@ def _cascade(
     problem: StepProblem,
     bases: list[np.ndarray | None],
     level_result: Callable[[int, LevelQP], LevelResult],
+    preset: dict[str, Any],
     solver_seconds: float | None = None,
 ) -> RouteOutcome:
     """Solve the prioritized levels in order (bases of :func:`_null_bases`), projecting each.
 
     ``level_result(k, level)`` certifies level ``k``; ``solver_seconds`` (``None``: the
-    sum of the levels') is the route's solver time.
+    sum of the levels') is the route's solver time. A failed task level fails the route;
+    a failed posture level (the last, a regulariser) does not: the step is then that of
+    the task levels, and ``posture_fallback`` says why (``preset``: for the message).
     """
     lb, ub = problem.lb, problem.ub
     lam2 = problem.damping**2
@@ -193,6 +221,7 @@ def _cascade(
     levels: list[LevelResult] = []
     away: list[float] = []
     ok = True
+    fallback = None
     tasks = len(problem.jacobians)
     for k, Z in enumerate(bases):
         # level 1 starts from the zero step: its bounds are the step box itself
@@ -206,17 +235,22 @@ def _cascade(
         res = level_result(k, level)
         levels.append(res)
         if not res.ok:
-            ok = False
+            if k >= tasks:  # the posture level: keep the task levels' step
+                fallback = f"{_level_reason(k, res, preset)}; the step is the task levels' step"
+            else:
+                ok = False
             break
         dq, viol = _project(dq + (res.y if Z is None else Z.dot(res.y)), lb, ub, res.z)
         away.append(viol)
     if solver_seconds is None:
         solver_seconds = float(sum(lv.seconds for lv in levels))
-    return RouteOutcome(dq, tuple(levels), tuple(away), ok, len(levels), solver_seconds)
+    return RouteOutcome(dq, tuple(levels), tuple(away), ok, len(levels), solver_seconds, fallback)
 
 
 def _prioritized(problem: StepProblem, backend: Backend, preset: dict[str, Any]) -> RouteOutcome:
-    return _cascade(problem, _null_bases(problem), lambda k, lv: solve_level(backend, lv, preset))
+    return _cascade(
+        problem, _null_bases(problem), lambda k, lv: solve_level(backend, lv, preset), preset
+    )
 
 
 def _weighted(problem: StepProblem, backend: Backend, preset: dict[str, Any]) -> RouteOutcome:
@@ -309,16 +343,29 @@ def _hierarchical(problem: StepProblem, backend: Backend, preset: dict[str, Any]
             A_k = np.vstack((A_k, D))
             t_k = np.concatenate((dx, np.zeros(sizes[k])))
         add(A_k, t_k, t_k, _hierarchy_rho(lam, "task"))
-    ans = backend.solve_hierarchy(
-        np.vstack(rows),
-        np.concatenate(lo),
-        np.concatenate(hi),
-        np.asarray(breaks),
-        np.concatenate(rho),
-    )
+    broken = None  # why DAQP gave no answer at all (it raised, or answered garbage)
+    try:
+        ans = backend.solve_hierarchy(
+            np.vstack(rows),
+            np.concatenate(lo),
+            np.concatenate(hi),
+            np.asarray(breaks),
+            np.concatenate(rho),
+        )
+    except Exception as e:  # noqa: BLE001 - any back-end failure is a failed level
+        broken = f"{type(e).__name__}: {e}"
+        ans = QPAnswer(np.zeros(nu), None, False, broken)
+    else:
+        if not isinstance(ans, QPAnswer) or not (
+            isinstance(ans.y, np.ndarray) and ans.y.shape == (nu,)
+        ):
+            broken = f"back end answer is not a QPAnswer with y of shape ({nu},)"
+            ans = QPAnswer(np.zeros(nu), None, False, broken)
     solved = ans.code in HIERARCHY_FLAGS and bool(np.all(np.isfinite(ans.y)))
 
     def certified(k: int, level: LevelQP) -> LevelResult:
+        if broken is not None:
+            return failed_level(level, broken)
         yk = ans.y[offs[k] : offs[k + 1]] if solved else np.zeros(sizes[k])
         _, slack_lo, slack_hi = level.slacks(yk)
         act_lo = slack_lo <= ACTIVE_ATOL
@@ -326,10 +373,9 @@ def _hierarchical(problem: StepProblem, backend: Backend, preset: dict[str, Any]
         z = sign_multipliers(level, level.H @ yk + level.g, act_lo, act_hi)
         return accept(level, QPAnswer(yk, z, solved, ans.status, code=ans.code), preset)
 
-    outcome = _cascade(problem, bases, certified, ans.seconds)
-    return RouteOutcome(
-        outcome.dq, outcome.levels, outcome.projected_away, outcome.ok, 1, outcome.solver_seconds
-    )
+    outcome = _cascade(problem, bases, certified, preset, ans.seconds)
+    outcome.passes = 1
+    return outcome
 
 
 _ROUTES: dict[str, Callable[[StepProblem, Backend, dict[str, Any]], RouteOutcome]] = {

@@ -44,14 +44,29 @@ __all__ = [
     "LevelResult",
     "accept",
     "certify",
+    "failed_level",
     "refine_active_set",
     "sign_multipliers",
     "solve_level",
+    "worst",
 ]
 
 ACCEPTED = ("solver", "active set", "refined active set")
 """Which candidate a level kept: the solver's answer, the exact solve on the solver's
 active set, or the active-set refinement's KKT point."""
+
+
+def worst(*values: float) -> float:
+    """Return the largest of ``values``, NaN when any of them is NaN.
+
+    Python's ``max`` drops a NaN unless it comes first (``max(0.0, nan) == 0.0``); a
+    residual that is NaN must never pass for a small one.
+    """
+    out = max(values)
+    for v in values:
+        if v != v:
+            return v
+    return out
 
 
 @dataclass(slots=True)
@@ -82,8 +97,11 @@ class Certificate:
 
     @property
     def exact(self) -> bool:
-        """Whether every residual is at round-off (:data:`~qpcom.methods.qp.thresholds.EXACT`)."""
-        return max(self.primal, self.dual, self.complementarity) <= EXACT * self.scale
+        """Whether every residual is at round-off (:data:`~qpcom.methods.qp.thresholds.EXACT`).
+
+        Never for a NaN residual.
+        """
+        return worst(self.primal, self.dual, self.complementarity) <= EXACT * self.scale
 
 
 @dataclass(slots=True)
@@ -180,7 +198,7 @@ def certify(
     slacks : ``level.slacks(y)`` when already computed.
     """
     _, slack_lo, slack_hi = level.slacks(y) if slacks is None else slacks
-    primal = -min(float(slack_lo.min()), float(slack_hi.min()), 0.0) if slack_lo.size else 0.0
+    primal = worst(-float(slack_lo.min()), -float(slack_hi.min()), 0.0) if slack_lo.size else 0.0
     grad = level.H.dot(y)
     grad += level.g
     if z is None:
@@ -264,7 +282,7 @@ def _rows_polish(
 
 
 def _polish_candidates(
-    level: LevelQP, answer: QPAnswer, slacks: tuple[np.ndarray, np.ndarray, np.ndarray]
+    level: LevelQP, z: np.ndarray | None, slacks: tuple[np.ndarray, np.ndarray, np.ndarray]
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """Exact solves on the active set the solver found: yields ``(y, z)`` candidates.
 
@@ -272,15 +290,18 @@ def _polish_candidates(
     inward, then only those with a strictly outward multiplier, then the rows whose
     multiplier points outward by more than ``OUTWARD_MULTIPLIER`` times the level's scale,
     at any distance from their bound (a first-order solver can stop a few 1e-6 short of a
-    bound whose multiplier is clearly outward). A set equal to the one before it is not
-    solved twice.
+    bound whose multiplier is clearly outward), provided that bound is finite. No set
+    takes an infinite bound as active (the first two sets cannot: the slack to an
+    infinite bound is infinite). A set equal to the one before it is not solved twice.
+    ``z`` is the solver's multipliers (``None``: none, all taken as zero).
     """
     _, slack_lo, slack_hi = slacks
-    z = answer.z if answer.z is not None else np.zeros(level.rows)
+    if z is None:
+        z = np.zeros(level.rows)
     near_lo = slack_lo <= ACTIVE_ATOL
     near_hi = slack_hi <= ACTIVE_ATOL
     zt = OUTWARD_MULTIPLIER * level.scale
-    third = (z < -zt, z > zt)
+    third = ((z < -zt) & (level.lo > -np.inf), (z > zt) & (level.hi < np.inf))
     if np.count_nonzero(near_lo) or np.count_nonzero(near_hi):
         first = (near_lo & (z <= 0), near_hi & (z >= 0))
         second = (near_lo & (z < 0), near_hi & (z > 0))
@@ -376,6 +397,42 @@ def refine_active_set(level: LevelQP, y0: np.ndarray) -> Iterator[tuple[np.ndarr
         side[wrong[0] if stalled else np.flatnonzero(act)[int(np.argmin(lam * sign))]] = 0
 
 
+def failed_level(level: LevelQP, status: str, answer: QPAnswer | None = None) -> LevelResult:
+    """Return a failed level: no usable answer (the back end raised or answered garbage).
+
+    ``y`` is the zero step, the residuals are infinite, ``ok`` is false and ``status``
+    says why; the solver's iterations, time and details come from ``answer`` when there is
+    one.
+    """
+    inf = np.inf
+    return LevelResult(
+        np.zeros(level.p),
+        None,
+        Certificate(inf, inf, inf, level.scale),
+        False,
+        "solver",
+        status,
+        False,
+        answer.iterations if answer is not None else 0,
+        answer.seconds if answer is not None else 0.0,
+        answer.extra if answer is not None else {},
+    )
+
+
+def _malformed(level: LevelQP, answer: Any) -> str | None:
+    """Why ``answer`` is not a :class:`QPAnswer` to ``level`` (wrong type or shape), or ``None``."""
+    if not isinstance(answer, QPAnswer):
+        return f"back end answer is a {type(answer).__name__}, not a QPAnswer"
+    for label, v, size in (("y", answer.y, level.p), ("z", answer.z, level.rows)):
+        if v is None and label == "z":
+            continue
+        if not isinstance(v, np.ndarray) or v.dtype.kind != "f":
+            return f"back end answer {label} is a {type(v).__name__}, not a float array"
+        if v.shape != (size,):
+            return f"back end answer {label} has shape {v.shape}, expected ({size},)"
+    return None
+
+
 def accept(
     level: LevelQP, answer: QPAnswer, preset: dict[str, Any], exact_answers: bool = True
 ) -> LevelResult:
@@ -388,10 +445,26 @@ def accept(
     active-set solver's usually are, ``exact_answers``) is kept as it is; the answer of a
     first-order solver (``exact_answers=False``) goes to the polish directly and is
     certified only if no polished candidate is accepted.
+
+    An answer of the wrong type or shape is a :func:`failed_level`. An answer with a
+    non-finite entry in ``y`` or ``z`` is not solved, whatever the solver said (its
+    status says ``non-finite answer``; a non-finite ``z`` is dropped): only a polished
+    candidate can then be accepted.
     """
+    bad = _malformed(level, answer)
+    if bad is not None:
+        return failed_level(level, bad, answer if isinstance(answer, QPAnswer) else None)
     y, z = answer.y, answer.z
-    polish = bool(preset["polish"])
+    solved, status = answer.solved, answer.status
     finite = np.count_nonzero(np.isfinite(y)) == y.shape[0]
+    if z is not None and np.count_nonzero(np.isfinite(z)) != z.shape[0]:
+        z = None
+        solved = False
+    if not finite:
+        solved = False
+    if solved is not answer.solved:
+        status = f"{status} (non-finite answer)"
+    polish = bool(preset["polish"])
     cert = None
     slacks = None
     if finite:
@@ -402,10 +475,10 @@ def accept(
         cert = Certificate(np.inf, np.inf, np.inf, level.scale)
     accepted = "solver"
     ok = None
-    if polish and not (answer.solved and cert is not None and cert.exact):
+    if polish and not (solved and cert is not None and cert.exact):
         routes: list[tuple[str, Iterator[tuple[np.ndarray, np.ndarray]]]] = []
         if slacks is not None:
-            routes.append(("active set", _polish_candidates(level, answer, slacks)))
+            routes.append(("active set", _polish_candidates(level, z, slacks)))
         start = y if finite else np.zeros(level.p)
         routes.append(("refined active set", refine_active_set(level, start)))
         for route, candidates in routes:
@@ -419,15 +492,15 @@ def accept(
     if cert is None:  # a first-order answer that no polished candidate replaced
         cert = certify(level, y, z, slacks)
     if ok is None:  # the solver's answer kept
-        ok = answer.solved and cert.within(preset)
+        ok = solved and cert.within(preset)
     return LevelResult(
         y,
         z,
         cert,
         ok,
         accepted,
-        answer.status,
-        answer.solved,
+        status,
+        solved,
         answer.iterations,
         answer.seconds,
         answer.extra,
@@ -435,5 +508,13 @@ def accept(
 
 
 def solve_level(backend: Backend, level: LevelQP, preset: dict[str, Any]) -> LevelResult:
-    """Solve ``level`` with ``backend`` and certify the answer (:func:`accept`)."""
-    return accept(level, backend.solve(level), preset, backend.exact_answers)
+    """Solve ``level`` with ``backend`` and certify the answer (:func:`accept`).
+
+    The back end's call is contained: whatever it raises is a :func:`failed_level` whose
+    status is the exception (``"RuntimeError: ..."``), never an exception of the step.
+    """
+    try:
+        answer = backend.solve(level)
+    except Exception as e:  # noqa: BLE001 - any back-end failure is a failed level
+        return failed_level(level, f"{type(e).__name__}: {e}")
+    return accept(level, answer, preset, backend.exact_answers)

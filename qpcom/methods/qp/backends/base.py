@@ -132,7 +132,11 @@ class Backend:
         self.settings = dict(settings)
 
     def solve(self, level: LevelQP) -> QPAnswer:
-        """Solve one level QP."""
+        """Solve one level QP.
+
+        Whatever this raises, and an answer of the wrong type or shape, is a failed level
+        of :func:`qpcom.methods.qp.levels.solve_level` (never an exception of the step).
+        """
         raise NotImplementedError
 
     @property

@@ -68,11 +68,15 @@ class OSQPBackend(Backend):
         self._work: dict[tuple[int, int | None], tuple[Any, np.ndarray, np.ndarray]] = {}
 
     def solve(self, level: LevelQP) -> QPAnswer:
-        """Solve ``level`` in the workspace of its shape."""
+        """Solve ``level`` in the workspace of its shape.
+
+        A call that raises drops the workspace (the exception goes to the caller).
+        """
         t0 = time.perf_counter()
         key = level.shape_key
         lo, hi = self.finite(level.lo), self.finite(level.hi)
         w = self._work.get(key)
+        fresh = w is None
         if w is None:
             P, A, (rows, cols) = _pattern(level)
             P.data = level.H[rows, cols].astype(float)
@@ -81,18 +85,20 @@ class OSQPBackend(Backend):
             solver = osqp.OSQP()
             solver.setup(P, level.g, A, lo, hi, verbose=False, **self._setup)
             w = self._work[key] = (solver, rows, cols)
-        else:
-            solver, rows, cols = w
-            kw = {"Px": level.H[rows, cols], "q": level.g, "l": lo, "u": hi}
-            if level.C is not None:
-                kw["Ax"] = level.C.T.ravel()
-            solver.update(**kw)
-        res = solver.solve(**self._solve_kw)
+        solver, rows, cols = w
+        try:
+            if not fresh:
+                kw = {"Px": level.H[rows, cols], "q": level.g, "l": lo, "u": hi}
+                if level.C is not None:
+                    kw["Ax"] = level.C.T.ravel()
+                solver.update(**kw)
+            res = solver.solve(**self._solve_kw)
+        except Exception:
+            del self._work[key]  # a workspace left in the middle of a call is not reused
+            raise
         solved = int(res.info.status_val) == 1
         x = np.array(res.x, dtype=float) if res.x is not None else np.zeros(level.p)
         z = np.array(res.y, dtype=float) if res.y is not None else None
-        if not np.all(np.isfinite(x)):
-            solved = False
         return QPAnswer(
             x,
             z,

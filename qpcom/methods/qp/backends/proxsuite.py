@@ -68,7 +68,10 @@ class ProxSuiteBackend(Backend):
         return qp.results
 
     def solve(self, level: LevelQP) -> QPAnswer:
-        """Solve ``level`` in the workspace of its shape (retried cold on failure)."""
+        """Solve ``level`` in the workspace of its shape (retried cold on failure).
+
+        A call that raises drops the workspace (the exception goes to the caller).
+        """
         t0 = time.perf_counter()
         key = level.shape_key
         qp = self._work.get(key)
@@ -76,12 +79,16 @@ class ProxSuiteBackend(Backend):
         if fresh:
             qp = self._work[key] = self._new(level)
         s = objective_scale(level)
-        res = self._run(qp, level, fresh, s)
-        retried = False
-        if res.info.status != self._solved:
-            retried = True
-            qp = self._work[key] = self._new(level)
-            res = self._run(qp, level, True, s)
+        try:
+            res = self._run(qp, level, fresh, s)
+            retried = False
+            if res.info.status != self._solved:
+                retried = True
+                qp = self._work[key] = self._new(level)
+                res = self._run(qp, level, True, s)
+        except Exception:
+            del self._work[key]  # a workspace left in the middle of a call is not reused
+            raise
         status = res.info.status
         name = self._status_names.get(status)
         if name is None:

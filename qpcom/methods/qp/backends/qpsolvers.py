@@ -50,7 +50,7 @@ class QpsolversBackend(Backend):
         return sp.csc_matrix(M) if self._sparse else M
 
     def solve(self, level: LevelQP) -> QPAnswer:
-        """Solve ``level`` through qpsolvers (a crash of the solver is a failed answer)."""
+        """Solve ``level`` through qpsolvers (a crash is contained by the caller)."""
         t0 = time.perf_counter()
         P, q = self._matrix(level.H), level.g
         if level.C is None:
@@ -63,17 +63,7 @@ class QpsolversBackend(Backend):
             G = self._matrix(np.vstack((level.C[up], -level.C[dn])))
             h = np.concatenate((level.hi[up], -level.lo[dn]))
             prob = qpsolvers.Problem(P, q, G=G, h=h)
-        try:
-            sol = qpsolvers.solve_problem(prob, solver=self.solver, **self._call_settings)
-        except Exception as e:  # noqa: BLE001 - any solver crash is a failed level
-            return QPAnswer(
-                np.zeros(level.p),
-                None,
-                False,
-                f"{type(e).__name__}: {e}",
-                0,
-                time.perf_counter() - t0,
-            )
+        sol = qpsolvers.solve_problem(prob, solver=self.solver, **self._call_settings)
         x = sol.x
         solved = bool(sol.found) and x is not None and bool(np.all(np.isfinite(x)))
         z = None

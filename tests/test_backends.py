@@ -116,3 +116,53 @@ def test_a_fast_path_loads_only_its_own_solver(name):
 
 def test_preset_names_are_the_settings_names():
     assert tuple(backends.PRESETS) == TOLERANCE_PRESETS
+
+
+def _qpsolvers_names() -> set[str]:
+    """Every solver name the installed qpsolvers knows (one ``<name>_solve_problem`` each)."""
+    import qpsolvers.solvers
+
+    suffix = "_solve_problem"
+    return {n[: -len(suffix)] for n in dir(qpsolvers.solvers) if n.endswith(suffix)}
+
+
+def test_one_install_table_covers_every_solver_qpsolvers_knows():
+    """Issue 12 item 10: one hint table, the PyPI package where it is not the solver name."""
+    assert _qpsolvers_names() <= set(backends.INSTALL)
+    hint = backends.install_hint
+    assert hint("qpsolvers:highs") == "install it with `pip install highspy`"
+    assert hint("highs") == hint("qpsolvers:highs")
+    assert hint("qpsolvers:gurobi") == "install it with `pip install gurobipy`"
+    assert hint("qpsolvers:copt") == "install it with `pip install coptpy`"
+    assert hint("qpsolvers:sip") == "install it with `pip install sip-qp-python`"
+    assert hint("qpsolvers:jaxopt_osqp") == "install it with `pip install jaxopt`"
+    for name in ("proxsuite", "qpsolvers:proxqp"):
+        assert hint(name) == "install it with `pip install proxsuite`"
+    for name in ("osqp", "daqp", "quadprog", "clarabel", "piqp", "cvxopt", "ecos", "scs"):
+        assert hint(f"qpsolvers:{name}") == f"install it with `pip install {name}`"
+    for name in ("hpipm", "qpoases", "qpswift", "nppro"):
+        assert hint(f"qpsolvers:{name}").startswith("it has no pip package; get it from ")
+    with pytest.raises(qpcom.UnknownNameError, match="quadprog"):
+        hint("cplexx")
+
+
+def test_unknown_backend_lists_every_known_name(monkeypatch):
+    with pytest.raises(qpcom.UnknownNameError) as info:
+        make_backend("cplexx")
+    listed = set(info.value.valid)
+    assert set(backends.FAST_PATHS) <= listed
+    assert {f"qpsolvers:{n}" for n in _qpsolvers_names()} <= listed
+    assert {"qpsolvers:quadprog", "qpsolvers:clarabel", "qpsolvers:piqp"} <= listed
+    assert backends.known_backends() == list(info.value.valid)
+
+
+def test_not_installed_message_uses_the_hint_table(monkeypatch):
+    monkeypatch.setattr(backends, "_qpsolvers_solvers", lambda: ["osqp"])
+    for name, says in (
+        ("qpsolvers:highs", "`pip install highspy`"),
+        ("gurobi", "`pip install gurobipy`"),
+        ("qpsolvers:hpipm", "no pip package; get it from https://github.com/giaf/hpipm"),
+    ):
+        with pytest.raises(qpcom.SolverNotInstalledError, match="not installed") as info:
+            make_backend(name)
+        assert says in str(info.value)

@@ -34,9 +34,12 @@ __all__ = [
     "DEFAULT_BACKEND",
     "FAST_PATHS",
     "PRESETS",
+    "INSTALL",
     "available_backends",
     "check_preset",
+    "install_hint",
     "installed_backends",
+    "known_backends",
     "make_backend",
     "native_settings",
     "versions",
@@ -48,27 +51,78 @@ DEFAULT_BACKEND = "proxsuite"
 # is qpcom.methods.qp.backends.<name>, and defines BACKEND, its Backend class).
 FAST_PATHS = {"proxsuite": "proxsuite", "osqp": "osqp", "daqp": "daqp"}
 
-# pip package per solver name, for the install hint.
-_PIP = {
-    "proxsuite": "proxsuite",
-    "proxqp": "proxsuite",
-    "osqp": "osqp",
-    "daqp": "daqp",
-    "quadprog": "quadprog",
-    "clarabel": "clarabel",
-    "piqp": "piqp",
-    "highs": "highspy",
-    "cvxopt": "cvxopt",
-    "ecos": "ecos",
-    "scs": "scs",
-    "mosek": "mosek",
-    "gurobi": "gurobipy",
-    "qpalm": "qpalm",
-    "qpax": "qpax",
-    "hpipm": "hpipm-python",
-    "kvxopt": "kvxopt",
-    "qpoases": "qpoases",
+# The qpsolvers name of a fast path's solver, where it differs from the fast path's.
+_QPSOLVERS_NAME = {"proxsuite": "proxqp"}
+
+# How to install each solver qpsolvers knows (qpsolvers 4.13, by its qpsolvers name): the
+# PyPI package to pip install (qpsolvers' own extras name them), or, for the solvers
+# that have none, where to get it. The one table behind every install hint.
+INSTALL: dict[str, str] = {
+    "clarabel": "pip:clarabel",
+    "copt": "pip:coptpy",
+    "cvxopt": "pip:cvxopt",
+    "daqp": "pip:daqp",
+    "ecos": "pip:ecos",
+    "gurobi": "pip:gurobipy",
+    "highs": "pip:highspy",
+    "hpipm": "source:https://github.com/giaf/hpipm (its Python interface, hpipm_python)",
+    "jaxopt_osqp": "pip:jaxopt",
+    "kvxopt": "pip:kvxopt",
+    "mosek": "pip:mosek",
+    "nppro": "source:its vendor (NPPro is commercial)",
+    "osqp": "pip:osqp",
+    "pdhcg": "pip:pdhcg",
+    "piqp": "pip:piqp",
+    "proxqp": "pip:proxsuite",
+    "pyqpmad": "pip:pyqpmad",
+    "qpalm": "pip:qpalm",
+    "qpax": "pip:qpax",
+    "qpoases": "source:https://github.com/coin-or/qpOASES (its Python interface)",
+    "qpswift": "source:https://github.com/qpSWIFT/qpSWIFT (its Python interface, qpSWIFT)",
+    "qtqp": "pip:qtqp",
+    "quadprog": "pip:quadprog",
+    "scs": "pip:scs",
+    "sip": "pip:sip-qp-python",
 }
+"""Solver name -> ``"pip:<PyPI package>"`` or ``"source:<where to get it>"``
+(:func:`install_hint` words it)."""
+
+
+def _solver_name(name: str) -> str:
+    """Return the qpsolvers name of back end ``name`` (fast path, ``"qpsolvers:X"``, ``"X"``)."""
+    solver = name.split(":", 1)[1] if name.startswith("qpsolvers:") else name
+    return _QPSOLVERS_NAME.get(solver, solver)
+
+
+def known_backends() -> list[str]:
+    """Every back-end name qpcom knows, installed or not.
+
+    The fast paths, then ``"qpsolvers:<name>"`` for every solver qpsolvers knows
+    (:data:`INSTALL`), sorted; no solver is imported.
+    """
+    return list(FAST_PATHS) + [f"qpsolvers:{s}" for s in sorted(INSTALL)]
+
+
+def install_hint(name: str) -> str:
+    """How to install the solver of back end ``name``, as a phrase for a message.
+
+    ``"install it with `pip install highspy`"`` for ``"highs"`` or ``"qpsolvers:highs"``
+    (the PyPI package, which need not be the solver's name), ``"it has no pip package;
+    get it from ..."`` for the solvers PyPI does not have.
+
+    Raises
+    ------
+    UnknownNameError
+        ``name`` is not in :func:`known_backends` (with or without ``"qpsolvers:"``).
+    """
+    solver = _solver_name(name) if isinstance(name, str) else None
+    if solver not in INSTALL:
+        raise UnknownNameError("backend", name, known_backends())
+    kind, where = INSTALL[solver].split(":", 1)
+    if kind == "pip":
+        return f"install it with `pip install {where}`"
+    return f"it has no pip package; get it from {where}"
+
 
 # Distributions whose versions are reported.
 _VERSIONED = ("qpsolvers", "proxsuite", "osqp", "daqp", "quadprog", "clarabel", "piqp")
@@ -169,11 +223,17 @@ def installed_backends() -> list[str]:
 
 
 def available_backends() -> dict[str, bool]:
-    """Known back-end names (fast paths and qpsolvers' solvers) -> installed or not."""
-    out = {n: _importable(package) for n, package in FAST_PATHS.items()}
+    """Every known back-end name (:func:`known_backends`) -> installed or not.
+
+    A solver that qpsolvers finds but :data:`INSTALL` does not list (a newer qpsolvers)
+    is there too, after the known ones.
+    """
     found = set(_qpsolvers_solvers())
-    for s in sorted(found | (set(_PIP) - set(FAST_PATHS))):
+    out = {n: _importable(package) for n, package in FAST_PATHS.items()}
+    for s in sorted(INSTALL):
         out[f"qpsolvers:{s}"] = s in found
+    for s in sorted(found - set(INSTALL)):
+        out[f"qpsolvers:{s}"] = True
     return out
 
 
@@ -189,11 +249,9 @@ def versions() -> dict[str, str]:
 
 
 def _not_installed(name: str) -> SolverNotInstalledError:
-    solver = name.split(":", 1)[-1]
     return SolverNotInstalledError(
         f"backend: {name!r} is not installed on this machine; installed back ends: "
-        f"{', '.join(installed_backends()) or 'none'}; install it with "
-        f"`pip install {_PIP.get(solver, solver)}`"
+        f"{', '.join(installed_backends()) or 'none'}; {install_hint(name)}"
     )
 
 

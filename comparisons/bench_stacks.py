@@ -121,14 +121,22 @@ def main() -> None:
         action="store_true",
         help="skip the reference region: no concave goals, no global-optimum column",
     )
+    ap.add_argument(
+        "--starts",
+        nargs="+",
+        choices=("scenario", "spec"),
+        default=["scenario", "spec"],
+        help="which starts (default both)",
+    )
     ap.add_argument("--max-iters", type=int, default=DriverSettings().max_iters)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_stacks.md"))
     args = ap.parse_args()
 
-    starts = {
-        "scenario start": qpcom.scenario("arm20-fixed-end"),
-        "SPEC start": arm20_fixed_end(SPEC_FIXED_END_Q0_DEG),
+    every = {
+        "scenario": ("scenario start", qpcom.scenario("arm20-fixed-end")),
+        "spec": ("SPEC start", arm20_fixed_end(SPEC_FIXED_END_Q0_DEG)),
     }
+    starts = dict(every[k] for k in args.starts)
     results: dict[tuple[str, str], list[dict]] = {}
     kinds: dict[tuple[str, str, str], list[dict]] = {}
     by_start: dict[tuple[str, str, str], list[dict]] = {}
@@ -152,7 +160,7 @@ def main() -> None:
 
     lines = [
         f"arm20-fixed-end, {n_goals} goals ({args.far} far, {args.near} near, up to "
-        f"{args.concave} concave per start; two starts), max_iters={args.max_iters}, "
+        f"{args.concave} concave per start; {', '.join(starts)}), max_iters={args.max_iters}, "
         "scenario options (max_step=0.01), default driver settings otherwise; finish loop "
         f"tol {DriverSettings().tol:g}.",
         "",
@@ -180,7 +188,7 @@ def main() -> None:
                 cells.append("–")
         lines.append(f"| {label} | {fin} | " + " | ".join(cells) + " |")
     lines += ["", "Per start (stationary ≤ 1e-9 / tip drift, worst):", ""]
-    lines += ["| route | finish | " + " | ".join(starts) + " |", "|---|---|---|---|"]
+    lines += ["| route | finish | " + " | ".join(starts) + " |", "|---|---|" + "---|" * len(starts)]
     for label, fin in results:
         cells = []
         for start in starts:

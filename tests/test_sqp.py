@@ -349,3 +349,28 @@ def test_escape_leaves_a_stationary_maximum():
     assert info["converged"] and info["fallback_steps"] == 0
     assert np.linalg.norm(tasks[0].error(m, m.frames(q))) <= HELD_RTOL * m.reach
     assert np.linalg.norm(tasks[1].error(m, m.frames(q))) < np.linalg.norm(errors[1])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_rank_deficient_held_jacobian(seed):
+    """Two held points on one rigid body: 4 held rows of rank 3 (least-squares KKT)."""
+    rng = np.random.default_rng(seed)
+    if seed == 0:
+        sc = qpcom.scenario("arm20-fixed-end")
+        model, q0 = sc.model, sc.q0
+    else:
+        model = random_tree(rng, 10, chain=True)
+        q0 = np.clip(0.3 * random_posture(rng, model), model.lower, model.upper)
+    b = model.n - 1
+    point = (0.05, 0.0)
+    tasks = [
+        qpcom.EffectorTask(model.effector(q0, b), body=b),
+        qpcom.EffectorTask(model.effector(q0, b, point), body=b, point=point),
+        qpcom.CoMTask(model.com(q0) + rng.normal(0.0, 0.3, 2)),
+    ]
+    fr = model.frames(q0)
+    held = np.vstack([t.jacobian(model, fr) for t in tasks[:2]])
+    assert np.linalg.matrix_rank(held) == 3
+    held0 = _held_norms(model, tasks, q0)
+    q, info = _run(model, tasks, q0)
+    _check_solution(model, tasks, q, info, held0)

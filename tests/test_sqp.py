@@ -362,7 +362,7 @@ def test_rank_deficient_held_jacobian(seed):
         model = random_tree(rng, 10, chain=True)
         q0 = np.clip(0.3 * random_posture(rng, model), model.lower, model.upper)
     b = model.n - 1
-    point = (0.05, 0.0)
+    point = (0.5 * float(model.lengths[b]), 0.0)
     tasks = [
         qpcom.EffectorTask(model.effector(q0, b), body=b),
         qpcom.EffectorTask(model.effector(q0, b, point), body=b, point=point),

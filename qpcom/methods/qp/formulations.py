@@ -46,7 +46,10 @@ Every level's answer is certified by :mod:`qpcom.methods.qp.levels` (and polishe
 where the preset says so). After each level the step is projected on the box
 (``np.clip``, then joints within :data:`~qpcom.methods.qp.thresholds.SNAP_ATOL` of a
 bound whose multiplier points outward are set exactly on it), so it is inside
-``[lb, ub]`` to the last bit; the violation it removed is recorded.
+``[lb, ub]`` to the last bit; the violation it removed is recorded. A failed task level
+fails the step (``StepSolution.ok`` false, ``info["reason"]``); a failed posture level,
+a regulariser, does not: the step is then the task levels' step and
+``info["posture_fallback"]`` says why.
 """
 
 from __future__ import annotations
@@ -484,7 +487,8 @@ class QPStepSolver:
             ``dq`` inside ``[problem.lb, problem.ub]`` (zero when not ``ok``), ``passes`` =
             QP solves, ``clamped`` from the bounds the step sits on, ``ok``, and ``info``
             with the back end, formulation, preset, thresholds, per-level results, the
-            largest residuals, solver and step times, and ``reason`` when not ``ok``.
+            largest residuals, solver and step times, ``reason`` when not ``ok`` and
+            ``posture_fallback`` when the posture level failed.
         """
         t0 = time.perf_counter()
         outcome = self._route(problem, self.backend, self._preset)

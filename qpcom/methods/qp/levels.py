@@ -17,6 +17,12 @@ started at the solver's answer (:func:`refine_active_set`) finishes the job; oth
 the solver's own answer is kept. The level is ``ok`` when the kept answer's residuals are
 within the preset's ``accept_primal`` / ``accept_dual`` (relative to the level's scale)
 and either the solver said solved or a polished candidate was accepted.
+
+Nothing a back end does escapes as an exception: :func:`solve_level` turns whatever the
+call raises, and :func:`accept` an answer of the wrong type or shape, into a
+:func:`failed_level` whose status says why; an answer with a non-finite entry counts as
+not solved. Residual maxima propagate NaN (:func:`worst`), so a NaN residual is never
+exact nor within a threshold.
 """
 
 from __future__ import annotations
@@ -421,7 +427,17 @@ def failed_level(level: LevelQP, status: str, answer: QPAnswer | None = None) ->
 
 def _malformed(level: LevelQP, answer: Any) -> str | None:
     """Why ``answer`` is not a :class:`QPAnswer` to ``level`` (wrong type or shape), or ``None``."""
-    if not isinstance(answer, QPAnswer):
+    if isinstance(answer, QPAnswer):
+        y, z = answer.y, answer.z
+        if (
+            type(y) is np.ndarray
+            and y.dtype.kind == "f"
+            and y.shape == level.g.shape
+            and (z is None or (type(z) is np.ndarray and z.dtype.kind == "f" and z.ndim == 1))
+            and (z is None or z.shape[0] == level.rows)
+        ):
+            return None  # (the common case, checked in one expression)
+    else:
         return f"back end answer is a {type(answer).__name__}, not a QPAnswer"
     for label, v, size in (("y", answer.y, level.p), ("z", answer.z, level.rows)):
         if v is None and label == "z":
@@ -430,7 +446,7 @@ def _malformed(level: LevelQP, answer: Any) -> str | None:
             return f"back end answer {label} is a {type(v).__name__}, not a float array"
         if v.shape != (size,):
             return f"back end answer {label} has shape {v.shape}, expected ({size},)"
-    return None
+    return None  # an ndarray subclass of the right shape
 
 
 def accept(

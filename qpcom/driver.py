@@ -336,6 +336,7 @@ def _drive(
         iterations += 1
         sq = [float(e.dot(e)) for e in errors]  # for the merit, the penalty, the clamp
         f0 = 0.5 * sq[-1]
+        moved = False  # known to have moved (a strict decrease of the merit)
         if not single:
             # ρ above the higher levels' multipliers: moving the lower level can never pay
             # for a higher one.
@@ -356,6 +357,7 @@ def _drive(
                     found = projected_search(merit, q, f0, grad, d, lower, upper)
                     if found is not None:
                         accepted = found[0]
+                        moved = found[1] < f0
                         newton_steps += 1
                         passes.append(1)
         if accepted is None:
@@ -394,9 +396,10 @@ def _drive(
                             break
                     else:
                         qn = q
+                moved = fn < f0
             accepted = qn
         step_times.append(perf() - t0)
-        if not count(accepted != q) and tol > 0:
+        if tol > 0 and not moved and not count(accepted != q):
             status = Status.STALLED
             break
         q = accepted

@@ -17,6 +17,7 @@ Canvases
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -25,7 +26,7 @@ from typing import cast
 import numpy as np
 from matplotlib.artist import Artist
 from matplotlib.axes import Axes
-from matplotlib.backend_bases import DrawEvent, FigureCanvasBase
+from matplotlib.backend_bases import DrawEvent, FigureCanvasBase, ResizeEvent
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.backends.backend_webagg_core import FigureCanvasWebAggCore
 from matplotlib.figure import Figure
@@ -106,7 +107,8 @@ class SessionView:
     (None before it is added).
     use_blit : whether frames are blitted (set by :meth:`connect`; clear it to force full
     redraws); pushes_diffs : whether the canvas is WebAgg's (frames pushed as a
-    difference image); background : the saved static layer (None before a full draw).
+    difference image); background : the saved static layer, the Axes' and the text
+    strip's regions (None before a full draw and after a resize).
     """
 
     def __init__(
@@ -128,10 +130,12 @@ class SessionView:
         self.model = model
         self.use_blit = False
         self.pushes_diffs = False
-        self.background: object | None = None
+        self.background: tuple[object, object] | None = None
+        self._background_size = (0, 0)
         self.reference_lines: list[Line2D] | None = None
         self._canvas: FigureCanvasBase | None = None
         self._draw_cid: int | None = None
+        self._resize_cid: int | None = None
         self._saving = False
         self._text_dirty = True
         self._text_time = -np.inf
@@ -197,22 +201,46 @@ class SessionView:
         self.use_blit = bool(canvas.supports_blit) or self.pushes_diffs
         self.background = None
         self._draw_cid = canvas.mpl_connect("draw_event", self._on_draw)
+        self._resize_cid = canvas.mpl_connect("resize_event", self._on_resize)
 
     def disconnect(self) -> None:
         """Stop watching the canvas's draws."""
-        if self._canvas is not None and self._draw_cid is not None:
-            self._canvas.mpl_disconnect(self._draw_cid)
-        self._draw_cid = None
+        if self._canvas is not None:
+            for cid in (self._draw_cid, self._resize_cid):
+                if cid is not None:
+                    self._canvas.mpl_disconnect(cid)
+        self._draw_cid = self._resize_cid = None
 
     def _on_draw(self, event: DrawEvent) -> None:
         """After a full redraw: keep the static background, paint the moving artists."""
         canvas = self.fig.canvas
         if self._saving or not self.use_blit or event.canvas is not canvas:
             return
-        self.background = cast(FigureCanvasAgg, canvas).copy_from_bbox(self.fig.bbox)
+        agg = cast(FigureCanvasAgg, canvas)
+        axes, strip = self._regions()
+        self.background = (agg.copy_from_bbox(axes), agg.copy_from_bbox(strip))
+        self._background_size = agg.get_width_height(physical=True)
         for a in self._dynamic + self._texts:
             self.fig.draw_artist(a)
         self._text_dirty = False
+
+    def _on_resize(self, event: ResizeEvent) -> None:
+        """Drop the saved background: the figure changed size, it no longer fits."""
+        self.background = None
+
+    def _regions(self) -> tuple[Bbox, Bbox]:
+        """Return the two pixel boxes a frame repaints: the Axes, the text strip below it.
+
+        The Axes box is widened to whole pixels plus one on each side (the moving artists
+        are clipped to the Axes, but their antialiased edges touch its border pixels); the
+        strip spans the figure's width from the bottom up to the Axes box, so the two do
+        not overlap.
+        """
+        width, height = cast(FigureCanvasAgg, self.fig.canvas).get_width_height(physical=True)
+        b = self.ax.bbox
+        x0, y0 = max(0, math.floor(b.x0) - 1), max(0, math.floor(b.y0) - 1)
+        x1, y1 = min(width, math.ceil(b.x1) + 1), min(height, math.ceil(b.y1) + 1)
+        return Bbox([[x0, y0], [x1, y1]]), Bbox([[0, 0], [width, y0]])
 
     # ------------------------------------------------------------------ frames
     def update(
@@ -266,25 +294,34 @@ class SessionView:
     def render(self) -> None:
         """Show the current state.
 
-        Blitting (Agg, TkAgg, WebAgg): restore the Axes from the saved background, paint
-        the moving artists and blit the Axes; the text strip below is repainted only when
-        its text changed; WebAgg then pushes the changed pixels once. Without a background
-        yet, or on a canvas that cannot blit: a full redraw (``draw_idle``).
+        Blitting (Agg, TkAgg, WebAgg): restore the Axes from its saved background, paint
+        the moving artists and blit the Axes; the text strip below is restored and
+        repainted only when its text changed; WebAgg then pushes the changed pixels once.
+        Each background is a region copied from its own box and restored in place
+        (``restore_region(region)``, no ``bbox``: given one, Agg reads it as an offset into
+        the region and moves the pixels). Without a background yet, after a resize, or on
+        a canvas that cannot blit: a full redraw (``draw_idle``).
         """
         canvas = self.fig.canvas
+        agg = cast(FigureCanvasAgg, canvas)
+        if (
+            self.use_blit
+            and self.background is not None
+            and agg.get_width_height(physical=True) != self._background_size
+        ):
+            self.background = None  # a resize the canvas did not announce
         if not (self.use_blit and self.background is not None):
             canvas.draw_idle()
             return
-        agg = cast(FigureCanvasAgg, canvas)
-        box = self.ax.bbox
-        agg.restore_region(self.background, bbox=box.extents)
+        axes_region, strip_region = self.background
+        axes, strip = self._regions()
+        agg.restore_region(axes_region)
         for a in self._dynamic:
             self.fig.draw_artist(a)
         if not self.pushes_diffs:
-            agg.blit(box)
+            agg.blit(axes)
         if self._text_dirty:
-            strip = Bbox([[0.0, 0.0], [self.fig.bbox.x1, box.y0]])
-            agg.restore_region(self.background, bbox=strip.extents)
+            agg.restore_region(strip_region)
             for a in self._texts:
                 self.fig.draw_artist(a)
             if not self.pushes_diffs:

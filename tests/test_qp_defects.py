@@ -256,3 +256,10 @@ def test_a_call_that_raises_leaves_no_stale_workspace(monkeypatch, name):
     res = solve_level(be, level, PRESETS["default"])
     assert res.ok
     np.testing.assert_allclose(res.y, [1.0, 0.5, -1.0], atol=1e-12)
+
+
+def test_a_nan_answer_not_marked_solved_says_non_finite():
+    level = LevelQP(np.eye(2), -np.ones(2), None, -np.full(2, 2.0), np.full(2, 2.0))
+    answer = QPAnswer(np.array([np.nan, 1.0]), None, False, "max iterations")
+    res = accept(level, answer, PRESETS["raw"])
+    assert not res.ok and res.status == "max iterations (non-finite answer)"

@@ -471,14 +471,12 @@ def accept(
     if bad is not None:
         return failed_level(level, bad, answer if isinstance(answer, QPAnswer) else None)
     y, z = answer.y, answer.z
-    solved, status = answer.solved, answer.status
+    solved, status = bool(answer.solved), answer.status
     finite = np.count_nonzero(np.isfinite(y)) == y.shape[0]
-    if z is not None and np.count_nonzero(np.isfinite(z)) != z.shape[0]:
-        z = None
+    finite_z = z is None or np.count_nonzero(np.isfinite(z)) == z.shape[0]
+    if not (finite and finite_z):
+        z = z if finite_z else None
         solved = False
-    if not finite:
-        solved = False
-    if solved is not answer.solved:
         status = f"{status} (non-finite answer)"
     polish = bool(preset["polish"])
     cert = None

@@ -11,13 +11,15 @@ leading goal axis ``(K, ...)`` and the driver's per-goal decisions become masks:
   free joints with the exact Hessian ``JᵀJ - T·r`` stacked over the goals (held joints
   become identity rows, which leaves the free block's factorisation unchanged), its
   positive-definiteness test and the projected Armijo search;
-* otherwise the method's first-order step, by the one CIC kernel
-  (:func:`~qpcom.methods.cic.cic_step`) goal by goal, then the commit with the snap to
-  the limits and the backtracking safeguard, vectorised;
+* otherwise the method's first-order step: the CIC loop with per-goal "over range"
+  flags and, for ``cic-active``, the release phase, as a lock-step state machine in
+  which every goal makes its own passes (the two-row case of
+  :func:`~qpcom.methods.cic.cic_step`, with the closed-form 2x2 damped pseudo-inverse
+  vectorised); then the commit with the snap to the limits and the backtracking
+  safeguard;
 * the escape from first-order maxima and saddles, goal by goal (rare).
 
-Each goal therefore takes the driver's steps: the CIC steps are the same computation,
-the vectorised Newton steps agree with the driver's to rounding. On converged runs the
+Each goal therefore takes the driver's steps, to rounding. On converged runs the
 final points agree to rounding (tested); on a run that does not converge within the
 budget, rounding differences can grow along the path and the final postures differ.
 
@@ -36,8 +38,8 @@ import numpy as np
 
 from qpcom.driver import BACKTRACK_HALVINGS, BACKTRACK_SLACK, finish_scope, snap_thresholds
 from qpcom.errors import InvalidInputError, UnknownNameError
-from qpcom.kinematics import Frames, com_terms, subtree_sums
-from qpcom.methods.cic import CIC_VARIANTS, cic_step
+from qpcom.kinematics import Frames, com_hessian_contracted, com_terms, subtree_sums
+from qpcom.methods.cic import CIC_VARIANTS, MULTIPLIER_RTOL
 from qpcom.methods.newton import (
     ARMIJO,
     MAX_HALVINGS,
@@ -47,10 +49,9 @@ from qpcom.methods.newton import (
 )
 from qpcom.model import PlanarTree, check_model
 from qpcom.optimality import LIMIT_ATOL, projected_gradient_violation
-from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
+from qpcom.problem import AT_LOWER, AT_UPPER, FROZEN
 from qpcom.result import SolveResult, Status
 from qpcom.settings import DriverSettings, check_option_names
-from qpcom.tasks import CoMTask
 from qpcom.validation import as_float_array
 
 __all__ = ["BatchResult", "solve_batch"]
@@ -139,6 +140,186 @@ class BatchResult:
         )
 
 
+def _dls2(J0, J1, d0, d1, lam2, rank_tol):
+    """Row-wise :func:`~qpcom.methods.pseudoinverse.dls_solve_2row`, the same formula.
+
+    Rows ``(J0[k]; J1[k])`` (K, n) and targets ``(d0[k], d1[k])``; returns (K, n).
+    """
+    a = np.einsum("ij,ij->i", J0, J0)
+    b = np.einsum("ij,ij->i", J0, J1)
+    c = np.einsum("ij,ij->i", J1, J1)
+    tr = a + c
+    ok = tr > 0.0
+    half = 0.5 * (a - c)
+    rad = np.hypot(half, b)
+    s1sq = 0.5 * tr + rad
+    det = a * c - b * b
+    need = ok & (det <= 1e-3 * a * c)
+    if need.any():
+        idx = np.flatnonzero(need)
+        first = a[idx] >= c[idx]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.where(
+                first[:, None],
+                J1[idx] - (b[idx] / a[idx])[:, None] * J0[idx],
+                J0[idx] - (b[idx] / c[idx])[:, None] * J1[idx],
+            )
+        det[idx] = np.where(first, a[idx], c[idx]) * np.einsum("ij,ij->i", w, w)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s2sq = np.maximum(det, 0.0) / s1sq
+        t = 0.5 * np.arctan2(b, half)
+        ct, st = np.cos(t), np.sin(t)
+        p1 = (ct * d0 + st * d1) / (s1sq + lam2)
+        full = np.sqrt(s2sq) > rank_tol * np.sqrt(s1sq)
+        p2 = np.where(full, (-st * d0 + ct * d1) / (s2sq + lam2), 0.0)
+        y0 = np.where(ok, p1 * ct - p2 * st, 0.0)  # rows with a zero J: no step
+        y1 = np.where(ok, p1 * st + p2 * ct, 0.0)
+    return y0[:, None] * J0 + y1[:, None] * J1
+
+
+def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm):
+    """Take the CIC step of :func:`~qpcom.methods.cic.cic_step` for M goals in lock step.
+
+    One two-row level per goal (rows ``J0``, ``J1`` (M, n), clamped targets ``dx`` (M, 2)),
+    step boxes ``lb``, ``ub`` (M, n), the warm start of the joints on a bound of their
+    box (``warm``, (M, n) int, or None). Every goal makes its own passes: the CIC loop,
+    then for ``cic-active`` the release phase as a per-goal state machine (select the
+    joint with the most favourable multiplier, re-solve, cut at the first bound).
+    Returns ``dq`` (M, n), ``passes`` (M,) and ``clamped`` (M, n): the kernel's answer
+    goal by goal, to rounding.
+    """
+    M, n = J0.shape
+    lam2 = lam * lam
+    d0, d1 = dx[:, 0], dx[:, 1]
+    clamped = np.zeros((M, n), dtype=int)
+    fixed = np.zeros((M, n))
+    free = np.ones((M, n), dtype=bool)
+    if warm is not None:
+        lo = (warm == AT_LOWER) & (lb == 0.0)
+        hi = (warm == AT_UPPER) & (ub == 0.0)
+        clamped[lo] = AT_LOWER
+        clamped[hi] = AT_UPPER
+        fixed[lo] = lb[lo]
+        fixed[hi] = ub[hi]
+        free = ~(lo | hi)
+
+    def solve_free(rows):
+        fr = free[rows]
+        fx = fixed[rows]
+        j0, j1 = J0[rows], J1[rows]
+        r0 = d0[rows] - np.einsum("ij,ij->i", j0, fx)
+        r1 = d1[rows] - np.einsum("ij,ij->i", j1, fx)
+        return _dls2(j0 * fr, j1 * fr, r0, r1, lam2, rank_tol) + fx
+
+    passes = np.zeros(M, dtype=int)
+    dq = np.zeros((M, n))
+    rows = np.arange(M)
+    # The CIC loop proper, each goal until a pass flags nothing.
+    while rows.size:
+        passes[rows] += 1
+        z = solve_free(rows)
+        lbr, ubr, fr = lb[rows], ub[rows], free[rows]
+        below = fr & (z < lbr)
+        above = fr & (z > ubr)
+        if variant == "naive":
+            dq[rows] = np.clip(z, lbr, ubr)
+            clamped[rows] = np.where(below, AT_LOWER, np.where(above, AT_UPPER, 0))
+            return dq, passes, clamped
+        dq[rows] = z
+        viol = below | above
+        has = viol.any(axis=1)
+        if not has.any():
+            break
+        rows, below, above, viol = rows[has], below[has], above[has], viol[has]
+        free[rows] &= ~viol
+        if variant == "cic":
+            fixed[rows] = np.where(viol, 0.0, fixed[rows])
+            clamped[rows] = np.where(viol, FROZEN, clamped[rows])
+        else:
+            fixed[rows] = np.where(below, lb[rows], np.where(above, ub[rows], fixed[rows]))
+            clamped[rows] = np.where(below, AT_LOWER, np.where(above, AT_UPPER, clamped[rows]))
+    if variant != "cic-active":
+        return dq, passes, clamped
+
+    # Release phase: per goal "select" (pick the clamped joint with the most favourable
+    # multiplier, or stop) then "resolve" passes until the step is feasible again.
+    absJ = np.maximum(np.abs(J0).max(axis=1, initial=0.0), np.abs(J1).max(axis=1, initial=0.0))
+    scale = MULTIPLIER_RTOL * np.maximum(1.0, absJ * np.abs(dx).max(axis=1))
+    max_passes = passes + 6 * n + 10
+    tabu = np.zeros((M, n), dtype=bool)
+    released = np.full(M, -1)
+    selecting = np.ones(M, dtype=bool)
+    done = np.zeros(M, dtype=bool)
+    limit_hit = np.zeros(M, dtype=bool)
+    while not done.all():
+        sel = np.flatnonzero(selecting & ~done)
+        if sel.size:
+            over = passes[sel] >= max_passes[sel]
+            limit_hit[sel[over]] = True
+            done[sel[over]] = True
+            sel = sel[~over]
+        if sel.size:
+            cl = clamped[sel]
+            cand = ((cl == AT_LOWER) | (cl == AT_UPPER)) & ~tabu[sel]
+            x = dq[sel]
+            r0 = d0[sel] - np.einsum("ij,ij->i", J0[sel], x)
+            r1 = d1[sel] - np.einsum("ij,ij->i", J1[sel], x)
+            g = lam2 * x - (r0[:, None] * J0[sel] + r1[:, None] * J1[sel])
+            helps = np.where(cl == AT_LOWER, -g, g)
+            helps[~cand | (np.abs(g) <= scale[sel][:, None])] = 0.0
+            i = np.argmax(helps, axis=1)
+            go = helps[np.arange(sel.size), i] > 0.0
+            done[sel[~go]] = True
+            sel, i = sel[go], i[go]
+            free[sel, i] = True
+            clamped[sel, i] = 0
+            fixed[sel, i] = 0.0
+            released[sel] = i
+            selecting[sel] = False
+        res = np.flatnonzero(~selecting & ~done)
+        if res.size:
+            over = passes[res] >= max_passes[res]
+            limit_hit[res[over]] = True
+            done[res[over]] = True
+            res = res[~over]
+        if not res.size:
+            continue
+        passes[res] += 1
+        z = solve_free(res)
+        lbr, ubr, fr = lb[res], ub[res], free[res]
+        below = fr & (z < lbr)
+        above = fr & (z > ubr)
+        viol = below | above
+        feasible = ~viol.any(axis=1)
+        ok_rows = res[feasible]
+        dq[ok_rows] = z[feasible]
+        selecting[ok_rows] = True
+        bad = ~feasible
+        if not bad.any():
+            continue
+        rb = res[bad]
+        z, below, above, lbr, ubr = z[bad], below[bad], above[bad], lbr[bad], ubr[bad]
+        x = dq[rb]
+        d = z - x
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(below, (lbr - x) / d, np.where(above, (ubr - x) / d, np.inf))
+        alpha = np.clip(ratio.min(axis=1), 0.0, 1.0)
+        x = x + alpha[:, None] * d
+        block = (below | above) & (ratio <= alpha[:, None] + 1e-15)
+        ri = released[rb]
+        stuck = (alpha == 0.0) & block[np.arange(rb.size), ri]
+        tabu[rb[stuck], ri[stuck]] = True
+        blo, bhi = block & below, block & above
+        x = np.where(blo, lbr, np.where(bhi, ubr, x))
+        dq[rb] = x
+        fixed[rb] = np.where(blo, lbr, np.where(bhi, ubr, fixed[rb]))
+        clamped[rb] = np.where(blo, AT_LOWER, np.where(bhi, AT_UPPER, clamped[rb]))
+        free[rb] &= ~block
+    if limit_hit.any():
+        dq[limit_hit] = np.clip(dq[limit_hit], lb[limit_hit], ub[limit_hit])
+    return dq, passes, clamped
+
+
 def _stationarity(g: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray) -> np.ndarray:
     """(K,) norms of the projected-gradient violation of the rows of ``g``."""
     v = projected_gradient_violation(g, at_lo, at_hi)
@@ -161,26 +342,42 @@ def _hessian(
     return np.where(fm, H, np.eye(H.shape[1]))
 
 
+def _cholesky_stack(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return which matrices of ``H`` (K, n, n) have a Cholesky factor, and their pivots².
+
+    The squared pivots are (K, n), zero where there is no factor. One stacked
+    eigenvalue call sorts out the matrices that are not positive definite (far from a
+    solution many are not); the others get one stacked LAPACK Cholesky call, the
+    driver's factorisation matrix by matrix. Where rounding makes that call fail all the
+    same, the set is halved and each half tried again.
+    """
+    K, n = H.shape[0], H.shape[1]
+    ok = np.zeros(K, dtype=bool)
+    piv = np.zeros((K, n))
+    pending = [np.flatnonzero(np.linalg.eigvalsh(H)[:, 0] > 0.0)]
+    while pending:
+        idx = pending.pop()
+        if not idx.size:
+            continue
+        try:
+            L = np.linalg.cholesky(H[idx])
+        except np.linalg.LinAlgError:
+            if idx.size > 1:
+                half = idx.size // 2
+                pending += [idx[:half], idx[half:]]
+            continue
+        ok[idx] = True
+        piv[idx] = np.einsum("kii->ki", L) ** 2
+    return ok, piv
+
+
 def _positive_definite(H: np.ndarray, free: np.ndarray) -> np.ndarray:
     """(K,) bool: which ``H[k]`` pass the driver's test (:mod:`qpcom.methods.newton`).
 
     A Cholesky factorisation succeeds and its smallest squared pivot is above
     ``PD_RTOL`` times the largest free diagonal entry (the held rows are identity).
     """
-    K = H.shape[0]
-    pd = np.zeros(K, dtype=bool)
-    piv = np.zeros(H.shape[:2])
-    try:
-        L = np.linalg.cholesky(H)
-        piv = np.einsum("kii->ki", L) ** 2
-        pd[:] = True
-    except np.linalg.LinAlgError:  # one at least is not: factor them one by one
-        for k in range(K):
-            try:
-                piv[k] = np.diagonal(np.linalg.cholesky(H[k])) ** 2
-                pd[k] = True
-            except np.linalg.LinAlgError:
-                pass
+    pd, piv = _cholesky_stack(H)
     diag = np.einsum("kii->ki", H)
     pmin = np.where(free, piv, np.inf).min(axis=1)
     dmax = np.maximum(np.where(free, diag, -np.inf).max(axis=1), 1e-300)
@@ -214,20 +411,35 @@ class _Batch:
         e = self.gc[rows] - (self.model.com_origin + com_terms(self.model, Qr).sum(axis=-1))
         return 0.5 * (e.real**2 + e.imag**2)
 
+    def saddle_candidates(self, rows, J, e, T, at_lo, at_hi) -> np.ndarray:
+        """Which converged goals ``rows`` may sit on a maximum or saddle.
+
+        The driver's escape (:func:`~qpcom.methods.newton.negative_curvature_direction`)
+        returns at once where the Hessian on the joints inside their limits has a
+        Cholesky factor, or where no joint is inside; that test, stacked, leaves the
+        goals that need its eigen-decomposition. Returns a mask over ``rows``.
+        """
+        inside = ~(at_lo | at_hi)
+        s = T.real * e.real[:, None] + T.imag * e.imag[:, None]
+        H = _hessian(J[:, 0], J[:, 1], s, inside, self.model)
+        factored, _ = _cholesky_stack(H)
+        return inside.any(axis=1) & ~factored
+
     def escape(self, k: int) -> np.ndarray | None:
         """Escape a maximum or saddle for goal ``k``, as the driver does."""
         model, q = self.model, self.Q[k]
-        task = CoMTask(self.G[k])
-        fr = Frames(model, q)
-        e, J = task.error(model, fr), task.jacobian(model, fr)
+        gk = self.gc[k]
 
         def merit(qq: np.ndarray) -> float:
-            r = task.error(model, Frames(model, qq))
-            return 0.5 * float(r.dot(r))
+            r = gk - (model.com_origin + com_terms(model, qq).sum())
+            return 0.5 * (r.real**2 + r.imag**2)
 
-        curvature = task.curvature(model, fr, -e)
-        return escape_saddle(merit, q, J, curvature, -e.dot(J), model.lower, model.upper,
-                             LIMIT_ATOL)  # fmt: skip
+        fr = Frames(model, q)
+        r = fr.com_complex - gk  # G - g
+        J = fr.com_jacobian
+        curvature = com_hessian_contracted(model, fr, np.array((r.real, r.imag)))
+        grad = np.array((r.real, r.imag)).dot(J)
+        return escape_saddle(merit, q, J, curvature, grad, model.lower, model.upper, LIMIT_ATOL)
 
     def newton(self, rows, q, g, e, T, at_lo, at_hi, f0):
         """Projected Newton steps with Armijo search for the goals ``rows``.
@@ -284,8 +496,8 @@ class _Batch:
     def first_order(self, rows, q, e, J, f0):
         """Take the method's step for the goals ``rows``; return their new postures.
 
-        The CIC kernel goal by goal, then the commit and the backtracking safeguard,
-        vectorised.
+        The vectorised CIC step (:func:`_cic_batch`), the commit and the backtracking
+        safeguard.
         """
         model, s = self.model, self.s
         lower, upper = model.lower, model.upper
@@ -293,14 +505,15 @@ class _Batch:
         with np.errstate(divide="ignore", invalid="ignore"):
             scale = np.where(nrm > s.max_step, s.max_step / nrm, 1.0)
         dx = np.column_stack((e.real * scale, e.imag * scale))
-        dq = np.empty_like(q)
-        clamped = np.empty(q.shape, dtype=int)
-        for j, k in enumerate(rows):
-            problem = StepProblem(q[j], lower, upper, [J[j]], [dx[j]], [1.0], None,
-                                  s.damping, s.rank_tol, s.max_joint_step)  # fmt: skip
-            sol = cic_step(problem, self.method, warm_start="bounds")
-            dq[j], clamped[j] = sol.dq, sol.clamped
-            self.passes[k].append(sol.passes)
+        lb = np.maximum(lower - q, -s.max_joint_step)
+        ub = np.minimum(upper - q, s.max_joint_step)
+        warm = None
+        if self.method == "cic-active" and s.damping > 0.0:
+            warm = np.where(lb == 0.0, AT_LOWER, np.where(ub == 0.0, AT_UPPER, 0))
+        dq, npass, clamped = _cic_batch(J[:, 0], J[:, 1], dx, lb, ub, s.damping, s.rank_tol,
+                                        self.method, warm)  # fmt: skip
+        for k, p in zip(rows, npass.tolist()):
+            self.passes[k].append(p)
         qn = np.minimum(np.maximum(q + dq, lower), upper)
         slo = (clamped == AT_LOWER) & (qn <= self.snap[0])
         shi = (clamped == AT_UPPER) & (qn >= self.snap[1])
@@ -334,11 +547,13 @@ class _Batch:
         newton_ok = self.newton_ok
         # Converged goals: escape a maximum or saddle (goal by goal), else stop.
         conv = _stationarity(g, at_lo, at_hi) <= s.tol if s.tol > 0 else np.zeros(rows.size, bool)
+        check = conv & (self.iterations[rows] < s.max_iters) if newton_ok else conv & False
+        if check.any():
+            ic = np.flatnonzero(check)
+            check[ic] = self.saddle_candidates(rows[ic], J[ic], e[ic], T[ic], at_lo[ic], at_hi[ic])
         for j in np.flatnonzero(conv):
             k = rows[j]
-            escaped = None
-            if newton_ok and self.iterations[k] < s.max_iters:
-                escaped = self.escape(k)
+            escaped = self.escape(k) if check[j] else None
             if escaped is None:
                 self.status[k] = Status.CONVERGED
                 self.active[k] = False

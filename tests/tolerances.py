@@ -95,3 +95,12 @@ HELD_RTOL = 1e-12
 # the reduced Hessian's conditioning: measured <= 8.2 (48 perturbations of 16 border
 # points of arm20-fixed-end, both starts, sizes 1e-4..1e-3 rad).
 SQP_QUADRATIC_RATIO = 100.0
+
+# The interactive page in headless Chromium (issue 12 item 9), screenshot vs the PNG the
+# session saves from Agg. At device scale 1 the browser copies the canvas's pixels: 0 of
+# 520,000 differ (measured with Chromium 156, after the fix); 2 levels of 255 leave room
+# for a colour conversion's rounding, while a stale pixel of a dropped frame or an offset
+# background differs by 100 levels or more. The bottom-right corner is left out: the
+# browser draws the resize handle of mpl.js's canvas box there (10 pixels, 12 x 12 box).
+BROWSER_CHANNEL_ATOL = 2
+BROWSER_CORNER_PX = 12

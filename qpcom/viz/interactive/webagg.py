@@ -85,8 +85,9 @@ class PacedManager(FigureManagerWebAgg):
 
     Sockets with ``acks_frames`` set (the page of :func:`make_webagg_app`) are waited
     for: after a frame was sent, :meth:`refresh_all` only notes that a newer one is due,
-    and :meth:`frame_drawn` sends it when every such socket has drawn its frame. Other
-    sockets get each frame at once, as with matplotlib's manager.
+    and :meth:`frame_drawn` sends it when every such socket has drawn its frame. With no
+    such socket waiting, each frame goes out at once, as with matplotlib's manager (the
+    sockets share one difference base, so all of them get the same frames).
 
     Attributes
     ----------

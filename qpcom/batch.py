@@ -345,16 +345,32 @@ def _hessian(
 def _cholesky_stack(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return which matrices of ``H`` (K, n, n) have a Cholesky factor, and their pivots².
 
-    The squared pivots are (K, n), zero where there is no factor. One stacked
-    eigenvalue call sorts out the matrices that are not positive definite (far from a
-    solution many are not); the others get one stacked LAPACK Cholesky call, the
-    driver's factorisation matrix by matrix. Where rounding makes that call fail all the
-    same, the set is halved and each half tried again.
+    The squared pivots are (K, n), zero where there is no factor. One stacked LAPACK
+    Cholesky call (the driver's factorisation, matrix by matrix) for the whole stack;
+    where it fails, one stacked eigenvalue call sorts out the matrices that are not
+    positive definite (far from a solution many are not) and the others are factored;
+    where rounding makes that fail all the same, the set is halved and tried again.
     """
     K, n = H.shape[0], H.shape[1]
     ok = np.zeros(K, dtype=bool)
     piv = np.zeros((K, n))
-    pending = [np.flatnonzero(np.linalg.eigvalsh(H)[:, 0] > 0.0)]
+    try:
+        L = np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:
+        # Necessary conditions first (a positive diagonal, every 2x2 principal minor
+        # clearly not negative: |H_ij| <= (1 + 1e-8) sqrt(H_ii H_jj)), then the
+        # eigenvalues of what is left.
+        d = np.einsum("kii->ki", H)
+        maybe = (d > 0.0).all(axis=1)
+        dd = np.sqrt(np.abs(d))
+        bound = (1.0 + 1e-8) * (dd[:, :, None] * dd[:, None, :])
+        maybe &= (np.abs(H) <= bound).all(axis=(1, 2))
+        idx = np.flatnonzero(maybe)
+        if idx.size:
+            idx = idx[np.linalg.eigvalsh(H[idx])[:, 0] > 0.0]
+        pending = [idx]
+    else:
+        return np.ones(K, dtype=bool), np.einsum("kii->ki", L) ** 2
     while pending:
         idx = pending.pop()
         if not idx.size:

@@ -214,8 +214,9 @@ class _Evaluator:
         errors = self.errors
         e = errors[-1]
         value = 0.5 * float(e.dot(e))
-        for h in errors[:-1]:
-            value += self.penalty * math.sqrt(float(h.dot(h)))
+        if len(errors) > 1:
+            for h in errors[:-1]:
+                value += self.penalty * math.sqrt(float(h.dot(h)))
         return value
 
 

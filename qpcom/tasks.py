@@ -12,7 +12,7 @@ the identity and it is always solved last, in the null space of all other levels
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -84,11 +84,14 @@ class CoMTask(Task):
 
     goal: np.ndarray
     weight: float = 1.0
+    _goal_c: complex = field(init=False, repr=False, compare=False, default=0j)
     kind = "com"
 
     def __post_init__(self) -> None:
         """Validate (and copy) the goal and the weight."""
-        object.__setattr__(self, "goal", check_finite_vector("goal", self.goal, 2))
+        goal = check_finite_vector("goal", self.goal, 2)
+        object.__setattr__(self, "goal", goal)
+        object.__setattr__(self, "_goal_c", complex(goal[0], goal[1]))
         object.__setattr__(self, "weight", check_positive("weight", self.weight))
 
     @property
@@ -102,8 +105,8 @@ class CoMTask(Task):
 
     def error(self, model: PlanarTree, frames: Frames) -> np.ndarray:
         """Return ``goal - G(q)`` (2,) [length]."""
-        g = frames.com_complex
-        return np.array((self.goal[0] - g.real, self.goal[1] - g.imag))
+        d = self._goal_c - frames.com_complex
+        return np.array((d.real, d.imag))
 
     def jacobian(self, model: PlanarTree, frames: Frames) -> np.ndarray:
         """Return the kinetic Jacobian ``J_G`` (2, n) [length/rad]."""

@@ -97,7 +97,7 @@ def projected_search(f, q: np.ndarray, f0: float, g: np.ndarray, d: np.ndarray, 
     ``f`` maps a posture to the merit value.
     """
     alpha = 1.0
-    qn = np.clip(q + d, lower, upper)
+    qn = np.minimum(np.maximum(q + d, lower), upper)
     predicted = -float(g @ (qn - q))
     if 0.0 <= predicted <= ROUNDING * abs(f0):
         # The decrease the quadratic model predicts is below what f can resolve: the
@@ -107,7 +107,7 @@ def projected_search(f, q: np.ndarray, f0: float, g: np.ndarray, d: np.ndarray, 
         if fn <= f0 + ROUNDING * abs(f0):
             return qn, fn
     for _ in range(MAX_HALVINGS):
-        qn = np.clip(q + alpha * d, lower, upper)
+        qn = np.minimum(np.maximum(q + alpha * d, lower), upper)
         fn = f(qn)
         if fn <= f0 + ARMIJO * float(g @ (qn - q)):
             return qn, fn

@@ -34,6 +34,7 @@ from qpcom.kinematics import Frames
 from qpcom.methods import METHODS, StepSolver, step_solver
 from qpcom.methods.newton import MAX_JOINTS as NEWTON_MAX_JOINTS
 from qpcom.methods.newton import escape_saddle, newton_direction_from, projected_search
+from qpcom.methods.sqp import stack_finish_step, stack_stationarity
 from qpcom.model import PlanarTree, check_model
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, stationarity_levels
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
@@ -168,8 +169,6 @@ def finish_scope(finish: str | None, levels: int, n: int) -> tuple[str | None, b
     """
     if finish != "newton":
         return finish, False
-    if levels != 1:
-        return f"newton not applied: {levels} task levels (scope: one level + posture)", False
     if n > NEWTON_MAX_JOINTS:
         note = (
             f"newton not applied: {n} joints > {NEWTON_MAX_JOINTS} (its dense factorisation "
@@ -288,6 +287,17 @@ def _drive(
     single = len(levels) == 1
     finish_note, newton_ok = finish_scope(s.finish, len(levels), model.n)
     weights = [t.weight for t in levels]
+
+    def stack_levels_stationarity(jacobians, errors, q):
+        """Return the stationarity per level.
+
+        SPEC 7's (the higher levels' multipliers); with the finish, its lexicographic
+        form, which also covers higher levels out of reach.
+        """
+        if newton_ok and not single:
+            return stack_stationarity(model, levels, q, tol)
+        return stationarity_levels(jacobians, errors, q, lower, upper)
+
     tol, max_step, backtrack = s.tol, s.max_step, s.safeguard == "backtrack"
     max_step2 = max_step * max_step
     ev = _Evaluator(model, levels, q)
@@ -312,15 +322,20 @@ def _drive(
             grad = -errors[0].dot(jacobians[0])
             stat = gradient_stationarity(grad, at_lo, at_hi)
         else:
-            stat = max(stationarity_levels(jacobians, errors, q, lower, upper))
+            stat = max(stack_levels_stationarity(jacobians, errors, q))
         if tol > 0 and stat <= tol:
             t0 = perf()
             escaped = None
             if newton_ok and iterations < s.max_iters:
-                curvature = levels[0].curvature(model, frames, -errors[0])
-                if curvature is not None:
-                    escaped = escape_saddle(merit, q, jacobians[0], curvature, grad, lower,
-                                            upper, LIMIT_ATOL)  # fmt: skip
+                if single:
+                    curvature = levels[0].curvature(model, frames, -errors[0])
+                    if curvature is not None:
+                        escaped = escape_saddle(merit, q, jacobians[0], curvature, grad,
+                                                lower, upper, LIMIT_ATOL)  # fmt: skip
+                else:
+                    out = stack_finish_step(model, levels, q, frames, errors, jacobians, lower,
+                                            upper, tol, escape=True)  # fmt: skip
+                    escaped = None if out is None else out[0]
             if escaped is None:
                 status = Status.CONVERGED
                 break
@@ -344,7 +359,16 @@ def _drive(
             ev.penalty = 10.0 * max(math.sqrt(sq[-1]), 1e-12)
             f0 += ev.penalty * sum(map(math.sqrt, sq[:-1]))
         accepted = None
-        if newton_ok and iterations > 1:
+        if newton_ok and not single:
+            # The stack's finish (SQP on the manifold the higher levels hold), from the
+            # first step on; where it finds no acceptable step, the method's own step.
+            out = stack_finish_step(model, levels, q, frames, errors, jacobians, lower, upper,
+                                    tol)  # fmt: skip
+            if out is not None:
+                accepted = out[0]
+                newton_steps += 1
+                passes.append(1)
+        elif newton_ok and iterations > 1:
             curvature = levels[0].curvature(model, frames, -errors[0])
             if curvature is not None:
                 d = newton_direction_from(
@@ -407,7 +431,7 @@ def _drive(
         errors = ev.at(q)
 
     jacobians = [t.jacobian(model, ev.frames) for t in levels]
-    stat_levels = stationarity_levels(jacobians, errors, q, lower, upper)
+    stat_levels = stack_levels_stationarity(jacobians, errors, q)
     settings_record = s.as_dict()
     if qp is not None:
         settings_record["qp"] = qp.as_dict()

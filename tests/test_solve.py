@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tolerances import EXACT_ATOL, POSITION_ATOL, STATIONARITY
+from tolerances import EXACT_ATOL, HELD_RTOL, POSITION_ATOL, STATIONARITY
 
 import qpcom
 from qpcom.methods.cic import CIC_VARIANTS
@@ -93,10 +93,15 @@ def test_fixed_end_keeps_the_effector_while_the_com_moves():
         max_iters=300,
         **sc.solve_options,
     )
-    assert "not applied" in res.finish  # the Newton finish covers one task level
-    step = sc.solve_options["max_step"]
-    assert np.linalg.norm(sc.model.effector(res.q) - tip0) < step**2
+    assert res.finish == "newton" and res.newton_steps > 0  # the stack's SQP finish
+    assert res.converged and res.max_stationarity <= STATIONARITY
+    # The held level holds to rounding at the end (issue 10: <= 1e-12 x reach).
+    assert np.linalg.norm(sc.model.effector(res.q) - tip0) <= HELD_RTOL * sc.model.reach
     assert np.linalg.norm(sc.model.com(res.q) - goal) < np.linalg.norm(com0 - goal) - 0.05
+    raw = qpcom.solve(sc.model, sc.with_com_goal(goal), sc.q0, method="cic-active",
+                      max_iters=300, **{**sc.solve_options, "finish": None})  # fmt: skip
+    step = sc.solve_options["max_step"]
+    assert np.linalg.norm(sc.model.effector(raw.q) - tip0) < step**2
 
 
 def test_posture_task_moves_only_in_the_null_space(arm20):

@@ -308,7 +308,9 @@ class InteractiveSession:
             com = self.model.frames(self.q).com
             if not self._trail or not np.array_equal(self._trail[-1], com):
                 self._trail.append(com.copy())
-        self._update_view()
+        # The status text is rewritten at most every 0.25 s, and once at the frame that
+        # settles, so the last word on a goal is the solve's final status.
+        self._update_view(force_text=res is not None and self.settled)
         if self.autodraw:
             self.view.render()
         self._frame_times.append(time.perf_counter())

@@ -342,49 +342,44 @@ def _hessian(
     return np.where(fm, H, np.eye(H.shape[1]))
 
 
+def _cholesky_pivots(H: np.ndarray) -> np.ndarray:
+    """Return the squared Cholesky pivots (K, n) of every matrix of ``H`` (K, n, n).
+
+    The column algorithm over the whole stack; NaN from a matrix's first pivot that is
+    not positive on.
+    """
+    K, n = H.shape[0], H.shape[1]
+    L = np.zeros_like(H)
+    piv = np.empty((K, n))
+    with np.errstate(invalid="ignore"):
+        for j in range(n):
+            d = H[:, j, j] - np.einsum("ki,ki->k", L[:, j, :j], L[:, j, :j])
+            d = np.where(d > 0.0, d, np.nan)
+            piv[:, j] = d
+            ljj = np.sqrt(d)
+            L[:, j, j] = ljj
+            if j + 1 < n:
+                col = H[:, j + 1 :, j] - np.einsum("kij,kj->ki", L[:, j + 1 :, :j], L[:, j, :j])
+                L[:, j + 1 :, j] = col / ljj[:, None]
+    return piv
+
+
 def _cholesky_stack(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return which matrices of ``H`` (K, n, n) have a Cholesky factor, and their pivots².
 
     The squared pivots are (K, n), zero where there is no factor. One stacked LAPACK
     Cholesky call (the driver's factorisation, matrix by matrix) for the whole stack;
-    where it fails, one stacked eigenvalue call sorts out the matrices that are not
-    positive definite (far from a solution many are not) and the others are factored;
-    where rounding makes that fail all the same, the set is halved and tried again.
+    where it fails (far from a solution many Hessians are indefinite), the column
+    algorithm over the whole stack, which marks each matrix that has no factor instead
+    of stopping at the first (its pivots equal LAPACK's to rounding).
     """
-    K, n = H.shape[0], H.shape[1]
-    ok = np.zeros(K, dtype=bool)
-    piv = np.zeros((K, n))
     try:
         L = np.linalg.cholesky(H)
     except np.linalg.LinAlgError:
-        # Necessary conditions first (a positive diagonal, every 2x2 principal minor
-        # clearly not negative: |H_ij| <= (1 + 1e-8) sqrt(H_ii H_jj)), then the
-        # eigenvalues of what is left.
-        d = np.einsum("kii->ki", H)
-        maybe = (d > 0.0).all(axis=1)
-        dd = np.sqrt(np.abs(d))
-        bound = (1.0 + 1e-8) * (dd[:, :, None] * dd[:, None, :])
-        maybe &= (np.abs(H) <= bound).all(axis=(1, 2))
-        idx = np.flatnonzero(maybe)
-        if idx.size:
-            idx = idx[np.linalg.eigvalsh(H[idx])[:, 0] > 0.0]
-        pending = [idx]
-    else:
-        return np.ones(K, dtype=bool), np.einsum("kii->ki", L) ** 2
-    while pending:
-        idx = pending.pop()
-        if not idx.size:
-            continue
-        try:
-            L = np.linalg.cholesky(H[idx])
-        except np.linalg.LinAlgError:
-            if idx.size > 1:
-                half = idx.size // 2
-                pending += [idx[:half], idx[half:]]
-            continue
-        ok[idx] = True
-        piv[idx] = np.einsum("kii->ki", L) ** 2
-    return ok, piv
+        piv = _cholesky_pivots(H)
+        ok = ~np.isnan(piv).any(axis=1)
+        return ok, np.where(ok[:, None], piv, 0.0)
+    return np.ones(H.shape[0], dtype=bool), np.einsum("kii->ki", L) ** 2
 
 
 def _positive_definite(H: np.ndarray, free: np.ndarray) -> np.ndarray:

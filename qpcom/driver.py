@@ -315,14 +315,16 @@ def _drive(
     while True:
         frames = ev.frames
         jacobians = [t.jacobian(model, frames) for t in levels]
-        at_lo, at_hi = q <= lo_atol, q >= hi_atol
-        if single:
+        if single and (newton_ok or tol > 0):
             # The gradient g = -Jᵀe and the limit masks serve the convergence test, the
-            # Newton direction and its search.
+            # Newton direction and its search (with tol = 0 and no finish, nothing).
+            at_lo, at_hi = q <= lo_atol, q >= hi_atol
             grad = -errors[0].dot(jacobians[0])
-            stat = gradient_stationarity(grad, at_lo, at_hi)
-        else:
-            stat = max(stack_levels_stationarity(jacobians, errors, q))
+        if tol > 0:
+            if single:
+                stat = gradient_stationarity(grad, at_lo, at_hi)
+            else:
+                stat = max(stack_levels_stationarity(jacobians, errors, q))
         if tol > 0 and stat <= tol:
             t0 = perf()
             escaped = None

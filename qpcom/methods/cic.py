@@ -50,49 +50,46 @@ SATISFIED_RTOL = 1e-3
 """A higher level whose residual is below this fraction of its target counts as met, so a
 lower level decides the release (the residual left by damping is not a multiplier)."""
 
-FreeSolver = Callable[[np.ndarray, np.ndarray, bool], np.ndarray]
+PassSolver = Callable[[StepProblem, np.ndarray, np.ndarray, bool], np.ndarray]
 
 
-def _two_row_solver(problem: StepProblem) -> FreeSolver:
-    """Pass solver for one two-row level: ``dls_solve_2row(J · free, Δx - J Δθ_fixed)``."""
+def _two_row_pass(
+    problem: StepProblem, free: np.ndarray, fixed_dq: np.ndarray, moved: bool
+) -> np.ndarray:
+    """One pass for one two-row level: ``dls_solve_2row(J · free, Δx - J Δθ_fixed)``."""
     J, dx = problem.jacobians[0], problem.targets[0]
-    lam, rank_tol = problem.damping, problem.rank_tol
-
-    def solve(free: np.ndarray, fixed_dq: np.ndarray, moved: bool) -> np.ndarray:
-        Jf = J * free  # the columns of the fixed joints zeroed
-        if moved:
-            return dls_solve_2row(Jf, dx - J.dot(fixed_dq), lam, rank_tol) + fixed_dq
-        return dls_solve_2row(Jf, dx, lam, rank_tol)
-
-    return solve
+    Jf = J * free  # the columns of the fixed joints zeroed
+    if moved:
+        return (
+            dls_solve_2row(Jf, dx - J.dot(fixed_dq), problem.damping, problem.rank_tol) + fixed_dq
+        )
+    return dls_solve_2row(Jf, dx, problem.damping, problem.rank_tol)
 
 
-def _cascade_solver(problem: StepProblem) -> FreeSolver:
-    """Pass solver for any stack: the cascade on the free columns.
+def _cascade_pass(
+    problem: StepProblem, free: np.ndarray, fixed_dq: np.ndarray, moved: bool
+) -> np.ndarray:
+    """One pass for any stack: the cascade on the free columns.
 
     The fixed joints' steps are moved into the targets.
     """
     jacobians, targets = problem.jacobians, problem.targets
-
-    def solve(free: np.ndarray, fixed_dq: np.ndarray, moved: bool) -> np.ndarray:
-        fixed = ~free
-        shifted = targets
-        if moved:
-            shifted = [dx - J[:, fixed] @ fixed_dq[fixed] for J, dx in zip(jacobians, targets)]
-        dz = None if problem.posture is None else problem.posture[free]
-        dq = fixed_dq.copy()
-        if free.any():
-            dq[free] = cascade(
-                problem.cascade,
-                [J[:, free] for J in jacobians],
-                shifted,
-                dz,
-                problem.damping,
-                problem.rank_tol,
-            )
-        return dq
-
-    return solve
+    fixed = ~free
+    shifted = targets
+    if moved:
+        shifted = [dx - J[:, fixed] @ fixed_dq[fixed] for J, dx in zip(jacobians, targets)]
+    dz = None if problem.posture is None else problem.posture[free]
+    dq = fixed_dq.copy()
+    if free.any():
+        dq[free] = cascade(
+            problem.cascade,
+            [J[:, free] for J in jacobians],
+            shifted,
+            dz,
+            problem.damping,
+            problem.rank_tol,
+        )
+    return dq
 
 
 def _release_candidate(
@@ -203,10 +200,9 @@ def cic_step(
     n = problem.q.shape[0]
     lb, ub = problem.lb, problem.ub
     single = len(problem.jacobians) == 1 and problem.posture is None
+    solve_free: PassSolver = _cascade_pass
     if closed_form and single and problem.jacobians[0].shape[0] == 2:
-        solve_free = _two_row_solver(problem)
-    else:
-        solve_free = _cascade_solver(problem)
+        solve_free = _two_row_pass
     count = np.count_nonzero  # cheaper than ndarray.any() on small arrays
     fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
     if warm_start is not None and variant == "cic-active" and single and problem.damping > 0:
@@ -225,7 +221,7 @@ def cic_step(
     passes = 0
     while True:
         passes += 1
-        dq = solve_free(free, fixed_dq, moved)
+        dq = solve_free(problem, free, fixed_dq, moved)
         # A fixed joint's step is its fixed value, inside the box: only free joints violate.
         violating = (dq < lb) | (dq > ub)
         if not count(violating):
@@ -267,7 +263,7 @@ def cic_step(
         fixed_dq[i] = 0.0
         while passes < max_passes:
             passes += 1
-            z = solve_free(free, fixed_dq, moved)
+            z = solve_free(problem, free, fixed_dq, moved)
             below = (z < lb) & free
             above = (z > ub) & free
             if not (count(below) or count(above)):

@@ -353,13 +353,14 @@ def _cholesky_pivots(H: np.ndarray) -> np.ndarray:
     piv = np.empty((K, n))
     with np.errstate(invalid="ignore"):
         for j in range(n):
-            d = H[:, j, j] - np.einsum("ki,ki->k", L[:, j, :j], L[:, j, :j])
-            d = np.where(d > 0.0, d, np.nan)
+            row = L[:, j, :j]
+            d = H[:, j, j] - (row * row).sum(axis=1)
+            d[~(d > 0.0)] = np.nan
             piv[:, j] = d
             ljj = np.sqrt(d)
             L[:, j, j] = ljj
             if j + 1 < n:
-                col = H[:, j + 1 :, j] - np.einsum("kij,kj->ki", L[:, j + 1 :, :j], L[:, j, :j])
+                col = H[:, j + 1 :, j] - np.matmul(L[:, j + 1 :, :j], row[:, :, None])[:, :, 0]
                 L[:, j + 1 :, j] = col / ljj[:, None]
     return piv
 

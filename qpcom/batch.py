@@ -374,13 +374,21 @@ def _cholesky_stack(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     algorithm over the whole stack, which marks each matrix that has no factor instead
     of stopping at the first (its pivots equal LAPACK's to rounding).
     """
+    K, n = H.shape[0], H.shape[1]
     try:
         L = np.linalg.cholesky(H)
     except np.linalg.LinAlgError:
-        piv = _cholesky_pivots(H)
-        ok = ~np.isnan(piv).any(axis=1)
-        return ok, np.where(ok[:, None], piv, 0.0)
-    return np.ones(H.shape[0], dtype=bool), np.einsum("kii->ki", L) ** 2
+        ok = np.zeros(K, dtype=bool)
+        piv = np.zeros((K, n))
+        # A matrix with a diagonal entry that is not positive has no factor.
+        maybe = np.flatnonzero((np.einsum("kii->ki", H) > 0.0).all(axis=1))
+        if maybe.size:
+            p = _cholesky_pivots(H[maybe])
+            good = ~np.isnan(p).any(axis=1)
+            ok[maybe[good]] = True
+            piv[maybe[good]] = p[good]
+        return ok, piv
+    return np.ones(K, dtype=bool), np.einsum("kii->ki", L) ** 2
 
 
 def _positive_definite(H: np.ndarray, free: np.ndarray) -> np.ndarray:

@@ -46,12 +46,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import qpcom  # noqa: E402
 from qpcom.batch import solve_batch  # noqa: E402
+from qpcom.methods.pseudoinverse import dls_pinv  # noqa: E402
+from qpcom.optimality import stationarity  # noqa: E402
 from qpcom.region.border import radial_goals  # noqa: E402
+from qpcom.scenarios import custom_scenario  # noqa: E402
 from qpcom.settings import DriverSettings  # noqa: E402
 
 DEFAULTS = DriverSettings().as_dict()
-from qpcom.optimality import stationarity
-from qpcom.scenarios import custom_scenario
 
 STATIONARITY_BOUND = 1e-9  # the issue's convergence bound [length²/rad]
 LINES: list[str] = []
@@ -75,7 +76,7 @@ def median_per_call(fn, number: int, repeat: int) -> float:
 
 # ---------------------------------------------------------------- the bare numpy step
 def make_bare_step(model: qpcom.PlanarChain, goal: np.ndarray, damping: float, max_step: float):
-    """A plain numpy damped-least-squares CoM step, no limits: what a user writes.
+    """Build a plain numpy damped-least-squares CoM step, no limits: what a user writes.
 
     ``phi = cumsum(q)``; per-body CoM vectors ``u_k = R(phi_k) a_k``; the kinetic Jacobian
     ``J = z x suffix-sums(u)``; ``dq = Jᵀ (J Jᵀ + λ² I)⁻¹ e`` with ``e = g - G`` clamped.
@@ -102,11 +103,13 @@ def make_bare_step(model: qpcom.PlanarChain, goal: np.ndarray, damping: float, m
 
 
 def make_tuned_bare_step(model, goal: np.ndarray, damping: float, max_step: float):
-    """The same step as :func:`make_bare_step`, hand-tuned for numpy's per-call costs:
-    complex rotations, ``ndarray`` methods instead of numpy's Python wrappers, the 2x2
+    """Build the step of :func:`make_bare_step` hand-tuned for numpy's per-call costs.
+
+    Complex rotations, ``ndarray`` methods instead of numpy's Python wrappers, the 2x2
     system solved in scalar arithmetic. Shown beside the target's baseline (which is the
     step as a user writes it, the issue's ~25 µs calibration) so the ratio can be read
-    against both."""
+    against both.
+    """
     a_c = model.com_lever
     gc = complex(goal[0], goal[1]) - model.com_origin
     lam2 = damping * damping
@@ -142,9 +145,11 @@ def per_step(model, goal, q, method_opts: dict, steps: int, repeat: int) -> tupl
 
 
 def interleaved(fns: dict, repeat: int) -> dict:
-    """Per-call wall and CPU times of ``fns`` (name -> (callable, calls per block)), the
-    blocks interleaved repeat by repeat so that a change of the machine's load between
-    blocks hits every entry alike; medians over the repeats [s]."""
+    """Time ``fns`` (name -> (callable, calls per block)): per-call wall and CPU times.
+
+    The blocks are interleaved repeat by repeat so that a change of the machine's load
+    between blocks hits every entry alike; medians over the repeats [s].
+    """
     wall = {k: [] for k in fns}
     cpu = {k: [] for k in fns}
     for _ in range(repeat):
@@ -157,11 +162,11 @@ def interleaved(fns: dict, repeat: int) -> dict:
 
 
 def bare_step_check(model, goal, q, bare) -> float:
-    """Largest difference between the bare step and qpcom's own unconstrained damped
-    least-squares step ``J⁺ clamp(e)`` (SVD pseudo-inverse) at ``q``: the baseline computes
-    the same step, no more and no less."""
-    from qpcom.methods.pseudoinverse import dls_pinv
+    """Return the largest difference between the bare step and qpcom's ``J⁺ clamp(e)``.
 
+    qpcom's own unconstrained damped least-squares step (SVD pseudo-inverse) at ``q``:
+    the baseline computes the same step, no more and no less.
+    """
     e, J = qpcom.CoMTask(goal).evaluate(model, model.frames(q))
     nrm = np.linalg.norm(e)
     e = e * (DEFAULTS["max_step"] / nrm) if nrm > DEFAULTS["max_step"] else e

@@ -434,7 +434,7 @@ def header() -> None:
     blas = {k: os.environ[k] for k in keys if k in os.environ}
     out(f"BLAS environment: {blas} (OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE unset unless listed)")
     out(
-        f"driver settings (qpcom.driver defaults): max_step {DEFAULTS['max_step']}, damping "
+        f"driver settings (qpcom.settings.DriverSettings defaults): max_step {DEFAULTS['max_step']}, damping "
         f"{DEFAULTS['damping']}, tol {DEFAULTS['tol']} (stationarity, length²/rad), "
         f"max_iters {DEFAULTS['max_iters']}, safeguard backtrack, finish newton unless said"
     )

@@ -48,6 +48,7 @@ from qpcom.region.raster import ReferenceRegion
 from qpcom.region.reference import reference_region
 from qpcom.result import SolveResult
 from qpcom.scenarios import Scenario
+from qpcom.settings import DriverSettings
 from qpcom.tasks import CoMTask, EffectorTask, PostureTask, Task
 from qpcom.validation import check_finite_vector, check_int, check_positive
 
@@ -62,11 +63,15 @@ __all__ = [
     "concave_goals",
     "doubly_curved_posture",
     "moved_level",
+    "seeded_starts",
+    "START_HOLD_RTOL",
 ]
 
 PROTOCOLS = ("radial", "continuation", "concave")
 DEFAULT_PHASE = 0.1234
 """Fraction of the angular step added to the radial angles (keeps goals off the axes)."""
+START_HOLD_RTOL = 1e-10
+"""A seeded start is kept when every held level's error is at most this × reach."""
 
 
 _LIMIT_TOKEN = re.compile(r"^(Min|Max)(\d+)$")
@@ -171,7 +176,9 @@ class BorderPoint:
         ``"warm"`` (previous posture) or ``"doubly-curved"``.
     index : position in the outline.
     label : filled by :func:`qpcom.region.metrics.measure_point` (e.g. ``"border"``, ``"fold"``).
-    info : ``{"finish": ...}`` of the solve.
+    info : ``{"finish": ...}`` of the solve; with ``starts > 1`` also ``"start_won"``
+        (0 for the protocol's start, ``j >= 1`` for the ``j``-th seeded start) and
+        ``"starts_tried"`` (solves run for this goal).
     """
 
     goal: np.ndarray
@@ -488,6 +495,72 @@ def _border_point(
     )
 
 
+# --------------------------------------------------------------------------- multi-start
+def seeded_starts(
+    scenario: Scenario,
+    count: int,
+    *,
+    seed: int = 0,
+    method: str = "cic-active",
+    backend: str | None = None,
+    **solve_options,
+) -> list[np.ndarray]:
+    """Return up to ``count`` seeded postures (n,) on the held manifold, inside the limits.
+
+    Each is a uniform random posture inside the joint limits (``±π`` where a joint is
+    unlimited), then, when the scenario holds levels above its moved task, projected on
+    the manifold where they hold: :func:`qpcom.driver.solve` with those levels as the
+    stack and ``finish="newton"``. A projection is kept when every held level's error
+    ``|x* - x(q)|`` is at most :data:`START_HOLD_RTOL` ``× reach``; the others are
+    dropped, so fewer than ``count`` postures may come back. Deterministic in ``seed``.
+
+    Raises
+    ------
+    InvalidInputError
+        ``count < 0`` or a negative ``seed``.
+    """
+    count = check_int("count", count, minimum=0)
+    seed = check_int("seed", seed, minimum=0)
+    model = scenario.model
+    tasks = list(scenario.tasks)
+    held = [t for t in tasks[: moved_level(tasks)] if not isinstance(t, PostureTask)]
+    rng = np.random.default_rng([seed, 0x57A125])
+    lo = np.where(np.isfinite(model.lower), model.lower, -np.pi)
+    hi = np.where(np.isfinite(model.upper), model.upper, np.pi)
+    bound = START_HOLD_RTOL * float(model.reach)
+    out = []
+    for q in rng.uniform(lo, hi, (count, model.n)):
+        if held:
+            res = solve(
+                model, held, q, method=method, finish="newton", backend=backend, **solve_options
+            )
+            q = np.asarray(res.q, float)
+            fr = model.frames(q)
+            if any(float(np.linalg.norm(t.error(model, fr))) > bound for t in held):
+                continue
+        out.append(np.asarray(q, float).copy())
+    return out
+
+
+def _best_of(
+    candidates: list[tuple[SolveResult, BorderPoint]], level_error: int, tol: float, reach: float
+) -> int:
+    """Index of the kept start: stationary (≤ ``tol``), least moved-task error, first on ties.
+
+    A later start replaces the kept one only when its moved-task error is smaller by more
+    than ``1e-12 × reach``; with no stationary candidate the protocol's start (0) is kept.
+    """
+    best = -1
+    best_err = math.inf
+    for j, (_, bp) in enumerate(candidates):
+        if not bp.stationarity <= tol:
+            continue
+        err = bp.errors[level_error]
+        if best < 0 or err < best_err - 1e-12 * reach:
+            best, best_err = j, err
+    return max(best, 0)
+
+
 def _trace_batched(
     scenario: Scenario,
     plan: list[tuple[np.ndarray, str]],
@@ -574,6 +647,7 @@ def trace(
     goal_points=None,
     progress: Callable[[int, int], None] | None = None,
     batched: bool = False,
+    starts: int = 1,
     **solve_options,
 ) -> Outline:
     """Trace a border of ``scenario`` with one method.
@@ -592,7 +666,7 @@ def trace(
     radius : float, optional
         Radial circle radius [length]; default well outside (see :func:`radial_goals`).
     seed : int
-        Seeds the goal placement where it is random.
+        Seeds the goal placement where it is random, and the seeded starts.
     reference : ReferenceRegion, optional
         Required by ``continuation`` and ``concave`` (built with default settings when
         None), used by ``radial`` for the centre if given.
@@ -609,6 +683,12 @@ def trace(
         Solve all goals together with :func:`qpcom.batch.solve_batch` (vectorised, the
         same points to rounding): goals solved from the start posture (``radial``, or
         ``goal_points`` outside ``continuation``), a single CoM task, a CIC method.
+    starts : int
+        ``K >= 1``, the starts per goal. With ``K > 1`` each goal is also solved from the
+        ``K - 1`` postures of :func:`seeded_starts` (the same for every goal), and the
+        point kept is the stationary one (stationarity ≤ the solve's ``tol``) with the
+        least moved-task error, the earlier start on ties (within ``1e-12 × reach``);
+        the protocol's start when none is stationary. Not with ``batched``.
 
     Returns
     -------
@@ -619,13 +699,17 @@ def trace(
     UnknownNameError
         An unknown protocol.
     InvalidInputError
-        Bad ``goals``, ``seed``, ``goal_points``, ``radius``, ``offset``, or a batched
-        trace of something other than the start-posture goals of a single CoM task.
+        Bad ``goals``, ``seed``, ``starts``, ``goal_points``, ``radius``, ``offset``, a
+        batched trace of something other than the start-posture goals of a single CoM
+        task, or ``starts > 1`` with ``batched``.
     """
     if protocol not in PROTOCOLS:
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
     k = check_int("goals", goals, minimum=1)
     seed = check_int("seed", seed, minimum=0)
+    starts = check_int("starts", starts, minimum=1)
+    if batched and starts > 1:
+        raise InvalidInputError(f"starts: expected 1 with batched=True, got {starts}")
     phase = _check_phase(phase)
     tasks0 = list(scenario.tasks)
     level = moved_level(tasks0)
@@ -645,6 +729,13 @@ def trace(
     options = dict(getattr(scenario, "solve_options", {}) or {})
     options.update(solve_options)
     t0 = time.perf_counter()
+    extra = (
+        seeded_starts(scenario, starts - 1, seed=seed, method=method, backend=backend, **options)
+        if starts > 1
+        else []
+    )
+    tol = float(options.get("tol", DriverSettings().tol))
+    level_error = sum(1 for t in tasks0[:level] if not isinstance(t, PostureTask))
     if batched:
         points = _trace_batched(
             scenario, plan, tasks0, level, method, backend, finish, protocol, options, progress
@@ -659,16 +750,19 @@ def trace(
         for i, (g, start) in enumerate(plan):
             tasks = list(tasks0)
             tasks[level] = tasks[level].retarget(g)
-            res = solve(
-                model,
-                tasks,
-                previous[start],
-                method=method,
-                finish=finish,
-                backend=backend,
-                **options,
-            )
-            bp = _border_point(scenario, tasks, level, res, g, method, backend, protocol, start, i)
+            candidates = []
+            for q_start in [previous[start], *extra]:
+                res = solve(
+                    model, tasks, q_start, method=method, finish=finish, backend=backend, **options
+                )
+                bp = _border_point(
+                    scenario, tasks, level, res, g, method, backend, protocol, start, i
+                )
+                candidates.append((res, bp))
+            won = _best_of(candidates, level_error, tol, float(model.reach))
+            bp = candidates[won][1]
+            if starts > 1:
+                bp.info.update(start_won=won, starts_tried=len(candidates))
             points.append(bp)
             if start != "q0":  # warm starts continue from the last posture of their kind
                 previous[start] = bp.q
@@ -687,6 +781,8 @@ def trace(
             "goals": k,
             "radius": radius,
             "seed": seed,
+            "starts": starts,
+            "starts_kept": 1 + len(extra),
             "offset": offset,
             "phase": phase,
             "solve_options": options,

@@ -1,0 +1,95 @@
+"""Multi-start border tracing, ``trace(..., starts=K)`` (issue 10 item 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from tolerances import HELD_RTOL
+
+from qpcom.driver import solve
+from qpcom.errors import InvalidInputError
+from qpcom.region.border import START_HOLD_RTOL, concave_goals, seeded_starts, trace
+from qpcom.region.metrics import measure_point
+from qpcom.region.reference import reference_region
+from qpcom.scenarios import scenario
+
+# A concavity of arm20-fixed-end where the protocol's start ends at a stationary local
+# minimum (the concave protocol's fourth goal at seed 0, K = 16).
+CONCAVE_GOAL = (0.4646655318808698, -0.004738236686582853)
+
+
+@pytest.fixture(scope="module")
+def fixed_end():
+    sc = scenario("arm20-fixed-end")
+    return sc, reference_region(sc)
+
+
+def test_starts_lift_a_local_minimum_to_the_global_optimum(fixed_end):
+    sc, ref = fixed_end
+    one = trace(sc, goal_points=[CONCAVE_GOAL], reference=ref).points[0]
+    m1 = measure_point(one, ref, sc)
+    assert m1.label == "local"
+    eight = trace(sc, goal_points=[CONCAVE_GOAL], reference=ref, starts=8).points[0]
+    m8 = measure_point(eight, ref, sc)
+    assert m8.label == "ok"
+    assert eight.info["starts_tried"] == 8
+    assert eight.info["start_won"] >= 1
+    # the kept point still holds the effector and the limits
+    assert eight.errors[0] <= HELD_RTOL * float(sc.model.reach)
+    assert np.all(eight.q >= sc.model.lower) and np.all(eight.q <= sc.model.upper)
+
+
+def test_seeded_starts_hold_the_higher_levels_inside_the_limits(fixed_end):
+    sc, _ = fixed_end
+    model = sc.model
+    qs = seeded_starts(sc, 7, seed=3, **sc.solve_options)
+    assert 0 < len(qs) <= 7
+    for q in qs:
+        assert np.all(q >= model.lower) and np.all(q <= model.upper)
+        err = np.linalg.norm(sc.tasks[0].error(model, model.frames(q)))
+        assert err <= START_HOLD_RTOL * float(model.reach)
+
+
+def test_starts_are_deterministic(fixed_end):
+    sc, ref = fixed_end
+    a = trace(sc, goal_points=[CONCAVE_GOAL], reference=ref, starts=4, seed=5).points[0]
+    b = trace(sc, goal_points=[CONCAVE_GOAL], reference=ref, starts=4, seed=5).points[0]
+    np.testing.assert_array_equal(a.q, b.q)
+    assert a.info == b.info
+
+
+def test_starts_one_is_the_single_start_trace(arm3_reference):
+    sc, ref = arm3_reference
+    out = trace(sc, protocol="concave", goals=6, reference=ref, starts=1)
+    for p in out.points:
+        assert "start_won" not in p.info
+        if p.start == "q0":
+            res = solve(sc.model, [sc.tasks[0].retarget(p.goal)], sc.q0, finish="newton")
+            np.testing.assert_array_equal(p.q, res.q)
+    default = trace(sc, protocol="concave", goals=6, reference=ref)
+    for p, d in zip(out.points, default.points):
+        np.testing.assert_array_equal(p.q, d.q)
+
+
+def test_starts_on_a_single_task_scenario(arm3_reference):
+    sc, ref = arm3_reference
+    goals = concave_goals(ref, 3)
+    out = trace(sc, goal_points=goals, reference=ref, starts=3, seed=1)
+    for p in out.points:
+        assert p.info["starts_tried"] == 3
+        assert 0 <= p.info["start_won"] < 3
+        assert np.all(p.q >= sc.model.lower) and np.all(p.q <= sc.model.upper)
+    assert out.settings["starts"] == 3
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "8", None])
+def test_bad_starts_named(arm3_reference, bad):
+    sc, ref = arm3_reference
+    with pytest.raises(InvalidInputError, match="starts"):
+        trace(sc, goals=3, reference=ref, starts=bad)
+
+
+def test_starts_not_with_batched(arm3_reference):
+    sc, ref = arm3_reference
+    with pytest.raises(InvalidInputError, match="starts"):
+        trace(sc, goals=3, reference=ref, starts=2, batched=True)

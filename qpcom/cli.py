@@ -81,6 +81,7 @@ _FLAGS = {
     "finish": "--finish",
     "goals": "--goals",
     "seed": "--seed",
+    "starts": "--starts",
     "resolution": "--resolution",
     "port": "--port",
     "address": "--address",
@@ -220,6 +221,14 @@ def _register_compare(sub) -> None:
     )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
     p.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        metavar="K",
+        help="starts per border goal: the protocol's and K-1 seeded postures on the held "
+        "manifold, the best stationary point kept (default 1)",
+    )
+    p.add_argument(
         "--resolution",
         type=int,
         default=None,
@@ -250,6 +259,8 @@ def _run_compare(args: argparse.Namespace) -> int:
         parser.error(f"argument --goals: expected an integer >= 3, got {args.goals}")  # exits 2
     if args.seed < 0:
         parser.error(f"argument --seed: expected an integer >= 0, got {args.seed}")
+    if args.starts < 1:
+        parser.error(f"argument --starts: expected an integer >= 1, got {args.starts}")
     if args.jobs is not None and args.jobs < 1:
         parser.error(f"argument --jobs: expected an integer >= 1, got {args.jobs}")
     if args.out:
@@ -268,6 +279,7 @@ def _run_compare(args: argparse.Namespace) -> int:
             reference_options=REFERENCE_OPTIONS,
             progress=None if args.quiet else sys.stderr,
             jobs=args.jobs,
+            starts=args.starts,
         )
     except (UnknownNameError, InvalidInputError) as e:
         named = _flag_message(e)

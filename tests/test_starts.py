@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from tolerances import HELD_RTOL
 
+from qpcom.cli import EXIT_OK, EXIT_USAGE, main
 from qpcom.driver import solve
 from qpcom.errors import InvalidInputError
+from qpcom.harness.compare import compare
 from qpcom.region.border import START_HOLD_RTOL, concave_goals, seeded_starts, trace
 from qpcom.region.metrics import measure_point
 from qpcom.region.reference import reference_region
@@ -93,3 +95,27 @@ def test_starts_not_with_batched(arm3_reference):
     sc, ref = arm3_reference
     with pytest.raises(InvalidInputError, match="starts"):
         trace(sc, goals=3, reference=ref, starts=2, batched=True)
+
+
+def test_compare_passes_starts_through_and_records_it():
+    cmp = compare(scenarios=["arm3"], methods=["cic-active"], goals=4, finishes=["newton"])
+    assert cmp.settings["starts"] == 1
+    cmp = compare(
+        scenarios=["arm3"], methods=["cic-active"], goals=4, finishes=["newton"], starts=3
+    )
+    assert cmp.settings["starts"] == 3
+    with pytest.raises(InvalidInputError, match="starts"):
+        compare(scenarios=["arm3"], methods=["cic-active"], goals=4, starts=0)
+
+
+def test_cli_starts_flag(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["compare", "--scenario", "arm3", "--starts", "0"])
+    assert e.value.code == EXIT_USAGE
+    assert "--starts" in capsys.readouterr().err
+    code = main(
+        ["compare", "--scenario", "arm3", "--method", "cic-active", "--finish", "newton"]
+        + ["--goals", "4", "--starts", "2", "--format", "json", "--quiet"]
+    )
+    assert code == EXIT_OK
+    assert '"starts": 2' in capsys.readouterr().out

@@ -188,6 +188,7 @@ def _border_records(
     solve_options: dict,
     tol: float,
     local: bool = True,
+    starts: int = 1,
 ) -> tuple[list[PointRecord], float]:
     """Trace one outline and measure it; the records and the trace's wall time [s]."""
     t0 = time.perf_counter()
@@ -200,6 +201,7 @@ def _border_records(
         backend=backend,
         seed=seed,
         reference=ref,
+        starts=starts,
         **solve_options,
     )
     wall = time.perf_counter() - t0
@@ -422,6 +424,7 @@ def compare(
     progress: IO[str] | None = None,
     solve_options: dict | None = None,
     jobs: int | None = None,
+    starts: int = 1,
 ) -> Comparison:
     """Run every method on every scenario and measure it (module docstring).
 
@@ -451,6 +454,9 @@ def compare(
     jobs : int, optional
         Worker processes for the reference regions to build
         (:func:`qpcom.harness.references.reference_regions`; default one per free core).
+    starts : int
+        Starts per border goal (:func:`qpcom.region.border.trace`'s ``starts``): the
+        protocol's start and ``starts - 1`` seeded postures on the held manifold.
 
     Returns
     -------
@@ -466,6 +472,7 @@ def compare(
     protos = _as_list(protocols, DEFAULT_PROTOCOLS, "protocol", PROTOCOLS)
     goals = check_int("goals", goals, minimum=3)
     seed = check_int("seed", seed, minimum=0)
+    starts = check_int("starts", starts, minimum=1)
     if backends is None:
         bks = [b for b in qp_backends.installed_backends() if ":" not in b] if "qp" in meths else []
     else:
@@ -489,6 +496,7 @@ def compare(
             "goals": goals,
             "finishes": fins,
             "seed": seed,
+            "starts": starts,
             "resolution": resolution,
             "solve": driver,
         }
@@ -544,6 +552,7 @@ def compare(
                         seed=seed,
                         solve_options=opts,
                         tol=tol,
+                        starts=starts,
                     )
                     if recs:
                         cmp.outlines.append(OutlineSummary.from_records(recs, ref, wall, tol))

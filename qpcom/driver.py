@@ -12,12 +12,17 @@ when no halving is accepted. The merit is ``½|e|²`` for one task level and, fo
 the exact penalty ``½|e_K|² + ρ Σ_{k<K} |e_k|`` with ``ρ = 10 |e_K|`` fixed for the step,
 so a lower level never buys its progress with a higher level's error.
 
-The finish (``finish="newton"``, the default) is the same for every method: wherever the
-projected Newton step of :mod:`qpcom.methods.newton` applies (one task level,
-positive-definite Hessian on the free joints, Armijo decrease along the box projection)
-it replaces the method's step, from the second step on; a first-order stationary point
-that is a maximum or a saddle is left along its direction of negative curvature instead
-of being reported as converged. With ``finish=None`` the result is the raw method's.
+The finish (``finish="newton"``, the default) is the same for every method. For one task
+level, wherever the projected Newton step of :mod:`qpcom.methods.newton` applies
+(positive-definite Hessian on the free joints, Armijo decrease along the box projection)
+it replaces the method's step, from the second step on. For a stack, the SQP step of
+:mod:`qpcom.methods.sqp` (the last level minimised on the manifold the higher levels
+hold, lexicographically below a level out of reach) replaces it from the first step on,
+and the stack's convergence test is that module's lexicographic stationarity. Where the
+finish finds no acceptable step, the method's own step is taken. A first-order
+stationary point that is a maximum or a saddle is left along its direction of negative
+curvature instead of being reported as converged. With ``finish=None`` the result is the
+raw method's.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ driver falls back to the method's own step.
 
 Scope: one task level (CoM, effector position or orientation), with or without a
 posture level (which a positive-definite Hessian makes irrelevant: the minimiser is
-isolated).
+isolated). Stacks of task levels are finished by :mod:`qpcom.methods.sqp`.
 """
 
 from __future__ import annotations

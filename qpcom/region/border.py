@@ -726,7 +726,7 @@ def trace(
         goal_points=goal_points,
     )
     q_dc = model.clip(doubly_curved_posture(model))
-    options = dict(getattr(scenario, "solve_options", {}) or {})
+    options = dict(scenario.solve_options)
     options.update(solve_options)
     t0 = time.perf_counter()
     extra = (
@@ -770,7 +770,7 @@ def trace(
                 progress(i + 1, len(plan))
     seconds = time.perf_counter() - t0
     return Outline(
-        scenario=getattr(scenario, "name", "custom"),
+        scenario=scenario.name,
         method=method,
         backend=backend,
         protocol=protocol,

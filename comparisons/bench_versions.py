@@ -1,0 +1,103 @@
+"""Time this checkout against another one in the same process (old against new).
+
+    git worktree add /tmp/qpcom-old 0834bc0
+    python comparisons/bench_versions.py --old /tmp/qpcom-old
+
+The other checkout's ``qpcom`` package is copied under the name ``qpcom_old`` (its modules
+import each other relatively, so the copy imports itself), and both are timed in
+alternation on the same goals: the raw ``cic-active`` step and the Newton step at a
+converged ``arm20`` border posture (300-step solves with ``tol=0``), and the 360-goal
+radial outline goal by goal and batched. Times are minima of ``process_time`` over the
+repeats, so another process's load inflates them least.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+import qpcom  # noqa: E402
+from qpcom.region.border import radial_goals  # noqa: E402
+
+
+def load_old(checkout: Path):
+    """Import the other checkout's package as ``qpcom_old``."""
+    folder = Path(tempfile.mkdtemp())
+    shutil.copytree(checkout / "qpcom", folder / "qpcom_old")
+    sys.path.insert(0, str(folder))
+    import qpcom_old  # noqa: PLC0415 - a copy made at run time
+
+    return qpcom_old
+
+
+def best(fn, repeats: int, per: int = 1) -> float:
+    """Smallest process time of ``fn`` over ``repeats`` calls, divided by ``per`` [s]."""
+    out = np.inf
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        out = min(out, (time.process_time() - t0) / per)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--old", type=Path, required=True, help="the other checkout's folder")
+    ap.add_argument("--repeat", type=int, default=7, help="repeats per minimum")
+    args = ap.parse_args(argv)
+    old = load_old(args.old)
+    sc, osc = qpcom.scenario("arm20"), old.scenario("arm20")
+    m, om = sc.model, osc.model
+    goals = radial_goals(sc, 360)
+    goal = goals[5]
+    q = qpcom.solve(m, [qpcom.CoMTask(goal)], sc.q0).q
+    tasks, otasks = [qpcom.CoMTask(goal)], [old.CoMTask(goal)]
+    steps = 300
+    runs = {
+        "raw step [µs]": (
+            lambda: old.solve(om, otasks, q, tol=0.0, max_iters=steps, finish=None),
+            lambda: qpcom.solve(m, tasks, q, tol=0.0, max_iters=steps, finish=None),
+            steps,
+            1e6,
+        ),
+        "Newton step [µs]": (
+            lambda: old.solve(om, otasks, q, tol=0.0, max_iters=steps),
+            lambda: qpcom.solve(m, tasks, q, tol=0.0, max_iters=steps),
+            steps,
+            1e6,
+        ),
+        "outline, goal by goal [s]": (
+            lambda: [old.solve(om, [old.CoMTask(g)], sc.q0) for g in goals],
+            lambda: [qpcom.solve(m, [qpcom.CoMTask(g)], sc.q0) for g in goals],
+            1,
+            1.0,
+        ),
+        "outline, batched [s]": (
+            lambda: old.solve_batch(om, goals, sc.q0),
+            lambda: qpcom.solve_batch(m, goals, sc.q0),
+            1,
+            1.0,
+        ),
+    }
+    print(f"old: {args.old} (qpcom {old.__version__}); new: qpcom {qpcom.__version__}")
+    print("| figure | old | new | new / old |\n|---|---|---|---|")
+    for name, (fo, fn, per, unit) in runs.items():
+        to, tn = np.inf, np.inf
+        for _ in range(args.repeat):  # alternated, so a change of load hits both alike
+            to = min(to, best(fo, 1, per))
+            tn = min(tn, best(fn, 1, per))
+        print(f"| {name} | {to * unit:.3g} | {tn * unit:.3g} | {tn / to:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

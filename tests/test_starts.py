@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import csv
+import io
+import json
+
 import numpy as np
 import pytest
 from tolerances import HELD_RTOL
@@ -9,7 +13,9 @@ from tolerances import HELD_RTOL
 from qpcom.cli import EXIT_OK, EXIT_USAGE, main
 from qpcom.driver import solve
 from qpcom.errors import InvalidInputError
+from qpcom.harness import tables
 from qpcom.harness.compare import compare
+from qpcom.harness.records import Comparison, OutlineSummary, PointRecord
 from qpcom.region.border import START_HOLD_RTOL, concave_goals, seeded_starts, trace
 from qpcom.region.metrics import measure_point
 from qpcom.region.reference import reference_region
@@ -106,6 +112,49 @@ def test_compare_passes_starts_through_and_records_it():
     assert cmp.settings["starts"] == 3
     with pytest.raises(InvalidInputError, match="starts"):
         compare(scenarios=["arm3"], methods=["cic-active"], goals=4, starts=0)
+
+
+def test_records_carry_the_start_that_won(tmp_path):
+    cmp = compare(
+        scenarios=["arm3"], methods=["cic-active"], goals=4, finishes=["newton"], starts=3
+    )
+    assert cmp.points
+    for r in cmp.points:
+        assert r.starts_tried == 3
+        assert 0 <= r.start_won < 3
+    (o,) = cmp.outlines
+    assert o.starts_tried == 3
+    assert o.seeded_won == sum(r.start_won >= 1 for r in cmp.points)
+    # JSON: saved and loaded back
+    doc = json.loads(tables.json_text(tables.json_doc(cmp)))
+    for saved, r in zip(doc["points"], cmp.points):
+        assert (saved["start_won"], saved["starts_tried"]) == (r.start_won, r.starts_tried)
+    loaded = Comparison.from_dict(doc)
+    assert [r.start_won for r in loaded.points] == [r.start_won for r in cmp.points]
+    assert loaded.outlines[0].seeded_won == o.seeded_won
+    # CSV columns and the report's multi-start line
+    tables.write_tables(cmp, tmp_path)
+    rows = list(csv.DictReader(io.StringIO((tmp_path / "points.csv").read_text())))
+    assert [int(row["start_won"]) for row in rows] == [r.start_won for r in cmp.points]
+    assert {int(row["starts_tried"]) for row in rows} == {3}
+    report = (tmp_path / "report.md").read_text()
+    assert f"3 starts, a seeded start kept on {o.seeded_won} of {o.points}" in report
+
+
+def test_single_start_records_and_old_files_load():
+    cmp = compare(scenarios=["arm3"], methods=["cic-active"], goals=3, finishes=["newton"])
+    assert all((r.start_won, r.starts_tried) == (0, 1) for r in cmp.points)
+    assert "Multi-start" not in tables.tables_markdown(cmp)
+    # a record saved before the fields existed loads with the single-start values
+    old = cmp.points[0].as_dict()
+    del old["start_won"], old["starts_tried"]
+    assert (PointRecord.from_dict(old).start_won, PointRecord.from_dict(old).starts_tried) == (
+        0,
+        1,
+    )
+    old = cmp.outlines[0].as_dict()
+    del old["starts_tried"], old["seeded_won"]
+    assert OutlineSummary.from_dict(old).seeded_won == 0
 
 
 def test_cli_starts_flag(capsys):

@@ -155,6 +155,11 @@ class PointRecord(_Record):
         Two mirror nearest points (out of accuracy summaries); ``d*(g) = 0``.
     start : str
         ``q0``, ``warm`` or ``doubly-curved``.
+    start_won : int
+        Which start gave the kept point: 0 for the protocol's start (``start``), ``j >= 1``
+        for the ``j``-th seeded start of :func:`qpcom.region.border.trace`'s ``starts``.
+    starts_tried : int
+        Solves run for this goal (1 for a single-start trace).
     step_times : ndarray
         (steps,) wall time of each step [s] (not saved: the summaries use it).
     """
@@ -189,6 +194,8 @@ class PointRecord(_Record):
     on_axis: bool
     goal_inside: bool
     start: str = "q0"
+    start_won: int = 0
+    starts_tried: int = 1
     step_times: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     _ARRAYS: ClassVar[tuple[str, ...]] = ("goal", "q", "point", "reference_point")
     _UNSAVED: ClassVar[tuple[str, ...]] = ("step_times",)
@@ -235,6 +242,8 @@ class PointRecord(_Record):
             on_axis=m.ambiguous,
             goal_inside=m.goal_inside,
             start=bp.start,
+            start_won=int(bp.info.get("start_won", 0)),
+            starts_tried=int(bp.info.get("starts_tried", 1)),
             step_times=steps,
         )
 
@@ -279,6 +288,10 @@ class OutlineSummary(_Record):
         Summed solve time of the outline [s]; wall_seconds : its wall time [s].
     points_per_second : float
         Border points over ``outline_seconds``.
+    starts_tried : int
+        Most solves run for one goal (``trace``'s ``starts``; 1 for a single start).
+    seeded_won : int
+        Points whose kept solve came from a seeded start (``start_won >= 1``).
     """
 
     scenario: str
@@ -311,6 +324,8 @@ class OutlineSummary(_Record):
     outline_seconds: float
     wall_seconds: float
     points_per_second: float
+    starts_tried: int = 1
+    seeded_won: int = 0
 
     @classmethod
     def from_records(
@@ -365,6 +380,8 @@ class OutlineSummary(_Record):
             outline_seconds=seconds,
             wall_seconds=wall,
             points_per_second=len(recs) / seconds if seconds > 0 else math.nan,
+            starts_tried=max(r.starts_tried for r in recs),
+            seeded_won=sum(r.start_won >= 1 for r in recs),
         )
 
 

@@ -255,6 +255,9 @@ POINT_COLUMNS = [
     "label",
     "on_axis",
     "goal_inside",
+    "start",
+    "start_won",
+    "starts_tried",
 ]
 OUTLINE_COLUMNS = [
     "scenario",
@@ -282,6 +285,8 @@ OUTLINE_COLUMNS = [
     "labels",
     "on_axis",
     "success_tol",
+    "starts_tried",
+    "seeded_won",
 ]
 HEADLINE = [
     ("scenario", "scenario"),
@@ -367,7 +372,9 @@ Fig. 2 table (path scenarios): steps per goal, steps until |G - g| <= 1e-4 x rea
   length over the straight distance (raw runs).
 JSON (--format json): one document with environment, settings, claims, outlines, effector,
   paths and points (a record per border point: scenario, method, backend, protocol, goal,
-  q, point, status, steps, seconds, stationarity, reference_distance, global_error, ...).
+  q, point, status, steps, seconds, stationarity, reference_distance, global_error, ...;
+  with --starts K: start_won, which start gave the kept point, 0 = the protocol's, and
+  starts_tried).
 """
 
 
@@ -388,6 +395,19 @@ def tables_markdown(cmp: Comparison) -> str:
                     f"{o['scenario']} {run_name(o['method'], o['backend'])} {o['finish']} "
                     f"{o['protocol']}: {o['labels']['fold']} fold, {o['labels']['local']} local"
                     for o in folds
+                )
+            )
+            out.append("")
+        multi = [o for o in outlines if o["starts_tried"] > 1]
+        if multi:
+            out.append(
+                "Multi-start (the protocol's start and seeded starts on the held manifold; "
+                "the stationary point with the least task error kept): "
+                + "; ".join(
+                    f"{o['scenario']} {run_name(o['method'], o['backend'])} {o['finish']} "
+                    f"{o['protocol']}: {o['starts_tried']} starts, a seeded start kept on "
+                    f"{o['seeded_won']} of {o['points']}"
+                    for o in multi
                 )
             )
             out.append("")

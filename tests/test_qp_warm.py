@@ -1,0 +1,239 @@
+"""Warm-started QP steps equal the steps of the cold path they replaced (issue 11).
+
+The step solver of one solve keeps each level's last answer (and workspace) and starts
+the next step's solve of that level from it. The steps must not change: every route is
+run over frozen sequences of step problems (border and approach steps of arm20, a stack
+on arm20-fixed-end, a posture level, random trees with stacks), in order, through one
+step solver per sequence as a solve runs them, and each step is compared with the step
+the cold path (qpcom 0.2.0, commit 7902a6c) computed for the same problem, frozen in
+``tests/data/qp_steps_reference.npz``.
+
+The file was made by ``python tests/test_qp_warm.py --freeze tests/data/qp_steps_reference.npz``
+run in a checkout of that commit (``git worktree add /tmp/qpcom-old 7902a6c``, then from
+``/tmp/qpcom-old`` with ``PYTHONPATH=/tmp/qpcom-old``): the problems are frozen too, so
+that a later change of the driver or the kinematics does not move the reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tolerances import EXACT_ATOL
+
+from qpcom.methods.qp import make_qp_solver
+from qpcom.methods.qp.backends import installed_backends
+from qpcom.problem import StepProblem
+
+REFERENCE = Path(__file__).parent / "data" / "qp_steps_reference.npz"
+
+ROUTES = [
+    ("daqp", "prioritized"),
+    ("daqp", "weighted"),
+    ("daqp", "hierarchical"),
+    ("proxsuite", "prioritized"),
+    ("proxsuite", "weighted"),
+    ("osqp", "prioritized"),
+    ("osqp", "weighted"),
+    ("qpsolvers:proxqp", "prioritized"),
+    ("qpsolvers:daqp", "prioritized"),
+]
+"""(back end, formulation) of every route compared."""
+
+_FIELDS = ("q", "lower", "upper", "weights", "damping", "rank_tol", "max_joint_step")
+
+
+# ------------------------------------------------------------------ the problems
+def _captured(model, tasks, q0, steps: int, **options) -> list[StepProblem]:
+    """The step problems a raw ``qp`` solve (DAQP) hands its step solver, in order."""
+    import qpcom
+    import qpcom.driver as driver
+
+    real = driver.step_solver
+    seen: list[StepProblem] = []
+
+    def recording(method, qp=None):
+        step, used = real(method, qp)
+
+        def record(problem):
+            seen.append(problem)
+            return step(problem)
+
+        return record, used
+
+    driver.step_solver = recording
+    try:
+        qpcom.solve(model, tasks, q0, "qp", backend="daqp", finish=None, tol=0.0,
+                    max_iters=steps, **options)  # fmt: skip
+    finally:
+        driver.step_solver = real
+    return seen
+
+
+def _random_stacks(count: int) -> list[StepProblem]:
+    """Random trees with 1 to 3 task levels, a posture level or not, a joint step bound or not."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    from conftest import random_posture, random_tree
+
+    import qpcom
+
+    out = []
+    for seed in range(count):
+        rng = np.random.default_rng(1000 + seed)
+        model = random_tree(rng, int(rng.integers(4, 12)), chain=bool(seed % 2))
+        q = random_posture(rng, model)
+        fr = model.frames(q)
+        tasks = [qpcom.CoMTask(model.com(q) + rng.normal(0, 0.05, 2))]
+        levels = 1 + seed % 3
+        if levels >= 2:
+            tasks.append(qpcom.EffectorTask(rng.normal(0, 1, 2), body=int(rng.integers(model.n))))
+        if levels >= 3:
+            tasks.append(
+                qpcom.OrientationTask(float(rng.normal()), body=int(rng.integers(model.n)))
+            )
+        evals = [t.evaluate(model, fr) for t in tasks]
+        scale = rng.uniform(1e-3, 0.3)
+        out.append(
+            StepProblem(
+                q=q,
+                lower=model.lower,
+                upper=model.upper,
+                jacobians=[J for _, J in evals],
+                targets=[scale * e / max(np.linalg.norm(e), 1e-300) for e, _ in evals],
+                weights=[1.0] * levels,
+                posture=0.1 * -q if seed % 4 < 2 else None,
+                damping=[1e-3, 1e-2, 0.1][seed % 3],
+                rank_tol=1e-12,
+                max_joint_step=0.2 if seed % 5 < 2 else np.inf,
+            )
+        )
+    return out
+
+
+def build_sequences() -> dict[str, list[StepProblem]]:
+    """The frozen sequences: name -> step problems in the order a solve meets them."""
+    import qpcom
+    from qpcom.region.border import radial_goals
+
+    arm20 = qpcom.scenario("arm20")
+    goal = np.array([0.3, 0.9])
+    com = [qpcom.CoMTask(goal)]
+    border = qpcom.solve(arm20.model, com, arm20.q0).q
+    fixed = qpcom.scenario("arm20-fixed-end")
+    arm3 = qpcom.scenario("arm3")
+    rest = qpcom.PostureTask(np.zeros(arm20.model.n))
+    return {
+        "arm20 border": _captured(arm20.model, com, border, 40),
+        "arm20 approach": _captured(arm20.model, com, arm20.q0, 100),
+        "arm20 posture": _captured(arm20.model, [*com, rest], arm20.q0, 60),
+        "arm20-fixed-end stack": _captured(
+            fixed.model,
+            fixed.with_com_goal(radial_goals(fixed, 16)[3]),
+            fixed.q0,
+            60,
+            **fixed.solve_options,
+        ),  # fmt: skip
+        "arm3 approach": _captured(
+            arm3.model, arm3.with_com_goal(radial_goals(arm3, 8)[2]), arm3.q0, 40
+        ),
+    } | {f"random stack {i}": [p] for i, p in enumerate(_random_stacks(40))}
+
+
+def _pack(sequences: dict[str, list[StepProblem]]) -> dict[str, np.ndarray]:
+    """Stack each sequence's problems into named float arrays (no pickles in the file).
+
+    Within a sequence every problem has the same model and stack, so each field is one
+    array over the problems; an unrelated random problem is a sequence of its own.
+    """
+    out: dict[str, np.ndarray] = {"names": np.array(list(sequences))}
+    for s, problems in enumerate(sequences.values()):
+        key = f"s{s}/"
+        for f in (*_FIELDS, "posture_weight"):
+            out[key + f] = np.array([np.asarray(getattr(p, f), float) for p in problems])
+        for k in range(len(problems[0].jacobians)):
+            out[key + f"J{k}"] = np.array([np.asarray(p.jacobians[k], float) for p in problems])
+            out[key + f"dx{k}"] = np.array([np.asarray(p.targets[k], float) for p in problems])
+        if problems[0].posture is not None:
+            out[key + "posture"] = np.array([np.asarray(p.posture, float) for p in problems])
+    return out
+
+
+def _unpack(data) -> dict[str, list[StepProblem]]:
+    """The sequences of a file written by :func:`freeze`."""
+    out = {}
+    for s, name in enumerate(data["names"]):
+        key = f"s{s}/"
+        levels = sum(1 for k in data if k.startswith(key + "J"))
+        posture = data[key + "posture"] if key + "posture" in data else None
+        out[str(name)] = [
+            StepProblem(
+                q=data[key + "q"][i],
+                lower=data[key + "lower"][i],
+                upper=data[key + "upper"][i],
+                jacobians=[data[key + f"J{k}"][i] for k in range(levels)],
+                targets=[data[key + f"dx{k}"][i] for k in range(levels)],
+                weights=list(data[key + "weights"][i]),
+                posture=None if posture is None else posture[i],
+                damping=float(data[key + "damping"][i]),
+                rank_tol=float(data[key + "rank_tol"][i]),
+                max_joint_step=float(data[key + "max_joint_step"][i]),
+                posture_weight=float(data[key + "posture_weight"][i]),
+            )
+            for i in range(data[key + "q"].shape[0])
+        ]
+    return out
+
+
+def _run(backend: str, formulation: str, sequences: dict[str, list[StepProblem]]):
+    """Steps (concatenated) and verdicts of the route over every sequence.
+
+    One step solver per sequence, run over its problems in order as a solve runs them;
+    a failed step's joints are NaN.
+    """
+    dq, ok = [], []
+    for problems in sequences.values():
+        solver = make_qp_solver(backend, formulation)
+        for p in problems:
+            sol = solver(p)
+            dq.append(sol.dq if sol.ok else np.full(p.n, np.nan))
+            ok.append(sol.ok)
+    return np.concatenate(dq), np.array(ok)
+
+
+def freeze(path: Path) -> None:
+    """Write the sequences and every route's steps with the installed qpcom."""
+    data = _pack(build_sequences())
+    frozen = _unpack(data)
+    for backend, formulation in ROUTES:
+        data[f"{backend}/{formulation}/dq"], data[f"{backend}/{formulation}/ok"] = _run(
+            backend, formulation, frozen
+        )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **data)
+
+
+# ------------------------------------------------------------------ the tests
+@pytest.fixture(scope="module")
+def reference():
+    with np.load(REFERENCE) as data:
+        return {k: data[k] for k in data.files}
+
+
+@pytest.mark.parametrize(("backend", "formulation"), ROUTES, ids=[f"{b}-{f}" for b, f in ROUTES])
+def test_warm_steps_equal_the_frozen_cold_steps(reference, backend, formulation):
+    if backend not in installed_backends():
+        pytest.skip(f"{backend} not installed")
+    dq, ok = _run(backend, formulation, _unpack(reference))
+    np.testing.assert_array_equal(ok, reference[f"{backend}/{formulation}/ok"])
+    np.testing.assert_allclose(
+        dq, reference[f"{backend}/{formulation}/dq"], rtol=0, atol=EXACT_ATOL
+    )
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--freeze", type=Path, required=True, help="write the reference here")
+    freeze(ap.parse_args().freeze)

@@ -35,7 +35,6 @@ from typing import Any
 import numpy as np
 
 from qpcom.errors import InvalidInputError, QpcomWarning, UnknownNameError
-from qpcom.kinematics import Frames
 from qpcom.methods import METHODS, StepSolver, step_solver
 from qpcom.methods.newton import MAX_JOINTS as NEWTON_MAX_JOINTS
 from qpcom.methods.newton import escape_saddle, newton_direction_from, projected_search
@@ -197,14 +196,14 @@ class _Evaluator:
         self.model = model
         self.levels = levels
         self.q = q
-        self.frames = Frames(model, q)
+        self.frames = model.frames(q)
         self.errors = [t.error(model, self.frames) for t in levels]
         self.penalty = 0.0  # exact-penalty weight of the higher levels, set each step
 
     def at(self, q: np.ndarray) -> list[np.ndarray]:
         """Task errors at ``q`` (kept for the next call with the same array)."""
         if q is not self.q:
-            fr = Frames(self.model, q)
+            fr = self.model.frames(q)
             self.q, self.frames = q, fr
             self.errors = [t.error(self.model, fr) for t in self.levels]
         return self.errors
@@ -212,7 +211,7 @@ class _Evaluator:
     def merit(self, q: np.ndarray) -> float:
         """Return the merit at ``q``: ``½|e|²`` for one level, ``½|e_K|² + ρ Σ_{k<K} |e_k|`` for a stack."""
         if q is not self.q:
-            fr = Frames(self.model, q)
+            fr = self.model.frames(q)
             self.q, self.frames = q, fr
             self.errors = [t.error(self.model, fr) for t in self.levels]
         errors = self.errors
@@ -443,7 +442,7 @@ def _drive(
     if qp is not None:
         settings_record["qp"] = qp.as_dict()
     return SolveResult(
-        q=q,
+        q=model.configuration(q),
         status=status,
         iterations=iterations,
         method=method,

@@ -39,6 +39,7 @@ from qpcom.kinematics import (
     effector_point,
     kinetic_jacobian,
 )
+from qpcom.robot import RobotModel
 from qpcom.validation import as_float_array, check_finite_vector, check_positive
 
 __all__ = ["PlanarTree", "PlanarChain", "PointMass", "check_model"]
@@ -361,6 +362,10 @@ class PlanarTree:
         fr = self.frames(self.check_posture(q))
         return fr.origins + np.column_stack((self.lengths * fr.cos, self.lengths * fr.sin))
 
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """Return the posture ``q`` itself, as a copy (a planar figure's chart is the identity)."""
+        return np.array(q, dtype=float)
+
     def clip(self, q) -> np.ndarray:
         """Project ``q`` on the joint-limit box."""
         return np.clip(q, self.lower, self.upper)
@@ -386,17 +391,17 @@ class PlanarTree:
         return f"<{type(self).__name__} {kind} n={self.n} mass={self.total_mass:g}>"
 
 
-def check_model(model: object) -> PlanarTree:
-    """Return ``model`` if it is a :class:`PlanarTree`, else raise naming what came.
+def check_model(model: object) -> PlanarTree | RobotModel:
+    """Return ``model`` if it is a :class:`PlanarTree` or a spatial :class:`RobotModel`.
 
     Raises
     ------
     InvalidInputError
         Anything else; a scenario passed in its place is told to pass ``scenario.model``.
     """
-    if not isinstance(model, PlanarTree):
+    if not isinstance(model, (PlanarTree, RobotModel)):
         raise InvalidInputError(
-            f"model: expected a PlanarTree or PlanarChain, got {type(model).__name__}"
+            f"model: expected a PlanarTree, PlanarChain or RobotModel, got {type(model).__name__}"
             + (" (pass scenario.model)" if hasattr(model, "model") else "")
         )
     return model

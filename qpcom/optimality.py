@@ -8,6 +8,10 @@ this, in task units² per radian (length²/rad for a position).
 For a stack, level ``k > 1`` is measured on the manifold that keeps the higher levels:
 its gradient is corrected by the least-squares multipliers of the higher levels' free
 columns, ``g + J_hᵀμ`` with ``μ = argmin |g_F + J_{h,F}ᵀ μ|``, and then measured as above.
+Where the held rows are dependent on the free joints (``J_{h,F}`` rank deficient: a closed
+loop such as two held feet with joints of both legs on limits) the multipliers are not
+unique: :func:`held_multipliers` picks, among the least-squares ones, those that violate
+the limit signs least, so the measure is zero exactly at a first-order stationary point.
 The posture level is a regulariser and is not measured.
 """
 
@@ -26,6 +30,7 @@ __all__ = [
     "limit_masks",
     "projected_gradient_violation",
     "gradient_stationarity",
+    "held_multipliers",
     "stationarity_levels",
     "stationarity",
 ]
@@ -73,6 +78,69 @@ def gradient_stationarity(grad: np.ndarray, at_lower: np.ndarray, at_upper: np.n
     return math.sqrt(_violation_sq(grad, at_lower, at_upper))
 
 
+SIGN_ITERS = 50
+"""Active-set passes of :func:`held_multipliers` over the sign-violating bound joints."""
+
+
+def held_multipliers(
+    A: np.ndarray,
+    g: np.ndarray,
+    free: np.ndarray,
+    at_lower: np.ndarray,
+    at_upper: np.ndarray,
+) -> np.ndarray:
+    """Multipliers ``μ`` (m,) of held rows ``A`` (m, n) for a gradient ``g`` (n,).
+
+    ``μ`` minimises ``|g_F + A_Fᵀ μ|`` over the free joints ``F``; where ``A_F`` has a
+    left null space ``N`` (dependent rows), ``μ = μ_ls + N t`` leaves the free part
+    unchanged, and ``t`` minimises the squared sign violations of ``g + Aᵀμ`` at the
+    joints on a limit (``< 0`` at a lower one, ``> 0`` at an upper one), by an active set
+    on the violated joints. With independent rows this is the least-squares ``μ``.
+    """
+    Af = A[:, free]
+    mu = np.linalg.lstsq(Af.T, -g[free], rcond=None)[0]
+    bound = (at_lower | at_upper) & ~(at_lower & at_upper) & ~free
+    if not bound.any() or A.shape[0] == 0:
+        return mu
+    U, sv, _ = np.linalg.svd(Af, full_matrices=True)
+    tol = (sv[0] if sv.size else 0.0) * max(Af.shape) * np.finfo(float).eps
+    rank = int(np.count_nonzero(sv > tol))
+    if rank == A.shape[0]:
+        return mu
+    N = U[:, rank:]
+    lo = at_lower[bound]
+    b = (g + A.T @ mu)[bound]
+    C = (A.T @ N)[bound]
+    t = np.zeros(N.shape[1])
+
+    def violated(v: np.ndarray) -> np.ndarray:
+        return np.where(lo, v < 0.0, v > 0.0)
+
+    def cost(v: np.ndarray) -> float:
+        w = np.where(violated(v), v, 0.0)
+        return float(w.dot(w))
+
+    v = b.copy()
+    f = cost(v)
+    for _ in range(SIGN_ITERS):
+        act = violated(v)
+        if not act.any():
+            break
+        dt = np.linalg.lstsq(C[act], -v[act], rcond=None)[0]
+        step = 1.0
+        while step > 1e-12:
+            vt = b + C @ (t + step * dt)
+            ft = cost(vt)
+            if ft < f:
+                break
+            step *= 0.5
+        else:
+            break
+        t = t + step * dt
+        v, f = vt, ft
+    return mu + N @ t
+
+
 def stationarity_levels(
     jacobians: Sequence[np.ndarray],
     errors: Sequence[np.ndarray],
@@ -96,8 +164,7 @@ def stationarity_levels(
         if k > 0:
             Jh = np.vstack(jacobians[:k])
             if free.any():
-                mu, *_ = np.linalg.lstsq(Jh[:, free].T, -g[free], rcond=None)
-                g = g + Jh.T @ mu
+                g = g + Jh.T @ held_multipliers(Jh, g, free, at_lo, at_hi)
         out.append(gradient_stationarity(g, at_lo, at_hi))
     return out
 

@@ -6,6 +6,11 @@ A list of tasks is a priority stack, first = highest. For a task with current va
 ``J = dx/dq``. Every method minimises ``½|e|²`` level by level; the gradient of that is
 ``-Jᵀ e``.
 
+The same task objects serve planar figures (:class:`~qpcom.model.PlanarTree`) and spatial
+ones (:class:`~qpcom.robot.RobotModel`, in chart coordinates): :class:`CoMTask`,
+:class:`PostureTask` on both, :class:`FrameTask` on spatial figures,
+:class:`EffectorTask` and :class:`OrientationTask` on planar ones.
+
 :class:`PostureTask` is the joint-space secondary task ``Δz`` of eq. (8): its Jacobian is
 the identity and it is always solved last, in the null space of all other levels.
 """
@@ -26,9 +31,32 @@ from qpcom.kinematics import (
     effector_point,
 )
 from qpcom.model import PlanarTree
-from qpcom.validation import check_finite_vector, check_positive
+from qpcom.robot import RobotFrames, RobotModel
+from qpcom.validation import as_float_array, check_finite_vector, check_positive
 
-__all__ = ["Task", "CoMTask", "EffectorTask", "OrientationTask", "PostureTask", "check_tasks"]
+__all__ = [
+    "Task",
+    "CoMTask",
+    "EffectorTask",
+    "FrameTask",
+    "OrientationTask",
+    "PostureTask",
+    "check_tasks",
+]
+
+AXES = "xyz"
+"""The axes a CoM goal may name; a planar figure has the first two."""
+ROTATION_ATOL = 1e-9
+"""How far from a rotation (``RᵀR = I``, ``det R = 1``) a target pose's block may be."""
+
+
+def _planar_only(task: Task, model: Any) -> None:
+    """Refuse a spatial model for a planar task, naming the spatial one to use."""
+    if isinstance(model, RobotModel):
+        raise InvalidInputError(
+            f"{type(task).__name__}: planar task given a spatial model {model.name!r}; "
+            "use FrameTask (a frame's pose or position) on a RobotModel"
+        )
 
 
 class Task:
@@ -77,48 +105,111 @@ class Task:
 
 @dataclass(frozen=True)
 class CoMTask(Task):
-    """Place the total centre of mass at ``goal`` (2,) [length].
+    """Place the total centre of mass at ``goal`` on the chosen axes [length].
 
-    Error ``e = goal - G(q)``, Jacobian the kinetic Jacobian of paper eq. (7).
+    Error ``e = goal - G(q)[axes]``, Jacobian the rows ``axes`` of the kinetic Jacobian of
+    paper eq. (7).
+
+    Parameters
+    ----------
+    goal : (k,) array-like
+        The goal of the CoM on ``axes`` [length].
+    weight : float
+        Weight in the weighted formulation.
+    axes : str, optional
+        Distinct letters of ``"xyz"`` (``"xy"``: the ground projection of a standing
+        figure). Default: every axis of the model (``"xy"`` planar, ``"xyz"`` spatial).
     """
 
     goal: np.ndarray
     weight: float = 1.0
+    axes: str | None = None
     _goal_c: complex = field(init=False, repr=False, compare=False, default=0j)
+    _rows: tuple = field(init=False, repr=False, compare=False, default=())
     kind = "com"
 
     def __post_init__(self) -> None:
-        """Validate (and copy) the goal and the weight."""
-        goal = check_finite_vector("goal", self.goal, 2)
+        """Validate (and copy) the goal, the axes and the weight."""
+        if self.axes is not None:
+            axes = self.axes
+            if (
+                not isinstance(axes, str)
+                or not axes
+                or len(set(axes)) != len(axes)
+                or any(a not in AXES for a in axes)
+            ):
+                raise InvalidInputError(
+                    f"axes: expected distinct letters of 'xyz' such as 'xy', got {axes!r}"
+                )
+            goal = check_finite_vector("goal", self.goal, len(axes))
+        else:
+            goal = check_finite_vector("goal", self.goal)
+            if not 1 <= goal.shape[0] <= 3:
+                raise InvalidInputError(f"goal: expected 2 or 3 values, got {goal.shape[0]}")
         object.__setattr__(self, "goal", goal)
-        object.__setattr__(self, "_goal_c", complex(goal[0], goal[1]))
+        if goal.shape[0] == 2:
+            object.__setattr__(self, "_goal_c", complex(goal[0], goal[1]))
+        object.__setattr__(self, "_rows", tuple(AXES.index(a) for a in (self.axes or "")))
         object.__setattr__(self, "weight", check_positive("weight", self.weight))
 
     @property
     def target(self) -> np.ndarray:
-        """The CoM goal (2,) [length]."""
+        """The CoM goal (k,) [length]."""
         return self.goal
 
-    def value(self, model: PlanarTree, frames: Frames) -> np.ndarray:
-        """Return the centre of mass ``G(q)`` (2,) [length]."""
-        return frames.com
+    def _indices(self, model: Any) -> tuple:
+        """Return the rows of ``G`` the task reads (``()`` for the planar fast path x, y)."""
+        spatial = isinstance(model, RobotModel)
+        rows = self._rows or (tuple(range(3)) if spatial else ())
+        if not spatial and rows in ((0, 1),):
+            return ()
+        return rows
 
-    def error(self, model: PlanarTree, frames: Frames) -> np.ndarray:
-        """Return ``goal - G(q)`` (2,) [length]."""
+    def validate(self, model: Any) -> None:
+        """Check the axes and the goal's size against ``model``."""
+        spatial = isinstance(model, RobotModel)
+        axes = self.axes or ("xyz" if spatial else "xy")
+        if not spatial and "z" in axes:
+            raise InvalidInputError(f"axes: a planar figure has axes 'xy', got {self.axes!r}")
+        if self.goal.shape[0] != len(axes):
+            hint = " (pass axes='xy' for a goal on the ground)" if spatial else ""
+            raise InvalidInputError(
+                f"goal: expected {len(axes)} values for axes {axes!r}{hint}, "
+                f"got {self.goal.shape[0]}"
+            )
+
+    def value(self, model: Any, frames: Any) -> np.ndarray:
+        """Return the centre of mass on the task's axes ``G(q)[axes]`` (k,) [length]."""
+        rows = self._indices(model)
+        return frames.com[list(rows)] if rows else frames.com
+
+    def error(self, model: Any, frames: Any) -> np.ndarray:
+        """Return ``goal - G(q)[axes]`` (k,) [length]."""
+        rows = self._indices(model)
+        if rows:
+            return self.goal - frames.com[list(rows)]
         d = self._goal_c - frames.com_complex
         return np.array((d.real, d.imag))
 
-    def jacobian(self, model: PlanarTree, frames: Frames) -> np.ndarray:
-        """Return the kinetic Jacobian ``J_G`` (2, n) [length/rad]."""
-        return frames.com_jacobian
+    def jacobian(self, model: Any, frames: Any) -> np.ndarray:
+        """Return the kinetic Jacobian's rows ``J_G[axes]`` (k, n) [length/rad]."""
+        rows = self._indices(model)
+        return frames.com_jacobian[list(rows)] if rows else frames.com_jacobian
 
-    def curvature(self, model: PlanarTree, frames: Frames, r: np.ndarray) -> np.ndarray:
-        """Return ``sum_d r_d ∂²G_d/∂q∂q`` (n, n) [length/rad²]."""
+    def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray:
+        """Return ``sum_d r_d ∂²G_d/∂q∂q`` over the task's axes (n, n) [length/rad²]."""
+        rows = list(self._indices(model))
+        if isinstance(frames, RobotFrames):
+            return frames.curvature(lambda fr: fr.com_jacobian[rows], r)
+        if rows:
+            full = np.zeros(2)
+            full[rows] = r
+            r = full
         return com_hessian_contracted(model, frames, r)
 
     def retarget(self, target: Any) -> CoMTask:
         """Return the same task with the goal ``target``."""
-        return CoMTask(target, self.weight)
+        return CoMTask(target, self.weight, self.axes)
 
 
 @dataclass(frozen=True)
@@ -155,8 +246,9 @@ class EffectorTask(Task):
         b = model.body_index(self.body, "EffectorTask.body")
         return b, model.effector_local(b, self.point)
 
-    def validate(self, model: PlanarTree) -> None:
-        """Check the body index against ``model``."""
+    def validate(self, model: Any) -> None:
+        """Check the body index against ``model`` (a planar figure)."""
+        _planar_only(self, model)
         self._resolve(model)
 
     def value(self, model: PlanarTree, frames: Frames) -> np.ndarray:
@@ -204,8 +296,9 @@ class OrientationTask(Task):
         """The angle as a (1,) array [rad]."""
         return np.array([self.angle])
 
-    def validate(self, model: PlanarTree) -> None:
-        """Check the body index against ``model``."""
+    def validate(self, model: Any) -> None:
+        """Check the body index against ``model`` (a planar figure)."""
+        _planar_only(self, model)
         model.body_index(self.body, "OrientationTask.body")
 
     def value(self, model: PlanarTree, frames: Frames) -> np.ndarray:
@@ -227,6 +320,100 @@ class OrientationTask(Task):
     def retarget(self, target: Any) -> OrientationTask:
         """Return the same task with another angle."""
         return OrientationTask(float(np.asarray(target).reshape(-1)[0]), self.body, self.weight)
+
+
+@dataclass(frozen=True)
+class FrameTask(Task):
+    """Hold a frame of a spatial figure at a target pose, or its origin at a position.
+
+    Pose form (``target`` 4×4): the error is the twist ``e = log6(M(q)⁻¹ M*)`` (6,)
+    [m, rad], linear part first, in the frame's own axes (Pinocchio's ``LOCAL``); its
+    Jacobian ``J = Jlog6(X) Ad(X⁻¹) J_local``, ``X = M⁻¹ M*``, is the exact ``-∂e/∂q``
+    (``J_local`` near the target). Position form (``target`` (3,)): ``e = p* - p(q)`` [m]
+    in world axes, ``J`` the linear rows of the ``LOCAL_WORLD_ALIGNED`` Jacobian.
+
+    Parameters
+    ----------
+    frame : str
+        A frame of the model (a URDF link or joint name).
+    target : (4, 4) or (3,) array-like, or pinocchio.SE3
+        Target pose (homogeneous matrix) or target position of the frame's origin [m].
+    weight : float
+        Weight in the weighted formulation.
+    """
+
+    frame: str
+    target: np.ndarray
+    weight: float = 1.0
+    kind = "frame"
+
+    def __post_init__(self) -> None:
+        """Validate (and copy) the frame name, the target and the weight."""
+        if not isinstance(self.frame, str) or not self.frame:
+            raise InvalidInputError(f"frame: expected a frame name, got {self.frame!r}")
+        raw = getattr(self.target, "homogeneous", self.target)
+        arr = as_float_array("target", raw, "a 4x4 pose or a (3,) position")
+        if arr.shape == (3,):
+            target = check_finite_vector("target", arr, 3)
+        elif arr.shape == (4, 4):
+            if not np.all(np.isfinite(arr)):
+                raise InvalidInputError("target: expected finite values in the pose")
+            R = arr[:3, :3]
+            off = max(float(np.abs(R.T @ R - np.eye(3)).max()), abs(float(np.linalg.det(R)) - 1.0))
+            if off > ROTATION_ATOL or not np.array_equal(arr[3], [0.0, 0.0, 0.0, 1.0]):
+                raise InvalidInputError(
+                    "target: expected a homogeneous pose (rotation block within "
+                    f"{ROTATION_ATOL:g} of a rotation, last row 0 0 0 1), got {arr.tolist()}"
+                )
+            target = arr
+        else:
+            raise InvalidInputError(
+                f"target: expected a 4x4 pose or a (3,) position, got shape {arr.shape}"
+            )
+        object.__setattr__(self, "target", target)
+        object.__setattr__(self, "weight", check_positive("weight", self.weight))
+
+    @property
+    def position_only(self) -> bool:
+        """Whether the task holds only the frame's origin (a (3,) target)."""
+        return self.target.shape == (3,)
+
+    def validate(self, model: Any) -> None:
+        """Check that ``model`` is spatial and has the frame."""
+        if not isinstance(model, RobotModel):
+            raise InvalidInputError(
+                f"FrameTask: expected a spatial model (RobotModel), got {type(model).__name__}"
+            )
+        model.frame_id(self.frame)
+
+    def value(self, model: Any, frames: Any) -> np.ndarray:
+        """Return the frame's pose (4, 4) or, in position form, its origin (3,) [m]."""
+        M = frames.placement(model.frame_id(self.frame))
+        if self.position_only:
+            return np.array(M.translation, dtype=float)
+        return np.array(M.homogeneous, dtype=float)
+
+    def error(self, model: Any, frames: Any) -> np.ndarray:
+        """Return ``log6(M⁻¹ M*)`` (6,) or ``p* - p`` (3,) [m, rad]."""
+        if self.position_only:
+            M = frames.placement(model.frame_id(self.frame))
+            return self.target - np.asarray(M.translation, dtype=float)
+        return frames.pose_error(model.frame_id(self.frame), self.target)
+
+    def jacobian(self, model: Any, frames: Any) -> np.ndarray:
+        """Return ``-∂e/∂q``: (6, n) pose form, (3, n) position form."""
+        fid = model.frame_id(self.frame)
+        if self.position_only:
+            return frames.frame_jacobian(fid, "world-aligned")[:3]
+        return frames.pose_jacobian(fid, self.target)
+
+    def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray:
+        """Return ``Σ_d r_d ∂²x_d/∂q∂q`` (n, n) by central differences of :meth:`jacobian`."""
+        return frames.curvature(lambda fr: self.jacobian(model, fr), r)
+
+    def retarget(self, target: Any) -> FrameTask:
+        """Return the same task with another target pose or position."""
+        return FrameTask(self.frame, target, self.weight)
 
 
 @dataclass(frozen=True)
@@ -262,12 +449,24 @@ class PostureTask(Task):
         """The rest posture (n,) [rad]."""
         return self.rest
 
-    def validate(self, model: PlanarTree) -> None:
-        """Check the rest posture's size against ``model``."""
-        if self.rest.shape[0] != model.n:
+    def validate(self, model: Any) -> None:
+        """Check the rest posture's size against ``model``.
+
+        A spatial model takes a configuration (nq,) or chart coordinates (nv,)
+        (:meth:`~qpcom.robot.RobotModel.check_posture`).
+        """
+        if isinstance(model, RobotModel):
+            model.check_posture(self.rest, "PostureTask.rest")
+        elif self.rest.shape[0] != model.n:
             raise InvalidInputError(
                 f"PostureTask.rest: expected {model.n} angles, got {self.rest.shape[0]}"
             )
+
+    def in_chart(self, model: Any) -> PostureTask:
+        """Return the task with its rest posture in ``model``'s chart coordinates (n,)."""
+        if isinstance(model, RobotModel) and self.rest.shape[0] != model.n:
+            return PostureTask(model.check_posture(self.rest), self.gain, self.weight)
+        return self
 
     def value(self, model: PlanarTree, frames: Frames) -> np.ndarray:
         """Return the posture ``q`` (n,) [rad]."""
@@ -308,7 +507,7 @@ def check_tasks(model: PlanarTree, tasks: Any) -> tuple[list[Task], PostureTask 
         t.validate(model)
     posture = None
     if isinstance(tasks[-1], PostureTask):
-        posture = tasks.pop()
+        posture = tasks.pop().in_chart(model)
     for i, t in enumerate(tasks):
         if isinstance(t, PostureTask):
             raise InvalidInputError(

@@ -54,7 +54,9 @@ def test_bad_point_mass_body():
     [
         (lambda: qpcom.CoMTask([np.nan, 0.0]), r"goal: expected finite values"),
         (lambda: qpcom.CoMTask([1.0, np.inf]), r"goal: expected finite values"),
-        (lambda: qpcom.CoMTask([1.0, 2.0, 3.0]), r"goal: expected shape \(2,\)"),
+        (lambda: qpcom.CoMTask([1.0, 2.0, 3.0, 4.0]), r"goal: expected 2 or 3 values, got 4"),
+        (lambda: qpcom.CoMTask([1.0, 2.0], axes="xx"), r"axes: expected distinct letters"),
+        (lambda: qpcom.CoMTask([1.0, 2.0], axes="xyz"), r"goal: expected shape \(3,\)"),
         (lambda: qpcom.EffectorTask("far"), r"target: expected a vector of numbers"),
         (lambda: qpcom.PostureTask([0.0, 0.0], gain=2.0), r"gain: expected a value in \(0, 1\]"),
         (lambda: qpcom.CoMTask([0.0, 0.0], weight=0.0), r"weight: expected a finite number > 0"),
@@ -63,6 +65,14 @@ def test_bad_point_mass_body():
 def test_bad_tasks(make, pattern):
     with pytest.raises(qpcom.InvalidInputError, match=pattern):
         make()
+
+
+def test_spatial_com_goal_refused_by_a_planar_figure():
+    model = chain()
+    with pytest.raises(qpcom.InvalidInputError, match=r"axes: a planar figure has axes 'xy'"):
+        qpcom.solve(model, [qpcom.CoMTask([0.1, 0.2, 0.3], axes="xyz")], np.zeros(model.n))
+    with pytest.raises(qpcom.InvalidInputError, match=r"goal: expected 2 values for axes 'xy'"):
+        qpcom.solve(model, [qpcom.CoMTask([0.1, 0.2, 0.3])], np.zeros(model.n))
 
 
 def test_bad_solve_arguments():

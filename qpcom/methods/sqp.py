@@ -64,7 +64,7 @@ from qpcom.errors import InvalidInputError
 from qpcom.kinematics import Frames
 from qpcom.methods.newton import ARMIJO, ESCAPE_RTOL, MAX_HALVINGS, NEG_CURVATURE_RTOL, ROUNDING
 from qpcom.model import PlanarTree
-from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, limit_masks
+from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, held_multipliers, limit_masks
 from qpcom.tasks import PostureTask, Task
 
 __all__ = [
@@ -341,7 +341,7 @@ def _held_step(
     c, A, slices, norms = held.evaluate(model, frames)
     lam0 = np.zeros(c.shape[0])
     if c.shape[0] and free.any():
-        lam0 = np.linalg.lstsq(A[:, free].T, -g[free], rcond=None)[0]
+        lam0 = held_multipliers(A, g, free, at_lo, at_hi)
     gL = g + A.T @ lam0
     release = (at_lo & ~at_hi & (gL < 0)) | (at_hi & ~at_lo & (gL > 0))
     if locked is not None:
@@ -504,7 +504,7 @@ def _restored(
     their limits, each kept only if it lowers ``|c|``. Returns ``(q, e_K, c, slices,
     objective norms)`` there.
     """
-    fr = Frames(model, q)
+    fr = model.frames(q)
     c, A, slices, norms = held.evaluate(model, fr)
     for _ in range(RESTORE_ITERS if c.shape[0] else 0):
         cn = math.sqrt(float(c.dot(c)))
@@ -518,7 +518,7 @@ def _restored(
         qt = q.copy()
         qt[free] -= Vr @ ((Ur.T @ c) / s)
         qt = np.clip(qt, lower, upper)
-        frt = Frames(model, qt)
+        frt = model.frames(qt)
         ct, At, slt, nt = held.evaluate(model, frt)
         if math.sqrt(float(ct.dot(ct))) >= cn:
             break
@@ -629,7 +629,7 @@ def _classify(
         c, A, _, _ = held.evaluate(model, frames)
         grad = -(jacobians[h].T @ errors[h])
         if h and free.any():
-            mu = np.linalg.lstsq(A[:, free].T, -grad[free], rcond=None)[0]
+            mu = held_multipliers(A, grad, free, at_lo, at_hi)
             grad = grad + A.T @ mu
         stats.append(gradient_stationarity(np.where(locked, 0.0, grad), at_lo, at_hi))
         if h == K - 1:
@@ -663,7 +663,7 @@ def stack_stationarity(
     constraint), not on its Jacobian; below one that is not stationary the value is
     ``inf``. A posture level is measured on its unscaled error ``rest - q``.
     """
-    fr = Frames(model, q)
+    fr = model.frames(q)
     errors = [_error(t, model, fr) for t in levels]
     jacobians = [t.jacobian(model, fr) for t in levels]
     return _classify(model, levels, q, fr, errors, jacobians, model.lower, model.upper, tol,
@@ -740,7 +740,7 @@ def finish_loop(
     history: list[float] = []
     converged = False
     for _ in range(max_iters + 1):
-        fr = Frames(model, q)
+        fr = model.frames(q)
         errors = [t.error(model, fr) for t in levels]
         jacobians = [t.jacobian(model, fr) for t in levels]
         stats, _, _, _ = _classify(model, levels, q, fr, _unscaled(levels, errors), jacobians, lower,

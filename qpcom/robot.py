@@ -1,0 +1,509 @@
+"""Spatial figures from Pinocchio: :class:`RobotModel` and its :class:`RobotFrames`.
+
+A :class:`RobotModel` wraps a ``pinocchio.Model`` (built from a URDF or handed over)
+so that every method of qpcom drives it through the one step driver, exactly as a
+:class:`~qpcom.model.PlanarTree`.
+
+Coordinates
+-----------
+A configuration ``q`` lives on the model's manifold (``nq`` numbers: a free-flyer base
+carries a unit quaternion). qpcom's methods work on the ``nv`` coordinates of a chart of
+that manifold,
+
+    q(x) = integrate(q_a, x),     x(q) = difference(q_a, q),
+
+around an anchor configuration ``q_a``: the zero of every joint whose configuration is a
+vector space (revolute, prismatic: ``nq_j = nv_j``, so ``x_j = q_j`` exactly and the joint
+box is the URDF's), and the pose given at construction (``anchor``) for the others (a
+free-flyer base, spherical joints). The chart covers every configuration whose base
+rotation differs from the anchor's by less than π. A step ``Δx`` of a method is
+integrated by Pinocchio: ``q⁺ = integrate(q_a, x + Δx)``. Only one-dimensional joints
+with finite limits are in the box; the other coordinates are unbounded.
+
+Task Jacobians are taken in the chart: ``∂(·)/∂x = J(q) · dIntegrate(q_a, x)`` where
+``J(q)`` is Pinocchio's Jacobian on the tangent space at ``q``; the second factor is the
+identity except on the blocks of non-vector-space joints.
+
+Second derivatives (the curvature terms the second-order finish uses) are the central
+differences of these exact Jacobians, ``Σ_d r_d ∂²x_d/∂x∂x ≈ (∂/∂x)(Jᵀ r)``, with steps
+``h = ε^{1/3}`` (relative error about 1e-10).
+
+Pinocchio is the optional extra ``robots`` (``pip install "qpcom[robots]"``); it is
+imported when a :class:`RobotModel` is first built.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from qpcom.errors import InvalidInputError, SolverNotInstalledError, UnknownNameError
+from qpcom.validation import as_float_array
+
+if TYPE_CHECKING:
+    import pinocchio
+
+__all__ = ["RobotModel", "RobotFrames", "load_pinocchio"]
+
+LIMIT_INFINITY = 1e300
+"""A URDF or Pinocchio position limit at or beyond this magnitude means "no limit"."""
+QUATERNION_ATOL = 1e-9
+"""How far from unit norm a configuration's quaternions may be before it is refused."""
+CURVATURE_STEP = float(np.finfo(float).eps) ** (1.0 / 3.0)
+"""Relative step of the central differences of the Jacobians (second derivatives)."""
+
+
+def load_pinocchio() -> Any:
+    """Import and return :mod:`pinocchio`, or raise :class:`SolverNotInstalledError`."""
+    try:
+        import pinocchio
+    except ImportError as e:
+        raise SolverNotInstalledError(
+            "pinocchio is needed for spatial models: pip install 'qpcom[robots]' "
+            "(the PyPI package is named 'pin')"
+        ) from e
+    return pinocchio
+
+
+class RobotModel:
+    """A spatial articulated figure: a Pinocchio model, its data and qpcom's chart.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The kinematic and inertial model (copied: later edits of the caller's model do
+        not reach this one).
+    anchor : (nq,) array-like, optional
+        Configuration whose non-vector-space joints (free-flyer base, spherical joints)
+        anchor the chart (see the module docstring); default the neutral configuration.
+        Pass the figure's reference posture for a free-flyer whose base may turn.
+    name : str, optional
+        A name for reports (default the model's).
+
+    Attributes
+    ----------
+    model : pinocchio.Model
+    data : pinocchio.Data
+        Scratch data of the algorithms (one per model; :class:`RobotFrames` know when
+        it holds their posture).
+    nq, nv, n : int
+        Configuration size, tangent size, and ``n = nv`` (the size of a step).
+    lower, upper : (nv,) float
+        The box of the chart coordinates [rad or m]; ``±inf`` where unbounded.
+    names : tuple of str
+        One name per chart coordinate: the joint's name for a one-dimensional joint,
+        ``"<joint>:<k>"`` for coordinate ``k`` of a larger one.
+    total_mass : float
+        [kg]
+    """
+
+    def __init__(self, model: pinocchio.Model, *, anchor: Any = None, name: str | None = None):
+        pin = load_pinocchio()
+        if not isinstance(model, pin.Model):
+            raise InvalidInputError(
+                f"model: expected a pinocchio.Model, got {type(model).__name__}"
+            )
+        self._pin = pin
+        self.model = pin.Model(model)
+        self.data = self.model.createData()
+        self.name = str(name) if name is not None else str(self.model.name)
+        m = self.model
+        self.nq, self.nv = int(m.nq), int(m.nv)
+        self.n = self.nv
+        if self.nv == 0:
+            raise InvalidInputError("model: expected at least one degree of freedom, got none")
+        lower = np.full(self.nv, -np.inf)
+        upper = np.full(self.nv, np.inf)
+        names: list[str] = []
+        vector_space = np.zeros(self.nv, dtype=bool)
+        lo_q = np.asarray(m.lowerPositionLimit, dtype=float)
+        hi_q = np.asarray(m.upperPositionLimit, dtype=float)
+        for j in range(1, m.njoints):
+            jm = m.joints[j]
+            iq, iv, nqj, nvj = jm.idx_q, jm.idx_v, jm.nq, jm.nv
+            if nvj == 1:
+                names.append(m.names[j])
+            else:
+                names.extend(f"{m.names[j]}:{k}" for k in range(nvj))
+            if nqj == nvj:
+                vector_space[iv : iv + nvj] = True
+                lo, hi = lo_q[iq : iq + nqj], hi_q[iq : iq + nqj]
+                lower[iv : iv + nvj] = np.where(np.abs(lo) < LIMIT_INFINITY, lo, -np.inf)
+                upper[iv : iv + nvj] = np.where(np.abs(hi) < LIMIT_INFINITY, hi, np.inf)
+        bad = np.flatnonzero(lower > upper)
+        if bad.size:
+            i = int(bad[0])
+            raise InvalidInputError(
+                f"model: joint {names[i]!r} has lower limit {lower[i]} above its upper limit "
+                f"{upper[i]}"
+            )
+        self.lower, self.upper = lower, upper
+        self.names = tuple(names)
+        self._vector_space = vector_space
+        self._identity_chart = bool(vector_space.all())
+        self._curved = np.flatnonzero(~vector_space)
+        a = np.asarray(pin.neutral(m), dtype=float)
+        if anchor is not None:
+            given = self._check_configuration(anchor, "anchor")
+            for j in range(1, m.njoints):
+                jm = m.joints[j]
+                if jm.nq != jm.nv:
+                    a[jm.idx_q : jm.idx_q + jm.nq] = given[jm.idx_q : jm.idx_q + jm.nq]
+        self.anchor = a
+        self.total_mass = float(pin.computeTotalMass(m))
+        if not self.total_mass > 0:
+            raise InvalidInputError(f"model: expected a positive total mass, got {self.total_mass}")
+        self._holder: RobotFrames | None = None  # whose posture ``data`` holds
+        self._level = 0  # 1: placements of the joints, 2: and the joint Jacobians
+        self._frame_ids: dict[str, int] = {}
+        self.reach = self._reach()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str,
+        floating_base: bool = False,
+        *,
+        locked_joints: Sequence[str] = (),
+        reference: Any = None,
+        anchor: Any = None,
+        name: str | None = None,
+    ) -> RobotModel:
+        """Build a model from a URDF file.
+
+        Parameters
+        ----------
+        path : str
+            The URDF file (meshes are not read: only kinematics and inertias).
+        floating_base : bool
+            Give the model a free-flyer root joint (a standing figure's base).
+        locked_joints : sequence of str
+            Joints to lock at their value in ``reference`` (a reduced model).
+        reference : (nq,) array-like, optional
+            Configuration of the full model where locked joints are locked (default
+            neutral).
+        anchor, name
+            As for :class:`RobotModel`; ``anchor`` is a configuration of the reduced model.
+
+        Raises
+        ------
+        InvalidInputError
+            The file does not exist or cannot be parsed; an unknown joint to lock.
+        """
+        pin = load_pinocchio()
+        try:
+            if floating_base:
+                model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+            else:
+                model = pin.buildModelFromUrdf(str(path))
+        except (ValueError, RuntimeError, OSError) as e:
+            raise InvalidInputError(f"path: could not read a URDF from {str(path)!r}: {e}") from e
+        if locked_joints:
+            model = _reduced(pin, model, locked_joints, reference)
+        return cls(model, anchor=anchor, name=name)
+
+    @classmethod
+    def from_pinocchio(cls, model: pinocchio.Model, **kwargs: Any) -> RobotModel:
+        """Wrap an existing ``pinocchio.Model`` (copied); keywords as :class:`RobotModel`."""
+        return cls(model, **kwargs)
+
+    def _reach(self) -> float:
+        """Return a length scale of the figure [m]: the largest distance between joint origins."""
+        pin = self._pin
+        pin.forwardKinematics(self.model, self.data, self.anchor_configuration())
+        pts = np.array([np.asarray(M.translation) for M in self.data.oMi[1:]])
+        self._holder = None
+        span = float(np.ptp(pts, axis=0).max()) if pts.shape[0] > 1 else 0.0
+        return max(span, 1e-3)
+
+    # ------------------------------------------------------------------ coordinates
+    def anchor_configuration(self) -> np.ndarray:
+        """Return the configuration of chart coordinates ``x = 0`` (nq,)."""
+        return self.anchor.copy()
+
+    def _check_configuration(self, q: Any, name: str) -> np.ndarray:
+        arr = as_float_array(name, q, "a configuration vector")
+        if arr.ndim != 1 or arr.shape[0] != self.nq:
+            raise InvalidInputError(
+                f"{name}: expected a configuration of shape ({self.nq},), got shape {arr.shape}"
+            )
+        if not np.all(np.isfinite(arr)):
+            bad = np.flatnonzero(~np.isfinite(arr)).tolist()
+            raise InvalidInputError(f"{name}: expected finite values, got NaN or inf at {bad}")
+        if not self._pin.isNormalized(self.model, arr, QUATERNION_ATOL):
+            raise InvalidInputError(
+                f"{name}: expected unit quaternions in the configuration (within "
+                f"{QUATERNION_ATOL:g}); normalise it with pinocchio.normalize"
+            )
+        return arr
+
+    def chart(self, q: Any, name: str = "q") -> np.ndarray:
+        """Chart coordinates ``x = difference(q_a, q)`` (nv,) of a configuration (nq,)."""
+        arr = self._check_configuration(q, name)
+        if self._identity_chart:
+            return arr
+        return np.asarray(self._pin.difference(self.model, self.anchor, arr), dtype=float)
+
+    def configuration(self, x: np.ndarray) -> np.ndarray:
+        """Return the configuration ``q = integrate(q_a, x)`` (nq,) of chart coordinates (nv,)."""
+        x = np.asarray(x, dtype=float)
+        if self._identity_chart:
+            return x.copy()
+        return np.asarray(self._pin.integrate(self.model, self.anchor, x), dtype=float)
+
+    def check_posture(self, q: Any, name: str = "q", *, within_limits: bool = False) -> np.ndarray:
+        """Return the chart coordinates (nv,) of a configuration (nq,) or of coordinates (nv,).
+
+        Both are accepted: where ``nq == nv`` the two coincide (the chart of vector-space
+        joints is the identity), elsewhere their sizes tell them apart.
+
+        Raises
+        ------
+        InvalidInputError
+            Wrong size, non-finite values, non-unit quaternions, or (``within_limits``) a
+            coordinate outside the joint box, naming the joint.
+        """
+        arr = as_float_array(name, q, "a configuration vector")
+        if arr.ndim == 1 and arr.shape[0] == self.nv and self.nv != self.nq:
+            if not np.all(np.isfinite(arr)):
+                bad = np.flatnonzero(~np.isfinite(arr)).tolist()
+                raise InvalidInputError(f"{name}: expected finite values, got NaN or inf at {bad}")
+            x = arr
+        else:
+            x = self.chart(arr, name)
+        if within_limits:
+            out = np.flatnonzero((x < self.lower) | (x > self.upper))
+            if out.size:
+                i = int(out[0])
+                raise InvalidInputError(
+                    f"{name}: joint {self.names[i]!r} at {x[i]} is outside its limits "
+                    f"[{self.lower[i]}, {self.upper[i]}]"
+                )
+        return x
+
+    def clip(self, q: Any) -> np.ndarray:
+        """Project chart coordinates (or a configuration) on the joint box (nv,)."""
+        return np.clip(self.check_posture(q), self.lower, self.upper)
+
+    def limit_state(self, q: Any, atol: float = 1e-12) -> np.ndarray:
+        """Per chart coordinate: -1 at its lower limit, +1 at its upper limit, else 0."""
+        x = self.check_posture(q)
+        state = np.zeros(self.nv, dtype=int)
+        state[x <= self.lower + atol] = -1
+        state[x >= self.upper - atol] = 1
+        return state
+
+    # ------------------------------------------------------------------ frames
+    def frame_id(self, frame: str) -> int:
+        """Index of the frame named ``frame`` (raises :class:`UnknownNameError`)."""
+        fid = self._frame_ids.get(frame)
+        if fid is None:
+            if not isinstance(frame, str) or not self.model.existFrame(frame):
+                known = [f.name for f in self.model.frames]
+                raise UnknownNameError("frame", frame, known)
+            fid = int(self.model.getFrameId(frame))
+            self._frame_ids[frame] = fid
+        return fid
+
+    def frames(self, q: np.ndarray) -> RobotFrames:
+        """Kinematics at chart coordinates ``q`` (nv,), computed as they are asked for.
+
+        No validation (the hot path): callers pass checked chart coordinates.
+        """
+        return RobotFrames(self, np.asarray(q, dtype=float))
+
+    def com(self, q: Any) -> np.ndarray:
+        """Total centre of mass (3,) [m] in the world frame."""
+        return self.frames(self.check_posture(q)).com.copy()
+
+    def com_jacobian(self, q: Any) -> np.ndarray:
+        """CoM Jacobian (3, nv) [m per chart unit] (the kinetic Jacobian of paper eq. 7)."""
+        return self.frames(self.check_posture(q)).com_jacobian.copy()
+
+    def frame_pose(self, q: Any, frame: str) -> np.ndarray:
+        """Placement of ``frame`` in the world, a 4×4 homogeneous matrix [m]."""
+        return self.frames(self.check_posture(q)).placement(self.frame_id(frame)).homogeneous.copy()
+
+    def frame_jacobian(self, q: Any, frame: str, reference: str = "local") -> np.ndarray:
+        """Frame Jacobian (6, nv), linear rows first.
+
+        ``reference`` is ``"local"`` (twist in the frame) or ``"world-aligned"`` (the
+        frame's origin, world axes: Pinocchio's ``LOCAL_WORLD_ALIGNED``).
+        """
+        fr = self.frames(self.check_posture(q))
+        return fr.frame_jacobian(self.frame_id(frame), reference).copy()
+
+    def __repr__(self) -> str:
+        """Name, sizes and mass."""
+        return (
+            f"<RobotModel {self.name} nq={self.nq} nv={self.nv} "
+            f"bounded={int(np.isfinite(self.lower).sum())} mass={self.total_mass:g}>"
+        )
+
+
+def _reduced(pin: Any, model: Any, locked: Sequence[str], reference: Any) -> Any:
+    """Return the model with the joints ``locked`` fixed at their value in ``reference``."""
+    ids = []
+    for name in locked:
+        if not model.existJointName(name):
+            known = [model.names[j] for j in range(1, model.njoints)]
+            raise UnknownNameError("locked_joints", name, known)
+        ids.append(int(model.getJointId(name)))
+    q = pin.neutral(model) if reference is None else as_float_array("reference", reference)
+    if q.shape != (model.nq,):
+        raise InvalidInputError(
+            f"reference: expected a configuration of shape ({model.nq},), got {q.shape}"
+        )
+    return pin.buildReducedModel(model, ids, q)
+
+
+REFERENCES = {"local": "LOCAL", "world-aligned": "LOCAL_WORLD_ALIGNED"}
+"""The reference frames a frame Jacobian may be expressed in, by qpcom's name."""
+
+
+class RobotFrames:
+    """Kinematics of one posture of a :class:`RobotModel`, computed when first asked for.
+
+    The model's one ``data`` is shared: a :class:`RobotFrames` recomputes what it needs
+    when another posture was evaluated since, and keeps copies of what it has read.
+
+    Attributes
+    ----------
+    q : (nv,) chart coordinates.
+    configuration : (nq,) the configuration on the manifold.
+    com : (3,) total centre of mass [m].
+    com_jacobian : (3, nv) CoM Jacobian in chart coordinates.
+    """
+
+    __slots__ = ("robot", "q", "configuration", "_com", "_jcom", "_poses", "_jacobians", "_chart")
+
+    def __init__(self, robot: RobotModel, q: np.ndarray):
+        self.robot = robot
+        self.q = q
+        self.configuration = robot.configuration(q)
+        self._com: np.ndarray | None = None
+        self._jcom: np.ndarray | None = None
+        self._poses: dict[int, Any] = {}
+        self._jacobians: dict[tuple[int, str], np.ndarray] = {}
+        self._chart: np.ndarray | None = None
+
+    def _sync(self, level: int) -> Any:
+        """Make the model's data hold this posture up to ``level``; return the data."""
+        r = self.robot
+        if r._holder is not self:
+            r._holder, r._level = self, 0
+        if r._level < level:
+            pin = r._pin
+            if level == 1:
+                pin.forwardKinematics(r.model, r.data, self.configuration)
+            else:
+                pin.computeJointJacobians(r.model, r.data, self.configuration)
+            r._level = level
+        return r.data
+
+    def _to_chart(self, J: np.ndarray) -> np.ndarray:
+        """Right-multiply a tangent-space Jacobian (m, nv) by ``dIntegrate(q_a, x)``."""
+        r = self.robot
+        if r._identity_chart:
+            return J
+        if self._chart is None:
+            T = r._pin.dIntegrate(r.model, r.anchor, self.q, r._pin.ArgumentPosition.ARG1)
+            c = r._curved
+            self._chart = np.asarray(T, dtype=float)[np.ix_(c, c)]
+        c = r._curved
+        J = J.copy()
+        J[:, c] = J[:, c] @ self._chart
+        return J
+
+    @property
+    def com(self) -> np.ndarray:
+        """(3,) total centre of mass [m]."""
+        if self._com is None:
+            r = self.robot
+            data = self._sync(1)
+            r._pin.centerOfMass(r.model, data, r._pin.KinematicLevel.POSITION, False)
+            self._com = np.array(data.com[0], dtype=float)
+        return self._com
+
+    @property
+    def com_jacobian(self) -> np.ndarray:
+        """(3, nv) CoM Jacobian in chart coordinates [m per chart unit]."""
+        if self._jcom is None:
+            r = self.robot
+            data = self._sync(2)
+            J = np.array(r._pin.jacobianCenterOfMass(r.model, data, False), dtype=float)
+            if self._com is None:
+                self._com = np.array(data.com[0], dtype=float)
+            self._jcom = self._to_chart(J)
+        return self._jcom
+
+    def placement(self, fid: int) -> Any:
+        """World placement of frame ``fid`` (a ``pinocchio.SE3``, a copy)."""
+        M = self._poses.get(fid)
+        if M is None:
+            r = self.robot
+            data = self._sync(1)
+            M = r._pin.SE3(r._pin.updateFramePlacement(r.model, data, fid))
+            self._poses[fid] = M
+        return M
+
+    def frame_jacobian(self, fid: int, reference: str = "local") -> np.ndarray:
+        """Jacobian (6, nv) of frame ``fid`` in chart coordinates, linear rows first."""
+        key = (fid, reference)
+        J = self._jacobians.get(key)
+        if J is None:
+            if reference not in REFERENCES:
+                raise UnknownNameError("reference", reference, tuple(REFERENCES))
+            r = self.robot
+            pin = r._pin
+            data = self._sync(2)
+            pin.updateFramePlacement(r.model, data, fid)
+            rf = getattr(pin.ReferenceFrame, REFERENCES[reference])
+            J = self._to_chart(np.array(pin.getFrameJacobian(r.model, data, fid, rf), dtype=float))
+            self._jacobians[key] = J
+        return J
+
+    def pose_error(self, fid: int, target: np.ndarray) -> np.ndarray:
+        """Return ``log6(M⁻¹ M*)`` (6,) [m, rad], linear part first, ``M`` frame ``fid``'s pose.
+
+        ``target`` is the 4×4 homogeneous matrix of ``M*``.
+        """
+        pin = self.robot._pin
+        X = self.placement(fid).actInv(pin.SE3(target))
+        return np.array(pin.log6(X).vector, dtype=float)
+
+    def pose_jacobian(self, fid: int, target: np.ndarray) -> np.ndarray:
+        """Return ``-∂ log6(M⁻¹ M*)/∂x = Jlog6(X) Ad(X⁻¹) J_local`` (6, nv), ``X = M⁻¹ M*``."""
+        pin = self.robot._pin
+        X = self.placement(fid).actInv(pin.SE3(target))
+        factor = np.asarray(pin.Jlog6(X), dtype=float) @ np.asarray(X.inverse().action)
+        return factor @ self.frame_jacobian(fid, "local")
+
+    def curvature(self, jacobian: Callable[[RobotFrames], np.ndarray], r: np.ndarray) -> np.ndarray:
+        """Return ``Σ_d r_d ∂²x_d/∂x∂x`` (nv, nv) by central differences of ``jacobian``.
+
+        ``jacobian(frames)`` is the exact chart Jacobian (m, nv) of the task value ``x``;
+        the result is the symmetric part of ``∂(Jᵀ r)/∂x`` with steps
+        ``CURVATURE_STEP · max(1, |x_i|)``.
+        """
+        robot = self.robot
+        n = robot.nv
+        H = np.empty((n, n))
+        x = self.q
+        for i in range(n):
+            h = CURVATURE_STEP * max(1.0, abs(float(x[i])))
+            xp = x.copy()
+            xp[i] += h
+            xm = x.copy()
+            xm[i] -= h
+            gp = jacobian(RobotFrames(robot, xp)).T @ r
+            gm = jacobian(RobotFrames(robot, xm)).T @ r
+            H[:, i] = (gp - gm) / (2.0 * h)
+        return 0.5 * (H + H.T)
+
+    def __repr__(self) -> str:
+        """Short description with the CoM."""
+        return f"<RobotFrames nv={self.q.shape[0]} com={self.com.tolist()}>"

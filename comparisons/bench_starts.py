@@ -1,57 +1,223 @@
-"""Global success of ``trace(..., starts=K)`` on a stack scenario (issue 10 item 4).
+"""The targets of a stack scenario: arm20-fixed-end, one start and ``starts=K`` (issue 10).
 
-Run ``python comparisons/bench_starts.py`` (default: arm20-fixed-end, 16 radial goals and
-the concave protocol's goals, ``cic-active`` with the scenario's default options, starts
-1 and 8). Prints, per protocol and ``starts``, the share of points labelled ``ok`` by
-:func:`qpcom.region.metrics.measure_point` against the shipped reference region, and the
-wall time per point.
+From the scenario's start and from SPEC section 4's start (+10° × 10, −10° × 10), seeded
+CoM goals far (radial), near (within 0.03 of the start's CoM) and in the concavities of
+the reference region (``bench_stacks.goal_sets``: 16 + 12 + 12 per start by default). Each
+route (``cic-active``, and ``qp`` with every installed back end, or those named by
+``--backend``) traces them with :func:`qpcom.region.border.trace` (``goal_points``, every
+goal solved from the start; the scenario's options and the driver's defaults otherwise, so
+the stack SQP finish) once per ``--starts`` value. Measured on each kept point: the stack
+stationarity of SPEC section 7 (``BorderPoint.stationarity``), the held effector's error
+``|e_1|``, the status, the steps (and, summed over the goals, those taken by the method's
+own first-order step rather than the stack SQP), and the label of
+:func:`qpcom.region.metrics.measure_point` against the independent reference (``ok`` =
+at the global optimum). Time per point: the trace's wall time over its points (the
+seeded starts' projections included).
+
+Run: ``python comparisons/bench_starts.py [--backend proxsuite daqp] [--starts 1 8]``;
+prints markdown tables and writes comparisons/results/bench_starts.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import platform
 import time
+import warnings
+from pathlib import Path
 
+import numpy as np
+from bench_stacks import goal_sets
+
+import qpcom
+from qpcom.methods.qp.backends import installed_backends, versions
 from qpcom.region.border import trace
 from qpcom.region.metrics import measure_point
 from qpcom.region.reference import reference_region
-from qpcom.scenarios import scenario
+from qpcom.scenarios import SPEC_FIXED_END_Q0_DEG, arm20_fixed_end
+from qpcom.settings import DriverSettings
+
+warnings.simplefilter("ignore")
+
+STATIONARY = 1e-9
+"""The issue's stationarity target [length²/rad]."""
+HELD_RTOL = 1e-12
+"""The issue's bound on the held effector's error, × reach."""
+DIRECT = ("proxsuite", "osqp", "daqp")
+"""The back ends driven directly (the ``qpsolvers:`` ones wrap the same solvers)."""
+
+
+def routes(backends: list[str] | None) -> list[tuple[str, str | None]]:
+    """Return the routes ``(method, backend)``: ``cic-active``, then ``qp`` per back end."""
+    names = backends if backends is not None else [b for b in DIRECT if b in installed_backends()]
+    return [("cic-active", None)] + [("qp", b) for b in names]
+
+
+def run(sc, ref, goals, method, backend, starts, seed):
+    """Trace ``goals`` with one route; return one row dict per goal and the time per point."""
+    t0 = time.perf_counter()
+    out = trace(
+        sc,
+        method=method,
+        backend=backend,
+        goal_points=goals,
+        reference=ref,
+        seed=seed,
+        starts=starts,
+    )
+    per_point = (time.perf_counter() - t0) / len(out.points)
+    rows = []
+    for p in out.points:
+        rows.append(
+            {
+                "stationarity": p.stationarity,
+                "drift": p.errors[0],
+                "converged": p.status == "converged",
+                "steps": p.steps,
+                "first_order": p.steps - p.newton_steps,
+                "ok": measure_point(p, ref, sc).label == "ok",
+                "inside": bool(np.all(sc.model.lower <= p.q) and np.all(p.q <= sc.model.upper)),
+                "won": p.info.get("start_won", 0) > 0,
+            }
+        )
+    return rows, per_point
+
+
+def summary(rows: list[dict], reach: float) -> dict:
+    """Shares, worst drift [× reach], median steps over ``rows``."""
+    return {
+        "n": len(rows),
+        "stationary": float(np.mean([r["stationarity"] <= STATIONARY for r in rows])),
+        "drift": max(r["drift"] for r in rows) / reach,
+        "held": all(r["drift"] <= HELD_RTOL * reach for r in rows),
+        "converged": float(np.mean([r["converged"] for r in rows])),
+        "steps": float(np.median([r["steps"] for r in rows])),
+        "first_order": sum(r["first_order"] for r in rows),
+        "ok": float(np.mean([r["ok"] for r in rows])),
+        "inside": all(r["inside"] for r in rows),
+        "won": sum(r["won"] for r in rows),
+    }
+
+
+def row_text(label: str, start: str, k: int, s: dict, secs: str) -> str:
+    """One markdown row of the target table."""
+    return (
+        f"| {label} | {start} | {k} | {s['n']} | {100 * s['stationary']:.0f} % | "
+        f"{s['drift']:.1e} | {100 * s['converged']:.0f} % | {s['steps']:.0f} | "
+        f"{s['first_order']} | "
+        f"{100 * s['ok']:.0f} % | {secs} | {s['won']} | {'yes' if s['inside'] else 'NO'} |"
+    )
 
 
 def main() -> None:
-    """Trace, measure and print one markdown row per protocol and ``starts``."""
+    """Trace, measure and print the target table; write it to ``--out``."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="arm20-fixed-end")
-    ap.add_argument("--method", default="cic-active")
-    ap.add_argument("--goals", type=int, default=16)
+    ap.add_argument(
+        "--backend",
+        nargs="*",
+        default=None,
+        help="qp back ends (default: the installed ones of "
+        + ", ".join(DIRECT)
+        + "; none after the flag: cic-active alone)",
+    )
+    ap.add_argument("--no-cic", action="store_true", help="only the qp routes")
     ap.add_argument("--starts", type=int, nargs="+", default=[1, 8])
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--far", type=int, default=16)
+    ap.add_argument("--near", type=int, default=12)
+    ap.add_argument("--concave", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the seeded starts")
+    ap.add_argument(
+        "--from",
+        dest="origins",
+        nargs="+",
+        choices=("scenario", "spec"),
+        default=["scenario", "spec"],
+        help="which starts of arm20-fixed-end (default both)",
+    )
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_starts.md"))
     args = ap.parse_args()
-    sc = scenario(args.scenario)
-    ref = reference_region(sc)
-    print("| protocol | starts | points | ok | share ok | s / point | seeded start won |")
-    print("|---|---|---|---|---|---|---|")
-    for protocol in ("radial", "concave"):
+
+    every = {
+        "scenario": ("scenario start", qpcom.scenario("arm20-fixed-end")),
+        "spec": ("SPEC start", arm20_fixed_end(SPEC_FIXED_END_Q0_DEG)),
+    }
+    todo = routes(args.backend)
+    if args.no_cic:
+        todo = todo[1:]
+    header = [
+        "| route | start | starts | goals | stationary ≤ 1e-9 | effector error, worst "
+        "[× reach] | converged | median steps | method's own steps | at the global optimum | "
+        "s / point | seeded start won | limits kept |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    print("\n".join(header), flush=True)
+    table: list[str] = []
+    kinds: list[str] = []
+    for method, backend in todo:
+        label = method if backend is None else f"{method} ({backend})"
         for k in args.starts:
-            t0 = time.perf_counter()
-            out = trace(
-                sc,
-                method=args.method,
-                protocol=protocol,
-                goals=args.goals,
-                reference=ref,
-                seed=args.seed,
-                starts=k,
+            every_row: list[dict] = []
+            by_kind: dict[str, list[dict]] = {}
+            secs = []
+            for si, key in enumerate(args.origins):
+                start, sc = every[key]
+                ref = reference_region(sc)
+                goals = goal_sets(sc, ref, args.far, args.near, args.concave, seed=si)
+                rows, per_point = run(
+                    sc, ref, np.array([g for _, g in goals]), method, backend, k, args.seed
+                )
+                secs.append(per_point)
+                every_row += rows
+                for (kind, _), r in zip(goals, rows):
+                    by_kind.setdefault(kind, []).append(r)
+                line = row_text(label, start, k, summary(rows, sc.model.reach), f"{per_point:.3f}")
+                print(line, flush=True)
+                table.append(line)
+            reach = float(every[args.origins[0]][1].model.reach)
+            line = row_text(
+                f"**{label}**",
+                "**all**",
+                k,
+                summary(every_row, reach),
+                f"{min(secs):.3f}–{max(secs):.3f}",
             )
-            wall = time.perf_counter() - t0
-            labels = [measure_point(p, ref, sc).label for p in out.points]
-            ok = labels.count("ok")
-            won = sum(1 for p in out.points if p.info.get("start_won", 0) > 0)
-            n = len(out.points)
-            print(
-                f"| {protocol} | {k} | {n} | {ok} | {ok / n:.0%} | {wall / n:.3f} | {won} |",
-                flush=True,
-            )
+            print(line, flush=True)
+            table.append(line)
+            cells = []
+            for kind in ("far", "near", "concave"):
+                s = summary(by_kind[kind], reach) if kind in by_kind else None
+                cells.append(
+                    "–"
+                    if s is None
+                    else f"{100 * s['stationary']:.0f} % / {100 * s['ok']:.0f} % ({s['n']})"
+                )
+            kinds.append(f"| {label} | {k} | " + " | ".join(cells) + " |")
+
+    v = versions()
+    lines = [
+        f"arm20-fixed-end from {', '.join(every[o][0] for o in args.origins)}; per start "
+        f"{args.far} far, {args.near} near, up to {args.concave} concave goals; scenario "
+        f"options (max_step=0.01), driver defaults otherwise (finish "
+        f"{DriverSettings().finish!r}, tol {DriverSettings().tol:g}, max_iters "
+        f"{DriverSettings().max_iters}); seeded starts at seed {args.seed}.",
+        "",
+        *header,
+        *table,
+        "",
+        "Per goal kind, both starts (stationary ≤ 1e-9 / at the global optimum (goals)):",
+        "",
+        "| route | starts | far | near | concave |",
+        "|---|---|---|---|---|",
+        *kinds,
+        "",
+        f"Python {platform.python_version()}, numpy {np.__version__}, qpcom "
+        f"{qpcom.__version__}, " + ", ".join(f"{k} {v[k]}" for k in sorted(v)) + f"; "
+        f"{platform.machine()}.",
+    ]
+    text = "\n".join(lines)
+    print("\n".join(lines[lines.index("| route | starts | far | near | concave |") - 2 :]))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(text + "\n")
 
 
 if __name__ == "__main__":

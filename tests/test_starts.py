@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from tolerances import HELD_RTOL
+from tolerances import HELD_RTOL, POSITION_ATOL
 
 from qpcom.cli import EXIT_OK, EXIT_USAGE, main
 from qpcom.driver import solve
@@ -16,7 +16,12 @@ from qpcom.errors import InvalidInputError
 from qpcom.harness import tables
 from qpcom.harness.compare import compare
 from qpcom.harness.records import Comparison, OutlineSummary, PointRecord
-from qpcom.region.border import START_HOLD_RTOL, concave_goals, seeded_starts, trace
+from qpcom.region.border import (
+    START_HOLD_RTOL,
+    concave_goals,
+    seeded_starts,
+    trace,
+)
 from qpcom.region.metrics import measure_point
 from qpcom.region.reference import reference_region
 from qpcom.scenarios import scenario
@@ -56,6 +61,20 @@ def test_seeded_starts_hold_the_higher_levels_inside_the_limits(fixed_end):
         assert np.all(q >= model.lower) and np.all(q <= model.upper)
         err = np.linalg.norm(sc.tasks[0].error(model, model.frames(q)))
         assert err <= START_HOLD_RTOL * float(model.reach)
+
+
+def test_reachable_goals_keep_the_protocols_start(fixed_end):
+    """Goals the CoM reaches from the start: every start ends at the goal, within the
+    solves' tolerance, so a seeded start never replaces the protocol's start."""
+    sc, _ = fixed_end
+    rng = np.random.default_rng(1)
+    goals = sc.model.com(sc.q0) + 0.02 * rng.normal(size=(6, 2))
+    single = trace(sc, goal_points=goals)
+    out = trace(sc, goal_points=goals, starts=4)
+    for p, s in zip(out.points, single.points):
+        assert p.status == "converged" and p.errors[1] <= POSITION_ATOL
+        assert p.info["start_won"] == 0 and p.info["starts_tried"] == 4
+        np.testing.assert_array_equal(p.q, s.q)
 
 
 def test_starts_are_deterministic(fixed_end):

@@ -65,6 +65,7 @@ __all__ = [
     "moved_level",
     "seeded_starts",
     "START_HOLD_RTOL",
+    "START_TIE_RTOL",
 ]
 
 PROTOCOLS = ("radial", "continuation", "concave")
@@ -72,6 +73,11 @@ DEFAULT_PHASE = 0.1234
 """Fraction of the angular step added to the radial angles (keeps goals off the axes)."""
 START_HOLD_RTOL = 1e-10
 """A seeded start is kept when every held level's error is at most this × reach."""
+START_TIE_RTOL = 1e-8
+"""A later start replaces the kept one only when its moved-task error is smaller by more
+than this × reach. A converged solve resolves that error only to about ``tol / σ_min``
+(``σ_min`` the smallest singular value of the moved task's Jacobian on the held
+manifold), so smaller differences are the solves' tolerance, not another minimum."""
 
 
 _LIMIT_TOKEN = re.compile(r"^(Min|Max)(\d+)$")
@@ -548,7 +554,8 @@ def _best_of(
     """Index of the kept start: stationary (≤ ``tol``), least moved-task error, first on ties.
 
     A later start replaces the kept one only when its moved-task error is smaller by more
-    than ``1e-12 × reach``; with no stationary candidate the protocol's start (0) is kept.
+    than :data:`START_TIE_RTOL` ``× reach``; with no stationary candidate the protocol's
+    start (0) is kept.
     """
     best = -1
     best_err = math.inf
@@ -556,7 +563,7 @@ def _best_of(
         if not bp.stationarity <= tol:
             continue
         err = bp.errors[level_error]
-        if best < 0 or err < best_err - 1e-12 * reach:
+        if best < 0 or err < best_err - START_TIE_RTOL * reach:
             best, best_err = j, err
     return max(best, 0)
 
@@ -687,7 +694,8 @@ def trace(
         ``K >= 1``, the starts per goal. With ``K > 1`` each goal is also solved from the
         ``K - 1`` postures of :func:`seeded_starts` (the same for every goal), and the
         point kept is the stationary one (stationarity ≤ the solve's ``tol``) with the
-        least moved-task error, the earlier start on ties (within ``1e-12 × reach``);
+        least moved-task error, the earlier start on ties (within
+        :data:`START_TIE_RTOL` ``× reach``);
         the protocol's start when none is stationary. Not with ``batched``.
 
     Returns

@@ -5,7 +5,8 @@ bodies, Inverse Kinetics, cascaded priorities, the damped least-squares pseudo-i
 and Conditional Inverse Control; the same task stacks as prioritized QPs; and the tools
 to find the region the CoM can reach.
 
-``import qpcom`` loads the model, the tasks and the step driver (numpy only). The border
+``import qpcom`` loads the model, the tasks and the step driver (numpy only); spatial
+figures (:class:`RobotModel`) load Pinocchio when first built (the ``robots`` extra). The border
 tracer and the reference region load scipy, and are imported when first used
 (``qpcom.trace``, ``qpcom.reference_region``); everything else lives in its submodule
 (:mod:`qpcom.methods`, :mod:`qpcom.region`, :mod:`qpcom.harness`, :mod:`qpcom.viz`).
@@ -27,9 +28,10 @@ from qpcom.errors import (
 )
 from qpcom.model import PlanarChain, PlanarTree
 from qpcom.result import SolveResult, Status
-from qpcom.scenarios import Scenario, scenario
+from qpcom.robot import RobotModel
+from qpcom.scenarios import Scenario, scenario, scenario_from_urdf
 from qpcom.settings import DriverSettings, QPOptions
-from qpcom.tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
+from qpcom.tasks import CoMTask, EffectorTask, FrameTask, OrientationTask, PostureTask, Task
 
 if TYPE_CHECKING:
     from qpcom.region.border import trace
@@ -42,6 +44,7 @@ __all__ = [
     "CoMTask",
     "DriverSettings",
     "EffectorTask",
+    "FrameTask",
     "InvalidInputError",
     "OrientationTask",
     "PlanarChain",
@@ -49,6 +52,7 @@ __all__ = [
     "PostureTask",
     "QPOptions",
     "QpcomError",
+    "RobotModel",
     "Scenario",
     "SolveResult",
     "SolverError",
@@ -58,6 +62,7 @@ __all__ = [
     "UnknownNameError",
     "reference_region",
     "scenario",
+    "scenario_from_urdf",
     "solve",
     "solve_batch",
     "trace",

@@ -41,7 +41,11 @@ class UnknownNameError(QpcomError, KeyError):
         return str(self.args[0])
 
 
-class SolverNotInstalledError(QpcomError, ImportError):
+class OptionalDependencyError(QpcomError, ImportError):
+    """An optional dependency (an extra such as ``robots``) is needed and not installed."""
+
+
+class SolverNotInstalledError(OptionalDependencyError):
     """A QP back end was requested that is not importable on this machine."""
 
 

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, SolverNotInstalledError, UnknownNameError
+from qpcom.errors import InvalidInputError, OptionalDependencyError, UnknownNameError
 from qpcom.validation import as_float_array
 
 if TYPE_CHECKING:
@@ -56,11 +56,11 @@ CURVATURE_STEP = float(np.finfo(float).eps) ** (1.0 / 3.0)
 
 
 def load_pinocchio() -> Any:
-    """Import and return :mod:`pinocchio`, or raise :class:`SolverNotInstalledError`."""
+    """Import and return :mod:`pinocchio`, or raise :class:`OptionalDependencyError`."""
     try:
         import pinocchio
     except ImportError as e:
-        raise SolverNotInstalledError(
+        raise OptionalDependencyError(
             "pinocchio is needed for spatial models: pip install 'qpcom[robots]' "
             "(the PyPI package is named 'pin')"
         ) from e

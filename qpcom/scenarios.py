@@ -14,18 +14,38 @@ name                      paper    figure
                                    start (-10°x5, +10°x10, -10°x5): see FIXED_END_Q0_DEG
 ``chain16``               Fig. 2   16 × L=1/16, m=1/16, ±30° each; CoM through goals
 ========================  =======  ==========================================================
+
+Standing figures in 3-D (SPEC section 8; need the ``robots`` extra): the support frames
+are held first (each a 6-D :class:`~qpcom.tasks.FrameTask` at its start pose, one level
+each), the CoM's ground projection (``CoMTask(goal, axes="xy")``) second, on a free-flyer
+base. The world's z axis is up.
+
+========================  ===================================================================
+name                      figure
+========================  ===================================================================
+``talos-standing``        PAL Robotics' Talos (``example-robot-data``'s ``talos_reduced``,
+                          32 joints), ``half_sitting`` posture of its SRDF, soles held
+========================  ===================================================================
+
+The URDFs come from the ``example-robot-data`` package, read in place: Talos's URDF is
+licensed CC BY-NC-ND 3.0 by PAL Robotics, which forbids shipping a modified copy, so
+qpcom ships none. :func:`scenario_from_urdf` builds the same from a user's file.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import sys
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from qpcom.errors import UnknownNameError
+from qpcom.errors import InvalidInputError, OptionalDependencyError, UnknownNameError
 from qpcom.model import PlanarChain, PlanarTree
-from qpcom.tasks import CoMTask, EffectorTask, Task, check_tasks
+from qpcom.robot import RobotModel, load_pinocchio
+from qpcom.tasks import CoMTask, EffectorTask, FrameTask, Task, check_tasks
 
 __all__ = [
     "Scenario",
@@ -36,6 +56,10 @@ __all__ = [
     "arm20_fixed_end",
     "FIXED_END_Q0_DEG",
     "SPEC_FIXED_END_Q0_DEG",
+    "robot_data_dir",
+    "scenario_from_urdf",
+    "talos_standing",
+    "STANDING_SOLVE_OPTIONS",
 ]
 
 
@@ -47,7 +71,8 @@ class Scenario:
     ----------
     name : registry name.
     model : the articulated figure.
-    q0 : (n,) start posture [rad].
+    q0 : (n,) start posture [rad]; for a :class:`~qpcom.robot.RobotModel`, the start
+        configuration (nq,).
     tasks : priority stack; the CoM task (if any) is the one border tracing moves.
     description : one line, with the paper's figure.
     goals : (k, 2) successive goals for scenarios that have them (``chain16``).
@@ -55,7 +80,7 @@ class Scenario:
     """
 
     name: str
-    model: PlanarTree
+    model: PlanarTree | RobotModel
     q0: np.ndarray
     tasks: list
     description: str = ""
@@ -179,16 +204,15 @@ def arm20_fixed_end(q0_deg=FIXED_END_Q0_DEG) -> Scenario:
     (second), from the start posture ``q0_deg`` [deg].
     """
     L, m, lo, hi = _uniform(20, 15.0)
-    sc = chain_scenario(
-        L,
-        m,
-        lo,
-        hi,
-        q0_deg=q0_deg,
+    model = PlanarChain(L, m, np.radians(lo), np.radians(hi))
+    q0 = model.check_posture(np.radians(np.asarray(q0_deg, dtype=float)), "q0_deg")
+    sc = custom_scenario(
+        model,
+        q0,
+        [EffectorTask(model.effector(q0)), CoMTask(model.com(q0))],
         name="arm20-fixed-end",
         description="Fig. 8: 20 dofs, ±15° each; tip held (first priority), CoM border (second)",
     )
-    sc.tasks = [EffectorTask(sc.model.effector(sc.q0)), CoMTask(sc.model.com(sc.q0))]
     # CoM steps small against the arm: the held tip's second-order drift per step stays
     # small. (A joint step bound as well makes the pseudo-inverse methods clip or freeze
     # joints, which moves the tip, and they then stall after one step.)
@@ -210,12 +234,129 @@ def _chain16() -> Scenario:
     return sc
 
 
+ROBOT_DATA = Path("cmeel.prefix") / "share" / "example-robot-data" / "robots"
+"""Where the ``example-robot-data`` wheel puts its robots, under a ``site-packages``."""
+
+STANDING_SOLVE_OPTIONS: dict[str, Any] = {"max_step": 0.02, "max_iters": 500}
+"""Solve defaults of a standing scenario: CoM steps of 2 cm (small against a leg)."""
+
+
+def robot_data_dir() -> Path:
+    """Return the folder of ``example-robot-data``'s robots.
+
+    Raises
+    ------
+    OptionalDependencyError
+        The package is not installed (``pip install "qpcom[robots]"``).
+    """
+    for entry in sys.path:
+        candidate = Path(entry) / ROBOT_DATA
+        if candidate.is_dir():
+            return candidate
+    raise OptionalDependencyError(
+        "example-robot-data is needed for the standing scenarios: pip install 'qpcom[robots]'"
+    )
+
+
+def scenario_from_urdf(
+    path: str | Path,
+    held_frames: Sequence[str],
+    q0: Any = None,
+    *,
+    floating_base: bool = True,
+    locked_joints: Sequence[str] = (),
+    name: str = "urdf",
+    description: str = "",
+    solve_options: dict | None = None,
+) -> Scenario:
+    """Build a standing scenario from a URDF file and the frames it stands on.
+
+    Parameters
+    ----------
+    path : str or Path
+        The URDF file.
+    held_frames : sequence of str
+        Frames held at their start pose, one priority level each (feet, hands).
+    q0 : (nq,) array-like, optional
+        Start configuration (default neutral), inside the joint limits.
+    floating_base : bool
+        Give the figure a free-flyer base (a standing figure; default).
+    locked_joints : sequence of str
+        Joints locked at their value in ``q0`` (a reduced model).
+    name, description : str
+        For reports.
+    solve_options : dict, optional
+        Solve defaults (default :data:`STANDING_SOLVE_OPTIONS`).
+
+    Returns
+    -------
+    Scenario
+        Tasks: one :class:`FrameTask` per held frame, then the CoM on ``x, y``.
+    """
+    pin = load_pinocchio()
+    if isinstance(held_frames, str) or not held_frames:
+        raise InvalidInputError(f"held_frames: expected a list of frame names, got {held_frames!r}")
+    full = RobotModel.from_urdf(str(path), floating_base)
+    start = full.configuration(
+        full.check_posture(pin.neutral(full.model) if q0 is None else q0, "q0")
+    )
+    if locked_joints:
+        reduced = RobotModel.from_urdf(
+            str(path), floating_base, locked_joints=locked_joints, reference=start
+        )
+        keep = _kept_configuration(pin, full.model, reduced.model, start)
+        robot = RobotModel(reduced.model, anchor=keep, name=name)
+        start = keep
+    else:
+        robot = RobotModel(full.model, anchor=start, name=name)
+    robot.check_posture(start, "q0", within_limits=True)
+    tasks: list[Task] = [FrameTask(f, robot.frame_pose(start, f)) for f in held_frames]
+    tasks.append(CoMTask(robot.com(start)[:2], axes="xy"))
+    check_tasks(robot, tasks)
+    return Scenario(
+        name,
+        robot,
+        start,
+        tasks,
+        description or f"{Path(path).name}: {', '.join(held_frames)} held, CoM on the ground",
+        solve_options=dict(STANDING_SOLVE_OPTIONS if solve_options is None else solve_options),
+    )
+
+
+def _kept_configuration(pin: Any, full: Any, reduced: Any, q: np.ndarray) -> np.ndarray:
+    """Return the entries of the full configuration ``q`` for the joints ``reduced`` keeps."""
+    out = np.asarray(pin.neutral(reduced), dtype=float)
+    for j in range(1, reduced.njoints):
+        jr = reduced.joints[j]
+        jf = full.joints[full.getJointId(reduced.names[j])]
+        out[jr.idx_q : jr.idx_q + jr.nq] = q[jf.idx_q : jf.idx_q + jf.nq]
+    return out
+
+
+def talos_standing() -> Scenario:
+    """Build ``talos-standing``: Talos in ``half_sitting``, both soles held, CoM on x, y."""
+    pin = load_pinocchio()
+    root = robot_data_dir() / "talos_data"
+    urdf = root / "robots" / "talos_reduced.urdf"
+    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+    pin.loadReferenceConfigurations(model, str(root / "srdf" / "talos.srdf"), False)
+    q0 = np.array(model.referenceConfigurations["half_sitting"], dtype=float)
+    return scenario_from_urdf(
+        urdf,
+        ["left_sole_link", "right_sole_link"],
+        q0,
+        name="talos-standing",
+        description="Talos (32 joints) in half_sitting: both soles held, CoM on the ground",
+    )
+
+
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "two-link": _two_link,
     "arm3": _arm3,
     "arm20": _arm20,
     "arm20-fixed-end": arm20_fixed_end,
     "chain16": _chain16,
+    "talos-standing": talos_standing,
 }
 
 

@@ -75,27 +75,27 @@ class Task:
     kind: str = "task"
     weight: float = 1.0
 
-    def value(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+    def value(self, model: Any, frames: Any) -> np.ndarray:
         """Return the current task value ``x(q)``, shape ``(m,)`` [task units]."""
         raise NotImplementedError
 
-    def error(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+    def error(self, model: Any, frames: Any) -> np.ndarray:
         """Return the error ``e = x* - x(q)``, shape ``(m,)`` [task units]."""
         raise NotImplementedError
 
-    def jacobian(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+    def jacobian(self, model: Any, frames: Any) -> np.ndarray:
         """Return the task Jacobian ``J = dx/dq``, shape ``(m, n)`` [task units/rad]."""
         raise NotImplementedError
 
-    def evaluate(self, model: PlanarTree, frames: Frames) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(self, model: Any, frames: Any) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(error, jacobian)``: shapes ``(m,)`` and ``(m, n)``."""
         return self.error(model, frames), self.jacobian(model, frames)
 
-    def curvature(self, model: PlanarTree, frames: Frames, r: np.ndarray) -> np.ndarray | None:
+    def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray | None:
         """Return ``sum_d r_d d2x_d/dq dq`` (n, n), or ``None`` where it is not available."""
         return None
 
-    def validate(self, model: PlanarTree) -> None:
+    def validate(self, model: Any) -> None:
         """Raise :class:`InvalidInputError` if the task does not fit ``model``."""
 
     def retarget(self, target: Any) -> Task:
@@ -485,7 +485,9 @@ class PostureTask(Task):
         return PostureTask(target, self.gain, self.weight)
 
 
-def check_tasks(model: PlanarTree, tasks: Any) -> tuple[list[Task], PostureTask | None]:
+def check_tasks(
+    model: PlanarTree | RobotModel, tasks: Any
+) -> tuple[list[Task], PostureTask | None]:
     """Split a priority stack into its task levels and its optional posture level.
 
     Raises :class:`InvalidInputError` for an empty stack, a non-task entry, a posture

@@ -154,7 +154,7 @@ def test_import_qpcom_is_light():
 
 def test_the_public_surface_is_small_sorted_and_resolves():
     assert qpcom.__all__ == sorted(qpcom.__all__)
-    assert 15 <= len(qpcom.__all__) <= 25
+    assert 15 <= len(qpcom.__all__) <= 28  # planar and spatial models, tasks, scenarios
     for name in qpcom.__all__:
         assert getattr(qpcom, name) is not None
     assert "trace" in dir(qpcom)

@@ -15,8 +15,9 @@ from qpcom.viz.drawing import draw_posture, new_figure
 def test_scenario_is_well_formed(name):
     sc = qpcom.scenario(name)
     assert sc.name == name
-    assert sc.q0.shape == (sc.model.n,)
-    assert np.all(sc.q0 >= sc.model.lower) and np.all(sc.q0 <= sc.model.upper)
+    x0 = sc.model.check_posture(sc.q0)  # chart coordinates (a planar posture is its own)
+    assert x0.shape == (sc.model.n,)
+    assert np.all(x0 >= sc.model.lower) and np.all(x0 <= sc.model.upper)
     res = qpcom.solve(sc.model, sc.tasks, sc.q0, max_iters=1)  # every stack is solvable
     assert res.iterations <= 1
 

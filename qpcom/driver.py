@@ -316,6 +316,9 @@ def _drive(
     info: dict = {}
     iterations = 0
     errors = ev.at(q)
+    # A stack records each level's error norm after every step (``SolveResult.level_errors``):
+    # a higher level that drifts is on the record, never silent.
+    history: list[list[float]] | None = None if single else [_norms(errors)]
     while True:
         frames = ev.frames
         jacobians = [t.jacobian(model, frames) for t in levels]
@@ -351,6 +354,8 @@ def _drive(
             step_times.append(perf() - t0)
             q = escaped
             errors = ev.at(q)
+            if history is not None:
+                history.append(_norms(errors))
             continue
         if iterations >= s.max_iters:
             break
@@ -435,6 +440,8 @@ def _drive(
             break
         q = accepted
         errors = ev.at(q)
+        if history is not None:
+            history.append(_norms(errors))
 
     jacobians = [t.jacobian(model, ev.frames) for t in levels]
     stat_levels = stack_levels_stationarity(jacobians, errors, q)
@@ -459,4 +466,10 @@ def _drive(
         backend=qp.backend if qp is not None else None,
         formulation=qp.formulation if qp is not None else None,
         info=info,
+        level_errors=(np.asarray(history) if history is not None else np.zeros((0, len(levels)))),
     )
+
+
+def _norms(errors: list[np.ndarray]) -> list[float]:
+    """Return the Euclidean norm of each level's error."""
+    return [math.sqrt(float(e.dot(e))) for e in errors]

@@ -42,6 +42,9 @@ class SolveResult:
     seconds : wall time of the whole solve; step_seconds : (iterations,) per step.
     settings : the driver settings used (step size, damping, tolerances, ...).
     info : method-specific details (e.g. QP residuals, solver status) of the last step.
+    level_errors : (steps + 1, K) for a stack of K task levels: each level's error norm
+        at the start and after every committed step (a stalled last attempt commits
+        nothing); empty for one level. :attr:`drift` reads it.
     """
 
     q: np.ndarray
@@ -61,6 +64,19 @@ class SolveResult:
     backend: str | None = None
     formulation: str | None = None
     info: dict = field(default_factory=dict)
+    level_errors: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def drift(self) -> list[float]:
+        """Per task level above the last: how far its error norm rose above its start value.
+
+        ``max_t |e_h(t)| - |e_h(0)|`` over the steps (0 when it never rose); empty for a
+        single level. A satisfiable higher level that the method let go shows here.
+        """
+        h = self.level_errors
+        if h.shape[0] == 0 or h.shape[1] < 2:
+            return []
+        return [float(max(0.0, v)) for v in (h[:, :-1].max(axis=0) - h[0, :-1])]
 
     @property
     def converged(self) -> bool:
@@ -87,9 +103,11 @@ class SolveResult:
         }
 
     def __repr__(self) -> str:
-        """Status, method, iterations, stationarity, errors and limits."""
+        """Status, method, iterations, stationarity, errors, drift of held levels, limits."""
+        drift = self.drift
+        shown = f" drift={[f'{x:.3g}' for x in drift]}" if drift and max(drift) > 1e-12 else ""
         return (
             f"<SolveResult {self.status.value} method={self.method} iterations={self.iterations} "
-            f"stationarity={self.max_stationarity:.2e} errors={[f'{x:.3g}' for x in self.error_norms]} "
-            f"limits={self.at_limits}>"
+            f"stationarity={self.max_stationarity:.2e} errors={[f'{x:.3g}' for x in self.error_norms]}"
+            f"{shown} limits={self.at_limits}>"
         )

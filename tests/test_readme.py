@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
+
 README = Path(__file__).resolve().parent.parent / "README.md"
 
 
@@ -21,4 +23,8 @@ def test_library_example_runs(capsys):
     assert str(namespace["qp"].status) == "converged"
     assert len(namespace["outline"].points) == 360
     assert "converged" in capsys.readouterr().out
-    assert namespace["res"].settings["max_step"] == 0.02
+    assert namespace["s"].max_step == 0.02
+    # The 3-D block: Talos with both soles held, the CoM as far left as it goes.
+    res, robot = namespace["res"], namespace["robot"]
+    assert str(res.status) == "converged" and res.q.shape == (robot.nq,)
+    assert max(float(np.abs(e).max()) for e in res.errors[:2]) <= 1e-9

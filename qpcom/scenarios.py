@@ -25,11 +25,21 @@ name                      figure
 ========================  ===================================================================
 ``talos-standing``        PAL Robotics' Talos (``example-robot-data``'s ``talos_reduced``,
                           32 joints), ``half_sitting`` posture of its SRDF, soles held
+``human-standing``        Gepetto's human model (``human_description/robots/human.urdf``,
+                          36 joints, 74.7 kg), knees bent 20°, feet flat on z = 0, the
+                          ``left_foot`` and ``right_foot`` frames held
 ========================  ===================================================================
 
-The URDFs come from the ``example-robot-data`` package, read in place: Talos's URDF is
-licensed CC BY-NC-ND 3.0 by PAL Robotics, which forbids shipping a modified copy, so
-qpcom ships none. :func:`scenario_from_urdf` builds the same from a user's file.
+The URDFs come from the ``example-robot-data`` package, read in place, never shipped:
+
+========================  ========================================  ==========================
+robot                     licence                                   author
+========================  ========================================  ==========================
+Talos                     CC BY-NC-ND 3.0 (no modified copies)      PAL Robotics
+human                     BSD-2-Clause                              Gepetto team (LAAS-CNRS)
+========================  ========================================  ==========================
+
+:func:`scenario_from_urdf` builds the same from a user's file.
 """
 
 from __future__ import annotations
@@ -59,6 +69,7 @@ __all__ = [
     "robot_data_dir",
     "scenario_from_urdf",
     "talos_standing",
+    "human_standing",
     "STANDING_SOLVE_OPTIONS",
 ]
 
@@ -350,6 +361,69 @@ def talos_standing() -> Scenario:
     )
 
 
+HUMAN_FEET = ("left_foot", "right_foot")
+"""The human's held frames: the URDF's foot links (origin at the ankle joints)."""
+
+
+HUMAN_SOLE_DEPTH = 0.0765
+"""Height of the human model's ankle frames above its soles [m].
+
+The lowest vertex of ``foot_mesh.STL`` at the URDF's scale (0.0067) lies 0.0765 m below
+the ``left_foot``/``right_foot`` frame origin; the sole is flat there (heel to toe).
+"""
+
+HUMAN_STANDING_DEG: dict[str, float] = {
+    "hip_Z": 10.0,
+    "knee_Z": 20.0,
+    "ankle_Z": 10.0,
+    "elbow_Z": 15.0,
+}
+"""The human's standing posture: flexions [deg] of both sides, every other joint 0.
+
+Hip, knee and ankle flex about the model's lateral axis; ``ankle = knee - hip`` keeps the
+feet flat (the pelvis upright), and the knees and elbows are bent off their zero limits.
+"""
+
+HUMAN_BASE_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+"""Rotation of the human's base (90° about x): the model's axes are ISB's (x forward,
+y up, z right); the world's are x forward, y left, z up."""
+
+
+def human_standing_configuration(model: Any) -> np.ndarray:
+    """Return the standing configuration (nq,) of the human model with a free-flyer base.
+
+    The joints of :data:`HUMAN_STANDING_DEG` flexed on both sides, the base turned by
+    :data:`HUMAN_BASE_ROTATION` and raised so that both soles rest on ``z = 0``
+    (:data:`HUMAN_SOLE_DEPTH` below the ankle frames).
+    """
+    pin = load_pinocchio()
+    q = np.asarray(pin.neutral(model), dtype=float)
+    for side in ("left", "right"):
+        for joint, deg in HUMAN_STANDING_DEG.items():
+            jm = model.joints[model.getJointId(f"{side}_{joint}")]
+            q[jm.idx_q] = np.radians(deg)
+    q[3:7] = pin.Quaternion(HUMAN_BASE_ROTATION).coeffs()
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    ankle = min(float(data.oMf[model.getFrameId(f)].translation[2]) for f in HUMAN_FEET)
+    q[2] = HUMAN_SOLE_DEPTH - ankle
+    return q
+
+
+def human_standing() -> Scenario:
+    """Build ``human-standing``: the human model standing, both feet held, CoM on x, y."""
+    pin = load_pinocchio()
+    urdf = robot_data_dir() / "human_description" / "robots" / "human.urdf"
+    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+    return scenario_from_urdf(
+        urdf,
+        list(HUMAN_FEET),
+        human_standing_configuration(model),
+        name="human-standing",
+        description="human model (36 joints), knees bent 20°: both feet held, CoM on the ground",
+    )
+
+
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "two-link": _two_link,
     "arm3": _arm3,
@@ -357,6 +431,7 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "arm20-fixed-end": arm20_fixed_end,
     "chain16": _chain16,
     "talos-standing": talos_standing,
+    "human-standing": human_standing,
 }
 
 

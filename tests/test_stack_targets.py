@@ -4,8 +4,9 @@ Three-level stacks (effector, CoM, posture) and random trees with two held point
 hypothesis-drawn trees, goals and methods: every solve converges, is stationary (SPEC
 section 7 and the lexicographic measure of ``qpcom.methods.sqp``), keeps the joint limits,
 and never lets a higher level rise above ``max(its start error, HELD_RTOL × reach)`` — at
-the end and at intermediate steps (the driver is deterministic, so ``max_iters=k`` stops
-the same run after ``k`` steps). Also the arm20-fixed-end goals where the raw
+the end and after every step (``SolveResult.level_errors``); intermediate postures stay
+inside the limits (the driver is deterministic, so ``max_iters=k`` stops the same run
+after ``k`` steps). Also the arm20-fixed-end goals where the raw
 ``cic-active`` let the tip drift by up to 1e-3, replayed with the default finish.
 """
 
@@ -31,7 +32,7 @@ ROUTES = st.sampled_from(
 )
 TARGETS = settings(max_examples=30, deadline=None, derandomize=True)
 PREFIXES = (1, 2, 3, 5, 8, 13)
-"""Step counts at which the held levels are checked during a solve."""
+"""Step counts at which the intermediate postures are checked against the limits."""
 
 # arm20-fixed-end goals (scenario start: the first four; SPEC start: the last three) where
 # ``cic-active`` with ``finish=None`` ended ``stalled`` with the tip 1e-4 to 1.1e-3 away
@@ -86,14 +87,16 @@ def _check_targets(model, tasks: list[Task], q0, method: str, options: dict) -> 
     assert max(stack_stationarity(model, levels, q, STATIONARITY)) <= STATIONARITY
     for now, b in zip(_held(model, tasks, q), bound):
         assert now <= b, (now, b)
-    for k in PREFIXES:
+    # every step: the driver's record of each level's error norm (start, then each step)
+    history = res.level_errors
+    assert history.shape == (res.iterations + 1, len(levels))
+    np.testing.assert_allclose(history[0, :-1], _held(model, tasks, q0), rtol=0, atol=0)
+    assert np.all(history[:, :-1] <= np.asarray(bound)), history[:, :-1].max(axis=0)
+    for k in PREFIXES:  # intermediate postures inside the limits
         if k >= res.iterations:
             break
-        part = solve(model, tasks, q0, method, **{**options, "max_iters": k})
-        qk = part.q
+        qk = solve(model, tasks, q0, method, **{**options, "max_iters": k}).q
         assert np.all(qk >= model.lower - LIMIT_SLACK) and np.all(qk <= model.upper + LIMIT_SLACK)
-        for now, b in zip(_held(model, tasks, qk), bound):
-            assert now <= b, (k, now, b)
 
 
 def _leaves(model) -> list[int]:

@@ -51,8 +51,10 @@ from matplotlib.patches import Patch
 from matplotlib.text import Text
 from matplotlib.transforms import Bbox
 
+from qpcom.errors import InvalidInputError
 from qpcom.harness.compare import FINISH_LABELS, PREFERRED_METHODS
 from qpcom.harness.records import Comparison, run_name
+from qpcom.model import PlanarTree
 from qpcom.region.border import doubly_curved_posture, limit_state_label
 from qpcom.region.problem import RegionProblem
 from qpcom.viz.drawing import LIMIT_COLOR, draw_posture
@@ -128,6 +130,24 @@ def arcs(labels, *, closed: bool = True) -> list[tuple[str, list[int]]]:
         last = out.pop()
         out[0] = (last[0], last[1] + out[0][1])
     return out
+
+
+def _planar(sc) -> PlanarTree:
+    """Return the scenario's planar model; a spatial one is refused (these are planar figures).
+
+    Raises
+    ------
+    InvalidInputError
+        The model is a :class:`~qpcom.robot.RobotModel` (draw it with
+        :mod:`qpcom.viz.spatial`).
+    """
+    model = sc.model
+    if not isinstance(model, PlanarTree):
+        raise InvalidInputError(
+            f"scenario {sc.name!r}: the paper's figures draw planar figures, got a "
+            f"{type(model).__name__}; draw a spatial figure with qpcom.viz.spatial"
+        )
+    return model
 
 
 # --------------------------------------------------------------------------- figure plumbing
@@ -549,7 +569,7 @@ def _reachable_cloud(sc, box):
     :class:`~qpcom.region.reference.RegionProblem`, binned; ``None`` for ``n > 3`` or a
     stack of several tasks (the grid would not be dense enough, or not feasible).
     """
-    model = sc.model
+    model = _planar(sc)
     n = model.n
     if n > 3 or len(sc.tasks) != 1:
         return None
@@ -577,7 +597,7 @@ def fig5(cmp: Comparison):
     if not recs:
         return None
     sc = cmp.scenarios[recs[0].scenario]
-    model = sc.model
+    model = _planar(sc)
     target = np.asarray(recs[0].target, dtype=float)
     panels = len(recs) + 1
     ncol = min(4, panels)
@@ -678,7 +698,7 @@ def fig2(cmp: Comparison):
     if not recs or any(r.path is None for r in recs):
         return None
     sc = cmp.scenarios[recs[0].scenario]
-    model = sc.model
+    model = _planar(sc)
     runs = _method_runs(recs)
     best = next((k for k in PREFERRED_METHODS for (m, _b) in runs if m == k), runs[0][0])
     bsel = [r for r in recs if r.method == best]
@@ -776,7 +796,7 @@ def fig6(cmp: Comparison, scenario: str = "arm3"):
     if scenario not in cmp.scenarios or ref is None:
         return None
     sc = cmp.scenarios[scenario]
-    m = sc.model
+    m = _planar(sc)
     recs = _pick(cmp, scenario)
     fig = _figure((13.0, 7.0))
     gs = fig.add_gridspec(2, 4, width_ratios=[1.9, 1, 1, 1])
@@ -849,7 +869,7 @@ def fig7(cmp: Comparison, scenario: str = "arm20"):
     if scenario not in cmp.scenarios or ref is None:
         return None
     sc = cmp.scenarios[scenario]
-    m = sc.model
+    m = _planar(sc)
     q_dc = doubly_curved_posture(m)
     if not (np.all(np.isfinite(m.lower)) and np.all(np.isfinite(m.upper))):
         return None
@@ -983,7 +1003,7 @@ def fig8(cmp: Comparison, scenario: str = "arm20-fixed-end"):
     if not recs:
         return None
     sc, ref = cmp.scenarios[scenario], cmp.references.get(scenario)
-    m = sc.model
+    m = _planar(sc)
     pts = np.array([r.point for r in recs], dtype=float)
     fig = _figure((13.0, 6.4))
     gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.15])

@@ -107,8 +107,9 @@ class InteractiveSession:
     Parameters
     ----------
     sc : the scenario (a :class:`~qpcom.scenarios.Scenario`; a model is wrapped with
-        :func:`~qpcom.scenarios.custom_scenario`). Its stack must contain a CoM task, or
-        an effector task (then the mouse drags the effector target).
+        :func:`~qpcom.scenarios.custom_scenario`) of a planar figure (a spatial
+        :class:`~qpcom.robot.RobotModel` is refused). Its stack must contain a CoM task,
+        or an effector task (then the mouse drags the effector target).
     method : a :data:`qpcom.driver.METHODS` name.
     backend : QP back end for ``method="qp"`` (``None``: the QP module's default).
     steps_per_frame : solver steps per frame at most (``max_iters`` of each
@@ -160,8 +161,13 @@ class InteractiveSession:
         if backend is not None and not isinstance(backend, str):
             raise InvalidInputError(f"backend: expected a name or None, got {backend!r}")
         self.steps_per_frame = check_int("steps_per_frame", steps_per_frame, minimum=1)
+        if not isinstance(sc.model, PlanarTree):
+            raise InvalidInputError(
+                f"sc: the interactive session draws planar figures; scenario {sc.name!r} has "
+                f"a {type(sc.model).__name__} (draw a spatial one with qpcom.viz.spatial)"
+            )
         self.scenario = sc
-        self.model = sc.model
+        self.model: PlanarTree = sc.model
         self.com_level = next((i for i, t in enumerate(sc.tasks) if isinstance(t, CoMTask)), -1)
         self.effector_level = next(
             (i for i, t in enumerate(sc.tasks) if isinstance(t, EffectorTask)), -1

@@ -34,6 +34,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon, Rectangle
 from matplotlib.transforms import Bbox
 
+from qpcom.errors import InvalidInputError
 from qpcom.model import PlanarTree
 from qpcom.scenarios import Scenario
 from qpcom.viz.drawing import LIMIT_COLOR, draw_posture, new_figure, wedge_vertices
@@ -70,11 +71,22 @@ def make_figure(
     Returns
     -------
     ``(fig, ax)``.
+
+    Raises
+    ------
+    InvalidInputError
+        The scenario's model is not planar (a :class:`~qpcom.robot.RobotModel`).
     """
+    model = sc.model
+    if not isinstance(model, PlanarTree):
+        raise InvalidInputError(
+            f"sc: the interactive window draws planar figures; scenario {sc.name!r} has a "
+            f"{type(model).__name__}"
+        )
     fig, ax = new_figure(figsize=figsize, dpi=dpi)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.95, bottom=0.13)
-    base = sc.model.frames(sc.q0).origins[sc.model.parents < 0].mean(axis=0)
-    r = 1.1 * sc.model.reach
+    base = model.frames(sc.q0).origins[model.parents < 0].mean(axis=0)
+    r = 1.1 * model.reach
     ax.set_xlim(base[0] - r, base[0] + r)
     ax.set_ylim(base[1] - r, base[1] + r)
     ax.set_autoscale_on(False)

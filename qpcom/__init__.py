@@ -31,7 +31,15 @@ from qpcom.result import SolveResult, Status
 from qpcom.robot import RobotModel
 from qpcom.scenarios import Scenario, scenario, scenario_from_urdf
 from qpcom.settings import DriverSettings, QPOptions
-from qpcom.tasks import CoMTask, EffectorTask, FrameTask, OrientationTask, PostureTask, Task
+from qpcom.tasks import (
+    CoMTask,
+    EffectorTask,
+    FrameTask,
+    OrientationTask,
+    PostureTask,
+    Task,
+    TaskGroup,
+)
 
 if TYPE_CHECKING:
     from qpcom.region.border import trace
@@ -59,6 +67,7 @@ __all__ = [
     "SolverNotInstalledError",
     "Status",
     "Task",
+    "TaskGroup",
     "UnknownNameError",
     "reference_region",
     "scenario",

@@ -16,8 +16,9 @@ name                      paper    figure
 ========================  =======  ==========================================================
 
 Standing figures in 3-D (SPEC section 8; need the ``robots`` extra): the support frames
-are held first (each a 6-D :class:`~qpcom.tasks.FrameTask` at its start pose, one level
-each), the CoM's ground projection (``CoMTask(goal, axes="xy")``) second, on a free-flyer
+are held first (one level: a :class:`~qpcom.tasks.TaskGroup` of 6-D
+:class:`~qpcom.tasks.FrameTask` at their start pose, 12 rows for two feet), the CoM's
+ground projection (``CoMTask(goal, axes="xy")``) second, on a free-flyer
 base. The world's z axis is up.
 
 ========================  ===================================================================
@@ -55,7 +56,7 @@ import numpy as np
 from qpcom.errors import InvalidInputError, OptionalDependencyError, UnknownNameError
 from qpcom.model import PlanarChain, PlanarTree
 from qpcom.robot import RobotModel, load_pinocchio
-from qpcom.tasks import CoMTask, EffectorTask, FrameTask, Task, check_tasks
+from qpcom.tasks import CoMTask, EffectorTask, FrameTask, Task, TaskGroup, check_tasks
 
 __all__ = [
     "Scenario",
@@ -287,7 +288,7 @@ def scenario_from_urdf(
     path : str or Path
         The URDF file.
     held_frames : sequence of str
-        Frames held at their start pose, one priority level each (feet, hands).
+        Frames held at their start pose, together the first priority level (feet, hands).
     q0 : (nq,) array-like, optional
         Start configuration (default neutral), inside the joint limits.
     floating_base : bool
@@ -302,7 +303,8 @@ def scenario_from_urdf(
     Returns
     -------
     Scenario
-        Tasks: one :class:`FrameTask` per held frame, then the CoM on ``x, y``.
+        Tasks: the held frames as one level (a :class:`~qpcom.tasks.TaskGroup` of one
+        :class:`FrameTask` each, 6 rows apiece), then the CoM on ``x, y``.
     """
     pin = load_pinocchio()
     if isinstance(held_frames, str) or not held_frames:
@@ -321,8 +323,8 @@ def scenario_from_urdf(
     else:
         robot = RobotModel(full.model, anchor=start, name=name)
     robot.check_posture(start, "q0", within_limits=True)
-    tasks: list[Task] = [FrameTask(f, robot.frame_pose(start, f)) for f in held_frames]
-    tasks.append(CoMTask(robot.com(start)[:2], axes="xy"))
+    held = TaskGroup(tuple(FrameTask(f, robot.frame_pose(start, f)) for f in held_frames))
+    tasks: list[Task] = [held, CoMTask(robot.com(start)[:2], axes="xy")]
     check_tasks(robot, tasks)
     return Scenario(
         name,

@@ -40,6 +40,7 @@ __all__ = [
     "EffectorTask",
     "FrameTask",
     "OrientationTask",
+    "TaskGroup",
     "PostureTask",
     "check_tasks",
 ]
@@ -485,11 +486,100 @@ class PostureTask(Task):
         return PostureTask(target, self.gain, self.weight)
 
 
+@dataclass(frozen=True)
+class TaskGroup(Task):
+    """Several tasks at one priority level: their errors and Jacobians stacked.
+
+    ``e = (e_1, ..., e_p)`` and ``J = (J_1; ...; J_p)``, in the order given; the level's
+    curvature is the sum of the members' with ``r`` split by rows. Both feet of a
+    standing figure are one such level (12 rows, SPEC section 8). In a stack, a plain
+    list of tasks is read as a group.
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+        At least one; no :class:`PostureTask` (it is the last level on its own) and no
+        nested group.
+    weight : float
+        Weight of the level in the weighted formulation (the members' own are not used).
+    """
+
+    tasks: tuple
+    weight: float = 1.0
+    kind = "group"
+
+    def __post_init__(self) -> None:
+        """Validate the members and the weight."""
+        if isinstance(self.tasks, Task):
+            raise InvalidInputError("tasks: expected a sequence of tasks, got one Task")
+        try:
+            members = tuple(self.tasks)
+        except TypeError as e:
+            raise InvalidInputError(
+                f"tasks: expected a sequence of tasks, got {type(self.tasks).__name__}"
+            ) from e
+        if not members:
+            raise InvalidInputError("tasks: expected at least one task in a group, got none")
+        for i, t in enumerate(members):
+            if not isinstance(t, Task) or isinstance(t, (PostureTask, TaskGroup)):
+                raise InvalidInputError(
+                    f"tasks[{i}]: expected a task other than a PostureTask or a TaskGroup, "
+                    f"got {type(t).__name__}"
+                )
+        object.__setattr__(self, "tasks", members)
+        object.__setattr__(self, "weight", check_positive("weight", self.weight))
+
+    @property
+    def target(self) -> list:
+        """The members' targets, in order."""
+        return [t.target for t in self.tasks]
+
+    def validate(self, model: Any) -> None:
+        """Validate every member against ``model``."""
+        for t in self.tasks:
+            t.validate(model)
+
+    def value(self, model: Any, frames: Any) -> np.ndarray:
+        """Return the members' values, each flattened, concatenated."""
+        return np.concatenate([np.ravel(t.value(model, frames)) for t in self.tasks])
+
+    def error(self, model: Any, frames: Any) -> np.ndarray:
+        """Return the stacked errors ``(e_1, ..., e_p)``."""
+        return np.concatenate([t.error(model, frames) for t in self.tasks])
+
+    def jacobian(self, model: Any, frames: Any) -> np.ndarray:
+        """Return the stacked Jacobians ``(J_1; ...; J_p)``."""
+        return np.vstack([t.jacobian(model, frames) for t in self.tasks])
+
+    def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray | None:
+        """Return ``Σ_i Σ_d r_{i,d} ∂²x_{i,d}``: the members' curvatures, ``r`` split by rows."""
+        total = None
+        i = 0
+        for t in self.tasks:
+            m = t.error(model, frames).shape[0]
+            c = t.curvature(model, frames, r[i : i + m])
+            if c is None:
+                return None
+            total = c if total is None else total + c
+            i += m
+        return total
+
+    def retarget(self, target: Any) -> TaskGroup:
+        """Return the group with each member retargeted to the matching ``target[i]``."""
+        targets = list(target)
+        if len(targets) != len(self.tasks):
+            raise InvalidInputError(
+                f"target: expected {len(self.tasks)} targets, one per member, got {len(targets)}"
+            )
+        return TaskGroup(tuple(t.retarget(x) for t, x in zip(self.tasks, targets)), self.weight)
+
+
 def check_tasks(
     model: PlanarTree | RobotModel, tasks: Any
 ) -> tuple[list[Task], PostureTask | None]:
     """Split a priority stack into its task levels and its optional posture level.
 
+    A list or tuple inside the stack is one level of several tasks (a :class:`TaskGroup`).
     Raises :class:`InvalidInputError` for an empty stack, a non-task entry, a posture
     task that is not last, or a task that does not fit ``model``.
     """
@@ -504,6 +594,8 @@ def check_tasks(
     if not tasks:
         raise InvalidInputError("tasks: expected at least one task, got an empty list")
     for i, t in enumerate(tasks):
+        if isinstance(t, (list, tuple)):
+            tasks[i] = t = TaskGroup(tuple(t))  # a list in the stack is one level
         if not isinstance(t, Task):
             raise InvalidInputError(f"tasks[{i}]: expected a Task, got {type(t).__name__}")
         t.validate(model)

@@ -27,4 +27,4 @@ def test_library_example_runs(capsys):
     # The 3-D block: Talos with both soles held, the CoM as far left as it goes.
     res, robot = namespace["res"], namespace["robot"]
     assert str(res.status) == "converged" and res.q.shape == (robot.nq,)
-    assert max(float(np.abs(e).max()) for e in res.errors[:2]) <= 1e-9
+    assert float(np.abs(res.errors[0]).max()) <= 1e-9  # both soles: the first level

@@ -39,7 +39,7 @@ import numpy as np
 from qpcom.driver import BACKTRACK_HALVINGS, BACKTRACK_SLACK, finish_scope, snap_thresholds
 from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.kinematics import Frames, com_hessian_contracted, com_terms, subtree_sums
-from qpcom.methods.cic import CIC_VARIANTS, MULTIPLIER_RTOL
+from qpcom.methods.cic import CIC_VARIANTS, MULTIPLIER_RTOL, TIE_RTOL
 from qpcom.methods.newton import (
     ARMIJO,
     MAX_HALVINGS,
@@ -140,10 +140,11 @@ class BatchResult:
         )
 
 
-def _dls2(J0, J1, d0, d1, lam2, rank_tol):
-    """Row-wise :func:`~qpcom.methods.pseudoinverse.dls_solve_2row`, the same formula.
+def _dual2(J0, J1, d0, d1, lam2, rank_tol):
+    """Row-wise :func:`~qpcom.methods.pseudoinverse.dls_dual_2row`, the same formula.
 
-    Rows ``(J0[k]; J1[k])`` (K, n) and targets ``(d0[k], d1[k])``; returns (K, n).
+    Rows ``(J0[k]; J1[k])`` (K, n) and targets ``(d0[k], d1[k])``; returns the kept dual
+    coefficients ``y0, y1`` and the dropped ``z0, z1`` (each (K,)).
     """
     a = np.einsum("ij,ij->i", J0, J0)
     b = np.einsum("ij,ij->i", J0, J1)
@@ -171,13 +172,180 @@ def _dls2(J0, J1, d0, d1, lam2, rank_tol):
         ct, st = np.cos(t), np.sin(t)
         p1 = (ct * d0 + st * d1) / (s1sq + lam2)
         full = np.sqrt(s2sq) > rank_tol * np.sqrt(s1sq)
-        p2 = np.where(full, (-st * d0 + ct * d1) / (s2sq + lam2), 0.0)
-        y0 = np.where(ok, p1 * ct - p2 * st, 0.0)  # rows with a zero J: no step
-        y1 = np.where(ok, p1 * st + p2 * ct, 0.0)
+        p2 = (-st * d0 + ct * d1) / (s2sq + lam2)
+        kept = np.where(full, p2, 0.0)
+        y0 = np.where(ok, p1 * ct - kept * st, 0.0)  # rows with a zero J: no step
+        y1 = np.where(ok, p1 * st + kept * ct, 0.0)
+        if lam2 > 0.0:
+            dropped = np.where(full, 0.0, p2)
+            z0 = np.where(ok, -dropped * st, d0 / lam2)
+            z1 = np.where(ok, dropped * ct, d1 / lam2)
+        else:
+            z0 = z1 = np.zeros_like(y0)
+    return y0, y1, z0, z1
+
+
+def _dls2(J0, J1, d0, d1, lam2, rank_tol):
+    """Row-wise :func:`~qpcom.methods.pseudoinverse.dls_solve_2row` (K, n), via :func:`_dual2`."""
+    y0, y1, _, _ = _dual2(J0, J1, d0, d1, lam2, rank_tol)
     return y0[:, None] * J0 + y1[:, None] * J1
 
 
-def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm):
+def _line_minimum_rows(t, dt, a0, s0, a1, lb, ub):
+    """Row-wise :func:`~qpcom.methods.cic._line_minimum`: (m,) step lengths ``α``.
+
+    ``t``, ``dt``, ``lb``, ``ub`` (m, n); ``a0``, ``s0``, ``a1`` (m,). Invalid breakpoints
+    (not in ``(0, inf)``) are sorted last as ``inf`` and masked out.
+    """
+    br = np.concatenate(((lb - t) / dt, (ub - t) / dt), axis=1)
+    br[~((br > 0.0) & (br < np.inf))] = np.inf
+    br.sort(axis=1)
+    K = np.count_nonzero(br < np.inf, axis=1)
+    valid = np.arange(br.shape[1]) < K[:, None]
+    brv = np.where(valid, br, 0.0)
+    T = t[:, None, :] + brv[:, :, None] * dt[:, None, :]
+    C = np.minimum(np.maximum(T, lb[:, None, :]), ub[:, None, :])
+    slopes = a0[:, None] + a1[:, None] * brv
+    slopes += np.einsum("mkn,mn->mk", C, dt)
+    k = np.count_nonzero((slopes < 0.0) & valid, axis=1)
+    alpha = np.zeros(t.shape[0])
+    last = k == K  # the root is on the piece after the last breakpoint (or there is none)
+    if last.any():
+        r = np.flatnonzero(last)
+        has = K[r] > 0
+        km1 = np.maximum(K[r] - 1, 0)
+        bl = np.where(has, brv[r, km1], 0.0)
+        sl = np.where(has, slopes[r, km1], s0[r])
+        Tl = t[r] + (2.0 * bl + 1.0)[:, None] * dt[r]
+        free = (Tl > lb[r]) & (Tl < ub[r])
+        alpha[r] = bl - sl / (a1[r] + np.einsum("mn,mn->m", dt[r] * dt[r], free))
+    mid = ~last
+    if mid.any():
+        r = np.flatnonzero(mid)
+        kr = k[r]
+        inner = kr > 0
+        km1 = np.maximum(kr - 1, 0)
+        lo_a = np.where(inner, brv[r, km1], 0.0)
+        lo_s = np.where(inner, slopes[r, km1], s0[r])
+        hi_a, hi_s = brv[r, kr], slopes[r, kr]
+        rising = hi_s > lo_s
+        safe = np.where(rising, hi_s - lo_s, 1.0)
+        alpha[r] = np.where(rising, lo_a - lo_s * (hi_a - lo_a) / safe, hi_a)
+    return alpha
+
+
+def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
+    """Row-wise :func:`~qpcom.methods.cic._dual_active_set` for M goals in lock step.
+
+    The same passes goal by goal: the warm-start pass on the pattern ``lo`` / ``hi``
+    (M, n) where a goal has one, the start along ``-F(0)``, then Newton passes on the
+    dual with the exact line search between them. Returns ``dq`` (M, n), ``passes`` (M,),
+    ``clamped`` (M, n) and ``failed`` (M,): the goals for which the kernel returned None
+    (their ``dq`` and ``clamped`` unset; ``passes`` the passes it made).
+    """
+    M, n = J0.shape
+    dq = np.zeros((M, n))
+    clamped = np.zeros((M, n), dtype=int)
+    passes = np.zeros(M, dtype=int)
+    failed = np.zeros(M, dtype=bool)
+
+    def newton(rows, held, held_bounds):
+        j0, j1 = J0[rows], J1[rows]
+        r0, r1 = d0[rows], d1[rows]
+        if held_bounds is not None:
+            r0 = r0 - np.einsum("ij,ij->i", j0, held_bounds)
+            r1 = r1 - np.einsum("ij,ij->i", j1, held_bounds)
+        free = ~held
+        y0, y1, z0, z1 = _dual2(j0 * free, j1 * free, r0, r1, lam2, rank_tol)
+        t = y0[:, None] * j0 + y1[:, None] * j1
+        drop = (z0 != 0.0) | (z1 != 0.0)
+        f0, f1 = y0 + z0, y1 + z1
+        if not drop.any():
+            return f0, f1, t, t
+        t_full = t.copy()
+        t_full[drop] = f0[drop, None] * j0[drop] + f1[drop, None] * j1[drop]
+        return f0, f1, t_full, np.where(held & drop[:, None], t_full, t)
+
+    def settled(rows, t, lo, hi):
+        """Mask over ``rows`` of the goals whose pattern reproduced itself; their step."""
+        lbr, ubr = lb[rows], ub[rows]
+        lo2, hi2 = t < lbr, t > ubr
+        changed = (lo2 != lo) | (hi2 != hi)
+        tie = TIE_RTOL * (1.0 + np.abs(t).max(axis=1))
+        gap = np.minimum(np.abs(t - lbr), np.abs(t - ubr))
+        ok = ~(changed & (gap > tie[:, None])).any(axis=1)
+        if ok.any():
+            r = rows[ok]
+            clip = np.minimum(np.maximum(t[ok], lbr[ok]), ubr[ok])
+            dq[r] = np.where(lo[ok], lbr[ok], np.where(hi[ok], ubr[ok], clip))
+            clamped[r] = hi[ok].astype(int) - lo[ok]
+        return ok
+
+    rows = np.arange(M)
+    held = lo | hi
+    warm = held.any(axis=1)
+    if warm.any():
+        rw = rows[warm]
+        passes[rw] = 1
+        _, _, _, t = newton(rw, held[rw], None)
+        ok = settled(rw, t, lo[rw], hi[rw])
+        rows = np.setdiff1d(rows, rw[ok])
+    if not rows.size:
+        return dq, passes, clamped, failed
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lbr, ubr = lb[rows], ub[rows]
+        j0, j1 = J0[rows], J1[rows]
+        t = np.zeros((rows.size, n))
+        c = np.minimum(np.maximum(t, lbr), ubr)
+        e0 = d0[rows] - np.einsum("ij,ij->i", j0, c)
+        e1 = d1[rows] - np.einsum("ij,ij->i", j1, c)
+        dt = e0[:, None] * j0 + e1[:, None] * j1
+        a0 = -(d0[rows] * e0 + d1[rows] * e1)
+        s0 = a0 + np.einsum("ij,ij->i", c, dt)
+        alpha = _line_minimum_rows(t, dt, a0, s0, lam2 * (e0 * e0 + e1 * e1), lbr, ubr)
+        y0, y1 = alpha * e0, alpha * e1
+        t = alpha[:, None] * dt
+        limit = passes[rows] + 2 * n + 10
+        while rows.size:
+            over = passes[rows] >= limit
+            if over.any():
+                failed[rows[over]] = True
+                keep = ~over
+                rows, limit, t, y0, y1 = rows[keep], limit[keep], t[keep], y0[keep], y1[keep]
+                if not rows.size:
+                    break
+            lbr, ubr = lb[rows], ub[rows]
+            lo_r, hi_r = t < lbr, t > ubr
+            held = lo_r | hi_r
+            c = np.minimum(np.maximum(t, lbr), ubr)
+            passes[rows] += 1
+            n0, n1, t_new, t_pass = newton(rows, held, c * held)
+            ok = settled(rows, t_pass, lo_r, hi_r)
+            go = ~ok
+            rows, limit, t, y0, y1 = rows[go], limit[go], t[go], y0[go], y1[go]
+            if not rows.size:
+                break
+            n0, n1, t_new, c = n0[go], n1[go], t_new[go], c[go]
+            e0, e1 = n0 - y0, n1 - y1
+            dt = t_new - t
+            a0 = lam2 * (e0 * y0 + e1 * y1) - (d0[rows] * e0 + d1[rows] * e1)
+            s0 = a0 + np.einsum("ij,ij->i", c, dt)
+            stuck = ~(s0 < 0.0)  # no descent left: rounding
+            if stuck.any():
+                failed[rows[stuck]] = True
+                go = ~stuck
+                rows, limit, t, y0, y1 = rows[go], limit[go], t[go], y0[go], y1[go]
+                e0, e1, dt, a0, s0 = e0[go], e1[go], dt[go], a0[go], s0[go]
+                if not rows.size:
+                    break
+            a1 = lam2 * (e0 * e0 + e1 * e1)
+            alpha = _line_minimum_rows(t, dt, a0, s0, a1, lb[rows], ub[rows])
+            y0, y1 = y0 + alpha * e0, y1 + alpha * e1
+            t = t + alpha[:, None] * dt
+    return dq, passes, clamped, failed
+
+
+def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True):
     """Take the CIC step of :func:`~qpcom.methods.cic.cic_step` for M goals in lock step.
 
     One two-row level per goal (rows ``J0``, ``J1`` (M, n), clamped targets ``dx`` (M, 2)),
@@ -191,6 +359,18 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm):
     M, n = J0.shape
     lam2 = lam * lam
     d0, d1 = dx[:, 0], dx[:, 1]
+    if dual and variant == "cic-active" and lam > 0.0:
+        lo = np.zeros((M, n), dtype=bool) if warm is None else (warm == AT_LOWER) & (lb == 0.0)
+        hi = np.zeros((M, n), dtype=bool) if warm is None else (warm == AT_UPPER) & (ub == 0.0)
+        hi &= ~lo
+        dq, passes, clamped, failed = _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi)
+        if failed.any():  # the CIC loop with its release phase, as cic_step falls back
+            r = np.flatnonzero(failed)
+            w = None if warm is None else warm[r]
+            dq[r], p, clamped[r] = _cic_batch(J0[r], J1[r], dx[r], lb[r], ub[r], lam, rank_tol,
+                                              variant, w, dual=False)  # fmt: skip
+            passes[r] += p
+        return dq, passes, clamped
     clamped = np.zeros((M, n), dtype=int)
     fixed = np.zeros((M, n))
     free = np.ones((M, n), dtype=bool)

@@ -33,11 +33,12 @@ elsewhere it is the SVD cascade on the extracted free columns.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
 
-from qpcom.methods.pseudoinverse import cascade, dls_solve_2row
+from qpcom.methods.pseudoinverse import cascade, dls_dual_2row, dls_solve_2row
 from qpcom.problem import AT_LOWER, AT_UPPER, FROZEN, StepProblem, StepSolution
 
 __all__ = ["CIC_VARIANTS", "MULTIPLIER_RTOL", "SATISFIED_RTOL", "cic_step"]
@@ -49,6 +50,8 @@ MULTIPLIER_RTOL = 1e-12
 SATISFIED_RTOL = 1e-3
 """A higher level whose residual is below this fraction of its target counts as met, so a
 lower level decides the release (the residual left by damping is not a multiplier)."""
+TIE_RTOL = 64 * np.finfo(float).eps
+"""Relative size (of ``1 + max|Jᵀy|``) within which a joint's ``Jᵀy`` sits on its bound."""
 
 PassSolver = Callable[[StepProblem, np.ndarray, np.ndarray, bool], np.ndarray]
 
@@ -163,11 +166,193 @@ def _advance_to_bound(dq, z, lb, ub, below, above, released, free, fixed_dq, cla
     return dq, bool(alpha == 0.0 and block[released])
 
 
+def _dual_coefficients(
+    J: np.ndarray, r: np.ndarray, damping: float, rank_tol: float, closed_form: bool
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Dual coefficients of ``J⁺ r = Jᵀ y`` for a column-masked ``J`` (m, n), λ > 0.
+
+    Returns ``y = Σ_i u_i (u_iᵀ r) / (σ_i² + λ²)`` over ``σ_i > rank_tol · σ₁`` (the step
+    of a CIC pass is ``Jᵀ y``) and, where singular values were dropped, the full
+    ``(J Jᵀ + λ² I)⁻¹ r``, the scaled residual of that step (else None): the closed form of
+    :func:`~qpcom.methods.pseudoinverse.dls_dual_2row` for two rows, else the SVD.
+    """
+    if closed_form and J.shape[0] == 2:
+        y0, y1, z0, z1 = dls_dual_2row(J, r, damping, rank_tol)
+        if z0 == 0.0 and z1 == 0.0:
+            return np.array((y0, y1)), None
+        return np.array((y0, y1)), np.array((y0 + z0, y1 + z1))
+    lam2 = damping * damping
+    U, s, _ = np.linalg.svd(J, full_matrices=False)
+    k = int(np.count_nonzero(s > rank_tol * s[0])) if s.size and s[0] > 0.0 else 0
+    Ur = U.T.dot(r)
+    y = U[:, :k].dot(Ur[:k] / (s[:k] * s[:k] + lam2))
+    if k == J.shape[0]:
+        return y, None
+    # The dropped directions, and any of R^m outside the span of U, weighted 1/(σ² + λ²).
+    full = y + U[:, k:].dot(Ur[k:] / (s[k:] * s[k:] + lam2)) + (r - U.dot(Ur)) / lam2
+    return y, full
+
+
+def _line_minimum(
+    t: np.ndarray,
+    dt: np.ndarray,
+    a0: float,
+    s0: float,
+    a1: float,
+    lb: np.ndarray,
+    ub: np.ndarray,
+) -> float:
+    """Exact minimiser ``α > 0`` of the dual along a line, from its piecewise-linear slope.
+
+    Along ``y + α d`` (``t = Jᵀy``, ``dt = Jᵀd``) the slope of the dual is
+    ``φ'(α) = a0 + a1 α + Σ_i dt_i clip(t_i + α dt_i, lb_i, ub_i)`` with
+    ``a0 = λ² dᵀy - Δxᵀd`` and ``a1 = λ²|d|²``; ``s0 = φ'(0) < 0``. It is continuous,
+    non-decreasing and linear between the breakpoints where a ``t_i + α dt_i`` meets a
+    bound: evaluated at the sorted breakpoints at once, its root lies on the piece between
+    the last one with ``φ' < 0`` and the next, or on the piece after the last breakpoint.
+    """
+    br = np.concatenate(((lb - t) / dt, (ub - t) / dt))
+    br.sort()  # -inf, ..., 0, ..., +inf (unlimited joints, dt = 0), NaN (0/0)
+    br = br[np.count_nonzero(br <= 0.0) : np.count_nonzero(br < math.inf)]
+    slopes = a0 + a1 * br
+    slopes += np.minimum(np.maximum(t + br[:, None] * dt, lb), ub).dot(dt)
+    k = int(np.count_nonzero(slopes < 0.0))
+    if k == br.size:
+        # The root is on the piece after the last breakpoint (or there is none), whose
+        # curvature is a1 + Σ dt_i² over the joints inside their box there.
+        last, s_last = (float(br[-1]), float(slopes[-1])) if k else (0.0, s0)
+        T = t + (2.0 * last + 1.0) * dt
+        free = (T > lb) & (T < ub)
+        return last - s_last / (a1 + float((dt * dt).dot(free)))
+    lo_a, lo_s = (float(br[k - 1]), float(slopes[k - 1])) if k else (0.0, s0)
+    hi_a, hi_s = float(br[k]), float(slopes[k])
+    if not hi_s > lo_s:
+        return hi_a
+    return lo_a - lo_s * (hi_a - lo_a) / (hi_s - lo_s)
+
+
+def _dual_active_set(
+    problem: StepProblem, lo: np.ndarray, hi: np.ndarray, closed_form: bool
+) -> tuple[StepSolution | None, int]:
+    """Exact box-constrained damped least-squares step by Newton steps on the dual.
+
+    The step minimises ``½|J Δθ - Δx|² + ½λ²|Δθ|²`` on ``lb <= Δθ <= ub`` (λ > 0). With
+    the scaled residual ``y = (Δx - J Δθ) / λ²`` (m,) its KKT conditions read
+    ``Δθ = clip(Jᵀ y, lb, ub)`` and
+
+        F(y) = λ² y + J clip(Jᵀ y, lb, ub) - Δx = 0,
+
+    an ``m``-dimensional piecewise-linear equation (``m`` task rows): ``F`` is the gradient
+    of the strictly convex dual ``φ(y) = ½λ²|y|² - Δxᵀy + Σ_i (t_i c_i - ½c_i²)`` with
+    ``t = Jᵀ y`` and ``c = clip(t, lb, ub)``. A pass is one semismooth Newton step: with the
+    pattern ``lo`` / ``hi`` of the joints held at their bounds (``C``, the others ``F``)
+    read off ``t`` (``t_i < lb_i``: lower, ``t_i > ub_i``: upper), the linear piece of
+    ``F`` is solved exactly,
+
+        y⁺ = (J_F J_Fᵀ + λ² I)⁻¹ (Δx - J_C b_C),   i.e. Jᵀ y⁺ = J_F⁺ (Δx - J_C b_C),
+
+    the damped pseudo-inverse of the column-masked Jacobian of a pass of the CIC loop. If
+    ``t⁺ = Jᵀ y⁺`` has the pattern it was solved with (up to ties within rounding of a
+    bound), ``y⁺`` solves ``F = 0`` and ``Δθ = clip(t⁺)``, the pattern being ``clamped``.
+    Otherwise the next point is the exact minimiser of ``φ`` on the line through ``y`` and
+    ``y⁺`` (:func:`_line_minimum`; full Newton steps alone flip-flop between patterns).
+    Every joint changes side in the same pass, so the pass count does not grow with the
+    number of joints that cross. The first pass solves the given pattern (the warm start);
+    where it does not reproduce itself, the search starts instead from the minimiser of
+    ``φ`` along its steepest descent ``-F(0)`` from ``y = 0``. Where no descent is left
+    (rounding) or after ``2 n + 10`` passes it returns None with the passes made, and the
+    caller takes the CIC loop with its release phase.
+    """
+    J, dx = problem.jacobians[0], problem.targets[0]
+    lb, ub = problem.lb, problem.ub
+    damping, rank_tol = problem.damping, problem.rank_tol
+    lam2 = damping * damping
+    count = np.count_nonzero
+
+    def newton(
+        held: np.ndarray, held_bounds: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return the Newton point ``y⁺`` of a pattern, ``Jᵀy⁺``, and the pass's ``t``.
+
+        ``held_bounds`` is ``b_C`` on the held joints and 0 elsewhere (None: all 0). The
+        pass's ``t`` is the CIC pass's step ``J_F⁺ r`` on the free joints and ``Jᵀy⁺``
+        (the held joints' multipliers over ``λ²``) on the held ones; the two differ only
+        where the pass drops a singular value.
+        """
+        r = dx if held_bounds is None else dx - J.dot(held_bounds)
+        y, full = _dual_coefficients(J * ~held, r, damping, rank_tol, closed_form)
+        t = y.dot(J)
+        if full is None:
+            return y, t, t
+        t_full = full.dot(J)
+        return full, t_full, np.where(held, t_full, t)
+
+    def settled(t: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> StepSolution | None:
+        """Return the step if the pattern ``lo`` / ``hi`` reproduces itself from ``t``."""
+        lo2, hi2 = t < lb, t > ub
+        if lo2.tobytes() == lo.tobytes() and hi2.tobytes() == hi.tobytes():
+            dq = np.minimum(np.maximum(t, lb), ub)  # lb / ub on the held joints
+        else:
+            # Joints that change side only by rounding of their bound are ties; the
+            # first joint that changed rejects most patterns on its own.
+            changed = (lo2 != lo) | (hi2 != hi)
+            tie = TIE_RTOL * (1.0 + float(np.abs(t).max()))
+            i = int(changed.argmax())
+            if min(abs(t[i] - lb[i]), abs(t[i] - ub[i])) > tie:
+                return None
+            tc = t[changed]
+            gap = np.minimum(np.abs(tc - lb[changed]), np.abs(tc - ub[changed]))
+            if gap.max() > tie:
+                return None
+            dq = np.where(lo, lb, np.where(hi, ub, np.minimum(np.maximum(t, lb), ub)))
+        return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int))
+
+    passes = 0
+    held = lo | hi
+    if count(held):
+        # The warm start: joints on a bound of the box (lb or ub = 0) held there.
+        passes = 1
+        _, _, t = newton(held, None)
+        sol = settled(t, lo, hi)
+        if sol is not None:
+            return sol, passes
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # The start: the minimiser of φ along -F(0) = Δx - J clip(0) from y = 0.
+        t = np.zeros_like(lb)
+        c = np.minimum(np.maximum(t, lb), ub)
+        d = dx - J.dot(c)
+        dt = d.dot(J)
+        a0 = -float(dx.dot(d))
+        s0 = a0 + float(c.dot(dt))
+        alpha = _line_minimum(t, dt, a0, s0, lam2 * float(d.dot(d)), lb, ub)
+        y, t = alpha * d, alpha * dt
+        limit = passes + 2 * lb.shape[0] + 10
+        while passes < limit:
+            lo, hi = t < lb, t > ub
+            held = lo | hi
+            c = np.minimum(np.maximum(t, lb), ub)
+            passes += 1
+            y_new, t_new, t_pass = newton(held, c * held)
+            sol = settled(t_pass, lo, hi)
+            if sol is not None:
+                return sol, passes
+            d = y_new - y
+            dt = t_new - t
+            a0 = lam2 * float(d.dot(y)) - float(dx.dot(d))
+            s0 = a0 + float(c.dot(dt))
+            if not s0 < 0.0:
+                return None, passes  # no descent left: rounding
+            alpha = _line_minimum(t, dt, a0, s0, lam2 * float(d.dot(d)), lb, ub)
+            y, t = y + alpha * d, t + alpha * dt
+    return None, passes
+
+
 def cic_step(
     problem: StepProblem,
     variant: str = "cic-active",
     closed_form: bool = True,
     warm_start: np.ndarray | str | None = None,
+    dual: bool = True,
 ) -> StepSolution:
     """Solve one step with a CIC variant (see the module docstring).
 
@@ -205,20 +390,27 @@ def cic_step(
         solve_free = _two_row_pass
     count = np.count_nonzero  # cheaper than ndarray.any() on small arrays
     fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
-    if warm_start is not None and variant == "cic-active" and single and problem.damping > 0:
+    convex = variant == "cic-active" and single and problem.damping > 0
+    if convex and warm_start is not None:
         lo, hi = lb == 0.0, ub == 0.0
         if not isinstance(warm_start, str):
             lo &= warm_start == AT_LOWER
             hi &= warm_start == AT_UPPER
-        clamped = hi.astype(int)
-        clamped[lo] = AT_LOWER
+        hi &= ~lo
     else:
-        clamped = np.zeros(n, dtype=int)
+        lo = hi = np.zeros(n, dtype=bool)
+    tried = 0  # passes of the dual kernel before a fall back to the loop
+    if convex and dual:
+        sol, tried = _dual_active_set(problem, lo, hi, closed_form)
+        if sol is not None:
+            return sol
+    clamped = hi.astype(int)
+    clamped[lo] = AT_LOWER
     free = clamped == 0
     moved = False  # whether a fixed joint has a non-zero step (else no target shift)
 
     # The CIC loop proper: solve, flag every violating joint, re-solve until none.
-    passes = 0
+    passes = tried
     while True:
         passes += 1
         dq = solve_free(problem, free, fixed_dq, moved)

@@ -35,6 +35,7 @@ __all__ = [
     "cascade",
     "CASCADES",
     "dls_solve_2row",
+    "dls_dual_2row",
 ]
 
 DEFAULT_RANK_TOL = 1e-12
@@ -91,22 +92,21 @@ def dls_pinv(J: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK
     )
 
 
-def dls_solve_2row(
+def dls_dual_2row(
     J: np.ndarray, dx: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK_TOL
-) -> np.ndarray:
-    """``dls_pinv(J, damping, rank_tol) @ dx`` for a two-row ``J`` (2, n), in closed form.
+) -> tuple[float, float, float, float]:
+    """Dual coefficients of the damped pseudo-inverse of a two-row ``J``: ``J⁺ dx = Jᵀ y``.
 
-    The singular values and left singular vectors of ``J`` are those of the 2x2 Gram
-    matrix ``G = J Jᵀ = [[a, b], [b, c]]``: ``σ₁² = (a + c)/2 + √(((a - c)/2)² + b²)``,
-    ``σ₂² = det G / σ₁²`` and ``u₁ = (cos t, sin t)`` with ``t = ½ atan2(2b, a - c)``.
-    With ``V = Jᵀ U Σ⁻¹`` the damped pseudo-inverse is
-
-        J⁺ dx = Jᵀ Σ_i u_i (u_iᵀ dx) / (σ_i² + λ²)   over the σ_i > rank_tol · σ₁,
-
-    the SVD formula of :func:`dls_pinv` term by term. ``det G = ac - b²`` cancels when the
-    rows are nearly parallel; there it is recomputed as ``a |J₁ - (b/a) J₀|²`` (one
-    Gram-Schmidt step), accurate to rounding of ``J`` itself, so the rank decision is the
-    SVD's. Zero columns of ``J`` give exactly zero steps (how CIC drops a joint).
+    ``y = Σ_i u_i (u_iᵀ dx) / (σ_i² + λ²)`` over the singular values
+    ``σ_i > rank_tol · σ₁`` of ``J`` (2, n), and ``z`` the same sum over the dropped ones
+    (0 where ``λ = 0``): ``y + z = (J Jᵀ + λ² I)⁻¹ dx``, the scaled residual
+    ``(dx - J J⁺ dx) / λ²`` of the damped step. The singular values and left singular
+    vectors are those of the 2x2 Gram matrix ``G = J Jᵀ = [[a, b], [b, c]]``:
+    ``σ₁² = (a + c)/2 + √(((a - c)/2)² + b²)``, ``σ₂² = det G / σ₁²`` and
+    ``u₁ = (cos t, sin t)`` with ``t = ½ atan2(2b, a - c)``. ``det G = ac - b²`` cancels
+    when the rows are nearly parallel; there it is recomputed as ``a |J₁ - (b/a) J₀|²``
+    (one Gram-Schmidt step), accurate to rounding of ``J`` itself, so the rank decision
+    is the SVD's.
 
     Parameters
     ----------
@@ -115,13 +115,15 @@ def dls_solve_2row(
 
     Returns
     -------
-    (n,) step [rad].
+    (y0, y1, z0, z1) [1 / task units].
     """
     # ndarray.dot is matmul's BLAS call (the same numbers) with less per-call overhead.
     (a, b), (_, c) = J.dot(J.T).tolist()
+    lam2 = damping * damping
+    d0, d1 = dx.tolist() if isinstance(dx, np.ndarray) else (float(dx[0]), float(dx[1]))
     tr = a + c
     if not tr > 0.0:
-        return np.zeros(J.shape[1])
+        return (0.0, 0.0, d0 / lam2, d1 / lam2) if lam2 > 0.0 else (0.0, 0.0, 0.0, 0.0)
     half = 0.5 * (a - c)
     rad = math.hypot(half, b)
     s1sq = 0.5 * tr + rad
@@ -134,16 +136,38 @@ def dls_solve_2row(
             w = J[0] - (b / c) * J[1]
             det = c * float(w.dot(w))
     s2sq = max(det, 0.0) / s1sq
-    lam2 = damping * damping
     t = 0.5 * math.atan2(b, half)  # u₁ = (cos t, sin t)
     cos_t, sin_t = math.cos(t), math.sin(t)
-    d0, d1 = dx.tolist() if isinstance(dx, np.ndarray) else (float(dx[0]), float(dx[1]))
     p1 = (cos_t * d0 + sin_t * d1) / (s1sq + lam2)
     y0, y1 = p1 * cos_t, p1 * sin_t
     if math.sqrt(s2sq) > rank_tol * math.sqrt(s1sq):
         p2 = (-sin_t * d0 + cos_t * d1) / (s2sq + lam2)
-        y0 -= p2 * sin_t
-        y1 += p2 * cos_t
+        return y0 - p2 * sin_t, y1 + p2 * cos_t, 0.0, 0.0
+    if lam2 > 0.0:
+        p2 = (-sin_t * d0 + cos_t * d1) / (s2sq + lam2)
+        return y0, y1, -p2 * sin_t, p2 * cos_t
+    return y0, y1, 0.0, 0.0
+
+
+def dls_solve_2row(
+    J: np.ndarray, dx: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK_TOL
+) -> np.ndarray:
+    """``dls_pinv(J, damping, rank_tol) @ dx`` for a two-row ``J`` (2, n), in closed form.
+
+    ``J⁺ dx = Jᵀ y`` with the kept dual coefficients ``y`` of :func:`dls_dual_2row`, the SVD
+    formula of :func:`dls_pinv` term by term. Zero columns of ``J`` give exactly zero
+    steps (how CIC drops a joint).
+
+    Parameters
+    ----------
+    J : (2, n) Jacobian [task units / rad]; dx : (2,) target [task units].
+    damping : λ >= 0; rank_tol : relative rank threshold.
+
+    Returns
+    -------
+    (n,) step [rad].
+    """
+    y0, y1, _, _ = dls_dual_2row(J, dx, damping, rank_tol)
     return np.array((y0, y1)).dot(J)
 
 

@@ -35,7 +35,7 @@ imported when a :class:`RobotModel` is first built.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -143,7 +143,12 @@ class RobotModel:
         self.names = tuple(names)
         self._vector_space = vector_space
         self._identity_chart = bool(vector_space.all())
-        self._curved = np.flatnonzero(~vector_space)
+        # The chart's Jacobian differs from the identity on the blocks of these joints.
+        self._curved_blocks = [
+            (m.joints[j].idx_v, m.joints[j].idx_v + m.joints[j].nv)
+            for j in range(1, m.njoints)
+            if m.joints[j].nq != m.joints[j].nv
+        ]
         a = np.asarray(pin.neutral(m), dtype=float)
         if anchor is not None:
             given = self._check_configuration(anchor, "anchor")
@@ -157,7 +162,8 @@ class RobotModel:
             raise InvalidInputError(f"model: expected a positive total mass, got {self.total_mass}")
         self._holder: RobotFrames | None = None  # whose posture ``data`` holds
         self._level = 0  # 1: placements of the joints, 2: and the joint Jacobians
-        self._frame_ids: dict[str, int] = {}
+        self._frame_ids: dict[str, int] = {}  # the frames asked for, whose Jacobians
+        # every RobotFrames computes together (tasks ask for theirs at validation)
         self.reach = self._reach()
 
     # ------------------------------------------------------------------ construction
@@ -311,9 +317,10 @@ class RobotModel:
     def frames(self, q: np.ndarray) -> RobotFrames:
         """Kinematics at chart coordinates ``q`` (nv,), computed as they are asked for.
 
-        No validation (the hot path): callers pass checked chart coordinates.
+        No validation (the hot path): callers pass checked chart coordinates. ``q`` is
+        copied (later edits of the caller's array do not reach the frames).
         """
-        return RobotFrames(self, np.asarray(q, dtype=float))
+        return RobotFrames(self, np.array(q, dtype=float))
 
     def com(self, q: Any) -> np.ndarray:
         """Total centre of mass (3,) [m] in the world frame."""
@@ -368,7 +375,10 @@ class RobotFrames:
     """Kinematics of one posture of a :class:`RobotModel`, computed when first asked for.
 
     The model's one ``data`` is shared: a :class:`RobotFrames` recomputes what it needs
-    when another posture was evaluated since, and keeps copies of what it has read.
+    when another posture was evaluated since, and keeps copies of what it has read. The
+    first Jacobian asked for computes them all at once: the CoM's and the ``LOCAL`` one
+    of every frame the model was asked about (:meth:`RobotModel.frame_id`), one pass of
+    Pinocchio's ``computeJointJacobians``.
 
     Attributes
     ----------
@@ -378,7 +388,7 @@ class RobotFrames:
     com_jacobian : (3, nv) CoM Jacobian in chart coordinates.
     """
 
-    __slots__ = ("robot", "q", "configuration", "_com", "_jcom", "_poses", "_jacobians", "_chart")
+    __slots__ = ("robot", "q", "configuration", "_com", "_jcom", "_poses", "_local", "_stencil")
 
     def __init__(self, robot: RobotModel, q: np.ndarray):
         self.robot = robot
@@ -387,8 +397,8 @@ class RobotFrames:
         self._com: np.ndarray | None = None
         self._jcom: np.ndarray | None = None
         self._poses: dict[int, Any] = {}
-        self._jacobians: dict[tuple[int, str], np.ndarray] = {}
-        self._chart: np.ndarray | None = None
+        self._local: dict[int, np.ndarray] = {}
+        self._stencil: list | None = None
 
     def _sync(self, level: int) -> Any:
         """Make the model's data hold this posture up to ``level``; return the data."""
@@ -404,19 +414,38 @@ class RobotFrames:
             r._level = level
         return r.data
 
-    def _to_chart(self, J: np.ndarray) -> np.ndarray:
-        """Right-multiply a tangent-space Jacobian (m, nv) by ``dIntegrate(q_a, x)``."""
+    def _jacobians(self, extra: int | None = None) -> None:
+        """Compute the CoM Jacobian and the ``LOCAL`` Jacobians of the known frames."""
         r = self.robot
-        if r._identity_chart:
-            return J
-        if self._chart is None:
-            T = r._pin.dIntegrate(r.model, r.anchor, self.q, r._pin.ArgumentPosition.ARG1)
-            c = r._curved
-            self._chart = np.asarray(T, dtype=float)[np.ix_(c, c)]
-        c = r._curved
-        J = J.copy()
-        J[:, c] = J[:, c] @ self._chart
-        return J
+        pin, m = r._pin, r.model
+        data = self._sync(2)
+        fids = [f for f in r._frame_ids.values() if f not in self._local]
+        if extra is not None and extra not in fids and extra not in self._local:
+            fids.append(extra)
+        blocks = []
+        if self._jcom is None:
+            blocks.append(np.asarray(pin.jacobianCenterOfMass(m, data, False), dtype=float))
+            if self._com is None:
+                self._com = np.array(data.com[0], dtype=float)
+        for fid in fids:
+            M = pin.updateFramePlacement(m, data, fid)
+            if fid not in self._poses:
+                self._poses[fid] = pin.SE3(M)
+            blocks.append(np.asarray(pin.getFrameJacobian(m, data, fid, pin.LOCAL), dtype=float))
+        if not blocks:
+            return
+        J = np.vstack(blocks) if len(blocks) > 1 else blocks[0]
+        if r._curved_blocks:
+            T = np.asarray(pin.dIntegrate(m, r.anchor, self.q, pin.ArgumentPosition.ARG1))
+            J = J.copy() if len(blocks) == 1 else J
+            for a, b in r._curved_blocks:
+                J[:, a:b] = J[:, a:b] @ T[a:b, a:b]
+        i = 0
+        if self._jcom is None:
+            self._jcom, i = J[:3], 3
+        for fid in fids:
+            self._local[fid] = J[i : i + 6]
+            i += 6
 
     @property
     def com(self) -> np.ndarray:
@@ -432,13 +461,8 @@ class RobotFrames:
     def com_jacobian(self) -> np.ndarray:
         """(3, nv) CoM Jacobian in chart coordinates [m per chart unit]."""
         if self._jcom is None:
-            r = self.robot
-            data = self._sync(2)
-            J = np.array(r._pin.jacobianCenterOfMass(r.model, data, False), dtype=float)
-            if self._com is None:
-                self._com = np.array(data.com[0], dtype=float)
-            self._jcom = self._to_chart(J)
-        return self._jcom
+            self._jacobians()
+        return cast(np.ndarray, self._jcom)
 
     def placement(self, fid: int) -> Any:
         """World placement of frame ``fid`` (a ``pinocchio.SE3``, a copy)."""
@@ -451,20 +475,22 @@ class RobotFrames:
         return M
 
     def frame_jacobian(self, fid: int, reference: str = "local") -> np.ndarray:
-        """Jacobian (6, nv) of frame ``fid`` in chart coordinates, linear rows first."""
-        key = (fid, reference)
-        J = self._jacobians.get(key)
+        """Jacobian (6, nv) of frame ``fid`` in chart coordinates, linear rows first.
+
+        ``"local"``: the frame's twist in its own axes; ``"world-aligned"``: the
+        velocity of its origin and its angular velocity in world axes,
+        ``diag(R, R) J_local`` (Pinocchio's ``LOCAL_WORLD_ALIGNED``).
+        """
+        if reference not in REFERENCES:
+            raise UnknownNameError("reference", reference, tuple(REFERENCES))
+        J = self._local.get(fid)
         if J is None:
-            if reference not in REFERENCES:
-                raise UnknownNameError("reference", reference, tuple(REFERENCES))
-            r = self.robot
-            pin = r._pin
-            data = self._sync(2)
-            pin.updateFramePlacement(r.model, data, fid)
-            rf = getattr(pin.ReferenceFrame, REFERENCES[reference])
-            J = self._to_chart(np.array(pin.getFrameJacobian(r.model, data, fid, rf), dtype=float))
-            self._jacobians[key] = J
-        return J
+            self._jacobians(fid)
+            J = self._local[fid]
+        if reference == "local":
+            return J
+        R = np.asarray(self.placement(fid).rotation)
+        return np.vstack((R @ J[:3], R @ J[3:]))
 
     def pose_error(self, fid: int, target: np.ndarray) -> np.ndarray:
         """Return ``log6(M⁻¹ M*)`` (6,) [m, rad], linear part first, ``M`` frame ``fid``'s pose.
@@ -487,21 +513,22 @@ class RobotFrames:
 
         ``jacobian(frames)`` is the exact chart Jacobian (m, nv) of the task value ``x``;
         the result is the symmetric part of ``∂(Jᵀ r)/∂x`` with steps
-        ``CURVATURE_STEP · max(1, |x_i|)``.
+        ``CURVATURE_STEP · max(1, |x_i|)``. The perturbed postures are kept, with what
+        they computed, for the next task's curvature at this posture.
         """
-        robot = self.robot
-        n = robot.nv
+        if self._stencil is None:
+            robot, x, stencil = self.robot, self.q, []
+            for i in range(x.shape[0]):
+                h = CURVATURE_STEP * max(1.0, abs(float(x[i])))
+                xp, xm = x.copy(), x.copy()
+                xp[i] += h
+                xm[i] -= h
+                stencil.append((h, RobotFrames(robot, xp), RobotFrames(robot, xm)))
+            self._stencil = stencil
+        n = self.q.shape[0]
         H = np.empty((n, n))
-        x = self.q
-        for i in range(n):
-            h = CURVATURE_STEP * max(1.0, abs(float(x[i])))
-            xp = x.copy()
-            xp[i] += h
-            xm = x.copy()
-            xm[i] -= h
-            gp = jacobian(RobotFrames(robot, xp)).T @ r
-            gm = jacobian(RobotFrames(robot, xm)).T @ r
-            H[:, i] = (gp - gm) / (2.0 * h)
+        for i, (h, fp, fm) in enumerate(self._stencil):
+            H[:, i] = (jacobian(fp) - jacobian(fm)).T @ r / (2.0 * h)
         return 0.5 * (H + H.T)
 
     def __repr__(self) -> str:

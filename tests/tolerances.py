@@ -104,3 +104,9 @@ SQP_QUADRATIC_RATIO = 100.0
 # browser draws the resize handle of mpl.js's canvas box there (10 pixels, 12 x 12 box).
 BROWSER_CHANNEL_ATOL = 2
 BROWSER_CORNER_PX = 12
+# Spatial models (issue 13). Second derivatives from values alone (four-point central
+# differences, step 1e-4): rounding eps|f|/h² ~ 2e-8 and truncation h²|f''''| ~ 1e-8 for
+# metre-scale figures; the same step for central differences of a Jacobian (rounding
+# eps|J|/h ~ 2e-12, truncation h²|J'''| ~ 1e-8).
+HESSIAN_FD_STEP = 1e-4
+HESSIAN_FD_ATOL = 1e-6

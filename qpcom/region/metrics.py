@@ -28,12 +28,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from qpcom.errors import SolverError
+from qpcom.errors import InvalidInputError, SolverError
 from qpcom.model import PlanarTree
 from qpcom.optimality import LIMIT_ATOL, stationarity
 from qpcom.region.border import BorderPoint, moved_level
 from qpcom.region.problem import RegionProblem, blas_single_thread
 from qpcom.region.raster import ReferenceRegion
+from qpcom.robot import RobotModel
 from qpcom.scenarios import Scenario
 from qpcom.tasks import PostureTask, Task
 
@@ -56,6 +57,7 @@ __all__ = [
     "measure_points",
     "measure_point",
     "stationarity",
+    "planar_model",
 ]
 
 SUCCESS_RTOL = 1e-6
@@ -69,6 +71,24 @@ AXIS_RTOL = 1e-9
 """A goal within ``AXIS_RTOL × reach`` of a symmetric region's mirror axis is on the axis."""
 LABELS = ("ok", "fold", "local", "not-stationary", "no-reference")
 """Labels of :func:`point_label`, in order of precedence (see the module docstring)."""
+
+
+def planar_model(scenario: Scenario, what: str) -> PlanarTree:
+    """Return the scenario's planar model, or raise for a spatial one.
+
+    Raises
+    ------
+    InvalidInputError
+        The scenario's model is a :class:`~qpcom.robot.RobotModel` (its ground regions are
+        measured by :mod:`qpcom.region.spatial`).
+    """
+    model = scenario.model
+    if not isinstance(model, PlanarTree):
+        raise InvalidInputError(
+            f"scenario: {what} measures planar figures, got {scenario.name!r} with a "
+            f"{type(model).__name__} (use qpcom.region.spatial for standing figures)"
+        )
+    return model
 
 
 def local_error(model: PlanarTree, tasks: Sequence[Task], q) -> tuple[float, np.ndarray]:
@@ -195,8 +215,11 @@ def hausdorff(a, b, *, polyline: bool = False, spacing: float | None = None) -> 
     )
 
 
-def limit_violation(model: PlanarTree, q) -> float:
-    """Largest joint-limit violation ``max_i max(lower_i − θ_i, θ_i − upper_i, 0)`` [rad]."""
+def limit_violation(model: PlanarTree | RobotModel, q) -> float:
+    """Largest joint-limit violation ``max_i max(lower_i − θ_i, θ_i − upper_i, 0)`` [rad].
+
+    ``q`` (n,): a planar posture, or the chart coordinates of a spatial model.
+    """
     q = np.asarray(q, dtype=float)
     v = np.maximum(model.lower - q, q - model.upper)
     return float(max(0.0, np.max(v))) if v.size else 0.0
@@ -208,7 +231,7 @@ def mirror_symmetric(scenario: Scenario) -> bool:
     True for CoM-only stacks whose base lies on ``y = 0``, whose limits, start posture,
     body centres of mass and joint offsets are all mirror images of themselves.
     """
-    m = scenario.model
+    m = planar_model(scenario, "mirror_symmetric")
     if not all(t.kind == "com" for t in scenario.tasks):
         return False
     return bool(
@@ -354,7 +377,7 @@ def measure_points(
     local: bool = True,
 ) -> list[PointMeasures]:
     """:func:`measure_point` for several points, with one reference query for all goals."""
-    model = scenario.model
+    model = planar_model(scenario, "measure_points")
     tasks0 = list(scenario.tasks)
     level = moved_level(tasks0)
     if tol is None:

@@ -79,7 +79,7 @@ class _Fake(Backend):
         self.make = make
         self.calls = 0
 
-    def solve(self, level):
+    def solve(self, level, slot=0):
         self.calls += 1
         return self.make(level)
 
@@ -249,9 +249,9 @@ def test_a_call_that_raises_leaves_no_stale_workspace(monkeypatch, name):
     if name == "proxsuite":
         monkeypatch.setattr(type(be), "_run", lambda *a, **k: _raise(None))
     else:
-        monkeypatch.setattr(be._work[level.shape_key][0], "solve", lambda *a, **k: _raise(None))
+        monkeypatch.setattr(be._work[0, level.shape_key][0], "solve", lambda *a, **k: _raise(None))
     assert not solve_level(be, level, PRESETS["default"]).ok
-    assert level.shape_key not in be._work
+    assert (0, level.shape_key) not in be._work
     monkeypatch.undo()
     res = solve_level(be, level, PRESETS["default"])
     assert res.ok

@@ -252,7 +252,7 @@ def _cascade(
 
 def _prioritized(problem: StepProblem, backend: Backend, preset: dict[str, Any]) -> RouteOutcome:
     return _cascade(
-        problem, _null_bases(problem), lambda k, lv: solve_level(backend, lv, preset), preset
+        problem, _null_bases(problem), lambda k, lv: solve_level(backend, lv, preset, k), preset
     )
 
 
@@ -404,16 +404,14 @@ def _project(
         # every joint strictly inside, none within the snapping distance: the clip and
         # the snap below leave dq as it is (``dq`` is the caller's new array)
         return dq, violation
-    out = np.minimum(np.maximum(dq, lb), ub)
     near_lo = below >= -SNAP_ATOL
     near_hi = above >= -SNAP_ATOL
     if z_dq is not None:
         near_lo &= z_dq <= 0
         near_hi &= z_dq >= 0
-    near_hi &= ~near_lo
-    out[near_lo] = lb[near_lo]
-    out[near_hi] = ub[near_hi]
-    return out, violation
+    # snapped on lb where near_lo, else on ub where near_hi, else clipped
+    out = np.where(near_hi, ub, np.minimum(np.maximum(dq, lb), ub))
+    return np.where(near_lo, lb, out), violation
 
 
 def _clamped(dq: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:

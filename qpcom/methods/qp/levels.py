@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from scipy.linalg.lapack import dposv
@@ -210,7 +210,7 @@ def certify(
     if z is None:
         act_lo = slack_lo <= ACTIVE_ATOL
         z = sign_multipliers(level, grad, act_lo, (slack_hi <= ACTIVE_ATOL) & ~act_lo)
-    if not np.count_nonzero(z):
+    if not z.any():
         # no multiplier: stationarity is the gradient itself and the complementarity is
         # zero, what the general formulas below give for z = 0, for less work
         stat = grad
@@ -218,13 +218,17 @@ def certify(
     else:
         # a multiplier of the wrong sign (or on a row off its bound) certifies nothing:
         # drop it, so that it shows in `dual`
-        off = np.where(z < 0, slack_lo, slack_hi) > ACTIVE_ATOL
-        zc = z * ~off
-        stat = grad + zc if level.C is None else grad + level.C.T.dot(zc)
+        # (a product, not a selection: a NaN multiplier stays NaN)
+        zc = z * ~(np.where(z < 0, slack_lo, slack_hi) > ACTIVE_ATOL)
+        if level.C is None:
+            grad += zc
+        else:
+            grad += level.C.T.dot(zc)
+        stat = grad
         # zc != 0 only where the slack on its side is <= the active tolerance (finite)
-        comp = float(
-            np.abs(zc).dot(np.maximum(np.minimum(np.minimum(slack_lo, slack_hi), ACTIVE_ATOL), 0.0))
-        )
+        near = np.minimum(slack_lo, slack_hi)
+        np.minimum(near, ACTIVE_ATOL, out=near)
+        comp = float(np.abs(zc).dot(np.maximum(near, 0.0, out=near)))
     return Certificate(primal, float(np.abs(stat).max()) if stat.size else 0.0, comp, level.scale)
 
 
@@ -255,28 +259,33 @@ def _box_polish(
     """
     H, g = level.H, level.g
     z = np.zeros(level.p)
-    if not np.count_nonzero(act):
+    ai = act.nonzero()[0]
+    if not ai.size:
         return _spd_solve(H, -g), z
-    ai = np.flatnonzero(act)
     b = np.where(act_lo, level.lo, level.hi)[ai]
     y = np.zeros(level.p)
     y[ai] = b
-    fi = np.flatnonzero(~act)
+    fi = (~act).nonzero()[0]
     if fi.size:
-        rhs = -(g[fi] + H[np.ix_(fi, ai)].dot(b))
-        y[fi] = _spd_solve(H[np.ix_(fi, fi)], rhs)
-    z[ai] = -(H[ai].dot(y) + g[ai])
+        H_F = H[fi]  # the free rows; H_F[:, fi] = H_FF, H_F[:, ai] = H_FA
+        rhs = H_F[:, ai].dot(b)
+        rhs += g[fi]
+        y[fi] = _spd_solve(H_F[:, fi], np.negative(rhs, out=rhs))
+    grad_A = H[ai].dot(y)
+    grad_A += g[ai]
+    z[ai] = np.negative(grad_A, out=grad_A)
     return y, z
 
 
 def _rows_polish(
-    level: LevelQP, C: np.ndarray, act_lo: np.ndarray, act: np.ndarray
+    level: LevelQP, act_lo: np.ndarray, act: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Solve a general-rows level (rows ``C = level.C``) exactly with ``act`` on their bounds.
 
     The KKT system ``[H Caᵀ; Ca 0] (y, ·) = (-g, b)`` in least squares (the active rows
     may be dependent), multipliers by :func:`sign_multipliers`.
     """
+    C = cast(np.ndarray, level.C)  # only general-rows levels come here
     b = np.where(act_lo, level.lo, level.hi)[act]
     Ca = C[act]
     m = Ca.shape[0]
@@ -306,26 +315,20 @@ def _polish_candidates(
         z = np.zeros(level.rows)
     near_lo = slack_lo <= ACTIVE_ATOL
     near_hi = slack_hi <= ACTIVE_ATOL
-    zt = OUTWARD_MULTIPLIER * level.scale
-    third = ((z < -zt) & (level.lo > -np.inf), (z > zt) & (level.hi < np.inf))
+    polish = _box_polish if level.C is None else _rows_polish
     if np.count_nonzero(near_lo) or np.count_nonzero(near_hi):
         first = (near_lo & (z <= 0), near_hi & (z >= 0))
+        yield polish(level, first[0] & ~first[1], first[0] | first[1])
         second = (near_lo & (z < 0), near_hi & (z > 0))
+        if np.count_nonzero(second[0] ^ first[0]) or np.count_nonzero(second[1] ^ first[1]):
+            yield polish(level, second[0] & ~second[1], second[0] | second[1])
     else:  # no row near a bound: the first two sets are both empty
         first = second = (near_lo, near_hi)
-    tries = [first]
-    for cand in (second, third):
-        prev = tries[-1]
-        if cand is not prev and (
-            np.count_nonzero(cand[0] ^ prev[0]) or np.count_nonzero(cand[1] ^ prev[1])
-        ):
-            tries.append(cand)
-    for act_lo, act_hi in tries:
-        act_lo = act_lo & ~act_hi
-        if level.C is None:
-            yield _box_polish(level, act_lo, act_lo | act_hi)
-        else:
-            yield _rows_polish(level, level.C, act_lo, act_lo | act_hi)
+        yield polish(level, near_lo, near_lo)
+    zt = OUTWARD_MULTIPLIER * level.scale
+    third = ((z < -zt) & (level.lo > -np.inf), (z > zt) & (level.hi < np.inf))
+    if np.count_nonzero(third[0] ^ second[0]) or np.count_nonzero(third[1] ^ second[1]):
+        yield polish(level, third[0] & ~third[1], third[0] | third[1])
 
 
 def refine_active_set(level: LevelQP, y0: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -458,9 +461,12 @@ def accept(
     own certificate holds: a first-order solver's residual ``ε`` can leave an error
     ``ε/λ²`` in the step along the nearly singular directions of ``H = JᵀJ + λ²I``, the
     polish removes it. A solved answer whose residuals are already at round-off (an
-    active-set solver's usually are, ``exact_answers``) is kept as it is; the answer of a
-    first-order solver (``exact_answers=False``) goes to the polish directly and is
-    certified only if no polished candidate is accepted.
+    active-set solver's can be, ``exact_answers``) is kept as it is; the answer of a
+    first-order solver (``exact_answers=False``), and a solved answer off a bound by more
+    than round-off, goes to the polish directly and is certified only if no polished
+    candidate is accepted. The polish tries the cheap candidates first and stops at the
+    first whose certificate holds, so a level is usually certified once: the exact solve
+    on the active set of the solver's own multipliers.
 
     An answer of the wrong type or shape is a :func:`failed_level`. An answer with a
     non-finite entry in ``y`` or ``z`` is not solved, whatever the solver said (its
@@ -483,8 +489,15 @@ def accept(
     slacks = None
     if finite:
         slacks = level.slacks(y)
-        if not polish or exact_answers:
+        if not polish:
             cert = certify(level, y, z, slacks)
+        elif exact_answers and solved:
+            # an answer off its bounds by more than round-off cannot be exact: the polish
+            # (or, failing it, the certificate at the end) without a certificate first
+            _, slack_lo, slack_hi = slacks
+            off = -min(float(slack_lo.min(initial=0.0)), float(slack_hi.min(initial=0.0)))
+            if off <= EXACT * level.scale:
+                cert = certify(level, y, z, slacks)
     else:
         cert = Certificate(np.inf, np.inf, np.inf, level.scale)
     accepted = "solver"
@@ -521,14 +534,18 @@ def accept(
     )
 
 
-def solve_level(backend: Backend, level: LevelQP, preset: dict[str, Any]) -> LevelResult:
+def solve_level(
+    backend: Backend, level: LevelQP, preset: dict[str, Any], slot: int = 0
+) -> LevelResult:
     """Solve ``level`` with ``backend`` and certify the answer (:func:`accept`).
 
-    The back end's call is contained: whatever it raises is a :func:`failed_level` whose
-    status is the exception (``"RuntimeError: ..."``), never an exception of the step.
+    ``slot`` is the back end's warm-start slot (the level's index in the step,
+    :meth:`~qpcom.methods.qp.backends.base.Backend.solve`). The back end's call is
+    contained: whatever it raises is a :func:`failed_level` whose status is the exception
+    (``"RuntimeError: ..."``), never an exception of the step.
     """
     try:
-        answer = backend.solve(level)
+        answer = backend.solve(level, slot)
     except Exception as e:  # noqa: BLE001 - any back-end failure is a failed level
         return failed_level(level, f"{type(e).__name__}: {e}")
     return accept(level, answer, preset, backend.exact_answers)

@@ -120,19 +120,31 @@ class Backend:
     exact_answers : whether the solver's answers can sit at round-off (an active-set
         solver's): the level's certification then keeps such an answer as it is instead
         of polishing it. First-order solvers (ProxSuite, OSQP) stop at their tolerance.
+    warm_starts : whether :meth:`solve` starts from the slot's previous answer (a step
+        solver holds one back end for a whole solve, so the previous answer is the same
+        level's at the previous step).
     infinity : the solver's stand-in for an infinite bound (bounds beyond it are clipped).
     """
 
     name = "backend"
     solver = "backend"
     exact_answers = True
+    warm_starts = False
     infinity = np.inf
 
     def __init__(self, settings: dict[str, Any]):
         self.settings = dict(settings)
 
-    def solve(self, level: LevelQP) -> QPAnswer:
+    def solve(self, level: LevelQP, slot: int = 0) -> QPAnswer:
         """Solve one level QP.
+
+        Parameters
+        ----------
+        level : the level QP.
+        slot : the warm-start slot: the level's index in the step. A back end that warm
+            starts keeps its workspace and last answer per slot (and shape), so that the
+            calls of one slot are one level of consecutive steps of a solve; the answer
+            must not depend on the slot beyond the solver's tolerance.
 
         Whatever this raises, and an answer of the wrong type or shape, is a failed level
         of :func:`qpcom.methods.qp.levels.solve_level` (never an exception of the step).

@@ -24,18 +24,27 @@ _OPTIMAL = (1, 2)
 
 
 class DAQPBackend(Backend):
-    """DAQP's ``daqp.solve``, the box as simple bounds."""
+    """DAQP's ``daqp.solve``, the box as simple bounds, warm-started per slot.
+
+    Each slot keeps the multipliers of its last optimal answer; the next call of that
+    slot, for a level of the same shape, passes them as DAQP's ``dual_start`` (its
+    initial working set: the rows whose multiplier is nonzero, on the side of its sign).
+    At a border the working set of one step is that of the next, and DAQP then stops
+    after its first iteration.
+    """
 
     name = "daqp"
     solver = "daqp"
+    warm_starts = True
     infinity = 1e30  # only the hierarchy's setup needs finite bounds
 
     def __init__(self, settings: dict[str, Any]):
         super().__init__(settings)
         self._empty: dict[int, np.ndarray] = {}
+        self._warm: dict[tuple[int, tuple[int, int | None]], np.ndarray] = {}
 
-    def solve(self, level: LevelQP) -> QPAnswer:
-        """Solve ``level`` with ``daqp.solve``."""
+    def solve(self, level: LevelQP, slot: int = 0) -> QPAnswer:
+        """Solve ``level`` with ``daqp.solve``, from the slot's last working set."""
         t0 = time.perf_counter()
         if level.C is None:
             A = self._empty.get(level.p)
@@ -43,11 +52,22 @@ class DAQPBackend(Backend):
                 A = self._empty[level.p] = np.zeros((0, level.p))
         else:
             A = np.ascontiguousarray(level.C)
-        x, _, flag, info = daqp.solve(level.H, level.g, A, level.hi, level.lo, **self.settings)
+        key = (slot, level.shape_key)
+        start = self._warm.pop(key, None)
+        if start is None:
+            x, _, flag, info = daqp.solve(level.H, level.g, A, level.hi, level.lo, **self.settings)
+        else:
+            x, _, flag, info = daqp.solve(
+                level.H, level.g, A, level.hi, level.lo, dual_start=start, **self.settings
+            )
+        lam = np.array(info["lam"], dtype=float)[: level.rows]
+        solved = int(flag) in _OPTIMAL
+        if solved:
+            self._warm[key] = lam
         return QPAnswer(
             np.array(x, dtype=float),
-            np.array(info["lam"], dtype=float)[: level.rows],
-            int(flag) in _OPTIMAL,
+            lam,
+            solved,
             f"exitflag {int(flag)}",
             int(info["iterations"]),
             time.perf_counter() - t0,

@@ -1,8 +1,9 @@
 """OSQP's own API, loaded when first requested.
 
-One workspace per problem shape with a fixed dense sparsity pattern (the upper triangle
-of ``H``, every entry of ``C``), updated in place (``update(Px=, q=, l=, u=, Ax=)``), so
-nothing is rebuilt per call. Bounds beyond ``1e30`` (OSQP's infinity) are clipped to it.
+One workspace per warm-start slot and problem shape with a fixed dense sparsity pattern
+(the upper triangle of ``H``, every entry of ``C``), updated in place
+(``update(Px=, q=, l=, u=, Ax=)``), so nothing is rebuilt per call; each solve starts
+from the workspace's previous solution (OSQP's warm start). Bounds beyond ``1e30`` (OSQP's infinity) are clipped to it.
 The preset tables use the setting names of OSQP 1.x; :func:`osqp_settings` renames them
 for OSQP 0.6.
 """
@@ -54,26 +55,34 @@ def _pattern(
 
 
 class OSQPBackend(Backend):
-    """OSQP's own API, one workspace per shape, updated in place."""
+    """OSQP's own API, one workspace per slot and shape, updated in place, warm-started.
+
+    OSQP starts each solve of a workspace from its previous solution (its
+    ``warm_starting``, on by default), so each slot's workspace starts a level from that
+    level's answer at the previous step. The Hessian's values are not passed again when
+    the level's ``H`` is the array of the workspace's last call.
+    """
 
     name = "osqp"
     solver = "osqp"
     exact_answers = False  # ADMM: stops at eps_abs / eps_rel
+    warm_starts = True
     infinity = 1e30
 
     def __init__(self, settings: dict[str, Any]):
         super().__init__(settings)
         self._setup = osqp_settings(self.settings)
         self._solve_kw = {"raise_error": False} if OSQP_MAJOR >= 1 else {}
-        self._work: dict[tuple[int, int | None], tuple[Any, np.ndarray, np.ndarray]] = {}
+        # (slot, shape) -> [solver, P's rows, P's columns, the H of its last call]
+        self._work: dict[tuple[int, tuple[int, int | None]], list[Any]] = {}
 
-    def solve(self, level: LevelQP) -> QPAnswer:
-        """Solve ``level`` in the workspace of its shape.
+    def solve(self, level: LevelQP, slot: int = 0) -> QPAnswer:
+        """Solve ``level`` in the workspace of its slot and shape.
 
         A call that raises drops the workspace (the exception goes to the caller).
         """
         t0 = time.perf_counter()
-        key = level.shape_key
+        key = (slot, level.shape_key)
         lo, hi = self.finite(level.lo), self.finite(level.hi)
         w = self._work.get(key)
         fresh = w is None
@@ -84,14 +93,17 @@ class OSQPBackend(Backend):
                 A.data = level.C.T.ravel().astype(float)  # CSC: column by column
             solver = osqp.OSQP()
             solver.setup(P, level.g, A, lo, hi, verbose=False, **self._setup)
-            w = self._work[key] = (solver, rows, cols)
-        solver, rows, cols = w
+            w = self._work[key] = [solver, rows, cols, level.H]
+        solver, rows, cols, last_H = w
         try:
             if not fresh:
-                kw = {"Px": level.H[rows, cols], "q": level.g, "l": lo, "u": hi}
+                kw = {"q": level.g, "l": lo, "u": hi}
+                if level.H is not last_H:
+                    kw["Px"] = level.H[rows, cols]
                 if level.C is not None:
                     kw["Ax"] = level.C.T.ravel()
                 solver.update(**kw)
+                w[3] = level.H
             res = solver.solve(**self._solve_kw)
         except Exception:
             del self._work[key]  # a workspace left in the middle of a call is not reused

@@ -49,8 +49,12 @@ class QpsolversBackend(Backend):
     def _matrix(self, M: np.ndarray) -> Any:
         return sp.csc_matrix(M) if self._sparse else M
 
-    def solve(self, level: LevelQP) -> QPAnswer:
-        """Solve ``level`` through qpsolvers (a crash is contained by the caller)."""
+    def solve(self, level: LevelQP, slot: int = 0) -> QPAnswer:
+        """Solve ``level`` through qpsolvers (a crash is contained by the caller).
+
+        Each call is cold (``slot`` is not used): qpsolvers builds the solver's problem
+        anew per call.
+        """
         t0 = time.perf_counter()
         P, q = self._matrix(level.H), level.g
         if level.C is None:

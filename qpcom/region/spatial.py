@@ -402,8 +402,12 @@ def lp_stationarity(kin: HeldKinematics, q: Any, goal: Any, atol: float = LIMIT_
     rows = [N, -N, -N[at_lo], N[at_hi]]
     A = np.vstack(rows)
     b = np.concatenate([np.ones(2 * kin.nv), np.zeros(int(at_lo.sum()) + int(at_hi.sum()))])
+    cost = N.T @ grad
+    scale = float(np.abs(cost).max())
+    if scale == 0.0:
+        return 0.0
     res = linprog(
-        N.T @ grad,
+        cost / scale,
         A_ub=A,
         b_ub=b,
         bounds=[(None, None)] * N.shape[1],
@@ -412,7 +416,7 @@ def lp_stationarity(kin: HeldKinematics, q: Any, goal: Any, atol: float = LIMIT_
     )
     if res.status != 0:
         raise SolverError(f"lp_stationarity: HiGHS did not solve the LP ({res.message})")
-    return max(0.0, -float(res.fun))
+    return max(0.0, -float(res.fun) * scale)
 
 
 @dataclass

@@ -98,18 +98,24 @@ def held_multipliers(
     on the violated joints. With independent rows this is the least-squares ``μ``.
     """
     Af = A[:, free]
-    mu = np.linalg.lstsq(Af.T, -g[free], rcond=None)[0]
-    bound = (at_lower | at_upper) & ~(at_lower & at_upper) & ~free
-    if not bound.any() or A.shape[0] == 0:
-        return mu
-    U, sv, _ = np.linalg.svd(Af, full_matrices=True)
+    if A.shape[0] == 0:
+        return np.zeros(0)
+    # One SVD gives the least-squares multipliers and the left null space of A_F.
+    if Af.shape[1] == 0:
+        U, sv, Vt = np.eye(A.shape[0]), np.zeros(0), np.zeros((0, 0))
+    else:
+        U, sv, Vt = np.linalg.svd(Af, full_matrices=Af.shape[0] > Af.shape[1])
     tol = (sv[0] if sv.size else 0.0) * max(Af.shape) * np.finfo(float).eps
     rank = int(np.count_nonzero(sv > tol))
-    if rank == A.shape[0]:
+    mu = -(U[:, :rank] / sv[:rank]) @ (Vt[:rank] @ g[free])
+    bound = (at_lower | at_upper) & ~(at_lower & at_upper) & ~free
+    if rank == A.shape[0] or not bound.any():
         return mu
-    N = U[:, rank:]
     lo = at_lower[bound]
     b = (g + A.T @ mu)[bound]
+    if not np.any(np.where(lo, b < 0.0, b > 0.0)):
+        return mu  # no sign to repair: the least-squares multipliers serve
+    N = U[:, rank:]
     C = (A.T @ N)[bound]
     t = np.zeros(N.shape[1])
 

@@ -39,7 +39,8 @@ import numpy as np
 from qpcom.driver import BACKTRACK_HALVINGS, BACKTRACK_SLACK, finish_scope, snap_thresholds
 from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.kinematics import Frames, com_hessian_contracted, com_terms, subtree_sums
-from qpcom.methods.cic import CIC_VARIANTS, MULTIPLIER_RTOL, TIE_RTOL
+from qpcom.methods import step_solver
+from qpcom.methods.cic import CIC_VARIANTS, MULTIPLIER_RTOL, TIE_RTOL, CICStepSolver
 from qpcom.methods.newton import (
     ARMIJO,
     MAX_HALVINGS,
@@ -287,7 +288,8 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
     if warm.any():
         rw = rows[warm]
         passes[rw] = 1
-        _, _, _, t = newton(rw, held[rw], None)
+        bounds = np.where(lo[rw], lb[rw], np.where(hi[rw], ub[rw], 0.0))
+        _, _, _, t = newton(rw, held[rw], bounds)
         ok = settled(rw, t, lo[rw], hi[rw])
         rows = np.setdiff1d(rows, rw[ok])
     if not rows.size:
@@ -345,12 +347,15 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
     return dq, passes, clamped, failed
 
 
-def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True):
+def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, guess=None):
     """Take the CIC step of :func:`~qpcom.methods.cic.cic_step` for M goals in lock step.
 
     One two-row level per goal (rows ``J0``, ``J1`` (M, n), clamped targets ``dx`` (M, 2)),
-    step boxes ``lb``, ``ub`` (M, n), the warm start of the joints on a bound of their
-    box (``warm``, (M, n) int, or None). Every goal makes its own passes: the CIC loop,
+    step boxes ``lb``, ``ub`` (M, n), the warm start ``warm`` ((M, n) int, or None): the
+    joints on a bound of their box, or where ``guess`` (M,) is set the previous step's
+    clamped set (``cic_step``'s array ``warm_start``). Every goal makes its own passes:
+    for ``cic-active`` with damping the dual kernel (:func:`_dual_batch`), with the CIC
+    loop and release phase where it returns None; for the other variants the CIC loop,
     then for ``cic-active`` the release phase as a per-goal state machine (select the
     joint with the most favourable multiplier, re-solve, cut at the first bound).
     Returns ``dq`` (M, n), ``passes`` (M,) and ``clamped`` (M, n): the kernel's answer
@@ -360,9 +365,16 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True):
     lam2 = lam * lam
     d0, d1 = dx[:, 0], dx[:, 1]
     if dual and variant == "cic-active" and lam > 0.0:
-        lo = np.zeros((M, n), dtype=bool) if warm is None else (warm == AT_LOWER) & (lb == 0.0)
-        hi = np.zeros((M, n), dtype=bool) if warm is None else (warm == AT_UPPER) & (ub == 0.0)
-        hi &= ~lo
+        if warm is None:
+            lo = hi = np.zeros((M, n), dtype=bool)
+        else:
+            lo = (warm == AT_LOWER) & (lb == 0.0)
+            hi = (warm == AT_UPPER) & (ub == 0.0)
+            if guess is not None:  # the whole guess where it is a previous step's set
+                g = guess[:, None]
+                lo = np.where(g, (warm == AT_LOWER) & (lb > -np.inf), lo)
+                hi = np.where(g, (warm == AT_UPPER) & (ub < np.inf), hi)
+            hi &= ~lo
         dq, passes, clamped, failed = _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi)
         if failed.any():  # the CIC loop with its release phase, as cic_step falls back
             r = np.flatnonzero(failed)
@@ -605,6 +617,11 @@ class _Batch:
         self.hi_a = model.upper - LIMIT_ATOL
         self.snap = snap_thresholds(model.lower, model.upper)
         self.finish_note, self.newton_ok = finish_scope(s.finish, 1, model.n)
+        # The warm start the driver's step solver takes, so that every goal makes the
+        # driver's passes: the previous step's clamped set where it keeps one.
+        self.from_previous = isinstance(step_solver(method)[0], CICStepSolver)
+        self.previous = np.zeros((K, model.n), dtype=int)
+        self.has_previous = np.zeros(K, dtype=bool)
 
     def merit(self, rows: np.ndarray, Qr: np.ndarray) -> np.ndarray:
         """(len(rows),) ``½|g - G(q)|²`` of the postures ``Qr`` of goals ``rows``."""
@@ -707,11 +724,17 @@ class _Batch:
         dx = np.column_stack((e.real * scale, e.imag * scale))
         lb = np.maximum(lower - q, -s.max_joint_step)
         ub = np.minimum(upper - q, s.max_joint_step)
-        warm = None
+        warm = guess = None
         if self.method == "cic-active" and s.damping > 0.0:
             warm = np.where(lb == 0.0, AT_LOWER, np.where(ub == 0.0, AT_UPPER, 0))
+            if self.from_previous:
+                guess = self.has_previous[rows]
+                warm = np.where(guess[:, None], self.previous[rows], warm)
         dq, npass, clamped = _cic_batch(J[:, 0], J[:, 1], dx, lb, ub, s.damping, s.rank_tol,
-                                        self.method, warm)  # fmt: skip
+                                        self.method, warm, guess=guess)  # fmt: skip
+        if guess is not None:
+            self.previous[rows] = clamped
+            self.has_previous[rows] = True
         for k, p in zip(rows, npass.tolist()):
             self.passes[k].append(p)
         qn = np.minimum(np.maximum(q + dq, lower), upper)

@@ -41,7 +41,7 @@ import numpy as np
 from qpcom.methods.pseudoinverse import cascade, dls_dual_2row, dls_solve_2row
 from qpcom.problem import AT_LOWER, AT_UPPER, FROZEN, StepProblem, StepSolution
 
-__all__ = ["CIC_VARIANTS", "MULTIPLIER_RTOL", "SATISFIED_RTOL", "cic_step"]
+__all__ = ["CIC_VARIANTS", "CICStepSolver", "MULTIPLIER_RTOL", "SATISFIED_RTOL", "cic_step"]
 
 CIC_VARIANTS = ("naive", "cic", "cic-clamp", "cic-active")
 
@@ -232,7 +232,7 @@ def _line_minimum(
 
 
 def _dual_active_set(
-    problem: StepProblem, lo: np.ndarray, hi: np.ndarray, closed_form: bool
+    problem: StepProblem, lo: np.ndarray, hi: np.ndarray, closed_form: bool, zero_bounds: bool
 ) -> tuple[StepSolution | None, int]:
     """Exact box-constrained damped least-squares step by Newton steps on the dual.
 
@@ -257,7 +257,8 @@ def _dual_active_set(
     Otherwise the next point is the exact minimiser of ``φ`` on the line through ``y`` and
     ``y⁺`` (:func:`_line_minimum`; full Newton steps alone flip-flop between patterns).
     Every joint changes side in the same pass, so the pass count does not grow with the
-    number of joints that cross. The first pass solves the given pattern (the warm start);
+    number of joints that cross. The first pass solves the given pattern (the warm start;
+    ``zero_bounds`` says that its joints sit on their bounds, ``b_C = 0``);
     where it does not reproduce itself, the search starts instead from the minimiser of
     ``φ`` along its steepest descent ``-F(0)`` from ``y = 0``. Where no descent is left
     (rounding) or after ``2 n + 10`` passes it returns None with the passes made, and the
@@ -312,7 +313,7 @@ def _dual_active_set(
     if count(held):
         # The warm start: joints on a bound of the box (lb or ub = 0) held there.
         passes = 1
-        _, _, t = newton(held, None)
+        _, _, t = newton(held, None if zero_bounds else np.where(lo, lb, np.where(hi, ub, 0.0)))
         sol = settled(t, lo, hi)
         if sol is not None:
             return sol, passes
@@ -369,11 +370,16 @@ def cic_step(
     warm_start : (n,) int array, ``"bounds"`` or None
         A guess of the clamped set (``-1`` / ``+1`` per joint, e.g. the previous step's
         ``clamped``); ``"bounds"`` guesses the joints sitting on a bound of the step box.
-        Only joints still on the guessed bound start clamped there. Used only by
-        ``cic-active`` on one level without posture and with damping ``λ > 0``, where the
-        step is the unique minimiser of the strictly convex box-constrained problem
-        ``½|J Δθ - Δx|² + ½λ²|Δθ|²`` and the active-set loop corrects any guess, so only
-        the pass count changes. Ignored elsewhere (there the answer depends on the path).
+        Used only by ``cic-active`` on one level without posture and with damping
+        ``λ > 0``, where the step is the unique minimiser of the strictly convex
+        box-constrained problem ``½|J Δθ - Δx|² + ½λ²|Δθ|²`` and both kernels correct any
+        guess, so only the pass count changes: the dual kernel starts from the whole
+        guess (joints with a finite guessed bound), the loop only from the joints still on
+        their guessed bound. Ignored elsewhere (there the answer depends on the path).
+    dual : bool
+        Where the step is that minimiser, solve it by Newton passes on the task-space dual
+        (:func:`_dual_active_set`); ``False`` forces the CIC loop and its release phase
+        (the same step to rounding, in more passes).
 
     Returns
     -------
@@ -401,7 +407,12 @@ def cic_step(
         lo = hi = np.zeros(n, dtype=bool)
     tried = 0  # passes of the dual kernel before a fall back to the loop
     if convex and dual:
-        sol, tried = _dual_active_set(problem, lo, hi, closed_form)
+        if warm_start is None or isinstance(warm_start, str):
+            sol, tried = _dual_active_set(problem, lo, hi, closed_form, True)
+        else:  # the whole guess: any pattern is a start of the dual's Newton passes
+            guess_lo = (warm_start == AT_LOWER) & (lb > -math.inf)
+            guess_hi = (warm_start == AT_UPPER) & (ub < math.inf) & ~guess_lo
+            sol, tried = _dual_active_set(problem, guess_lo, guess_hi, closed_form, False)
         if sol is not None:
             return sol
     clamped = hi.astype(int)
@@ -474,3 +485,27 @@ def cic_step(
     return StepSolution(
         np.minimum(np.maximum(dq, lb), ub), passes, clamped, True, {"pass_limit": True}
     )
+
+
+class CICStepSolver:
+    """The step of a CIC variant, ``cic-active`` warm-started from the previous step.
+
+    ``solver(problem)`` is ``cic_step(problem, variant, True, warm)`` with ``warm`` the
+    ``clamped`` set of the previous ``cic-active`` step of the same solver (the joints on a
+    bound of the step box, ``"bounds"``, before the first). One solver per solve: along a
+    solve the clamped set changes little from step to step, so the dual kernel's first
+    pass is usually the answer; only the pass count depends on the guess.
+    """
+
+    __slots__ = ("variant", "previous")
+
+    def __init__(self, variant: str):
+        self.variant = variant
+        self.previous: np.ndarray | str = "bounds"
+
+    def __call__(self, problem: StepProblem) -> StepSolution:
+        """Solve one step (see the class docstring)."""
+        sol = cic_step(problem, self.variant, True, self.previous)
+        if self.variant == "cic-active" and sol.clamped is not None:
+            self.previous = sol.clamped
+        return sol

@@ -62,6 +62,8 @@ __all__ = [
     "Scenario",
     "scenario",
     "SCENARIOS",
+    "PLANAR_SCENARIOS",
+    "STANDING_SCENARIOS",
     "custom_scenario",
     "chain_scenario",
     "arm20_fixed_end",
@@ -426,15 +428,22 @@ def human_standing() -> Scenario:
     )
 
 
-SCENARIOS: dict[str, Callable[[], Scenario]] = {
+PLANAR_SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "two-link": _two_link,
     "arm3": _arm3,
     "arm20": _arm20,
     "arm20-fixed-end": arm20_fixed_end,
     "chain16": _chain16,
-    "talos-standing": talos_standing,
-    "human-standing": human_standing,
 }
+"""The paper's planar scenarios (what ``qpcom compare`` runs by default)."""
+
+STANDING_SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "talos-standing": talos_standing,
+}
+"""The standing figures in 3-D (need the ``robots`` extra)."""
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {**PLANAR_SCENARIOS, **STANDING_SCENARIOS}
+"""Every named scenario, planar then standing."""
 
 
 def scenario(name: str) -> Scenario:

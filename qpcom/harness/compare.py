@@ -58,7 +58,7 @@ from qpcom.region.metrics import (
     success_tolerance,
 )
 from qpcom.region.raster import ReferenceRegion
-from qpcom.scenarios import SCENARIOS, Scenario, scenario
+from qpcom.scenarios import PLANAR_SCENARIOS, SCENARIOS, Scenario, scenario
 from qpcom.settings import DriverSettings
 from qpcom.tasks import Task
 from qpcom.validation import check_int
@@ -74,7 +74,7 @@ __all__ = [
     "EFFECTOR_STARTS",
 ]
 
-DEFAULT_SCENARIOS = tuple(SCENARIOS)
+DEFAULT_SCENARIOS = tuple(PLANAR_SCENARIOS)
 DEFAULT_PROTOCOLS = ("radial",)
 DEFAULT_GOALS = 16
 FINISH_LABELS: dict[str, str | None] = {"raw": None, "newton": "newton"}
@@ -431,7 +431,7 @@ def compare(
     Parameters
     ----------
     scenarios : sequence of str or Scenario, optional
-        Default all of :data:`qpcom.scenarios.SCENARIOS`.
+        Default all of :data:`qpcom.scenarios.PLANAR_SCENARIOS`.
     methods : sequence of str, optional
         Names of :data:`qpcom.driver.METHODS`; default all.
     backends : sequence of str, optional

@@ -23,13 +23,28 @@ import sys
 import tempfile
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from qpcom.driver import METHODS, solve
-from qpcom.errors import InvalidInputError, QpcomError, SolverNotInstalledError, UnknownNameError
-from qpcom.harness.compare import DEFAULT_GOALS, compare
+from qpcom.errors import (
+    InvalidInputError,
+    OptionalDependencyError,
+    QpcomError,
+    SolverNotInstalledError,
+    UnknownNameError,
+)
+from qpcom.harness.compare import DEFAULT_GOALS, DEFAULT_SCENARIOS, compare
 from qpcom.harness.records import load_comparison
+from qpcom.harness.spatial import (
+    ROW_COLUMNS,
+    compare_spatial,
+    default_runs,
+    is_spatial,
+    spatial_json,
+    spatial_markdown,
+)
 from qpcom.harness.tables import (
     COLUMN_HELP,
     EFFECTOR_COLUMNS,
@@ -44,6 +59,8 @@ from qpcom.harness.tables import (
 )
 from qpcom.methods.qp.backends import DEFAULT_BACKEND, make_backend
 from qpcom.region.border import PROTOCOLS, moved_level
+from qpcom.region.spatial import GROUND_PROTOCOLS
+from qpcom.robot import RobotModel
 from qpcom.scenarios import SCENARIOS, scenario
 from qpcom.viz.figures import save_figures
 from qpcom.viz.interactive import launch_interactive
@@ -168,7 +185,10 @@ def _register_compare(sub) -> None:
         "--scenario",
         action="append",
         metavar="NAME",
-        help=f"scenarios (default all: {', '.join(SCENARIOS)})",
+        help="scenarios (default every planar one); a standing figure (talos-standing, "
+        "human-standing) gets the ground-border rows of qpcom.harness.spatial: --goals goals "
+        "--radius m around the start CoM, --inside goals near it, cic-active and qp per "
+        f"back end. Known: {', '.join(SCENARIOS)}",
     )
     p.add_argument(
         "--method",
@@ -199,10 +219,26 @@ def _register_compare(sub) -> None:
         help=f"border goals per outline (default {DEFAULT_GOALS})",
     )
     p.add_argument(
+        "--radius",
+        type=float,
+        default=1.0,
+        metavar="M",
+        help="standing figures: radius of the ground goal circle around the start CoM "
+        "(default 1 m: outside the region)",
+    )
+    p.add_argument(
+        "--inside",
+        type=int,
+        default=0,
+        metavar="K",
+        help="standing figures: also K goals 5 cm around the start CoM (reachable; default 0)",
+    )
+    p.add_argument(
         "--out",
         default=None,
         metavar="DIR",
-        help="also write report.md, CSV, JSON and PNG figures to DIR",
+        help="also write report.md, CSV, JSON and PNG figures to DIR (standing figures: "
+        "spatial.md and spatial.json)",
     )
     p.add_argument(
         "--format",
@@ -265,9 +301,20 @@ def _run_compare(args: argparse.Namespace) -> int:
         parser.error(f"argument --jobs: expected an integer >= 1, got {args.jobs}")
     if args.out:
         _probe_writable(parser, "--out", args.out)
+    planar, standing = _partition(parser, _split(args.scenario))
+    if planar and standing and args.format != "md":
+        parser.error(
+            "argument --scenario: planar and standing scenarios print different tables; "
+            f"run them separately for --format {args.format}"
+        )
+    code = EXIT_OK
+    if standing:
+        code = _run_compare_spatial(args, standing)
+        if not planar:
+            return code
     try:
         cmp = compare(
-            scenarios=_split(args.scenario),
+            scenarios=planar,
             methods=_split(args.method),
             backends=_split(args.backend),
             protocols=_split(args.protocol),
@@ -310,6 +357,97 @@ def _run_compare(args: argparse.Namespace) -> int:
     if bad or failed or cmp.notes:
         print(
             f"qpcom compare: {len(bad)} results violate a joint limit, {len(failed)} solves failed",
+            file=sys.stderr,
+        )
+        return EXIT_CHECK_FAILED
+    return code
+
+
+def _partition(
+    parser: argparse.ArgumentParser, names: list[str] | None
+) -> tuple[list[str], list[str]]:
+    """Split scenario names into planar and standing (spatial) ones.
+
+    Without names: every planar scenario of the default list (a standing one runs only
+    when named). A named standing scenario whose optional dependencies are missing exits
+    2 with the install hint; unknown names stay planar (``compare`` names them).
+    """
+    planar: list[str] = []
+    standing: list[str] = []
+    for name in names or list(DEFAULT_SCENARIOS):
+        if name not in SCENARIOS:
+            planar.append(name)
+            continue
+        try:
+            sc = scenario(name)
+        except OptionalDependencyError as e:
+            if names:
+                parser.error(f"argument --scenario: {name!r}: {e}")
+            continue
+        (standing if is_spatial(sc) else planar).append(name)
+    return planar, standing
+
+
+def _run_compare_spatial(args: argparse.Namespace, names: list[str]) -> int:
+    """``qpcom compare`` on standing scenarios: the rows of :mod:`qpcom.harness.spatial`."""
+    parser: argparse.ArgumentParser = args.parser
+    protocols = _split(args.protocol) or ["radial"]
+    bad = [p for p in protocols if p not in GROUND_PROTOCOLS]
+    if bad or len(protocols) != 1:
+        parser.error(
+            f"argument --protocol: standing figures take one of {', '.join(GROUND_PROTOCOLS)}, "
+            f"got {', '.join(protocols)}"
+        )
+    finishes = _split(args.finish)
+    if finishes is not None and (len(finishes) != 1 or finishes[0] not in ("raw", "newton")):
+        parser.error(f"argument --finish: standing figures take one of raw, newton, got {finishes}")
+    if args.inside < 0:
+        parser.error(f"argument --inside: expected an integer >= 0, got {args.inside}")
+    if not args.radius > 0:
+        parser.error(f"argument --radius: expected a positive length, got {args.radius}")
+    options: dict[str, Any] = (
+        {} if finishes is None else {"finish": None if finishes[0] == "raw" else "newton"}
+    )
+    runs = default_runs(_split(args.method), _split(args.backend))
+    for method, backend in runs:
+        if method not in METHODS:
+            parser.error(f"argument --method: expected one of {', '.join(METHODS)}, got {method!r}")
+        if backend is not None:
+            make_backend(backend)  # not installed: exit 3
+    try:
+        cmp = compare_spatial(
+            names,
+            runs,
+            goals=args.goals,
+            radius=args.radius,
+            inside=args.inside,
+            protocol=protocols[0],
+            seed=args.seed,
+            progress=None if args.quiet else sys.stderr,
+            **options,
+        )
+    except (UnknownNameError, InvalidInputError) as e:
+        named = _flag_message(e)
+        if named is None:
+            raise
+        parser.error(f"argument {named[0]}: {named[1]}")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "spatial.md").write_text(spatial_markdown(cmp), encoding="utf-8")
+        (out / "spatial.json").write_text(spatial_json(cmp), encoding="utf-8")
+    if args.format == "json":
+        sys.stdout.write(spatial_json(cmp))
+    elif args.format == "csv":
+        sys.stdout.write(csv_text([r.as_dict() for r in cmp.rows], [k for k, _ in ROW_COLUMNS]))
+    else:
+        sys.stdout.write(spatial_markdown(cmp))
+    violated = [p for p in cmp.points if p["limit_violation"] > 0]
+    failed = [p for p in cmp.points if p["status"] == "failed"]
+    if violated or failed:
+        print(
+            f"qpcom compare: {len(violated)} standing results violate a joint limit, "
+            f"{len(failed)} solves failed",
             file=sys.stderr,
         )
         return EXIT_CHECK_FAILED
@@ -556,7 +694,8 @@ def _run_solve(args: argparse.Namespace) -> int:
         print(f"CoM        ({com[0]:.9f}, {com[1]:.9f})")
         print("errors     " + ", ".join(f"{x:.9f}" for x in res.error_norms))
         print(f"stationarity {res.max_stationarity:.2e} (length^2/rad)")
-        print(f"posture    {_wrapped_degrees(sc.model, res.q)} deg")
+        chart = sc.model.check_posture(res.q) if isinstance(sc.model, RobotModel) else res.q
+        print(f"posture    {_wrapped_degrees(sc.model, chart)} deg")
         print(f"at limits  {res.at_limits or 'none'}")
     return EXIT_OK if res.status.value == "converged" else EXIT_CHECK_FAILED
 

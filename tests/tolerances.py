@@ -110,3 +110,12 @@ BROWSER_CORNER_PX = 12
 # eps|J|/h ~ 2e-12, truncation h²|J'''| ~ 1e-8).
 HESSIAN_FD_STEP = 1e-4
 HESSIAN_FD_ATOL = 1e-6
+# Pink beside qpcom (comparisons/peers_spatial.py, issue 13 item 8). On an inside goal of
+# talos-standing Pink + DAQP stops (|v dt| <= 1e-8) with its CoM within 7.1e-7 m of the
+# goal (soft soles; 7e-17 hard): DAQP's own tolerances end the run, not the geometry.
+PEERS_INSIDE_ATOL = 1e-5
+# The soles' drift at that point (cost 1e4 soft: 3e-15 measured; hard: 1e-16).
+PEERS_SOFT_DRIFT_ATOL = 1e-9
+# Pink's configuration limit keeps the box only to the QP back end's primal tolerance:
+# 9e-7 rad measured with DAQP holding the soles as constraints, 1e-5 with ProxQP.
+PEERS_BOX_ATOL = 1e-5

@@ -424,19 +424,22 @@ class RobotFrames:
             fids.append(extra)
         blocks = []
         if self._jcom is None:
-            blocks.append(np.asarray(pin.jacobianCenterOfMass(m, data, False), dtype=float))
+            jcom = pin.jacobianCenterOfMass(m, data, False)  # (3,) when nv == 1
+            blocks.append(np.asarray(jcom, dtype=float).reshape(3, m.nv))
             if self._com is None:
                 self._com = np.array(data.com[0], dtype=float)
         for fid in fids:
             M = pin.updateFramePlacement(m, data, fid)
             if fid not in self._poses:
                 self._poses[fid] = pin.SE3(M)
-            blocks.append(np.asarray(pin.getFrameJacobian(m, data, fid, pin.LOCAL), dtype=float))
+            Jf = pin.getFrameJacobian(m, data, fid, pin.LOCAL)
+            blocks.append(np.asarray(Jf, dtype=float).reshape(6, m.nv))
         if not blocks:
             return
         J = np.vstack(blocks) if len(blocks) > 1 else blocks[0]
         if r._curved_blocks:
             T = np.asarray(pin.dIntegrate(m, r.anchor, self.q, pin.ArgumentPosition.ARG1))
+            T = T.reshape(m.nv, m.nv)
             J = J.copy() if len(blocks) == 1 else J
             for a, b in r._curved_blocks:
                 J[:, a:b] = J[:, a:b] @ T[a:b, a:b]

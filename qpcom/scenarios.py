@@ -439,6 +439,7 @@ PLANAR_SCENARIOS: dict[str, Callable[[], Scenario]] = {
 
 STANDING_SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "talos-standing": talos_standing,
+    "human-standing": human_standing,
 }
 """The standing figures in 3-D (need the ``robots`` extra)."""
 

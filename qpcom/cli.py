@@ -28,20 +28,13 @@ from typing import Any
 import numpy as np
 
 from qpcom.driver import METHODS, solve
-from qpcom.errors import (
-    InvalidInputError,
-    OptionalDependencyError,
-    QpcomError,
-    SolverNotInstalledError,
-    UnknownNameError,
-)
-from qpcom.harness.compare import DEFAULT_GOALS, DEFAULT_SCENARIOS, compare
+from qpcom.errors import InvalidInputError, QpcomError, SolverNotInstalledError, UnknownNameError
+from qpcom.harness.compare import DEFAULT_GOALS, compare
 from qpcom.harness.records import load_comparison
 from qpcom.harness.spatial import (
     ROW_COLUMNS,
     compare_spatial,
     default_runs,
-    is_spatial,
     spatial_json,
     spatial_markdown,
 )
@@ -61,7 +54,7 @@ from qpcom.methods.qp.backends import DEFAULT_BACKEND, make_backend
 from qpcom.region.border import PROTOCOLS, moved_level
 from qpcom.region.spatial import GROUND_PROTOCOLS
 from qpcom.robot import RobotModel
-from qpcom.scenarios import SCENARIOS, scenario
+from qpcom.scenarios import SCENARIOS, STANDING_SCENARIOS, scenario
 from qpcom.viz.figures import save_figures
 from qpcom.viz.interactive import launch_interactive
 
@@ -301,7 +294,7 @@ def _run_compare(args: argparse.Namespace) -> int:
         parser.error(f"argument --jobs: expected an integer >= 1, got {args.jobs}")
     if args.out:
         _probe_writable(parser, "--out", args.out)
-    planar, standing = _partition(parser, _split(args.scenario))
+    planar, standing = _partition(_split(args.scenario))
     if planar and standing and args.format != "md":
         parser.error(
             "argument --scenario: planar and standing scenarios print different tables; "
@@ -363,28 +356,16 @@ def _run_compare(args: argparse.Namespace) -> int:
     return code
 
 
-def _partition(
-    parser: argparse.ArgumentParser, names: list[str] | None
-) -> tuple[list[str], list[str]]:
-    """Split scenario names into planar and standing (spatial) ones.
+def _partition(names: list[str] | None) -> tuple[list[str] | None, list[str]]:
+    """Split scenario names into planar ones (``None``: compare's default) and standing ones.
 
-    Without names: every planar scenario of the default list (a standing one runs only
-    when named). A named standing scenario whose optional dependencies are missing exits
-    2 with the install hint; unknown names stay planar (``compare`` names them).
+    The standing ones are those of :data:`qpcom.scenarios.STANDING_SCENARIOS`; they run
+    only when named.
     """
-    planar: list[str] = []
-    standing: list[str] = []
-    for name in names or list(DEFAULT_SCENARIOS):
-        if name not in SCENARIOS:
-            planar.append(name)
-            continue
-        try:
-            sc = scenario(name)
-        except OptionalDependencyError as e:
-            if names:
-                parser.error(f"argument --scenario: {name!r}: {e}")
-            continue
-        (standing if is_spatial(sc) else planar).append(name)
+    if names is None:
+        return None, []
+    planar = [n for n in names if n not in STANDING_SCENARIOS]
+    standing = [n for n in names if n in STANDING_SCENARIOS]
     return planar, standing
 
 

@@ -125,3 +125,7 @@ SPATIAL_LP_CONVERGED_ATOL = 1e-9
 # The independent reference (Pinocchio + SLSQP) and qpcom agree on a border point to this
 # [m] (the brief's 1e-6; measured 2.5e-10 on the goal where both settle on one point).
 SPATIAL_REFERENCE_ATOL = 1e-6
+# Sole footprints of the spatial figures (issue 13 item 6): the projection of a 2 cm thick
+# collision box whose sole is tilted by a few mrad adds about 0.02·sin(tilt)/0.21 of its
+# area (2.6e-4 measured on Talos's half_sitting); a flat FootSize rectangle is exact.
+SOLE_AREA_RTOL = 1e-3

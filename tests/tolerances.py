@@ -125,6 +125,12 @@ SPATIAL_LP_CONVERGED_ATOL = 1e-9
 # The independent reference (Pinocchio + SLSQP) and qpcom agree on a border point to this
 # [m] (the brief's 1e-6; measured 2.5e-10 on the goal where both settle on one point).
 SPATIAL_REFERENCE_ATOL = 1e-6
+# Standing figures (issue 13 targets): feet held to 1e-9 m and rad (each entry of the
+# log6 pose error), chart coordinates within the joint box to 1e-12, first-order
+# stationarity (the driver's measure and the independent LP's optimum) to 1e-7.
+STANDING_HELD_ATOL = 1e-9
+STANDING_LIMIT_ATOL = 1e-12
+STANDING_STATIONARITY = 1e-7
 # Sole footprints of the spatial figures (issue 13 item 6): the projection of a 2 cm thick
 # collision box whose sole is tilted by a few mrad adds about 0.02·sin(tilt)/0.21 of its
 # area (2.6e-4 measured on Talos's half_sitting); a flat FootSize rectangle is exact.

@@ -1,0 +1,148 @@
+"""Standing figures in 3-D (issue 13 item 3): every method on talos-standing and
+human-standing, both feet held, the CoM's ground goal 1 m away in four directions and
+inside the region; feet held, limits kept, stationary (checked by an independent LP)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+pytest.importorskip("pinocchio")
+
+import qpcom  # noqa: E402
+from qpcom.tasks import TaskGroup  # noqa: E402
+from tests.tolerances import (  # noqa: E402
+    STANDING_HELD_ATOL,
+    STANDING_LIMIT_ATOL,
+    STANDING_STATIONARITY,
+)
+
+SCENARIOS = ("talos-standing", "human-standing")
+OUTSIDE = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))  # 1 m from the start CoM
+INSIDE = ((0.02, 0.01), (-0.01, 0.015))
+GOALS = OUTSIDE + INSIDE
+
+# (method, backend, formulation): every CIC method and every QP back end x formulation
+# ("hierarchical" is DAQP's native mode only).
+CONFIGS = (
+    ("naive", None, None),
+    ("cic", None, None),
+    ("cic-clamp", None, None),
+    ("cic-active", None, None),
+    ("qp", "proxsuite", "prioritized"),
+    ("qp", "proxsuite", "weighted"),
+    ("qp", "osqp", "prioritized"),
+    ("qp", "osqp", "weighted"),
+    ("qp", "daqp", "prioritized"),
+    ("qp", "daqp", "weighted"),
+    ("qp", "daqp", "hierarchical"),
+)
+# The issue's targets: these must report "converged".
+TARGETS = tuple(c for c in CONFIGS if c[0] == "cic-active" or c[1] in ("proxsuite", "daqp"))
+HEAVY = bool(os.environ.get("QPCOM_HEAVY"))
+"""QPCOM_HEAVY=1 runs every configuration on every goal (about a minute on two cores)."""
+
+
+def goals_of(config: tuple) -> tuple:
+    """The goals a configuration is run on.
+
+    Every goal for cic-active (and for all under :data:`HEAVY`); two outside goals and
+    one inside for the prioritized ProxSuite and DAQP routes (between them, every
+    direction); one outside (a direction per configuration) and one inside for the rest.
+    """
+    k = CONFIGS.index(config)
+    if HEAVY or config[0] == "cic-active":
+        return GOALS
+    if config in (("qp", "proxsuite", "prioritized"), ("qp", "daqp", "prioritized")):
+        return (OUTSIDE[k % 4], OUTSIDE[(k + 2) % 4], INSIDE[k % 2])
+    return (OUTSIDE[k % 4], INSIDE[k % 2])
+
+
+@pytest.fixture(scope="module", params=SCENARIOS)
+def standing(request) -> qpcom.Scenario:
+    return qpcom.scenario(request.param)
+
+
+def lp_stationarity(model, tasks, q) -> float:
+    """min ∇f·d over J_held d = 0, |d|∞ <= 1, d >= 0 at a lower and <= 0 at an upper limit.
+
+    ``f = ½|e_CoM|²``; zero at a first-order stationary point on the held manifold,
+    negative (a descent direction that keeps the feet) elsewhere (SPEC section 8).
+    """
+    x = model.check_posture(q)
+    fr = model.frames(x)
+    held, com = tasks[0], tasks[-1]
+    grad = -com.jacobian(model, fr).T @ com.error(model, fr)
+    at_lo, at_hi = x <= model.lower + STANDING_LIMIT_ATOL, x >= model.upper - STANDING_LIMIT_ATOL
+    bounds = [(0.0 if lo else -1.0, 0.0 if hi else 1.0) for lo, hi in zip(at_lo, at_hi)]
+    Jh = held.jacobian(model, fr)
+    res = linprog(grad, A_eq=Jh, b_eq=np.zeros(Jh.shape[0]), bounds=bounds, method="highs")
+    assert res.status == 0, res.message
+    return float(res.fun)
+
+
+def test_scenario_shape(standing):
+    """Both feet held as one level (a TaskGroup of two 6-D FrameTasks), then the CoM on x, y."""
+    held, com = standing.tasks
+    assert isinstance(held, TaskGroup) and len(held.tasks) == 2
+    assert all(t.target.shape == (4, 4) for t in held.tasks)
+    assert com.axes == "xy"
+    robot = standing.model
+    robot.check_posture(standing.q0, within_limits=True)
+    z = [robot.frame_pose(standing.q0, t.frame)[2, 3] for t in held.tasks]
+    assert abs(z[0] - z[1]) <= STANDING_HELD_ATOL
+
+
+def test_human_feet_flat_on_the_ground():
+    """human-standing: z up, feet flat and parallel, soles on z = 0, CoM between the feet."""
+    from qpcom.scenarios import HUMAN_SOLE_DEPTH
+
+    sc = qpcom.scenario("human-standing")
+    robot = sc.model
+    left, right = (robot.frame_pose(sc.q0, f) for f in ("left_foot", "right_foot"))
+    for M in (left, right):
+        # the foot's x axis forward, its (URDF) y axis up: flat
+        np.testing.assert_allclose(M[:3, 0], [1.0, 0.0, 0.0], atol=STANDING_HELD_ATOL)
+        np.testing.assert_allclose(M[:3, 1], [0.0, 0.0, 1.0], atol=STANDING_HELD_ATOL)
+        assert abs(M[2, 3] - HUMAN_SOLE_DEPTH) <= STANDING_HELD_ATOL
+    assert left[1, 3] > 0 > right[1, 3]  # left foot on +y
+    com = robot.com(sc.q0)
+    assert right[1, 3] < com[1] < left[1, 3] and com[2] > 0.8
+    # off every limit: no straight (singular, at-limit) knee or elbow
+    x = robot.check_posture(sc.q0)
+    assert np.all(x > robot.lower) and np.all(x < robot.upper)
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda c: "-".join(p for p in c if p is not None))
+def test_every_method_standing(standing, config):
+    method, backend, formulation = config
+    qp = {"backend": backend, "formulation": formulation} if backend else {}
+    robot = standing.model
+    c0 = standing.tasks[-1].goal
+    failures = []
+    for d in goals_of(config):
+        goal = c0 + np.asarray(d)
+        tasks = standing.with_com_goal(goal)
+        res = qpcom.solve(robot, tasks, standing.q0, method=method, **standing.solve_options, **qp)
+        x = robot.check_posture(res.q)
+        fr = robot.frames(x)
+        held = max(float(np.abs(t.error(robot, fr)).max()) for t in tasks[0].tasks)
+        below = float(np.max(robot.lower - x))
+        above = float(np.max(x - robot.upper))
+        lp = lp_stationarity(robot, tasks, res.q)
+        ok = (
+            held <= STANDING_HELD_ATOL
+            and max(below, above) <= STANDING_LIMIT_ATOL
+            and res.max_stationarity <= STANDING_STATIONARITY
+            and lp >= -STANDING_STATIONARITY
+            and (config not in TARGETS or res.converged)
+        )
+        if not ok:
+            failures.append(
+                f"goal {d}: {res.status.value}, held {held:.2e}, limits {max(below, above):.2e}, "
+                f"stationarity {res.max_stationarity:.2e}, LP {lp:.2e}"
+            )
+    assert not failures, "; ".join(failures)

@@ -187,20 +187,30 @@ def _unpack(data) -> dict[str, list[StepProblem]]:
     return out
 
 
+def _exact(info: dict) -> bool:
+    """Whether every level of a step is certified at round-off (``Certificate.exact``)."""
+    return all(
+        max(lv["primal"], lv["dual"], lv["complementarity"]) <= 1e-15 * lv["scale"]
+        for lv in info.get("levels", ())
+    )
+
+
 def _run(backend: str, formulation: str, sequences: dict[str, list[StepProblem]]):
-    """Steps (concatenated) and verdicts of the route over every sequence.
+    """Steps (concatenated), verdicts and exactness of the route over every sequence.
 
     One step solver per sequence, run over its problems in order as a solve runs them;
-    a failed step's joints are NaN.
+    a failed step's joints are NaN; ``exact``: every level of the step certified at
+    round-off (:func:`_exact`).
     """
-    dq, ok = [], []
+    dq, ok, exact = [], [], []
     for problems in sequences.values():
         solver = make_qp_solver(backend, formulation)
         for p in problems:
             sol = solver(p)
             dq.append(sol.dq if sol.ok else np.full(p.n, np.nan))
             ok.append(sol.ok)
-    return np.concatenate(dq), np.array(ok)
+            exact.append(sol.ok and _exact(sol.info))
+    return np.concatenate(dq), np.array(ok), np.array(exact)
 
 
 def freeze(path: Path) -> None:
@@ -208,9 +218,8 @@ def freeze(path: Path) -> None:
     data = _pack(build_sequences())
     frozen = _unpack(data)
     for backend, formulation in ROUTES:
-        data[f"{backend}/{formulation}/dq"], data[f"{backend}/{formulation}/ok"] = _run(
-            backend, formulation, frozen
-        )
+        key = f"{backend}/{formulation}/"
+        data[key + "dq"], data[key + "ok"], data[key + "exact"] = _run(backend, formulation, frozen)
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(path, **data)
 
@@ -224,12 +233,29 @@ def reference():
 
 @pytest.mark.parametrize(("backend", "formulation"), ROUTES, ids=[f"{b}-{f}" for b, f in ROUTES])
 def test_warm_steps_equal_the_frozen_cold_steps(reference, backend, formulation):
+    """Every step equals the cold path's to 1e-12, or is a certified improvement on it.
+
+    A step may differ only where the cold path kept a level whose certificate was not at
+    round-off (a polished candidate merely within the acceptance thresholds) and the new
+    step's every level is certified at round-off: it is then the exact minimiser, which
+    the cold step was not (measured: 6e-11 on ProxSuite's arm20-fixed-end steps, where
+    the warm active set is exact and the cold polish kept a dual residual of 1e-11).
+    """
     if backend not in installed_backends():
         pytest.skip(f"{backend} not installed")
-    dq, ok = _run(backend, formulation, _unpack(reference))
-    np.testing.assert_array_equal(ok, reference[f"{backend}/{formulation}/ok"])
-    np.testing.assert_allclose(
-        dq, reference[f"{backend}/{formulation}/dq"], rtol=0, atol=EXACT_ATOL
+    key = f"{backend}/{formulation}/"
+    sequences = _unpack(reference)
+    dq, ok, exact = _run(backend, formulation, sequences)
+    np.testing.assert_array_equal(ok, reference[key + "ok"])
+    n = [p.n for problems in sequences.values() for p in problems]
+    step = np.repeat(np.arange(len(n)), n)  # the step of each joint entry
+    same = np.abs(dq - reference[key + "dq"]) <= EXACT_ATOL
+    same |= np.isnan(dq) & np.isnan(reference[key + "dq"])
+    improved = exact & ~reference[key + "exact"]
+    differs = np.unique(step[~same])
+    assert improved[differs].all(), (
+        f"steps {differs[~improved[differs]].tolist()} differ by more than {EXACT_ATOL} "
+        "without being a certified improvement"
     )
 
 

@@ -66,7 +66,9 @@ from qpcom.methods.pseudoinverse import null_basis
 from qpcom.methods.qp.backends import check_preset, make_backend, versions
 from qpcom.methods.qp.backends.base import Backend, LevelQP, QPAnswer
 from qpcom.methods.qp.levels import (
+    WARM_STATUS,
     LevelResult,
+    WarmSets,
     accept,
     failed_level,
     sign_multipliers,
@@ -101,7 +103,8 @@ class RouteOutcome:
         failed one when not ``ok``).
     projected_away : per projected level, the bound violation its projection removed.
     ok : whether every level was accepted.
-    passes : QP solves (one per level, or one for a single-call route).
+    passes : QP solves: one per level the back end solved (a level kept from the previous
+        step's active set costs none), or one for a single-call route.
     solver_seconds : the solver's wall time over the route [s].
     posture_fallback : why the posture level failed, when it did: the step is then the
         task levels' step (the posture level is a regulariser), the failed posture level
@@ -247,16 +250,24 @@ def _cascade(
         away.append(viol)
     if solver_seconds is None:
         solver_seconds = float(sum(lv.seconds for lv in levels))
-    return RouteOutcome(dq, tuple(levels), tuple(away), ok, len(levels), solver_seconds, fallback)
+    solves = sum(lv.status != WARM_STATUS for lv in levels)
+    return RouteOutcome(dq, tuple(levels), tuple(away), ok, solves, solver_seconds, fallback)
 
 
-def _prioritized(problem: StepProblem, backend: Backend, preset: dict[str, Any]) -> RouteOutcome:
+def _prioritized(
+    problem: StepProblem, backend: Backend, preset: dict[str, Any], warm: WarmSets | None
+) -> RouteOutcome:
     return _cascade(
-        problem, _null_bases(problem), lambda k, lv: solve_level(backend, lv, preset, k), preset
+        problem,
+        _null_bases(problem),
+        lambda k, lv: solve_level(backend, lv, preset, k, warm),
+        preset,
     )
 
 
-def _weighted(problem: StepProblem, backend: Backend, preset: dict[str, Any]) -> RouteOutcome:
+def _weighted(
+    problem: StepProblem, backend: Backend, preset: dict[str, Any], warm: WarmSets | None
+) -> RouteOutcome:
     n = problem.n
     lb, ub = problem.lb, problem.ub
     H = np.zeros((n, n))
@@ -269,11 +280,12 @@ def _weighted(problem: StepProblem, backend: Backend, preset: dict[str, Any]) ->
     if problem.posture is not None:
         H.flat[:: n + 1] += problem.posture_weight
         g -= problem.posture_weight * np.asarray(problem.posture, float)
-    res = solve_level(backend, LevelQP(H, g, None, lb, ub), preset)
+    res = solve_level(backend, LevelQP(H, g, None, lb, ub), preset, 0, warm)
+    solves = int(res.status != WARM_STATUS)
     if not res.ok:
-        return RouteOutcome(np.zeros(n), (res,), (), False, 1, res.seconds)
+        return RouteOutcome(np.zeros(n), (res,), (), False, solves, res.seconds)
     dq, viol = _project(res.y, lb, ub, res.z)
-    return RouteOutcome(dq, (res,), (viol,), True, 1, res.seconds)
+    return RouteOutcome(dq, (res,), (viol,), True, solves, res.seconds)
 
 
 def _hierarchy_rho(lam: float, kind: str) -> float:
@@ -285,7 +297,9 @@ def _hierarchy_rho(lam: float, kind: str) -> float:
     return HIERARCHY_TASK_RHO * max(lam * lam, HIERARCHY_TASK_RHO_FLOOR)
 
 
-def _hierarchical(problem: StepProblem, backend: Backend, preset: dict[str, Any]) -> RouteOutcome:
+def _hierarchical(
+    problem: StepProblem, backend: Backend, preset: dict[str, Any], warm: WarmSets | None
+) -> RouteOutcome:
     """Solve the prioritized step through DAQP's hierarchy (module docstring), certified.
 
     Each level's QP of the prioritized route, re-derived at the steps kept so far, is
@@ -381,7 +395,9 @@ def _hierarchical(problem: StepProblem, backend: Backend, preset: dict[str, Any]
     return outcome
 
 
-_ROUTES: dict[str, Callable[[StepProblem, Backend, dict[str, Any]], RouteOutcome]] = {
+_ROUTES: dict[
+    str, Callable[[StepProblem, Backend, dict[str, Any], WarmSets | None], RouteOutcome]
+] = {
     "prioritized": _prioritized,
     "weighted": _weighted,
     "hierarchical": _hierarchical,
@@ -398,7 +414,7 @@ def _project(
     """
     below = lb - dq
     above = dq - ub
-    b_max, a_max = float(below.max()), float(above.max())
+    b_max, a_max = float(np.maximum.reduce(below)), float(np.maximum.reduce(above))
     violation = max(b_max, a_max, 0.0)
     if b_max < -SNAP_ATOL and a_max < -SNAP_ATOL:
         # every joint strictly inside, none within the snapping distance: the clip and
@@ -469,6 +485,7 @@ class QPStepSolver:
         self.tolerance = tolerance
         self._route = _ROUTES[formulation]
         self._preset = preset
+        self._warm: WarmSets = {}
         self.tolerance_values = {
             "accept_primal": preset["accept_primal"],
             "accept_dual": preset["accept_dual"],
@@ -489,7 +506,7 @@ class QPStepSolver:
             ``posture_fallback`` when the posture level failed.
         """
         t0 = time.perf_counter()
-        outcome = self._route(problem, self.backend, self._preset)
+        outcome = self._route(problem, self.backend, self._preset, self._warm)
         info = {
             "backend": self.backend.name,
             "formulation": self.formulation,

@@ -46,6 +46,7 @@ from qpcom.methods.qp.thresholds import (
 
 __all__ = [
     "ACCEPTED",
+    "WARM_STATUS",
     "Certificate",
     "LevelResult",
     "accept",
@@ -54,12 +55,17 @@ __all__ = [
     "refine_active_set",
     "sign_multipliers",
     "solve_level",
+    "warm_level",
+    "WarmSets",
     "worst",
 ]
 
-ACCEPTED = ("solver", "active set", "refined active set")
+_max, _min = np.maximum.reduce, np.minimum.reduce
+
+ACCEPTED = ("solver", "active set", "refined active set", "warm active set")
 """Which candidate a level kept: the solver's answer, the exact solve on the solver's
-active set, or the active-set refinement's KKT point."""
+active set, the active-set refinement's KKT point, or the exact solve on the previous
+step's active set (:func:`warm_level`, the solver not called)."""
 
 
 def worst(*values: float) -> float:
@@ -204,13 +210,14 @@ def certify(
     slacks : ``level.slacks(y)`` when already computed.
     """
     _, slack_lo, slack_hi = level.slacks(y) if slacks is None else slacks
-    primal = worst(-float(slack_lo.min()), -float(slack_hi.min()), 0.0) if slack_lo.size else 0.0
+    # (ufunc reductions: the ndarray methods cost a Python wrapper call each)
+    primal = worst(-float(_min(slack_lo)), -float(_min(slack_hi)), 0.0) if slack_lo.size else 0.0
     grad = level.H.dot(y)
     grad += level.g
     if z is None:
         act_lo = slack_lo <= ACTIVE_ATOL
         z = sign_multipliers(level, grad, act_lo, (slack_hi <= ACTIVE_ATOL) & ~act_lo)
-    if not z.any():
+    if not np.count_nonzero(z):
         # no multiplier: stationarity is the gradient itself and the complementarity is
         # zero, what the general formulas below give for z = 0, for less work
         stat = grad
@@ -229,7 +236,7 @@ def certify(
         near = np.minimum(slack_lo, slack_hi)
         np.minimum(near, ACTIVE_ATOL, out=near)
         comp = float(np.abs(zc).dot(np.maximum(near, 0.0, out=near)))
-    return Certificate(primal, float(np.abs(stat).max()) if stat.size else 0.0, comp, level.scale)
+    return Certificate(primal, float(_max(np.abs(stat))) if stat.size else 0.0, comp, level.scale)
 
 
 def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -262,9 +269,8 @@ def _box_polish(
     ai = act.nonzero()[0]
     if not ai.size:
         return _spd_solve(H, -g), z
-    b = np.where(act_lo, level.lo, level.hi)[ai]
-    y = np.zeros(level.p)
-    y[ai] = b
+    y = np.where(act_lo, level.lo, level.hi)  # the free rows' entries are replaced below
+    b = y[ai]
     fi = (~act).nonzero()[0]
     if fi.size:
         H_F = H[fi]  # the free rows; H_F[:, fi] = H_FF, H_F[:, ai] = H_FA
@@ -495,7 +501,7 @@ def accept(
             # an answer off its bounds by more than round-off cannot be exact: the polish
             # (or, failing it, the certificate at the end) without a certificate first
             _, slack_lo, slack_hi = slacks
-            off = -min(float(slack_lo.min(initial=0.0)), float(slack_hi.min(initial=0.0)))
+            off = -min(float(_min(slack_lo)), float(_min(slack_hi)), 0.0) if level.rows else 0.0
             if off <= EXACT * level.scale:
                 cert = certify(level, y, z, slacks)
     else:
@@ -534,18 +540,80 @@ def accept(
     )
 
 
+WarmSets = dict[tuple[int, tuple[int, int | None]], tuple[np.ndarray, np.ndarray]]
+"""A step solver's memory of each level's last active set: ``(slot, shape) -> (at lo, at hi)``."""
+
+WARM_STATUS = "not called: the previous step's active set is optimal"
+"""Status of a level kept from the previous step's active set (:func:`warm_level`)."""
+
+
+def warm_level(level: LevelQP, at_lo: np.ndarray, at_hi: np.ndarray) -> LevelResult | None:
+    """Solve a level exactly on a known active set; keep it only if its certificate is exact.
+
+    ``at_lo``, ``at_hi`` (r,) mark the rows held on ``lo`` and on ``hi`` (the previous
+    step's active set of this level). The candidate is the polish's exact solve on that
+    set; with residuals at round-off (:attr:`Certificate.exact`: every row within its
+    bounds, every multiplier of its row's sign, stationarity at round-off) it is the
+    level's minimiser (the KKT point of a convex QP; the unique one for ``H ≻ 0``), the
+    very candidate the polish would keep after a solver found that set. ``None`` when it
+    is not exact: the solver then solves the level.
+    """
+    act = at_lo | at_hi
+    if level.C is None:
+        y, z = _box_polish(level, at_lo, act)
+    else:
+        y, z = _rows_polish(level, at_lo, act)
+    cert = certify(level, y, z)
+    if not cert.exact:
+        return None
+    return LevelResult(y, z, cert, True, "warm active set", WARM_STATUS, False, 0, 0.0, {})
+
+
+def _remember(warm: WarmSets, key: tuple[int, tuple[int, int | None]], level: LevelQP,
+              res: LevelResult) -> None:  # fmt: skip
+    """Keep the active set of an accepted level whose multipliers are exact.
+
+    The rows with a multiplier on a finite bound: ``z < 0`` at ``lo``, ``z > 0`` at ``hi``
+    (a polished candidate's, or an exact answer's); nothing for any other level.
+    """
+    z = res.z
+    if not res.ok or z is None or not (res.polished or res.certificate.exact):
+        warm.pop(key, None)
+        return
+    warm[key] = ((z < 0) & (level.lo > -np.inf), (z > 0) & (level.hi < np.inf))
+
+
 def solve_level(
-    backend: Backend, level: LevelQP, preset: dict[str, Any], slot: int = 0
+    backend: Backend,
+    level: LevelQP,
+    preset: dict[str, Any],
+    slot: int = 0,
+    warm: WarmSets | None = None,
 ) -> LevelResult:
     """Solve ``level`` with ``backend`` and certify the answer (:func:`accept`).
 
     ``slot`` is the back end's warm-start slot (the level's index in the step,
-    :meth:`~qpcom.methods.qp.backends.base.Backend.solve`). The back end's call is
-    contained: whatever it raises is a :func:`failed_level` whose status is the exception
-    (``"RuntimeError: ..."``), never an exception of the step.
+    :meth:`~qpcom.methods.qp.backends.base.Backend.solve`). With ``warm`` (a step
+    solver's memory, updated here) and the polish on, the level's active set at the
+    previous step is tried first (:func:`warm_level`): at a border, where one step's
+    active set is the next one's, the level is then kept without calling the solver. The
+    back end's call is contained: whatever it raises is a :func:`failed_level` whose
+    status is the exception (``"RuntimeError: ..."``), never an exception of the step.
     """
+    key = (slot, level.shape_key)
+    if warm is not None and preset["polish"]:
+        prev = warm.get(key)
+        if prev is not None:
+            res = warm_level(level, *prev)
+            if res is not None:
+                return res
     try:
         answer = backend.solve(level, slot)
     except Exception as e:  # noqa: BLE001 - any back-end failure is a failed level
+        if warm is not None:
+            warm.pop(key, None)
         return failed_level(level, f"{type(e).__name__}: {e}")
-    return accept(level, answer, preset, backend.exact_answers)
+    res = accept(level, answer, preset, backend.exact_answers)
+    if warm is not None:
+        _remember(warm, key, level, res)
+    return res

@@ -49,9 +49,10 @@ class LevelQP:
 
     def __post_init__(self) -> None:
         """Compute ``absmax`` and ``scale``."""
+        # (a ufunc reduction: the ndarray method costs a Python wrapper call)
         self.absmax = (
-            float(np.abs(self.H).max(initial=0.0)),
-            float(np.abs(self.g).max(initial=0.0)),
+            float(np.maximum.reduce(np.abs(self.H), axis=None)) if self.H.size else 0.0,
+            float(np.maximum.reduce(np.abs(self.g))) if self.g.size else 0.0,
         )
         self.scale = max(1.0, *self.absmax)
 

@@ -72,10 +72,8 @@ class ProxSuiteBackend(Backend):
     def _run(self, work: list[Any], level: LevelQP, fresh: bool, s: float) -> Any:
         qp, last_H, last_s = work
         lo, hi = self.finite(level.lo), self.finite(level.hi)
-        if fresh:
-            H = level.H / s
-        else:
-            H = None if (level.H is last_H and s == last_s) else level.H / s
+        unchanged = not fresh and level.H is last_H and s == last_s
+        H: np.ndarray | None = None if unchanged else level.H / s
         g = level.g / s
         call = qp.init if fresh else qp.update
         if level.C is None:
@@ -95,10 +93,10 @@ class ProxSuiteBackend(Backend):
         """
         t0 = time.perf_counter()
         key = (slot, level.shape_key)
-        work = self._work.get(key)
-        fresh = work is None
-        if fresh:
-            work = self._work[key] = self._new(level)
+        found = self._work.get(key)
+        fresh = found is None
+        work = self._new(level) if found is None else found
+        self._work[key] = work
         s = objective_scale(level)
         try:
             res = self._run(work, level, fresh, s)

@@ -15,7 +15,8 @@ import time
 from pathlib import Path
 
 import qpcom
-from qpcom.viz.spatial import standing_figures, trace_points
+from qpcom.region.spatial import trace_ground
+from qpcom.viz.spatial import standing_figures
 
 
 def main(
@@ -24,7 +25,7 @@ def main(
     """Trace the ground region of ``scenario`` and save its two figures in ``out_dir``."""
     sc = qpcom.scenario(scenario)
     t0 = time.perf_counter()
-    points = trace_points(sc, goals, radius=radius)
+    points = trace_ground(sc, K=goals, radius=radius)
     seconds = time.perf_counter() - t0
     paths = standing_figures(sc, out_dir, points)
     converged = sum(p.status == "converged" for p in points)

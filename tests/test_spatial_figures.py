@@ -17,6 +17,7 @@ from tolerances import SOLE_AREA_RTOL  # noqa: E402
 
 import qpcom  # noqa: E402
 from qpcom.errors import InvalidInputError  # noqa: E402
+from qpcom.region.spatial import polygon_area, trace_ground  # noqa: E402
 from qpcom.viz import figures, spatial  # noqa: E402
 from qpcom.viz.interactive.session import InteractiveSession  # noqa: E402
 from qpcom.viz.interactive.view import make_figure  # noqa: E402
@@ -28,13 +29,13 @@ TALOS_SOLE = (0.21, 0.13)  # the collision boxes of talos_reduced_box.urdf's ank
 @pytest.fixture(scope="module")
 def talos():
     sc = qpcom.scenario("talos-standing")
-    return sc, spatial.trace_points(sc, 6)
+    return sc, trace_ground(sc, K=6)
 
 
 @pytest.fixture(scope="module")
 def human():
     sc = qpcom.scenario("human-standing")
-    return sc, spatial.trace_points(sc, 4)
+    return sc, trace_ground(sc, K=4)
 
 
 def _labels(fig):
@@ -56,7 +57,7 @@ def test_talos_soles_are_the_collision_boxes_and_hold_the_start_com(talos):
     soles = spatial.sole_polygons(sc)
     assert set(soles) == {"left_sole_link", "right_sole_link"}
     for poly in soles.values():
-        assert spatial._area(poly) == pytest.approx(np.prod(TALOS_SOLE), rel=SOLE_AREA_RTOL)
+        assert polygon_area(poly) == pytest.approx(np.prod(TALOS_SOLE), rel=SOLE_AREA_RTOL)
     hull = spatial.support_polygon(soles)
     start = sc.model.com(sc.q0)[:2]
     assert MplPath(hull).contains_point(start)
@@ -89,7 +90,7 @@ def test_talos_ground_region_figure_has_the_expected_artists(talos):
     assert all(groups), "a point 1 m goal away is held back by some limit"
     texts = _legend_texts(fig)
     for g in set(groups):
-        assert any(t.startswith(spatial.group_label(g)) for t in texts)
+        assert any(t.startswith(spatial.group_label(g, sc.name)) for t in texts)
     point_labels = [t.get_text() for t in fig.axes[0].texts]
     assert point_labels == [str(i) for i in range(len(pts))]
     fig.canvas.draw()  # renders headless (Agg)
@@ -108,6 +109,9 @@ def test_binding_limits_are_joint_names_with_positive_multipliers(talos):
     assert spatial.group_label(()) == "no limit binds"
     assert spatial.joint_label("leg_left_4_joint") == "L knee"
     assert spatial.joint_label("left_knee_Z") == "left knee Z"
+    assert spatial.joint_label("left_ankle_Z", "human-standing") == "L ankle pitch"
+    assert spatial.joint_label("middle_lumbar_X", "human-standing") == "lumbar roll"
+    assert spatial.joint_label("left_clavicle_joint_X", "human-standing") == "L clavicle roll"
 
 
 def test_posture_figure_draws_3d_panels(talos):
@@ -155,7 +159,7 @@ def test_soles_of_an_unknown_scenario_need_a_size(talos):
         spatial.sole_polygons(other)
     soles = spatial.sole_polygons(other, foot=spatial.FootSize(0.1, 0.1, 0.05))
     for poly in soles.values():
-        assert spatial._area(poly) == pytest.approx(0.2 * 0.1, rel=SOLE_AREA_RTOL)
+        assert polygon_area(poly) == pytest.approx(0.2 * 0.1, rel=SOLE_AREA_RTOL)
 
 
 def test_planar_figures_refuse_a_robot_model(talos):
@@ -174,7 +178,7 @@ def test_human_standing_figures(human, tmp_path):
     soles = spatial.sole_polygons(sc)
     for poly in soles.values():
         foot = spatial.HUMAN_FOOT
-        assert spatial._area(poly) == pytest.approx(
+        assert polygon_area(poly) == pytest.approx(
             (foot.back + foot.front) * 2 * foot.half_width, rel=SOLE_AREA_RTOL
         )
     paths = spatial.standing_figures(sc, tmp_path, pts, postures=2)

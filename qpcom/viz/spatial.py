@@ -43,11 +43,12 @@ model has no collision geometry). The support polygon is the convex hull of the 
 from __future__ import annotations
 
 import math
+import re
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol, cast
+from typing import Any, Protocol
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -56,16 +57,14 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # type: ignore[import-untyped]
-from scipy.spatial import ConvexHull
 
-from qpcom.driver import solve
 from qpcom.errors import InvalidInputError
 from qpcom.optimality import LIMIT_ATOL, held_multipliers, limit_masks
-from qpcom.region.border import radial_goals
+from qpcom.region.spatial import convex_hull, polygon_area, trace_ground
 from qpcom.robot import RobotModel, load_pinocchio
 from qpcom.scenarios import Scenario, robot_data_dir
-from qpcom.tasks import FrameTask, Task
-from qpcom.validation import check_int, check_positive
+from qpcom.tasks import FrameTask, TaskGroup
+from qpcom.validation import check_int
 from qpcom.viz.drawing import LIMIT_COLOR
 
 __all__ = [
@@ -74,7 +73,6 @@ __all__ = [
     "FootSize",
     "HUMAN_FOOT",
     "SOLE_BOX_URDFS",
-    "TracedPoint",
     "binding_limits",
     "binding_group",
     "group_label",
@@ -82,7 +80,6 @@ __all__ = [
     "held_frames",
     "sole_polygons",
     "support_polygon",
-    "trace_points",
     "ground_region_figure",
     "posture_figure",
     "standing_figures",
@@ -139,6 +136,11 @@ TALOS_JOINTS: dict[str, str] = {
     "gripper_{s}_joint": "{S} gripper",
 }
 """Talos's URDF joint names (PAL Robotics' numbering) and what they are, ``{s}`` a side."""
+HUMAN_AXES: dict[str, str] = {"Z": "pitch", "X": "roll", "Y": "yaw"}
+"""The axis letters of ``human.urdf``'s joint names (``<side>_<part>_<axis>``): the URDF is
+y-up, x forward, so once ``human-standing`` turns it z-up its z axis is lateral (pitch),
+x forward (roll) and y vertical (yaw)."""
+_HUMAN_NAME = re.compile(r"^(left|right|middle)_(\w+)_([XYZ])$")
 _GLOSS = {
     pattern.format(s=side): gloss.format(S=side[0].upper())
     for pattern, gloss in TALOS_JOINTS.items()
@@ -177,22 +179,6 @@ class GroundPointLike(Protocol):
     configuration: Any
 
 
-@dataclass
-class TracedPoint:
-    """One solve towards a ground goal (what the figures read of a traced point).
-
-    Attributes
-    ----------
-    goal : (2,) ground goal of the CoM [m].
-    configuration : (nq,) final configuration.
-    status : the solver's status.
-    """
-
-    goal: np.ndarray
-    configuration: np.ndarray
-    status: str
-
-
 # --------------------------------------------------------------------------- inputs
 def _robot(scenario: Scenario) -> RobotModel:
     """Return the scenario's spatial model, or raise naming what came."""
@@ -207,20 +193,15 @@ def _robot(scenario: Scenario) -> RobotModel:
     return model
 
 
-def _members(task: Task) -> list[Task]:
-    """Return the tasks of one level: a group's members, or the task itself."""
-    inner = getattr(task, "tasks", None)
-    return list(inner) if inner is not None else [task]
-
-
 def held_frames(scenario: Scenario) -> list[str]:
     """Names of the frames the scenario holds (its :class:`FrameTask` s above the CoM level)."""
     k = scenario.com_level
     if k < 0:
         raise InvalidInputError(f"scenario: expected a CoM task in {scenario.name!r}, got none")
-    return [
-        t.frame for level in scenario.tasks[:k] for t in _members(level) if isinstance(t, FrameTask)
+    members = [
+        m for t in scenario.tasks[:k] for m in (t.tasks if isinstance(t, TaskGroup) else (t,))
     ]
+    return [t.frame for t in members if isinstance(t, FrameTask)]
 
 
 # --------------------------------------------------------------------------- binding limits
@@ -271,23 +252,31 @@ def binding_group(
     return tuple(sorted((n, s) for n, s, lam in bindings if lam >= fraction * top))
 
 
-def joint_label(name: str) -> str:
-    """Readable name of a URDF joint: Talos's from :data:`TALOS_JOINTS`, else tidied.
+def joint_label(name: str, scenario: str | None = None) -> str:
+    """Readable name of a URDF joint of a scenario.
 
-    ``"leg_left_4_joint"`` → ``"L knee"``; ``"left_knee_Z"`` → ``"left knee Z"``.
+    Talos's joints by :data:`TALOS_JOINTS`; ``human-standing``'s by :data:`HUMAN_AXES`
+    (``"left_ankle_Z"`` → ``"L ankle pitch"``); any other name tidied
+    (``"elbow_joint"`` → ``"elbow"``, underscores as spaces).
     """
     gloss = _GLOSS.get(name)
     if gloss is not None:
         return gloss
+    if scenario == "human-standing":
+        m = _HUMAN_NAME.match(name)
+        if m is not None:
+            side, part, axis = m.groups()
+            who = {"left": "L ", "right": "R ", "middle": ""}[side]
+            return f"{who}{part.replace('_joint', '').replace('_', ' ')} {HUMAN_AXES[axis]}"
     tidy = name[: -len("_joint")] if name.endswith("_joint") else name
     return tidy.replace("_", " ")
 
 
-def group_label(group: Sequence[tuple[str, str]]) -> str:
-    """Legend text of a group: ``"L ankle roll max + R ankle roll max"``; none: ``"no limit"``."""
+def group_label(group: Sequence[tuple[str, str]], scenario: str | None = None) -> str:
+    """Legend text of a group: ``"L ankle roll max + R ankle roll max"``; none: ``"no limit binds"``."""
     if not group:
         return "no limit binds"
-    return " + ".join(f"{joint_label(n)} {s.lower()}" for n, s in group)
+    return " + ".join(f"{joint_label(n, scenario)} {s.lower()}" for n, s in group)
 
 
 # --------------------------------------------------------------------------- soles
@@ -343,11 +332,6 @@ def collision_boxes(urdf: str | Path) -> dict[str, list[np.ndarray]]:
     return out
 
 
-def _hull(points: np.ndarray) -> np.ndarray:
-    """Vertices (h, 2) of the convex hull of ground points (k, 2), counter-clockwise."""
-    return points[ConvexHull(points).vertices]
-
-
 def _frame_pose(model: RobotModel, x: np.ndarray, fid: int) -> np.ndarray:
     return np.asarray(model.frames(x).placement(fid).homogeneous, dtype=float)
 
@@ -360,7 +344,7 @@ def _box_sole(model: RobotModel, x: np.ndarray, frame: str, boxes: dict) -> np.n
         if f.name in boxes and model.model.existFrame(f.name):
             M = _frame_pose(model, x, fid)
             pts = np.vstack([c @ M[:3, :3].T + M[:3, 3] for c in boxes[f.name]])
-            return _hull(pts[:, :2])
+            return convex_hull(pts[:, :2])
         fid = int(f.parentFrame)
     raise InvalidInputError(
         f"urdf: no collision box on the links that carry frame {frame!r}; pass foot=FootSize(...)"
@@ -427,43 +411,7 @@ def sole_polygons(
 
 def support_polygon(soles: dict[str, np.ndarray]) -> np.ndarray:
     """Support polygon (h, 2) [m]: the convex hull of the soles, counter-clockwise."""
-    return _hull(np.vstack(list(soles.values())))
-
-
-def _area(poly: np.ndarray) -> float:
-    """Area [m²] of a polygon (k, 2) in order (shoelace)."""
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
-# --------------------------------------------------------------------------- tracing
-def trace_points(
-    scenario: Scenario, k: int = 16, *, radius: float = 1.0, method: str = "cic-active"
-) -> list[TracedPoint]:
-    """Solve the scenario's stack for ``k`` radial ground goals ``radius`` around the start CoM.
-
-    Goals by :func:`qpcom.region.border.radial_goals` (centre the start CoM's ground
-    projection), every solve from ``scenario.q0`` with ``scenario.solve_options``.
-    """
-    model = _robot(scenario)
-    k = check_int("k", k, minimum=1)
-    radius = check_positive("radius", radius)
-    centre = model.com(scenario.q0)[:2]
-    goals = radial_goals(scenario, k, radius=radius, centre=centre)
-    out = []
-    for g in goals:
-        # cast: the driver takes spatial models, its annotation still names PlanarTree only
-        r = solve(
-            cast(Any, model),
-            scenario.with_com_goal(g),
-            scenario.q0,
-            method,
-            **scenario.solve_options,
-        )
-        out.append(
-            TracedPoint(np.array(g, dtype=float), np.asarray(r.q, dtype=float), str(r.status))
-        )
-    return out
+    return convex_hull(np.vstack(list(soles.values())))
 
 
 # --------------------------------------------------------------------------- figures
@@ -495,8 +443,8 @@ def ground_region_figure(
     ----------
     scenario : a standing scenario (a :class:`~qpcom.robot.RobotModel`).
     points : traced points in goal order, each with ``goal`` (2,) and ``configuration``
-        (nq,) (:class:`TracedPoint`, or the ground points of
-        :mod:`qpcom.region.spatial`).
+        (nq,) (the :class:`~qpcom.region.spatial.GroundPoint` s of
+        :func:`~qpcom.region.spatial.trace_ground`).
     reference : (k, 2) array-like, optional: reference border points [m], drawn as a
         dashed outline.
     support : soles ``{frame: (k, 2)}`` as :func:`sole_polygons` returns; default
@@ -595,7 +543,7 @@ def ground_region_figure(
             mfc=colour,
             mec="k",
             mew=0.5,
-            label=group_label(grp),
+            label=group_label(grp, scenario.name),
             zorder=5,
         )
     for i, c in enumerate(coms):
@@ -624,7 +572,7 @@ def ground_region_figure(
         zorder=7,
     )
 
-    area, sup = _area(coms), _area(hull)
+    area, sup = polygon_area(coms), polygon_area(hull)
     ax.set_title(
         f"{scenario.name}: CoM ground region, soles held ({len(points)} goals "
         f"{np.linalg.norm(goals - start, axis=1).mean():.2g} m around the start)\n"
@@ -655,7 +603,7 @@ def ground_region_figure(
             mfc=colour,
             mec="k",
             mew=0.5,
-            label=f"{group_label(grp)} ({sum(g == grp for g in groups)})",
+            label=f"{group_label(grp, scenario.name)} ({sum(g == grp for g in groups)})",
         )
         for grp, colour in colours.items()
     ]
@@ -872,7 +820,8 @@ def standing_figures(
     ----------
     scenario : a standing scenario.
     out_dir : folder of ``<name>-ground.png`` and ``<name>-postures.png`` (created).
-    points : traced points; default :func:`trace_points` with ``goals`` and ``radius``.
+    points : traced points; default :func:`~qpcom.region.spatial.trace_ground` of the
+        radial protocol with ``goals`` and ``radius`` (cic-active).
     postures : how many border postures to draw, spread around the start CoM.
     reference : (k, 2) reference border points for :func:`ground_region_figure`.
 
@@ -883,7 +832,7 @@ def standing_figures(
     model = _robot(scenario)
     postures = check_int("postures", postures, minimum=1)
     if points is None:
-        points = trace_points(scenario, goals, radius=radius)
+        points = trace_ground(scenario, K=goals, radius=radius)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     soles = sole_polygons(scenario)
@@ -897,7 +846,8 @@ def standing_figures(
         f"point {i} ({_direction(coms[i] - start)}): CoM {np.linalg.norm(coms[i] - start):.2f} m "
         "from the start\n"
         + group_label(
-            binding_group(binding_limits(scenario, points[i].goal, points[i].configuration))
+            binding_group(binding_limits(scenario, points[i].goal, points[i].configuration)),
+            scenario.name,
         )
         for i in picks
     ]

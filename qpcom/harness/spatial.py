@@ -18,10 +18,12 @@ limit violation, and the Hausdorff distance of the traced outline to the referen
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
@@ -230,6 +232,7 @@ def compare_spatial(
     protocol: str = "radial",
     reference_starts: int = 4,
     seed: int = 0,
+    reference_cache: str | Path | None = None,
     progress: TextIO | None = None,
     **options: Any,
 ) -> SpatialComparison:
@@ -244,6 +247,9 @@ def compare_spatial(
     inside : goals on the inside circle (0: none); inside_radius [m].
     protocol : ``"radial"`` or ``"continuation"`` (:func:`~qpcom.region.spatial.trace_ground`).
     reference_starts, seed : the reference's starts per goal and their seed.
+    reference_cache : a JSON file keeping the references between runs (read if it holds
+        this scenario, goal set, starts and seed with the same goals and start
+        configuration; written after each new reference).
     progress : a stream for one line per run (default silent).
     **options : driver settings over each scenario's ``solve_options``.
 
@@ -284,7 +290,7 @@ def compare_spatial(
             sets.append(("inside", ground_goals(sc, inside, radius=inside_radius)))
         cmp.references[sc.name] = {}
         for name, G in sets:
-            ref = ground_reference(sc, G, starts=reference_starts, seed=seed)
+            ref = _cached_reference(reference_cache, sc, name, G, reference_starts, seed)
             doc = ref.as_dict()
             doc.pop("configurations")
             cmp.references[sc.name][name] = doc
@@ -331,6 +337,28 @@ def compare_spatial(
                         file=progress,
                     )
     return cmp
+
+
+def _cached_reference(
+    path: str | Path | None, sc: Scenario, goal_set: str, G: np.ndarray, starts: int, seed: int
+) -> GroundReference:
+    """:func:`ground_reference`, read from or added to the JSON file ``path`` if given."""
+    if path is None:
+        return ground_reference(sc, G, starts=starts, seed=seed)
+    path = Path(path)
+    store = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+    key = f"{sc.name}|{goal_set}|{len(G)}|starts={starts}|seed={seed}"
+    doc = store.get(key)
+    if (
+        doc is not None
+        and np.allclose(doc["goals"], G, rtol=0.0, atol=1e-12)
+        and np.allclose(doc["q0"], sc.q0, rtol=0.0, atol=1e-12)
+    ):
+        return GroundReference.from_dict(doc)
+    ref = ground_reference(sc, G, starts=starts, seed=seed)
+    store[key] = {**ref.as_dict(), "q0": np.asarray(sc.q0, dtype=float).tolist()}
+    path.write_text(json.dumps(store, indent=0) + "\n", encoding="utf-8")
+    return ref
 
 
 def _environment() -> dict:

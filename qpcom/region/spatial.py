@@ -15,8 +15,9 @@ start CoM (protocols ``radial``: every goal from the start configuration;
 The reference (:func:`ground_reference`) solves the same problem without qpcom's solvers
 nor its kinematics wrapper: Pinocchio's forward kinematics, CoM and frame Jacobians,
 SLSQP (scipy) in the tangent coordinates ``x`` of ``q(x) = integrate(q_0, x)`` around the
-start ``q_0``, from ``x = 0`` and from seeded starts in the joint box; the best feasible
-point per goal is its border point ``p*(g)`` and ``d*(g) = |p*(g) − g|``.
+start ``q_0``, from ``x = 0``, from its own solution of the previous goal and from seeded
+starts in the joint box; the best feasible point per goal is its border point ``p*(g)``
+and ``d*(g) = |p*(g) − g|``.
 
 :func:`lp_stationarity` is SPEC section 8's independent first-order check: the optimal
 value of the linear program
@@ -71,6 +72,7 @@ __all__ = [
     "outline_hausdorff",
     "polygon_area",
     "region_extent",
+    "convex_hull",
 ]
 
 GROUND_PROTOCOLS = ("radial", "continuation")
@@ -445,16 +447,34 @@ class GroundReference:
     seconds: float
 
     def as_dict(self) -> dict:
-        """Return the reference as a dict of plain values (arrays as lists)."""
+        """Return the reference as a dict of plain values (arrays as lists, NaN kept)."""
         return {
             k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()
         }
 
+    @classmethod
+    def from_dict(cls, doc: dict) -> GroundReference:
+        """Rebuild a reference from :meth:`as_dict` (``None`` read as NaN)."""
+
+        def arr(key: str) -> np.ndarray:
+            return np.array(doc[key], dtype=float)
+
+        return cls(
+            goals=arr("goals").reshape(-1, 2),
+            points=arr("points").reshape(-1, 2),
+            distance=arr("distance"),
+            configurations=arr("configurations"),
+            held_error=arr("held_error"),
+            spread=arr("spread"),
+            starts=int(doc["starts"]),
+            seconds=float(doc["seconds"]),
+        )
+
 
 def _reference_one(
     kin: HeldKinematics, goal: np.ndarray, x0: np.ndarray, bounds: list
-) -> tuple[np.ndarray, float, float]:
-    """SLSQP from ``x0``: (configuration, ``|c − g|``, held error) of one start."""
+) -> tuple[np.ndarray, float, float, np.ndarray]:
+    """SLSQP from ``x0``: (configuration, ``|c − g|``, held error, ``x``) of one start."""
     memo: dict[bytes, tuple] = {}
 
     def at(x: np.ndarray) -> tuple:
@@ -492,7 +512,7 @@ def _reference_one(
             x[i] = min(max(x[i], a), b)
     q = kin.configuration(x)
     c = kin.com_xy(q)
-    return q, float(np.linalg.norm(c - goal)), kin.held_drift(q)
+    return q, float(np.linalg.norm(c - goal)), kin.held_drift(q), x
 
 
 def ground_reference(
@@ -509,8 +529,9 @@ def ground_reference(
     goals : (k, 2) array-like
         Ground goals [m].
     starts : int
-        SLSQP starts per goal: ``x = 0`` (the scenario's start) and ``starts − 1``
-        seeded ones (:data:`START_SPREAD`).
+        SLSQP starts per goal: ``x = 0`` (the scenario's start), the reference's own
+        solution of the previous goal (from the second goal on), and seeded ones
+        (:data:`START_SPREAD`) up to ``starts``.
     seed : int
         Seed of the starts.
     """
@@ -528,17 +549,19 @@ def ground_reference(
     confs = np.tile(kin.q0, (k, 1))
     herr = np.full(k, math.nan)
     spread = np.full(k, math.nan)
+    prev: np.ndarray | None = None
     for i, g in enumerate(G):
-        found: list[tuple[float, np.ndarray, float]] = []
-        for s in range(starts):
-            x0 = np.zeros(kin.nv) if s == 0 else START_SPREAD * rng.uniform(lo, hi)
-            q, d, e = _reference_one(kin, g, x0, bounds)
+        found: list[tuple[float, np.ndarray, float, np.ndarray]] = []
+        x0s = [np.zeros(kin.nv)] + ([prev] if prev is not None and starts > 1 else [])
+        x0s += [START_SPREAD * rng.uniform(lo, hi) for _ in range(starts - len(x0s))]
+        for x0 in x0s:
+            q, d, e, x = _reference_one(kin, g, x0, bounds)
             if e <= REFERENCE_FEASIBLE_ATOL:
-                found.append((d, q, e))
+                found.append((d, q, e, x))
         if not found:
             continue
         found.sort(key=lambda t: t[0])
-        d, q, e = found[0]
+        d, q, e, prev = found[0]
         pts[i], dist[i], confs[i], herr[i] = kin.com_xy(q), d, q, e
         others = [f[0] - d for f in found[1:] if f[0] - d > 1e-9]
         spread[i] = min(others) if others else (0.0 if len(found) > 1 else math.nan)

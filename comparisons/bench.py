@@ -6,7 +6,12 @@ Prints, with the versions, settings, tolerances and the machine:
    ``arm20`` against a bare numpy damped-least-squares step written here (error, kinetic
    Jacobian, 2x2 solve), as ratios measured in the same run; the same for ``arm3``;
    the median CIC inner passes per step on the radial border runs;
-2. (the QP step is ``comparisons/bench_qp.py``'s);
+2. the six rows of issue 11 at the ``arm20`` border (goal (0.3, 0.9), raw steps,
+   ``finish=None``): the bare step, the raw ``cic-active`` step at the converged border
+   posture and on the approach from the zero posture (200 steps), and the raw ``qp``
+   step with DAQP, ProxSuite and OSQP at the border, as ratios measured in the same
+   run, with the QP versions and settings (the QP step alone, without the driver, is
+   ``comparisons/bench_qp.py``'s);
 3. a 360-goal radial outline of ``arm20``, every point converged (stationarity at most
    1e-9), goal by goal and in the batched mode, and the largest distance between the two;
 4. the per-step time for chains of 3 to 200 joints with the fitted growth exponent;
@@ -17,6 +22,7 @@ Usage::
 
     python comparisons/bench.py                    # prints the table
     python comparisons/bench.py --markdown comparisons/results/bench.md
+    python comparisons/bench.py --border-only      # the issue 11 rows only
 
 Times are medians over repeated runs (wall clock, ``time.perf_counter``); CPU time is
 printed beside the outline times because the machine may be shared.
@@ -47,6 +53,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import qpcom  # noqa: E402
 from qpcom.batch import solve_batch  # noqa: E402
 from qpcom.methods.pseudoinverse import dls_pinv  # noqa: E402
+from qpcom.methods.qp.backends import installed_backends, native_settings, versions  # noqa: E402
 from qpcom.optimality import stationarity  # noqa: E402
 from qpcom.region.border import radial_goals  # noqa: E402
 from qpcom.scenarios import custom_scenario  # noqa: E402
@@ -241,6 +248,120 @@ def bench_steps(name: str, repeat: int) -> dict:
         "passes_fin_median": float(np.median(passes_fin)),
         "passes_fin_mean": float(np.mean(passes_fin)),
     }
+
+
+# ---------------------------------------------------------------- issue 11: the border
+BORDER_GOAL = np.array([0.3, 0.9])
+"""Issue 11's goal for arm20: far outside the region; 8 joints on a limit at the border."""
+
+QP_ROUTES = ("daqp", "proxsuite", "osqp")
+
+
+def bench_border(repeat: int, steps: int = 100, approach_steps: int = 200) -> dict:
+    """Issue 11's six rows in one run: per-step wall and CPU times of raw driver steps.
+
+    The border posture is the finished ``cic-active`` solve's. Every row but the bare
+    step is ``qpcom.solve(..., finish=None, tol=0, max_iters=steps)`` divided by its
+    steps: from the border posture for ``cic-active`` and each QP back end (prioritized
+    formulation, ``default`` tolerance preset), and from the zero posture
+    (``approach_steps``) for the approach. The blocks are interleaved (:func:`interleaved`).
+    """
+    sc = qpcom.scenario("arm20")
+    m = sc.model
+    tasks = [qpcom.CoMTask(BORDER_GOAL)]
+    border = qpcom.solve(m, tasks, sc.q0)
+    qb = border.q.copy()
+    bare = make_bare_step(m, BORDER_GOAL, DEFAULTS["damping"], DEFAULTS["max_step"])
+    calls = 1000
+    runs: dict = {}
+
+    def bare_block():
+        for _ in range(calls):
+            bare(qb)
+
+    def solve_with(key, q0, n, **opts):
+        def run():
+            runs[key] = qpcom.solve(m, tasks, q0, tol=0.0, max_iters=n, finish=None, **opts)
+
+        return run, n
+
+    fns = {
+        "bare": (bare_block, calls),
+        "cic-active border": solve_with("cic-active border", qb, steps),
+        "cic-active approach": solve_with("cic-active approach", sc.q0, approach_steps),
+    }
+    routes = [r for r in QP_ROUTES if r in installed_backends()]
+    for r in routes:
+        fns[f"qp {r}"] = solve_with(f"qp {r}", qb, steps, method="qp", backend=r)
+    t = interleaved(fns, repeat)
+    return {
+        "times": t,
+        "runs": runs,
+        "routes": routes,
+        "at_limits": len(border.at_limits),
+        "border_status": border.status.value,
+        "bare_check": bare_step_check(m, BORDER_GOAL, qb, bare),
+        "steps": steps,
+        "approach_steps": approach_steps,
+    }
+
+
+def report_border(b: dict, repeat: int) -> None:
+    """Print the issue 11 table of :func:`bench_border`."""
+    t, runs = b["times"], b["runs"]
+    bare, cic = t["bare"][0], t["cic-active border"][0]
+    out(
+        f"## Issue 11: raw steps at the arm20 border (goal ({BORDER_GOAL[0]:g}, "
+        f"{BORDER_GOAL[1]:g}), finish=None; border posture: the finished cic-active solve, "
+        f"{b['border_status']}, {b['at_limits']} joints on a limit)"
+    )
+    out(
+        "| step | µs (wall) | × bare DLS step | × cic-active border step (target) | "
+        "ratio to bare from CPU time | passes per step: median (max) |"
+    )
+    out("|---|---|---|---|---|---|")
+    targets = {"qp daqp": "2", "qp proxsuite": "4"}
+    rows = [
+        ("bare numpy DLS step (error, kinetic Jacobian, 2×2 solve, error clamp)", "bare"),
+        (f"cic-active, at the converged border posture ({b['steps']} steps)", "cic-active border"),
+        (f"cic-active, approach from the zero posture ({b['approach_steps']} steps)",
+         "cic-active approach"),
+    ] + [(f"qp {r}, at the border ({b['steps']} steps)", f"qp {r}") for r in b["routes"]]  # fmt: skip
+    for label, key in rows:
+        wall, cpu = t[key]
+        run = runs.get(key)
+        passes = "1 (1)" if run is None else f"{np.median(run.passes):g} ({run.passes.max()})"
+        vs_cic = "" if key == "bare" else f"{wall / cic:.2f}"
+        if key in targets:
+            vs_cic += f" (≤ {targets[key]})"
+        out(
+            f"| {label} | {us(wall)} | {wall / bare:.2f} | {vs_cic} | {cpu / t['bare'][1]:.2f} "
+            f"| {passes} |"
+        )
+    qp = runs.get(f"qp {b['routes'][0]}") if b["routes"] else None
+    drift = (
+        ""
+        if qp is None
+        else f" Over the {b['steps']} raw qp steps the posture moves by "
+        f"{np.abs(qp.q - runs['cic-active border'].q).max():.1e} rad (largest joint) from "
+        "where the cic-active steps leave it: raw Gauss-Newton steps wander along this "
+        "singular border (SPEC 2) once a step is not exactly zero, and the driver's "
+        "backtracking then evaluates the merit several times a step; the QP step alone, "
+        "on the same border problems, is comparisons/bench_qp.py's."
+    )
+    out(
+        "Every row is a full driver step (kinematics, step, commit, safeguard) but the bare "
+        "step; blocks interleaved, medians over "
+        f"{repeat} repeats (wall clock; CPU time from process_time). bare step = qpcom's "
+        f"unconstrained J⁺ clamp(e) to {b['bare_check']:.1e} at the border posture.{drift}"
+    )
+    for r in b["routes"]:
+        settings = runs[f"qp {r}"].settings["qp"]
+        out(
+            f"qp {r}: formulation {settings['formulation']}, tolerance preset "
+            f"{settings['tolerance']}, solver settings {native_settings(r, settings['tolerance'])}"
+        )
+    out("QP versions: " + ", ".join(f"{k} {v}" for k, v in versions().items()))
 
 
 # ---------------------------------------------------------------- the outline
@@ -454,10 +575,16 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="3,20,50,100,200", help="chain sizes for target 4")
     ap.add_argument("--no-peers", action="store_true", help="skip the Pink comparison")
     ap.add_argument("--markdown", type=Path, default=None, help="also write the table here")
+    ap.add_argument("--border-only", action="store_true", help="only issue 11's border rows")
     args = ap.parse_args(argv)
 
     header()
     out()
+    report_border(bench_border(args.repeat), args.repeat)
+    out()
+    if args.border_only:
+        write_markdown(args.markdown)
+        return 0
     out("## Target 1: one step on arm20 (and arm3) against a bare numpy DLS step")
     out(
         "| model | bare DLS step | raw cic-active step (ratio, bound 1.5) | Newton finish step (ratio, bound 3) | ratios from CPU time (raw, Newton) | raw step on the approach (ratio) | CIC passes/step raw: median (mean) | with finish: median (mean) |"
@@ -571,15 +698,19 @@ def main(argv=None) -> int:
             f"{pk['qpcom_converged']}/{pk['K']} | 0 | {pk['qpcom_seconds']:.2f} s |"
         )
         out("qpcom's step time here is the driver's own per-step timer (median).")
-    if args.markdown is not None:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text(
-            "# Speed benchmark (issue 6)\n\n"
-            "Made by `python comparisons/bench.py --markdown comparisons/results/bench.md`.\n\n"
-            + "\n".join(LINES)
-            + "\n"
-        )
+    write_markdown(args.markdown)
     return 0
+
+
+def write_markdown(path: Path | None) -> None:
+    """Write the printed lines to ``path`` (nothing when ``None``)."""
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(
+        "# Speed benchmark (issues 6 and 11)\n\n"
+        f"Made by `python comparisons/bench.py --markdown {path}`.\n\n" + "\n".join(LINES) + "\n"
+    )
 
 
 if __name__ == "__main__":

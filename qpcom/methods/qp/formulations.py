@@ -450,6 +450,10 @@ class QPStepSolver:
     backend : a built back end (:func:`qpcom.methods.qp.backends.make_backend`).
     formulation : one of :data:`FORMULATIONS`.
     tolerance : a preset of :data:`qpcom.methods.qp.backends.PRESETS`.
+    warm : keep each level's active set from one call to the next and try it first
+        (:func:`~qpcom.methods.qp.levels.solve_level`): a solve hands one step solver its
+        steps in order, and at a border the active set of one step is the next one's.
+        ``False``: the back end solves every level (itself warm-started where it can).
 
     Raises
     ------
@@ -462,7 +466,11 @@ class QPStepSolver:
     """
 
     def __init__(
-        self, backend: Backend, formulation: str = "prioritized", tolerance: str = "default"
+        self,
+        backend: Backend,
+        formulation: str = "prioritized",
+        tolerance: str = "default",
+        warm: bool = True,
     ):
         if not isinstance(formulation, str) or formulation not in _ROUTES:
             raise UnknownNameError("formulation", formulation, FORMULATIONS)
@@ -485,7 +493,7 @@ class QPStepSolver:
         self.tolerance = tolerance
         self._route = _ROUTES[formulation]
         self._preset = preset
-        self._warm: WarmSets = {}
+        self._warm: WarmSets | None = {} if warm else None
         self.tolerance_values = {
             "accept_primal": preset["accept_primal"],
             "accept_dual": preset["accept_dual"],

@@ -26,7 +26,7 @@ identity except on the blocks of non-vector-space joints.
 
 Second derivatives (the curvature terms the second-order finish uses) are the central
 differences of these exact Jacobians, ``Σ_d r_d ∂²x_d/∂x∂x ≈ (∂/∂x)(Jᵀ r)``, with steps
-``h = ε^{1/3}`` (relative error about 1e-10).
+``h = 1e-4`` (:data:`CURVATURE_STEP`; docs/spatial.md gives the measured error).
 
 Pinocchio is the optional extra ``robots`` (``pip install "qpcom[robots]"``); it is
 imported when a :class:`RobotModel` is first built.
@@ -51,8 +51,12 @@ LIMIT_INFINITY = 1e300
 """A URDF or Pinocchio position limit at or beyond this magnitude means "no limit"."""
 QUATERNION_ATOL = 1e-9
 """How far from unit norm a configuration's quaternions may be before it is refused."""
-CURVATURE_STEP = float(np.finfo(float).eps) ** (1.0 / 3.0)
-"""Relative step of the central differences of the Jacobians (second derivatives)."""
+CURVATURE_STEP = 1e-4
+"""Relative step of the central differences of the Jacobians (second derivatives).
+
+The error is ``h² |J‴| / 6`` (truncation) plus ``δ / h`` (the Jacobians' own rounding
+``δ``, well above ``ε |J|`` after a kinematic chain): ``1e-4`` balances the two on the
+standing figures, where ``ε^{1/3}`` left the rounding term 20 to 50 times larger."""
 
 
 def load_pinocchio() -> Any:

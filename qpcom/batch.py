@@ -273,7 +273,7 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
         lo2, hi2 = t < lbr, t > ubr
         changed = (lo2 != lo) | (hi2 != hi)
         tie = TIE_RTOL * (1.0 + np.abs(t).max(axis=1))
-        gap = np.minimum(np.abs(t - lbr), np.abs(t - ubr))
+        gap = np.where(lo, t - lbr, np.where(hi, ubr - t, np.maximum(lbr - t, t - ubr)))
         ok = ~(changed & (gap > tie[:, None])).any(axis=1)
         if ok.any():
             r = rows[ok]
@@ -282,15 +282,23 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
             clamped[r] = hi[ok].astype(int) - lo[ok]
         return ok
 
+    def dual(rows, y0, y1, t):
+        c = np.minimum(np.maximum(t, lb[rows]), ub[rows])
+        return (0.5 * lam2 * (y0 * y0 + y1 * y1) - (d0[rows] * y0 + d1[rows] * y1)
+                + np.einsum("ij,ij->i", c, t - 0.5 * c))  # fmt: skip
+
     rows = np.arange(M)
     held = lo | hi
     warm = held.any(axis=1)
+    has_warm = np.zeros(M, dtype=bool)
+    w0, w1, wt = np.zeros(M), np.zeros(M), np.zeros((M, n))
     if warm.any():
         rw = rows[warm]
         passes[rw] = 1
         bounds = np.where(lo[rw], lb[rw], np.where(hi[rw], ub[rw], 0.0))
-        _, _, _, t = newton(rw, held[rw], bounds)
+        w0[rw], w1[rw], wt[rw], t = newton(rw, held[rw], bounds)
         ok = settled(rw, t, lo[rw], hi[rw])
+        has_warm[rw[~ok]] = True
         rows = np.setdiff1d(rows, rw[ok])
     if not rows.size:
         return dq, passes, clamped, failed
@@ -304,9 +312,20 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
         dt = e0[:, None] * j0 + e1[:, None] * j1
         a0 = -(d0[rows] * e0 + d1[rows] * e1)
         s0 = a0 + np.einsum("ij,ij->i", c, dt)
-        alpha = _line_minimum_rows(t, dt, a0, s0, lam2 * (e0 * e0 + e1 * e1), lbr, ubr)
+        a1 = lam2 * (e0 * e0 + e1 * e1)
+        alpha = np.zeros(rows.size)
+        moving = a1 > 0.0  # elsewhere F(0) = 0
+        if moving.any():
+            m = moving
+            alpha[m] = _line_minimum_rows(t[m], dt[m], a0[m], s0[m], a1[m], lbr[m], ubr[m])
         y0, y1 = alpha * e0, alpha * e1
         t = alpha[:, None] * dt
+        hw = has_warm[rows]
+        if hw.any():  # the warm start's Newton point where φ is lower there
+            r = rows[hw]
+            better = dual(r, w0[r], w1[r], wt[r]) < dual(r, y0[hw], y1[hw], t[hw])
+            b = np.flatnonzero(hw)[better]
+            y0[b], y1[b], t[b] = w0[rows[b]], w1[rows[b]], wt[rows[b]]
         limit = passes[rows] + 2 * n + 10
         while rows.size:
             over = passes[rows] >= limit

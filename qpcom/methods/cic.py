@@ -258,9 +258,9 @@ def _dual_active_set(
     ``y⁺`` (:func:`_line_minimum`; full Newton steps alone flip-flop between patterns).
     Every joint changes side in the same pass, so the pass count does not grow with the
     number of joints that cross. The first pass solves the given pattern (the warm start;
-    ``zero_bounds`` says that its joints sit on their bounds, ``b_C = 0``);
-    where it does not reproduce itself, the search starts instead from the minimiser of
-    ``φ`` along its steepest descent ``-F(0)`` from ``y = 0``. Where no descent is left
+    ``zero_bounds`` says that its joints sit on their bounds, ``b_C = 0``); where it does
+    not reproduce itself, the search starts from the lower in ``φ`` of its Newton point
+    and the minimiser of ``φ`` along the steepest descent ``-F(0)`` from ``y = 0``. Where no descent is left
     (rounding) or after ``2 n + 10`` passes it returns None with the passes made, and the
     caller takes the CIC loop with its release phase.
     """
@@ -294,39 +294,58 @@ def _dual_active_set(
         if lo2.tobytes() == lo.tobytes() and hi2.tobytes() == hi.tobytes():
             dq = np.minimum(np.maximum(t, lb), ub)  # lb / ub on the held joints
         else:
-            # Joints that change side only by rounding of their bound are ties; the
-            # first joint that changed rejects most patterns on its own.
+            # Joints that leave their side only by rounding of the bound are ties: held
+            # at lb (ub) with t just above (below) it, free with t just outside the box.
+            # The first joint that changed rejects most patterns on its own.
             changed = (lo2 != lo) | (hi2 != hi)
             tie = TIE_RTOL * (1.0 + float(np.abs(t).max()))
             i = int(changed.argmax())
-            if min(abs(t[i] - lb[i]), abs(t[i] - ub[i])) > tie:
+            ti = float(t[i])
+            if lo[i]:
+                gap_i = ti - float(lb[i])
+            elif hi[i]:
+                gap_i = float(ub[i]) - ti
+            else:
+                gap_i = max(float(lb[i]) - ti, ti - float(ub[i]))
+            if gap_i > tie:
                 return None
-            tc = t[changed]
-            gap = np.minimum(np.abs(tc - lb[changed]), np.abs(tc - ub[changed]))
-            if gap.max() > tie:
+            gap = np.where(lo, t - lb, np.where(hi, ub - t, np.maximum(lb - t, t - ub)))
+            if float(gap[changed].max()) > tie:
                 return None
             dq = np.where(lo, lb, np.where(hi, ub, np.minimum(np.maximum(t, lb), ub)))
         return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int))
 
+    def dual(y: np.ndarray, t: np.ndarray) -> float:
+        """Return ``φ(y)`` for ``t = Jᵀy``."""
+        c = np.minimum(np.maximum(t, lb), ub)
+        return 0.5 * lam2 * float(y.dot(y)) - float(dx.dot(y)) + float(c.dot(t - 0.5 * c))
+
     passes = 0
     held = lo | hi
+    warm = None
     if count(held):
-        # The warm start: joints on a bound of the box (lb or ub = 0) held there.
+        # The warm start: the guessed pattern solved.
         passes = 1
-        _, _, t = newton(held, None if zero_bounds else np.where(lo, lb, np.where(hi, ub, 0.0)))
+        bounds = None if zero_bounds else np.where(lo, lb, np.where(hi, ub, 0.0))
+        y_w, t_w, t = newton(held, bounds)
         sol = settled(t, lo, hi)
         if sol is not None:
             return sol, passes
+        warm = (y_w, t_w)
     with np.errstate(divide="ignore", invalid="ignore"):
-        # The start: the minimiser of φ along -F(0) = Δx - J clip(0) from y = 0.
+        # The start: the minimiser of φ along -F(0) = Δx - J clip(0) from y = 0, or the
+        # warm start's Newton point where φ is lower there.
         t = np.zeros_like(lb)
         c = np.minimum(np.maximum(t, lb), ub)
         d = dx - J.dot(c)
         dt = d.dot(J)
         a0 = -float(dx.dot(d))
         s0 = a0 + float(c.dot(dt))
-        alpha = _line_minimum(t, dt, a0, s0, lam2 * float(d.dot(d)), lb, ub)
+        a1 = lam2 * float(d.dot(d))
+        alpha = _line_minimum(t, dt, a0, s0, a1, lb, ub) if a1 > 0.0 else 0.0  # F(0) = 0
         y, t = alpha * d, alpha * dt
+        if warm is not None and dual(*warm) < dual(y, t):
+            y, t = warm
         limit = passes + 2 * lb.shape[0] + 10
         while passes < limit:
             lo, hi = t < lb, t > ub

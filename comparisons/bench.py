@@ -676,7 +676,10 @@ def main(argv=None) -> int:
             {"proxqp": "proxsuite", "daqp": "daqp"}[s]) is not None]  # fmt: skip
         pk = bench_pink(args.peer_goals, args.peer_steps, solvers)
     if pk is None:
-        out('skipped: the optional "peers" extra is not installed (pip install -e ".[peers]")')
+        out(
+            "skipped: --no-peers, or the optional peers extra is not installed "
+            '(pip install -e ".[peers]")'
+        )
     else:
         out(
             f"pin {pk['versions']['pin']}, pink {pk['versions']['pink']}; models agree to "

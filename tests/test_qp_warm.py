@@ -25,7 +25,10 @@ import pytest
 from tolerances import EXACT_ATOL
 
 from qpcom.methods.qp import make_qp_solver
-from qpcom.methods.qp.backends import installed_backends
+from qpcom.methods.qp.backends import PRESETS, installed_backends, make_backend
+from qpcom.methods.qp.backends.base import Backend, LevelQP
+from qpcom.methods.qp.formulations import QPStepSolver
+from qpcom.methods.qp.levels import solve_level, warm_level
 from qpcom.problem import StepProblem
 
 REFERENCE = Path(__file__).parent / "data" / "qp_steps_reference.npz"
@@ -257,6 +260,63 @@ def test_warm_steps_equal_the_frozen_cold_steps(reference, backend, formulation)
         f"steps {differs[~improved[differs]].tolist()} differ by more than {EXACT_ATOL} "
         "without being a certified improvement"
     )
+
+
+@pytest.mark.parametrize("backend", ["daqp", "proxsuite", "osqp"])
+def test_a_border_step_calls_no_solver_and_equals_the_solvers_step(reference, backend):
+    """At the border the previous step's active set is kept (no QP solved): the step is
+    the one the back end's solve and polish give (``warm=False``) to 1e-12."""
+    if backend not in installed_backends():
+        pytest.skip(f"{backend} not installed")
+    problems = _unpack(reference)["arm20 border"]
+    warm = QPStepSolver(make_backend(backend), warm=True)
+    cold = QPStepSolver(make_backend(backend), warm=False)
+    for i, p in enumerate(problems):
+        a, b = warm(p), cold(p)
+        assert a.ok and b.ok
+        assert b.passes == 1
+        if i:
+            assert a.passes == 0, i
+            assert a.info["levels"][0]["accepted"] == "warm active set"
+        np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=EXACT_ATOL)
+        np.testing.assert_array_equal(a.clamped, b.clamped)
+
+
+def test_a_stale_active_set_is_not_kept():
+    """An active set that is no longer optimal (a joint to release, a bound crossed)
+    fails the exact certificate: the level goes to the solver."""
+    H = np.array([[2.0, 0.5], [0.5, 1.0]])
+    level = LevelQP(H, np.array([-1.0, 1.0]), None, np.array([-1.0, -1.0]), np.ones(2))
+    optimal = solve_level(make_backend("proxsuite"), level, PRESETS["default"])
+    at_lo, at_hi = optimal.z < 0, optimal.z > 0
+    kept = warm_level(level, at_lo, at_hi)
+    assert kept is not None and kept.accepted == "warm active set"
+    np.testing.assert_allclose(kept.y, optimal.y, rtol=0, atol=EXACT_ATOL)
+    assert warm_level(level, ~at_lo & ~at_hi, at_lo | at_hi) is None  # wrong sides
+    assert warm_level(level, np.ones(2, bool), np.zeros(2, bool)) is None  # all at lo
+    memory: dict = {}
+    counting = _Counting(make_backend("daqp" if "daqp" in installed_backends() else "osqp"))
+    solve_level(counting, level, PRESETS["default"], 0, memory)
+    solve_level(counting, level, PRESETS["default"], 0, memory)
+    assert counting.calls == 1  # the second call kept the first one's active set
+    memory[0, level.shape_key] = (np.ones(2, bool), np.zeros(2, bool))  # a stale set
+    res = solve_level(counting, level, PRESETS["default"], 0, memory)
+    assert counting.calls == 2 and res.accepted != "warm active set"
+    np.testing.assert_allclose(res.y, optimal.y, rtol=0, atol=EXACT_ATOL)
+
+
+class _Counting(Backend):
+    """A back end that counts the calls of another."""
+
+    def __init__(self, inner):
+        super().__init__({})
+        self.inner, self.calls = inner, 0
+        self.name, self.solver = inner.name, inner.solver
+        self.exact_answers = inner.exact_answers
+
+    def solve(self, level, slot=0):
+        self.calls += 1
+        return self.inner.solve(level, slot)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,15 @@ free, then looks at the joints whose new value ``θ_i + Δθ_i`` leaves the step
     a primal active-set method for the box-constrained damped least-squares step: every
     iterate is feasible and the objective decreases, so it terminates.
 
+Where that step is the unique minimiser of a strictly convex problem (``cic-active``, one
+task level, no posture level, damping ``λ > 0``), :func:`cic_step` computes it without
+one pass per joint that changes side: Newton passes on the task-space dual (``m``
+unknowns for ``m`` task rows) with an exact line search between them
+(:func:`_dual_active_set`), each pass the same damped pseudo-inverse of the
+column-masked Jacobian as a pass of the loop, so the step is the release phase's to
+rounding. The loop stays as that kernel's fall back and for every step whose answer
+depends on the path (the other variants, stacks, a posture level, ``λ = 0``).
+
 Zeroing a column and solving on the remaining joints are the same thing for the task
 levels; the reduced solve also keeps the null-space term ``P Δz`` off flagged joints,
 which the printed algorithm guarantees by never writing their ``new_θ``. For the common

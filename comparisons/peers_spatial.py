@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import logging
 import os
 import platform
@@ -91,6 +92,8 @@ PINK_VTOL = 1e-8
 PINK_LIMIT_ATOL = 1e-6
 """A joint of a Pink end posture within this of a limit is at it [rad or m]: Pink's
 configuration limit (gain ½) approaches a bound geometrically, never exactly."""
+NEAR = 1e-4
+"""Distance of Pink's CoM to qpcom's converged point at which Pink is "near" it [m]."""
 RADIUS = 1.0
 """Radius of the outside goals around the start CoM [m] (SPEC section 8)."""
 INSIDE_RADIUS = 0.1
@@ -105,6 +108,13 @@ def missing_peers() -> str | None:
         except ImportError:
             return f"{module} is not installed (pip install -e '.[peers]', package {dist!r})"
     return None
+
+
+def pink_has_constraints() -> bool:
+    """Whether the installed Pink's ``solve_ik`` takes equality ``constraints``."""
+    import pink
+
+    return "constraints" in inspect.signature(pink.solve_ik).parameters
 
 
 def package_version(dist: str) -> str:
@@ -157,6 +167,10 @@ class Point:
     seconds : wall time of the run [s].
     steps_seconds : time of each step [s]; ``solve_seconds`` Pink's ``solve_ik`` alone.
     failed : why the run stopped early (an exception), or ``""``.
+    last_step : Pink: ``|v dt|₂`` of the last step [m, rad]; NaN for qpcom.
+    near_step : Pink: the first step after which the CoM is within :data:`NEAR` of
+        ``ref_com`` (qpcom's converged point), 0 if never; ``near_seconds`` the summed step
+        times up to it [s].
     """
 
     com: np.ndarray
@@ -169,6 +183,9 @@ class Point:
     step_seconds: list = field(default_factory=list)
     solve_seconds: list = field(default_factory=list)
     failed: str = ""
+    last_step: float = float("nan")
+    near_step: int = 0
+    near_seconds: float = float("nan")
 
 
 def measure(
@@ -231,6 +248,7 @@ class PinkProblem:
         self.sc = sc
         self.model = pin.Model(robot(sc).model)
         self.data = self.model.createData()
+        self.track = self.model.createData()  # the CoM after each step, outside Pink's data
         self.feet = []
         for t in held_frames(sc):
             if t.position_only:
@@ -245,9 +263,22 @@ class PinkProblem:
         self.limit = ConfigurationLimit(self.model)
         self.z0 = float(sc.model.com(sc.q0)[2])
 
-    def run(self, goal: np.ndarray, solver: str, hold: str, steps: int, damping: float) -> Point:
-        """Drive Pink toward ``goal`` (2,) from the scenario's start."""
+    def run(
+        self,
+        goal: np.ndarray,
+        solver: str,
+        hold: str,
+        steps: int,
+        damping: float,
+        ref_com: np.ndarray | None = None,
+    ) -> Point:
+        """Drive Pink toward ``goal`` (2,) from the scenario's start.
+
+        With ``ref_com`` (2,) the CoM is also computed after every step (on separate
+        data, outside the timed part) to find when it comes within :data:`NEAR` of it.
+        """
         import pink
+        import pinocchio as pin
         from pink.exceptions import NoSolutionFound
 
         self.com.set_target(np.array([goal[0], goal[1], self.z0]))
@@ -257,6 +288,7 @@ class PinkProblem:
         step_s: list[float] = []
         solve_s: list[float] = []
         converged, failed, k = False, "", 0
+        last, near_step, near_seconds = float("nan"), 0, float("nan")
         perf = time.perf_counter
         t_start = perf()
         while k < steps:
@@ -281,12 +313,31 @@ class PinkProblem:
             k += 1
             solve_s.append(t1 - t0)
             step_s.append(t2 - t0)
-            if float(np.linalg.norm(v)) <= PINK_VTOL:
+            last = float(np.linalg.norm(v))
+            if ref_com is not None and not near_step:
+                c = pin.centerOfMass(self.model, self.track, conf.q)
+                if float(np.hypot(c[0] - ref_com[0], c[1] - ref_com[1])) <= NEAR:
+                    near_step, near_seconds = k, float(np.sum(step_s))
+            if last <= PINK_VTOL:
                 converged = True
                 break
         seconds = perf() - t_start
         com, drift, outside, limits = measure(self.sc, np.array(conf.q), PINK_LIMIT_ATOL)
-        return Point(com, k, converged, drift, outside, limits, seconds, step_s, solve_s, failed)
+        return Point(
+            com,
+            k,
+            converged,
+            drift,
+            outside,
+            limits,
+            seconds,
+            step_s,
+            solve_s,
+            failed,
+            last,
+            near_step,
+            near_seconds,
+        )
 
 
 def route_name(method: str, backend: str | None) -> str:
@@ -315,9 +366,10 @@ def compare_scenario(sc: qpcom.Scenario, args: argparse.Namespace) -> dict:
         for (method, backend), n in zip(ROUTES, names):
             converged[n].append(run_qpcom(sc, g, method, backend, raw=False))
             raw[n].append(run_qpcom(sc, g, method, backend, raw=True, raw_iters=args.raw_iters))
+        ref = converged[names[0]][-1].com
         for s, h in pinks:
             pink_pts[pink_name(s, h)].append(
-                problems[s].run(g, PINK_SOLVERS[s], h, args.pink_steps, args.damping)
+                problems[s].run(g, PINK_SOLVERS[s], h, args.pink_steps, args.damping, ref)
             )
         print(f"  {sc.name}: goal {kind} {np.round(g, 3)} done", flush=True)
     return {
@@ -478,6 +530,40 @@ def report(res: dict) -> list[str]:
         cells = [" / ".join(col) for col in zip(*per_kind)]
         failed = sum(bool(p.failed) for p in pts)
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {failed} |")
+    lines += [
+        "",
+        "The three qpcom routes end on the same points: on a stack the default finish (the "
+        "stack SQP) takes every step from the first one on, so the method only matters for "
+        "the raw steps.",
+        "",
+        f"### Pink's approach to qpcom's point (within {NEAR:g} m of cic-active's CoM)",
+        "",
+        "| solver | goals where Pink came that near (out / in) | median steps to it | "
+        "median step time to it [s] | median last `|v dt|` (out) |",
+        "|---|---|---|---|---|",
+    ]
+    out_idx = [i for i, k in enumerate(kinds) if k == "out"]
+    for name, pts in res["pink"].items():
+        near = [p for p in pts if p.near_step]
+        counts = [
+            f"{sum(bool(pts[i].near_step) for i, k in enumerate(kinds) if k == kind)}"
+            f"/{kinds.count(kind)}"
+            for kind in ("out", "in")
+        ]
+        steps = fmt(float(np.median([p.near_step for p in near])), ".0f") if near else "–"
+        secs = fmt(float(np.median([p.near_seconds for p in near])), ".3f") if near else "–"
+        last = [pts[i].last_step for i in out_idx]
+        lines.append(
+            f"| {name} | {' / '.join(counts)} | {steps} | {secs} | "
+            f"{fmt(float(np.median(last)) if last else float('nan'))} |"
+        )
+    cic = [ref[i].seconds for i in out_idx]
+    if cic:
+        lines += [
+            "",
+            f"For scale: qpcom cic-active's whole solve, median over the outside goals: "
+            f"{np.median(cic):.3f} s (converged, soles held to rounding).",
+        ]
     lines.append("")
 
     # Per goal.
@@ -486,8 +572,8 @@ def report(res: dict) -> list[str]:
         "### Per goal: reached CoM (qpcom cic-active) and each Pink run",
         "",
         "Cells of the Pink columns: distance of Pink's reached CoM to cic-active's [m] / held "
-        "drift [m, rad] / steps (`*` = converged, `!` = failed) / joints at a limit (`=` the "
-        "same as cic-active's).",
+        "drift [m, rad] / steps (`*` = converged, `!` = failed) / last `|v dt|` / joints at a "
+        "limit (`=` the same set as cic-active's).",
         "",
         "| goal | kind | cic-active CoM xy [m] | steps | limits | |qp daqp − cic|, |qp proxsuite − cic| [m] | "
         + " | ".join(pink_names)
@@ -506,7 +592,7 @@ def report(res: dict) -> list[str]:
             mark = "!" if p.failed else ("*" if p.converged else "")
             cells.append(
                 f"{fmt(float(np.linalg.norm(p.com - r.com)))} / {fmt(p.drift)} / {p.steps}{mark}"
-                f" / {len(p.limits)}{'=' if p.limits == r.limits else ''}"
+                f" / {fmt(p.last_step, '.0e')} / {len(p.limits)}{'=' if p.limits == r.limits else ''}"
             )
         lines.append(
             f"| {np.round(g, 3).tolist()} | {kind} | {np.round(r.com, 5).tolist()} | "
@@ -552,6 +638,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"peers_spatial: skipped: {e}")
             return 0
     logging.getLogger().setLevel(logging.ERROR)  # Pink warns at every limit it touches
+    if "hard" in args.holds and not pink_has_constraints():
+        print("peers_spatial: this Pink's solve_ik takes no constraints: soft soles only")
+        args.holds = [h for h in args.holds if h != "hard"] or ["soft"]
     lines = header(args)
     with threadpool_limits(limits=1):
         for sc in scenarios:

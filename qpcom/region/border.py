@@ -513,12 +513,15 @@ def seeded_starts(
 ) -> list[np.ndarray]:
     """Return up to ``count`` seeded postures (n,) on the held manifold, inside the limits.
 
-    Each is a uniform random posture inside the joint limits (``±π`` where a joint is
-    unlimited), then, when the scenario holds levels above its moved task, projected on
-    the manifold where they hold: :func:`qpcom.driver.solve` with those levels as the
-    stack and ``finish="newton"``. A projection is kept when every held level's error
-    ``|x* - x(q)|`` is at most :data:`START_HOLD_RTOL` ``× reach``; the others are
-    dropped, so fewer than ``count`` postures may come back. Deterministic in ``seed``.
+    The first is the centre of the joint box, ``(lower + upper) / 2`` (0 where a joint is
+    unlimited): the posture farthest from every limit, independent of the start and of
+    the goals. The others are uniform random postures inside the limits (``±π`` where a
+    joint is unlimited). When the scenario holds levels above its moved task, each is
+    then projected on the manifold where they hold: :func:`qpcom.driver.solve` with those
+    levels as the stack and ``finish="newton"``. A projection is kept when every held
+    level's error ``|x* - x(q)|`` is at most :data:`START_HOLD_RTOL` ``× reach``; the
+    others are dropped, so fewer than ``count`` postures may come back. Deterministic in
+    ``seed``.
 
     Raises
     ------
@@ -534,8 +537,11 @@ def seeded_starts(
     lo = np.where(np.isfinite(model.lower), model.lower, -np.pi)
     hi = np.where(np.isfinite(model.upper), model.upper, np.pi)
     bound = START_HOLD_RTOL * float(model.reach)
+    centre = np.where(np.isfinite(model.lower) & np.isfinite(model.upper), 0.5 * (lo + hi), 0.0)
+    draws = [centre] if count else []
+    draws += list(rng.uniform(lo, hi, (max(count - 1, 0), model.n)))
     out = []
-    for q in rng.uniform(lo, hi, (count, model.n)):
+    for q in draws:
         if held:
             res = solve(
                 model, held, q, method=method, finish="newton", backend=backend, **solve_options

@@ -92,6 +92,8 @@ PINK_VTOL = 1e-8
 PINK_LIMIT_ATOL = 1e-6
 """A joint of a Pink end posture within this of a limit is at it [rad or m]: Pink's
 configuration limit (gain ½) approaches a bound geometrically, never exactly."""
+GOAL_GAP = 1e-6
+"""Two CoM's distances to a goal differ when they differ by more than this [m]."""
 NEAR = 1e-4
 """Distance of Pink's CoM to qpcom's converged point at which Pink is "near" it [m]."""
 RADIUS = 1.0
@@ -383,12 +385,24 @@ def compare_scenario(sc: qpcom.Scenario, args: argparse.Namespace) -> dict:
 
 
 # ---------------------------------------------------------------- report
-def summary(pts: list[Point], ref: list[Point], idx: list[int]) -> list[str]:
-    """Cells of one solver over the goals ``idx``: converged, steps, time, distance, drift, box, limits."""
+def summary(
+    pts: list[Point], ref: list[Point], goals: list[np.ndarray], idx: list[int]
+) -> list[str]:
+    """Cells of one solver over the goals ``idx``.
+
+    Converged, steps, time, distance to ``ref``'s CoM, drift, box excursion, same limits as
+    ``ref``, and how often the CoM ends nearer / farther from the goal than ``ref``'s (by
+    more than :data:`GOAL_GAP`).
+    """
     if not idx:
-        return ["–"] * 7
+        return ["–"] * 8
     sel = [pts[i] for i in idx]
     dist = [float(np.linalg.norm(pts[i].com - ref[i].com)) for i in idx]
+    goal = goals
+    gap = [
+        float(np.linalg.norm(pts[i].com - goal[i]) - np.linalg.norm(ref[i].com - goal[i]))
+        for i in idx
+    ]
     return [
         f"{sum(p.converged for p in sel)}/{len(sel)}",
         f"{np.median([p.steps for p in sel]):.0f}",
@@ -397,6 +411,7 @@ def summary(pts: list[Point], ref: list[Point], idx: list[int]) -> list[str]:
         fmt(max(p.drift for p in sel)),
         fmt(max(p.outside for p in sel), ".0e"),
         f"{sum(pts[i].limits == ref[i].limits for i in idx)}/{len(idx)}",
+        f"{sum(d < -GOAL_GAP for d in gap)}, {sum(d > GOAL_GAP for d in gap)}",
     ]
 
 
@@ -515,8 +530,9 @@ def report(res: dict) -> list[str]:
         "",
         "| solver | converged | median steps | median s / goal | median distance to "
         "qpcom cic-active [m] | worst drift [m, rad] | worst box excursion | same limits as "
-        "cic-active | failed |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"cic-active | nearer, farther from the goal than cic-active (by > {GOAL_GAP:g} m) | "
+        "failed |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     solvers = [(f"qpcom {n}", pts) for n, pts in res["converged"].items()]
     solvers += [(f"qpcom {n}, raw", pts) for n, pts in res["raw"].items()]
@@ -524,7 +540,7 @@ def report(res: dict) -> list[str]:
     kinds = [k for k, _ in goals]
     for name, pts in solvers:
         per_kind = [
-            summary(pts, ref, [i for i, k in enumerate(kinds) if k == kind])
+            summary(pts, ref, [g for _, g in goals], [i for i, k in enumerate(kinds) if k == kind])
             for kind in ("out", "in")
         ]
         cells = [" / ".join(col) for col in zip(*per_kind)]

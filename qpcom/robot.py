@@ -240,9 +240,7 @@ class RobotModel:
             raise InvalidInputError(
                 f"{name}: expected a configuration of shape ({self.nq},), got shape {arr.shape}"
             )
-        if not np.all(np.isfinite(arr)):
-            bad = np.flatnonzero(~np.isfinite(arr)).tolist()
-            raise InvalidInputError(f"{name}: expected finite values, got NaN or inf at {bad}")
+        _check_finite(arr, name)
         if not self._pin.isNormalized(self.model, arr, QUATERNION_ATOL):
             raise InvalidInputError(
                 f"{name}: expected unit quaternions in the configuration (within "
@@ -277,11 +275,13 @@ class RobotModel:
             coordinate outside the joint box, naming the joint.
         """
         arr = as_float_array(name, q, "a configuration vector")
+        if self.nv != self.nq and not (arr.ndim == 1 and arr.shape[0] in (self.nq, self.nv)):
+            raise InvalidInputError(
+                f"{name}: expected a configuration of shape ({self.nq},) or chart coordinates "
+                f"of shape ({self.nv},), got shape {arr.shape}"
+            )
         if arr.ndim == 1 and arr.shape[0] == self.nv and self.nv != self.nq:
-            if not np.all(np.isfinite(arr)):
-                bad = np.flatnonzero(~np.isfinite(arr)).tolist()
-                raise InvalidInputError(f"{name}: expected finite values, got NaN or inf at {bad}")
-            x = arr
+            x = _check_finite(arr, name)
         else:
             x = self.chart(arr, name)
         if within_limits:
@@ -353,6 +353,14 @@ class RobotModel:
             f"<RobotModel {self.name} nq={self.nq} nv={self.nv} "
             f"bounded={int(np.isfinite(self.lower).sum())} mass={self.total_mass:g}>"
         )
+
+
+def _check_finite(arr: np.ndarray, name: str) -> np.ndarray:
+    """Return ``arr``, or raise :class:`InvalidInputError` naming its non-finite entries."""
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.isfinite(arr)).tolist()
+        raise InvalidInputError(f"{name}: expected finite values, got NaN or inf at {bad}")
+    return arr
 
 
 def _reduced(pin: Any, model: Any, locked: Sequence[str], reference: Any) -> Any:

@@ -419,7 +419,7 @@ def test_posture_outside_limits_names_the_joint(human):
 @pytest.mark.parametrize("size", [0, 5, 41, 44])
 def test_wrong_sizes(human, size):
     robot = human.model
-    with pytest.raises(InvalidInputError, match=r"shape \(43,\)"):
+    with pytest.raises(InvalidInputError, match=r"shape \(43,\) or chart coordinates .*\(42,\)"):
         robot.check_posture(np.zeros(size))
     with pytest.raises(InvalidInputError, match="anchor"):
         RobotModel(robot.model, anchor=np.zeros(size))

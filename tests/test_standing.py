@@ -13,6 +13,7 @@ from scipy.optimize import linprog
 pytest.importorskip("pinocchio")
 
 import qpcom  # noqa: E402
+from qpcom.scenarios import HUMAN_SOLE_DEPTH  # noqa: E402
 from qpcom.tasks import TaskGroup  # noqa: E402
 from tests.tolerances import (  # noqa: E402
     STANDING_HELD_ATOL,
@@ -98,8 +99,6 @@ def test_scenario_shape(standing):
 
 def test_human_feet_flat_on_the_ground():
     """human-standing: z up, feet flat and parallel, soles on z = 0, CoM between the feet."""
-    from qpcom.scenarios import HUMAN_SOLE_DEPTH
-
     sc = qpcom.scenario("human-standing")
     robot = sc.model
     left, right = (robot.frame_pose(sc.q0, f) for f in ("left_foot", "right_foot"))

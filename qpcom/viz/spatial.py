@@ -170,6 +170,10 @@ _REGION_FILL = "#dfe8f3"
 _DPI = 110
 MAX_POSTURES = 6
 """Most postures :func:`posture_figure` draws (one 3-D panel each)."""
+VIEW_ELEVATION = 16.0
+"""Elevation of the camera of the 3-D panels [deg]."""
+VIEW_OBLIQUE = 25.0
+"""The camera looks across the lean (from its right-hand side) turned by this [deg]."""
 
 
 class GroundPointLike(Protocol):
@@ -666,8 +670,10 @@ def posture_figure(
 
     Segments join the joint origins (grey; joints with a coordinate on a limit are red
     dots), the CoM is a black square with a dashed drop line to its ground projection
-    (an open square), the soles are outlined on the ground. Every panel has the same
-    view and equal scales on its three axes.
+    (an open square), the soles are outlined on the ground. Every panel has equal
+    scales on its three axes and looks across the lean: the camera's azimuth is the
+    ground direction from the held frames' mean (the first posture's CoM without
+    ``frames``) to the CoM, minus 90°, plus :data:`VIEW_OBLIQUE`.
 
     Parameters
     ----------
@@ -707,6 +713,11 @@ def posture_figure(
     if ground is None:
         ground = min(float(model.frame_pose(qs[0], f)[2, 3]) for f in frames) if frames else 0.0
     sole_pts = [np.c_[p, np.full(len(p), ground)] for p in (soles or {}).values()]
+    base = (
+        np.mean([model.frame_pose(qs[0], f)[:3, 3] for f in frames], axis=0)
+        if frames
+        else model.com(qs[0])
+    )
     ncol = 2 if len(qs) == 4 else min(3, len(qs))
     nrow = math.ceil(len(qs) / ncol)
     fig = _figure((4.6 * ncol, 3.3 * nrow + 0.5))
@@ -743,7 +754,9 @@ def posture_figure(
         ax.set_ylim(lo[1], hi[1])
         ax.set_zlim(lo[2], hi[2])
         ax.set_box_aspect(tuple(hi - lo), zoom=1.2)
-        ax.view_init(elev=16.0, azim=-62.0)
+        lean = c[:2] - base[:2]
+        heading = math.degrees(math.atan2(lean[1], lean[0])) if np.linalg.norm(lean) > 0.01 else 0.0
+        ax.view_init(elev=VIEW_ELEVATION, azim=heading - 90.0 + VIEW_OBLIQUE)
         for axis, span in zip((ax.xaxis, ax.yaxis, ax.zaxis), hi - lo):
             axis.set_pane_color((1.0, 1.0, 1.0, 0.0))
             axis.set_major_locator(MaxNLocator(max(2, min(5, int(6 * span / (hi - lo).max())))))

@@ -594,13 +594,16 @@ def solve_level(
 
     ``slot`` is the back end's warm-start slot (the level's index in the step,
     :meth:`~qpcom.methods.qp.backends.base.Backend.solve`). With ``warm`` (a step
-    solver's memory, updated here) and the polish on, the level's active set at the
+    solver's memory, updated here) and the polish on, a box level's active set at the
     previous step is tried first (:func:`warm_level`): at a border, where one step's
-    active set is the next one's, the level is then kept without calling the solver. The
+    active set is the next one's, the level is then kept without calling the solver.
+    (Not on general rows: their exact solve, a least-squares KKT system and the
+    multipliers by nonnegative least squares, costs more than a warm-started solve.) The
     back end's call is contained: whatever it raises is a :func:`failed_level` whose
     status is the exception (``"RuntimeError: ..."``), never an exception of the step.
     """
     key = (slot, level.shape_key)
+    warm = warm if level.C is None else None  # box levels: the cheap exact solve
     if warm is not None and preset["polish"]:
         prev = warm.get(key)
         if prev is not None:

@@ -41,7 +41,13 @@ from qpcom.driver import BACKTRACK_HALVINGS, BACKTRACK_SLACK, finish_scope, snap
 from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.kinematics import Frames, com_hessian_contracted, com_terms, subtree_sums
 from qpcom.methods import step_solver
-from qpcom.methods.cic import CIC_VARIANTS, MULTIPLIER_RTOL, TIE_RTOL, CICStepSolver
+from qpcom.methods.cic import (
+    CIC_VARIANTS,
+    LOOP_CROSSINGS,
+    MULTIPLIER_RTOL,
+    TIE_RTOL,
+    CICStepSolver,
+)
 from qpcom.methods.newton import (
     ARMIJO,
     MAX_HALVINGS,
@@ -193,57 +199,51 @@ def _dls2(J0, J1, d0, d1, lam2, rank_tol):
     return y0[:, None] * J0 + y1[:, None] * J1
 
 
-def _line_minimum_rows(t, dt, a0, s0, a1, lb, ub):
+def _line_minimum_rows(t, dt, s0, a1, lb, ub):
     """Row-wise :func:`~qpcom.methods.cic._line_minimum`: (m,) step lengths ``α``.
 
-    ``t``, ``dt``, ``lb``, ``ub`` (m, n); ``a0``, ``s0``, ``a1`` (m,). Invalid breakpoints
-    (not in ``(0, inf)``) are sorted last as ``inf`` and masked out.
+    ``t``, ``dt``, ``lb``, ``ub`` (m, n); ``s0``, ``a1`` (m,). Invalid breakpoints (not in
+    ``(0, inf)``) are sorted last as ``inf`` with no curvature change and masked out; the
+    running sums over the valid ones are the kernel's, in the same order.
     """
     br = np.concatenate(((lb - t) / dt, (ub - t) / dt), axis=1)
-    br[~((br > 0.0) & (br < np.inf))] = np.inf
-    br.sort(axis=1)
-    K = np.count_nonzero(br < np.inf, axis=1)
+    w = dt * np.abs(dt)
+    w = np.concatenate((w, -w), axis=1)
+    free = ((t > lb) | ((t == lb) & (dt > 0.0))) & ((t < ub) | ((t == ub) & (dt < 0.0)))
+    curvature = a1 + np.sum(np.where(free, dt * dt, 0.0), axis=1)
+    valid = (br > 0.0) & (br < np.inf)
+    br = np.where(valid, br, np.inf)
+    order = np.argsort(br, axis=1, kind="stable")
+    br = np.take_along_axis(br, order, axis=1)
+    w = np.take_along_axis(np.where(valid, w, 0.0), order, axis=1)
+    K = np.count_nonzero(valid, axis=1)
     valid = np.arange(br.shape[1]) < K[:, None]
-    brv = np.where(valid, br, 0.0)
-    T = t[:, None, :] + brv[:, :, None] * dt[:, None, :]
-    C = np.minimum(np.maximum(T, lb[:, None, :]), ub[:, None, :])
-    slopes = a0[:, None] + a1[:, None] * brv
-    slopes += np.einsum("mkn,mn->mk", C, dt)
+    curv = curvature[:, None] + np.cumsum(w, axis=1)
+    before = np.concatenate((curvature[:, None], curv[:, :-1]), axis=1)
+    gaps = np.where(valid, np.diff(np.where(valid, br, 0.0), axis=1, prepend=0.0), 0.0)
+    slopes = s0[:, None] + np.cumsum(before * gaps, axis=1)
     k = np.count_nonzero((slopes < 0.0) & valid, axis=1)
-    alpha = np.zeros(t.shape[0])
-    last = k == K  # the root is on the piece after the last breakpoint (or there is none)
-    if last.any():
-        r = np.flatnonzero(last)
-        has = K[r] > 0
-        km1 = np.maximum(K[r] - 1, 0)
-        bl = np.where(has, brv[r, km1], 0.0)
-        sl = np.where(has, slopes[r, km1], s0[r])
-        Tl = t[r] + (2.0 * bl + 1.0)[:, None] * dt[r]
-        free = (Tl > lb[r]) & (Tl < ub[r])
-        alpha[r] = bl - sl / (a1[r] + np.einsum("mn,mn->m", dt[r] * dt[r], free))
-    mid = ~last
-    if mid.any():
-        r = np.flatnonzero(mid)
-        kr = k[r]
-        inner = kr > 0
-        km1 = np.maximum(kr - 1, 0)
-        lo_a = np.where(inner, brv[r, km1], 0.0)
-        lo_s = np.where(inner, slopes[r, km1], s0[r])
-        hi_a, hi_s = brv[r, kr], slopes[r, kr]
-        rising = hi_s > lo_s
-        safe = np.where(rising, hi_s - lo_s, 1.0)
-        alpha[r] = np.where(rising, lo_a - lo_s * (hi_a - lo_a) / safe, hi_a)
+    alpha = -s0 / curvature  # the root on the first piece (or no breakpoint)
+    r = np.flatnonzero(k > 0)
+    if r.size:
+        i = k[r] - 1
+        a, sl, c = br[r, i], slopes[r, i], curv[r, i]
+        nxt = np.where(k[r] < K[r], br[r, np.minimum(k[r], br.shape[1] - 1)], a)
+        safe = np.where(c > 0.0, c, 1.0)
+        alpha[r] = np.where(c > 0.0, a - sl / safe, nxt)
     return alpha
 
 
-def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
+def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds):
     """Row-wise :func:`~qpcom.methods.cic._dual_active_set` for M goals in lock step.
 
-    The same passes goal by goal: the warm-start pass on the pattern ``lo`` / ``hi``
-    (M, n) where a goal has one, the start along ``-F(0)``, then Newton passes on the
-    dual with the exact line search between them. Returns ``dq`` (M, n), ``passes`` (M,),
+    The same passes goal by goal: the first pass on the pattern ``lo`` / ``hi`` (M, n),
+    the start along ``-F(0)`` or at that pass's Newton point, then Newton passes on the
+    dual with the exact line search between them. ``zero_bounds`` (M,) says which goals'
+    guess holds joints on their bounds only. Returns ``dq`` (M, n), ``passes`` (M,),
     ``clamped`` (M, n) and ``failed`` (M,): the goals for which the kernel returned None
-    (their ``dq`` and ``clamped`` unset; ``passes`` the passes it made).
+    (their ``dq`` and ``clamped`` unset; ``passes`` the passes it made, 0 where it handed
+    the step to the loop after its first pass, which the loop makes again).
     """
     M, n = J0.shape
     dq = np.zeros((M, n))
@@ -288,19 +288,18 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
         return (0.5 * lam2 * (y0 * y0 + y1 * y1) - (d0[rows] * y0 + d1[rows] * y1)
                 + np.einsum("ij,ij->i", c, t - 0.5 * c))  # fmt: skip
 
+    # The first pass: the guessed pattern solved (with no guess, the unconstrained step).
     rows = np.arange(M)
-    held = lo | hi
-    warm = held.any(axis=1)
-    has_warm = np.zeros(M, dtype=bool)
-    w0, w1, wt = np.zeros(M), np.zeros(M), np.zeros((M, n))
-    if warm.any():
-        rw = rows[warm]
-        passes[rw] = 1
-        bounds = np.where(lo[rw], lb[rw], np.where(hi[rw], ub[rw], 0.0))
-        w0[rw], w1[rw], wt[rw], t = newton(rw, held[rw], bounds)
-        ok = settled(rw, t, lo[rw], hi[rw])
-        has_warm[rw[~ok]] = True
-        rows = np.setdiff1d(rows, rw[ok])
+    passes[:] = 1
+    bounds = np.where(lo, lb, np.where(hi, ub, 0.0))
+    w0, w1, wt, t = newton(rows, lo | hi, bounds)
+    go = ~settled(rows, t, lo, hi)
+    # Few joints changing side: the loop (its own first pass is this one, not counted twice).
+    crossing = np.count_nonzero(((t < lb) != lo) | ((t > ub) != hi), axis=1)
+    loop = go & zero_bounds & (crossing <= LOOP_CROSSINGS)
+    failed[loop] = True
+    passes[loop] = 0
+    rows = rows[go & ~loop]
     if not rows.size:
         return dq, passes, clamped, failed
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -318,15 +317,12 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
         moving = a1 > 0.0  # elsewhere F(0) = 0
         if moving.any():
             m = moving
-            alpha[m] = _line_minimum_rows(t[m], dt[m], a0[m], s0[m], a1[m], lbr[m], ubr[m])
+            alpha[m] = _line_minimum_rows(t[m], dt[m], s0[m], a1[m], lbr[m], ubr[m])
         y0, y1 = alpha * e0, alpha * e1
         t = alpha[:, None] * dt
-        hw = has_warm[rows]
-        if hw.any():  # the warm start's Newton point where φ is lower there
-            r = rows[hw]
-            better = dual(r, w0[r], w1[r], wt[r]) < dual(r, y0[hw], y1[hw], t[hw])
-            b = np.flatnonzero(hw)[better]
-            y0[b], y1[b], t[b] = w0[rows[b]], w1[rows[b]], wt[rows[b]]
+        # The first pass's Newton point where φ is lower there.
+        b = np.flatnonzero(dual(rows, w0[rows], w1[rows], wt[rows]) < dual(rows, y0, y1, t))
+        y0[b], y1[b], t[b] = w0[rows[b]], w1[rows[b]], wt[rows[b]]
         limit = passes[rows] + 2 * n + 10
         while rows.size:
             over = passes[rows] >= limit
@@ -361,7 +357,7 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
                 if not rows.size:
                     break
             a1 = lam2 * (e0 * e0 + e1 * e1)
-            alpha = _line_minimum_rows(t, dt, a0, s0, a1, lb[rows], ub[rows])
+            alpha = _line_minimum_rows(t, dt, s0, a1, lb[rows], ub[rows])
             y0, y1 = y0 + alpha * e0, y1 + alpha * e1
             t = t + alpha[:, None] * dt
     return dq, passes, clamped, failed
@@ -395,7 +391,9 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
                 lo = np.where(g, (warm == AT_LOWER) & (lb > -np.inf), lo)
                 hi = np.where(g, (warm == AT_UPPER) & (ub < np.inf), hi)
             hi &= ~lo
-        dq, passes, clamped, failed = _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi)
+        zero_bounds = np.ones(M, dtype=bool) if guess is None else ~guess
+        dq, passes, clamped, failed = _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi,
+                                                  zero_bounds)  # fmt: skip
         if failed.any():  # the CIC loop with its release phase, as cic_step falls back
             r = np.flatnonzero(failed)
             w = None if warm is None else warm[r]

@@ -22,7 +22,7 @@ from tolerances import CIC_KERNEL_ATOL, CLOSED_FORM_EPS_FACTOR, EXACT_ATOL
 import qpcom
 import qpcom.methods.cic as cic_module
 from qpcom.batch import _cic_batch
-from qpcom.methods.cic import MULTIPLIER_RTOL, CICStepSolver, cic_step
+from qpcom.methods.cic import LOOP_CROSSINGS, MULTIPLIER_RTOL, CICStepSolver, cic_step
 from qpcom.problem import StepProblem
 
 EPS = np.finfo(float).eps
@@ -243,7 +243,7 @@ def test_fall_back_to_the_loop(monkeypatch):
     """Where the dual kernel gives up, the loop's step is returned, its passes added."""
     problem, _ = random_problem(7, 8, True, "com", 1e-2, math.inf, 1.0)
     ref = cic_step(problem, "cic-active", True, "bounds", dual=False)
-    monkeypatch.setattr(cic_module, "_dual_active_set", lambda *args: (None, 3))
+    monkeypatch.setattr(cic_module, "_dual_active_set", lambda *args: (None, 3, None))
     got = cic_step(problem, "cic-active", True, "bounds")
     np.testing.assert_array_equal(got.dq, ref.dq)
     assert got.passes == ref.passes + 3
@@ -276,3 +276,18 @@ def test_batched_dual_kernel_equals_cic_step_row_by_row(step_bound):
             np.testing.assert_allclose(dq[k], ref.dq, rtol=0, atol=EXACT_ATOL)
             np.testing.assert_array_equal(clamped[k], ref.clamped)
             assert passes[k] == ref.passes
+
+
+def test_few_crossings_take_the_loop_and_its_passes():
+    """With at most LOOP_CROSSINGS joints (arm3) every joint that changes side is one of
+    few: the loop takes the step, going on from the kernel's first pass, in its passes."""
+    sc = qpcom.scenario("arm3")
+    m = sc.model
+    rng = np.random.default_rng(8)
+    assert m.n <= LOOP_CROSSINGS
+    for _ in range(100):
+        q = random_posture(rng, m)
+        e, J = qpcom.CoMTask(m.com(q) + rng.normal(0, 3.0, 2)).evaluate(m, m.frames(q))
+        problem = problem_for(m, q, J, e * min(1.0, 0.3 / np.linalg.norm(e)), 1e-2)
+        new, old = assert_same_step(problem)
+        assert new.passes == old.passes

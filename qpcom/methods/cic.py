@@ -59,6 +59,8 @@ MULTIPLIER_RTOL = 1e-12
 SATISFIED_RTOL = 1e-3
 """A higher level whose residual is below this fraction of its target counts as met, so a
 lower level decides the release (the residual left by damping is not a multiplier)."""
+LOOP_CROSSINGS = 3
+"""Joints changing side at the first pass up to which ``cic-active`` takes the loop."""
 TIE_RTOL = 64 * np.finfo(float).eps
 """Relative size (of ``1 + max|Jᵀy|``) within which a joint's ``Jᵀy`` sits on its bound."""
 
@@ -203,46 +205,86 @@ def _dual_coefficients(
 
 
 def _line_minimum(
-    t: np.ndarray,
-    dt: np.ndarray,
-    a0: float,
-    s0: float,
-    a1: float,
-    lb: np.ndarray,
-    ub: np.ndarray,
+    t: np.ndarray, dt: np.ndarray, s0: float, a1: float, lb: np.ndarray, ub: np.ndarray
 ) -> float:
     """Exact minimiser ``α > 0`` of the dual along a line, from its piecewise-linear slope.
 
-    Along ``y + α d`` (``t = Jᵀy``, ``dt = Jᵀd``) the slope of the dual is
-    ``φ'(α) = a0 + a1 α + Σ_i dt_i clip(t_i + α dt_i, lb_i, ub_i)`` with
-    ``a0 = λ² dᵀy - Δxᵀd`` and ``a1 = λ²|d|²``; ``s0 = φ'(0) < 0``. It is continuous,
-    non-decreasing and linear between the breakpoints where a ``t_i + α dt_i`` meets a
-    bound: evaluated at the sorted breakpoints at once, its root lies on the piece between
-    the last one with ``φ' < 0`` and the next, or on the piece after the last breakpoint.
+    Along ``y + α d`` (``t = Jᵀy``, ``dt = Jᵀd``) the slope of the dual,
+    ``φ'(α) = λ² dᵀ(y + α d) - Δxᵀd + Σ_i dt_i clip(t_i + α dt_i, lb_i, ub_i)``, starts at
+    ``s0 = φ'(0) < 0``, is continuous and non-decreasing, and is linear between the
+    breakpoints where a ``t_i + α dt_i`` meets a bound, with the curvature
+    ``a1 + Σ dt_i²`` over the joints inside their box (``a1 = λ²|d|²``): a joint entering
+    the box adds its ``dt_i²`` at its breakpoint, one leaving removes it. Over the sorted
+    breakpoints these are running sums; the root is on the first piece where ``φ'``
+    reaches 0.
     """
     br = np.concatenate(((lb - t) / dt, (ub - t) / dt))
-    br.sort()  # -inf, ..., 0, ..., +inf (unlimited joints, dt = 0), NaN (0/0)
-    br = br[np.count_nonzero(br <= 0.0) : np.count_nonzero(br < math.inf)]
-    slopes = a0 + a1 * br
-    slopes += np.minimum(np.maximum(t + br[:, None] * dt, lb), ub).dot(dt)
+    w = dt * np.abs(dt)  # + dt² entering at lb (dt > 0), leaving at lb (dt < 0)
+    w = np.concatenate((w, -w))
+    free = ((t > lb) | ((t == lb) & (dt > 0.0))) & ((t < ub) | ((t == ub) & (dt < 0.0)))
+    curvature = a1 + float(np.sum(np.where(free, dt * dt, 0.0)))
+    valid = (br > 0.0) & (br < math.inf)  # 0/0 (NaN) and unlimited joints drop out
+    if not np.count_nonzero(valid):
+        return -s0 / curvature
+    br, w = br[valid], w[valid]
+    order = np.argsort(br, kind="stable")
+    br, w = br[order], w[order]
+    curv = curvature + np.cumsum(w)  # the curvature after each breakpoint
+    before = np.concatenate(((curvature,), curv[:-1]))
+    slopes = s0 + np.cumsum(before * np.diff(br, prepend=0.0))
     k = int(np.count_nonzero(slopes < 0.0))
-    if k == br.size:
-        # The root is on the piece after the last breakpoint (or there is none), whose
-        # curvature is a1 + Σ dt_i² over the joints inside their box there.
-        last, s_last = (float(br[-1]), float(slopes[-1])) if k else (0.0, s0)
-        T = t + (2.0 * last + 1.0) * dt
-        free = (T > lb) & (T < ub)
-        return last - s_last / (a1 + float((dt * dt).dot(free)))
-    lo_a, lo_s = (float(br[k - 1]), float(slopes[k - 1])) if k else (0.0, s0)
-    hi_a, hi_s = float(br[k]), float(slopes[k])
-    if not hi_s > lo_s:
-        return hi_a
-    return lo_a - lo_s * (hi_a - lo_a) / (hi_s - lo_s)
+    if k == 0:
+        return -s0 / curvature
+    a, sl, c = float(br[k - 1]), float(slopes[k - 1]), float(curv[k - 1])
+    if not c > 0.0:  # rounding: the root is at the next breakpoint (or this one)
+        return float(br[k]) if k < br.size else a
+    return a - sl / c
+
+
+def _segment_minimum(
+    t: np.ndarray,
+    dt: np.ndarray,
+    changed: np.ndarray,
+    s0: float,
+    curvature: float,
+    lb: np.ndarray,
+    ub: np.ndarray,
+) -> float:
+    """:func:`_line_minimum` where the root is known to lie in ``(0, 1)`` (``φ'(1) > 0``).
+
+    On the segment only the ``changed`` joints (another side at ``α = 1`` than at 0) meet
+    a bound; ``curvature`` is ``a1`` plus ``dt_i²`` over the other joints inside their box.
+    Their few breakpoints are walked in order in scalar arithmetic.
+    """
+    idx = np.flatnonzero(changed)
+    events = []
+    for ti, di, li, ui in zip(t[idx].tolist(), dt[idx].tolist(), lb[idx].tolist(),
+                              ub[idx].tolist()):  # fmt: skip
+        if (li < ti or (ti == li and di > 0.0)) and (ti < ui or (ti == ui and di < 0.0)):
+            curvature += di * di  # inside its box just after 0
+        if di != 0.0:
+            w = di * abs(di)  # + dt² entering at lb (dt > 0), leaving at lb (dt < 0)
+            a = (li - ti) / di
+            if 0.0 < a < 1.0:
+                events.append((a, w))
+            a = (ui - ti) / di
+            if 0.0 < a < 1.0:
+                events.append((a, -w))
+    events.sort()
+    slope, start = s0, 0.0
+    for a, w in events:
+        at = slope + curvature * (a - start)
+        if at >= 0.0:
+            break
+        slope, start, curvature = at, a, curvature + w
+    if not curvature > 0.0:  # rounding
+        return start
+    return min(start - slope / curvature, 1.0)
 
 
 def _dual_active_set(
     problem: StepProblem, lo: np.ndarray, hi: np.ndarray, closed_form: bool, zero_bounds: bool
-) -> tuple[StepSolution | None, int]:
+) -> tuple[StepSolution | None, int, np.ndarray | None]:
     """Exact box-constrained damped least-squares step by Newton steps on the dual.
 
     The step minimises ``½|J Δθ - Δx|² + ½λ²|Δθ|²`` on ``lb <= Δθ <= ub`` (λ > 0). With
@@ -266,12 +308,18 @@ def _dual_active_set(
     Otherwise the next point is the exact minimiser of ``φ`` on the line through ``y`` and
     ``y⁺`` (:func:`_line_minimum`; full Newton steps alone flip-flop between patterns).
     Every joint changes side in the same pass, so the pass count does not grow with the
-    number of joints that cross. The first pass solves the given pattern (the warm start;
-    ``zero_bounds`` says that its joints sit on their bounds, ``b_C = 0``); where it does
-    not reproduce itself, the search starts from the lower in ``φ`` of its Newton point
-    and the minimiser of ``φ`` along the steepest descent ``-F(0)`` from ``y = 0``. Where no descent is left
-    (rounding) or after ``2 n + 10`` passes it returns None with the passes made, and the
-    caller takes the CIC loop with its release phase.
+    number of joints that cross. The first pass solves the given pattern (the warm start,
+    with no joint held the unconstrained step; ``zero_bounds`` says that its joints sit on
+    their bounds, ``b_C = 0``); where it does not reproduce itself, the search starts from
+    the lower in ``φ`` of its Newton point and the minimiser of ``φ`` along the steepest
+    descent ``-F(0)`` from ``y = 0``.
+
+    Returns ``(step, passes, first)``. The step is None where the caller takes the CIC
+    loop with its release phase instead: where no descent is left (rounding) or after
+    ``2 n + 10`` passes, and where, from a guess of joints on their bounds, at most
+    :data:`LOOP_CROSSINGS` joints change side at the first pass (the loop makes one pass
+    per such joint, the dual kernel about three whatever their number); then ``first``
+    is that pass's step, the loop's own first pass, for the loop to go on from.
     """
     J, dx = problem.jacobians[0], problem.targets[0]
     lb, ub = problem.lb, problem.ub
@@ -297,50 +345,55 @@ def _dual_active_set(
         t_full = full.dot(J)
         return full, t_full, np.where(held, t_full, t)
 
-    def settled(t: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> StepSolution | None:
-        """Return the step if the pattern ``lo`` / ``hi`` reproduces itself from ``t``."""
+    def settled(
+        t: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[StepSolution | None, np.ndarray]:
+        """Return the step if the pattern ``lo`` / ``hi`` reproduces itself from ``t``.
+
+        Else None; and the mask of the joints that change side (read where no step).
+        """
         lo2, hi2 = t < lb, t > ub
         if lo2.tobytes() == lo.tobytes() and hi2.tobytes() == hi.tobytes():
             dq = np.minimum(np.maximum(t, lb), ub)  # lb / ub on the held joints
+            return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int)), lo2
+        # Joints that leave their side only by rounding of the bound are ties: held at lb
+        # (ub) with t just above (below) it, free with t just outside the box. The first
+        # joint that changed rejects most patterns on its own.
+        changed = (lo2 != lo) | (hi2 != hi)
+        tie = TIE_RTOL * (1.0 + float(np.abs(t).max()))
+        i = int(changed.argmax())
+        ti = float(t[i])
+        if lo[i]:
+            gap_i = ti - float(lb[i])
+        elif hi[i]:
+            gap_i = float(ub[i]) - ti
         else:
-            # Joints that leave their side only by rounding of the bound are ties: held
-            # at lb (ub) with t just above (below) it, free with t just outside the box.
-            # The first joint that changed rejects most patterns on its own.
-            changed = (lo2 != lo) | (hi2 != hi)
-            tie = TIE_RTOL * (1.0 + float(np.abs(t).max()))
-            i = int(changed.argmax())
-            ti = float(t[i])
-            if lo[i]:
-                gap_i = ti - float(lb[i])
-            elif hi[i]:
-                gap_i = float(ub[i]) - ti
-            else:
-                gap_i = max(float(lb[i]) - ti, ti - float(ub[i]))
-            if gap_i > tie:
-                return None
-            gap = np.where(lo, t - lb, np.where(hi, ub - t, np.maximum(lb - t, t - ub)))
-            if float(gap[changed].max()) > tie:
-                return None
-            dq = np.where(lo, lb, np.where(hi, ub, np.minimum(np.maximum(t, lb), ub)))
-        return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int))
+            gap_i = max(float(lb[i]) - ti, ti - float(ub[i]))
+        if gap_i > tie:
+            return None, changed
+        gap = np.where(lo, t - lb, np.where(hi, ub - t, np.maximum(lb - t, t - ub)))
+        if float(gap[changed].max()) > tie:
+            return None, changed
+        dq = np.where(lo, lb, np.where(hi, ub, np.minimum(np.maximum(t, lb), ub)))
+        return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int)), changed
 
     def dual(y: np.ndarray, t: np.ndarray) -> float:
         """Return ``φ(y)`` for ``t = Jᵀy``."""
         c = np.minimum(np.maximum(t, lb), ub)
         return 0.5 * lam2 * float(y.dot(y)) - float(dx.dot(y)) + float(c.dot(t - 0.5 * c))
 
-    passes = 0
+    # The first pass: the guessed pattern solved (with no guess, the unconstrained step).
+    passes = 1
     held = lo | hi
-    warm = None
-    if count(held):
-        # The warm start: the guessed pattern solved.
-        passes = 1
-        bounds = None if zero_bounds else np.where(lo, lb, np.where(hi, ub, 0.0))
-        y_w, t_w, t = newton(held, bounds)
-        sol = settled(t, lo, hi)
-        if sol is not None:
-            return sol, passes
-        warm = (y_w, t_w)
+    bounds = None if zero_bounds or not count(held) else np.where(lo, lb, np.where(hi, ub, 0.0))
+    y_w, t_w, t = newton(held, bounds)
+    sol, changed = settled(t, lo, hi)
+    if sol is not None:
+        return sol, passes, None
+    if zero_bounds and count(changed) <= LOOP_CROSSINGS:
+        # Few joints change side: the loop, one pass per joint, takes this step in fewer
+        # operations; it goes on from this pass (the same as its own first pass).
+        return None, passes, np.where(held, 0.0, t)
     with np.errstate(divide="ignore", invalid="ignore"):
         # The start: the minimiser of φ along -F(0) = Δx - J clip(0) from y = 0, or the
         # warm start's Newton point where φ is lower there.
@@ -351,10 +404,10 @@ def _dual_active_set(
         a0 = -float(dx.dot(d))
         s0 = a0 + float(c.dot(dt))
         a1 = lam2 * float(d.dot(d))
-        alpha = _line_minimum(t, dt, a0, s0, a1, lb, ub) if a1 > 0.0 else 0.0  # F(0) = 0
+        alpha = _line_minimum(t, dt, s0, a1, lb, ub) if a1 > 0.0 else 0.0  # F(0) = 0
         y, t = alpha * d, alpha * dt
-        if warm is not None and dual(*warm) < dual(y, t):
-            y, t = warm
+        if dual(y_w, t_w) < dual(y, t):
+            y, t = y_w, t_w
         limit = passes + 2 * lb.shape[0] + 10
         while passes < limit:
             lo, hi = t < lb, t > ub
@@ -362,18 +415,27 @@ def _dual_active_set(
             c = np.minimum(np.maximum(t, lb), ub)
             passes += 1
             y_new, t_new, t_pass = newton(held, c * held)
-            sol = settled(t_pass, lo, hi)
+            sol, changed = settled(t_pass, lo, hi)
             if sol is not None:
-                return sol, passes
+                return sol, passes, None
             d = y_new - y
             dt = t_new - t
             a0 = lam2 * float(d.dot(y)) - float(dx.dot(d))
             s0 = a0 + float(c.dot(dt))
             if not s0 < 0.0:
-                return None, passes  # no descent left: rounding
-            alpha = _line_minimum(t, dt, a0, s0, lam2 * float(d.dot(d)), lb, ub)
+                return None, passes, None  # no descent left: rounding
+            a1 = lam2 * float(d.dot(d))
+            c_new = np.minimum(np.maximum(t_new, lb), ub)
+            if a0 + a1 + float(c_new.dot(dt)) > 0.0:  # φ'(1) > 0: the root is in (0, 1)
+                if t_new is not t_pass:  # a dropped singular value: the sides of Jᵀy⁺
+                    changed = ((t_new < lb) != lo) | ((t_new > ub) != hi)
+                inside = ~(held | changed)
+                curvature = a1 + float((dt * dt).dot(inside))
+                alpha = _segment_minimum(t, dt, changed, s0, curvature, lb, ub)
+            else:
+                alpha = _line_minimum(t, dt, s0, a1, lb, ub)
             y, t = y + alpha * d, t + alpha * dt
-    return None, passes
+    return None, passes, None
 
 
 def cic_step(
@@ -434,15 +496,18 @@ def cic_step(
     else:
         lo = hi = np.zeros(n, dtype=bool)
     tried = 0  # passes of the dual kernel before a fall back to the loop
+    first = None  # the loop's first pass, where the dual kernel made it
     if convex and dual:
         if warm_start is None or isinstance(warm_start, str):
-            sol, tried = _dual_active_set(problem, lo, hi, closed_form, True)
+            sol, tried, first = _dual_active_set(problem, lo, hi, closed_form, True)
         else:  # the whole guess: any pattern is a start of the dual's Newton passes
             guess_lo = (warm_start == AT_LOWER) & (lb > -math.inf)
             guess_hi = (warm_start == AT_UPPER) & (ub < math.inf) & ~guess_lo
-            sol, tried = _dual_active_set(problem, guess_lo, guess_hi, closed_form, False)
+            sol, tried, first = _dual_active_set(problem, guess_lo, guess_hi, closed_form, False)
         if sol is not None:
             return sol
+        if first is not None:
+            tried -= 1  # that pass is the loop's first
     clamped = hi.astype(int)
     clamped[lo] = AT_LOWER
     free = clamped == 0
@@ -452,7 +517,10 @@ def cic_step(
     passes = tried
     while True:
         passes += 1
-        dq = solve_free(problem, free, fixed_dq, moved)
+        if first is None:
+            dq = solve_free(problem, free, fixed_dq, moved)
+        else:
+            dq, first = first, None
         # A fixed joint's step is its fixed value, inside the box: only free joints violate.
         violating = (dq < lb) | (dq > ub)
         if not count(violating):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import runpy
 from pathlib import Path
 from types import SimpleNamespace
@@ -190,3 +191,25 @@ def test_example_standing_region(tmp_path):
     out = runpy.run_path(str(EXAMPLES / "standing_region.py"))["main"](str(tmp_path), goals=4)
     assert all(p.exists() and p.stat().st_size > 10_000 for p in out["figures"])
     assert all(p.status == "converged" for p in out["points"])
+
+
+def test_unconverged_points_are_ringed_and_foot_sizes_checked(talos):
+    sc, pts = talos
+    stopped = [
+        dataclasses.replace(p, status="max_iters") if i == 1 else p for i, p in enumerate(pts)
+    ]
+    fig = spatial.ground_region_figure(sc, stopped)
+    ring = [ln for ln in fig.axes[0].lines if ln.get_label() == "not converged"]
+    assert len(ring) == 1 and len(ring[0].get_xdata()) == 1
+    assert any(t.startswith("not converged (1)") for t in _legend_texts(fig))
+    assert not any(
+        ln.get_label() == "not converged"
+        for ln in spatial.ground_region_figure(sc, pts).axes[0].lines
+    )
+    for bad in [
+        dict(back=0.1, front=float("nan"), half_width=0.05),
+        dict(back=-0.2, front=0.1, half_width=0.05),
+        dict(back=0.1, front=0.1, half_width=0.0),
+    ]:
+        with pytest.raises(InvalidInputError):
+            spatial.FootSize(**bad)

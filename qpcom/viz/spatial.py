@@ -4,18 +4,18 @@ A standing scenario (SPEC section 8) holds its soles first and moves the ground 
 of the CoM second. This module draws, without pyplot (a
 :class:`matplotlib.figure.Figure` on an Agg canvas):
 
-=========================  ===============================================================
-function                   figure
-=========================  ===============================================================
+============================  ============================================================
+function                      figure
+============================  ============================================================
 :func:`ground_region_figure`  the CoM ground region: traced border points coloured by the
-                           joint limits that bind there, the outline through them (and a
-                           reference outline), the start CoM, the soles and their support
-                           polygon
-:func:`posture_figure`     border postures in 3-D in the paper's style: segments between
-                           joint origins, joints on a limit in red, the CoM with its
-                           ground projection, the soles
-:func:`standing_figures`   both, traced and saved as PNG for a named scenario
-=========================  ===============================================================
+                              joint limits that bind there, the outline through them (and
+                              a reference outline), the start CoM, the soles and their
+                              support polygon
+:func:`posture_figure`        border postures in 3-D in the paper's style: segments
+                              between joint origins, joints on a limit in red, the CoM
+                              with its ground projection, the soles
+:func:`standing_figures`      both, traced and saved as PNG for a named scenario
+============================  ============================================================
 
 Binding limits
 --------------
@@ -64,7 +64,7 @@ from qpcom.region.spatial import convex_hull, polygon_area, trace_ground
 from qpcom.robot import RobotModel, load_pinocchio
 from qpcom.scenarios import Scenario, robot_data_dir
 from qpcom.tasks import FrameTask, TaskGroup
-from qpcom.validation import check_int
+from qpcom.validation import check_int, check_positive
 from qpcom.viz.drawing import LIMIT_COLOR
 
 __all__ = [
@@ -73,6 +73,7 @@ __all__ = [
     "FootSize",
     "HUMAN_FOOT",
     "SOLE_BOX_URDFS",
+    "collision_boxes",
     "binding_limits",
     "binding_group",
     "group_label",
@@ -112,6 +113,18 @@ class FootSize:
     front: float
     half_width: float
 
+    def __post_init__(self) -> None:
+        """Check the sizes: finite, a positive length ``back + front`` and half-width."""
+        for name in ("back", "front", "half_width"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InvalidInputError(f"{name}: expected a finite length [m], got {v!r}")
+        if not self.back + self.front > 0:
+            raise InvalidInputError(
+                f"back + front: expected a positive foot length, got {self.back + self.front}"
+            )
+        check_positive("half_width", self.half_width)
+
 
 HUMAN_FOOT = FootSize(back=0.06, front=0.20, half_width=0.05)
 """An adult foot (0.26 × 0.10 m, the ankle 0.06 m ahead of the heel) for ``human-standing``."""
@@ -131,11 +144,12 @@ TALOS_JOINTS: dict[str, str] = {
     "arm_{s}_3_joint": "{S} upper-arm yaw",
     "arm_{s}_4_joint": "{S} elbow",
     "arm_{s}_5_joint": "{S} forearm yaw",
-    "arm_{s}_6_joint": "{S} wrist pitch",
-    "arm_{s}_7_joint": "{S} wrist roll",
+    "arm_{s}_6_joint": "{S} wrist roll",
+    "arm_{s}_7_joint": "{S} wrist pitch",
     "gripper_{s}_joint": "{S} gripper",
 }
-"""Talos's URDF joint names (PAL Robotics' numbering) and what they are, ``{s}`` a side."""
+"""Talos's URDF joint names (PAL Robotics' numbering, ``{s}`` a side) by their axes in
+``half_sitting``: z yaw, x roll, y pitch."""
 HUMAN_AXES: dict[str, str] = {"Z": "pitch", "X": "roll", "Y": "yaw"}
 """The axis letters of ``human.urdf``'s joint names (``<side>_<part>_<axis>``): the URDF is
 y-up, x forward, so once ``human-standing`` turns it z-up its z axis is lateral (pitch),
@@ -177,10 +191,11 @@ VIEW_OBLIQUE = 25.0
 
 
 class GroundPointLike(Protocol):
-    """A traced point: its ground goal (2,) and its final configuration (nq,)."""
+    """A traced point: its ground goal (2,), final configuration (nq,) and solver status."""
 
     goal: Any
     configuration: Any
+    status: str
 
 
 # --------------------------------------------------------------------------- inputs
@@ -284,26 +299,6 @@ def group_label(group: Sequence[tuple[str, str]], scenario: str | None = None) -
 
 
 # --------------------------------------------------------------------------- soles
-def _rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
-    """URDF's ``rpy`` as a rotation: ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
 def _floats(text: str | None, default: str) -> list[float]:
     return [float(v) for v in (text or default).split()]
 
@@ -320,6 +315,7 @@ def collision_boxes(urdf: str | Path) -> dict[str, list[np.ndarray]]:
         root = ET.parse(str(urdf)).getroot()
     except (OSError, ET.ParseError) as e:
         raise InvalidInputError(f"urdf: could not read {str(urdf)!r}: {e}") from e
+    rpy_matrix = load_pinocchio().rpy.rpyToMatrix
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
     out: dict[str, list[np.ndarray]] = {}
     for link in root.iter("link"):
@@ -331,7 +327,8 @@ def collision_boxes(urdf: str | Path) -> dict[str, list[np.ndarray]]:
             origin = col.find("origin")
             xyz = np.array(_floats(None if origin is None else origin.get("xyz"), "0 0 0"))
             rpy = _floats(None if origin is None else origin.get("rpy"), "0 0 0")
-            corners = xyz + (0.5 * signs * size) @ _rpy_matrix(rpy).T
+            R = np.asarray(rpy_matrix(*rpy), dtype=float)  # URDF's Rz(yaw) Ry(pitch) Rx(roll)
+            corners = xyz + (0.5 * signs * size) @ R.T
             out.setdefault(str(link.get("name")), []).append(corners)
     return out
 
@@ -345,7 +342,7 @@ def _box_sole(model: RobotModel, x: np.ndarray, frame: str, boxes: dict) -> np.n
     fid = model.frame_id(frame)
     while fid > 0:
         f = model.model.frames[fid]
-        if f.name in boxes and model.model.existFrame(f.name):
+        if f.name in boxes:
             M = _frame_pose(model, x, fid)
             pts = np.vstack([c @ M[:3, :3].T + M[:3, 3] for c in boxes[f.name]])
             return convex_hull(pts[:, :2])
@@ -446,9 +443,10 @@ def ground_region_figure(
     Parameters
     ----------
     scenario : a standing scenario (a :class:`~qpcom.robot.RobotModel`).
-    points : traced points in goal order, each with ``goal`` (2,) and ``configuration``
-        (nq,) (the :class:`~qpcom.region.spatial.GroundPoint` s of
-        :func:`~qpcom.region.spatial.trace_ground`).
+    points : traced points in goal order, each with ``goal`` (2,), ``configuration``
+        (nq,) and ``status`` (the :class:`~qpcom.region.spatial.GroundPoint` s of
+        :func:`~qpcom.region.spatial.trace_ground`); points whose status is not
+        ``"converged"`` are ringed in red.
     reference : (k, 2) array-like, optional: reference border points [m], drawn as a
         dashed outline.
     support : soles ``{frame: (k, 2)}`` as :func:`sole_polygons` returns; default
@@ -550,6 +548,20 @@ def ground_region_figure(
             label=group_label(grp, scenario.name),
             zorder=5,
         )
+    failed = [i for i, p in enumerate(points) if p.status != "converged"]
+    if failed:
+        ax.plot(
+            coms[failed, 0],
+            coms[failed, 1],
+            ls="none",
+            marker="o",
+            ms=11,
+            mfc="none",
+            mec=LIMIT_COLOR,
+            mew=1.4,
+            label="not converged",
+            zorder=5.5,
+        )
     for i, c in enumerate(coms):
         d = c - start
         d = d / (np.linalg.norm(d) or 1.0)
@@ -596,6 +608,20 @@ def ground_region_figure(
     ]
     if reference is not None:
         geometry.insert(1, Line2D([], [], ls="--", lw=1.0, color="k", label="reference"))
+    if failed:
+        geometry.append(
+            Line2D(
+                [],
+                [],
+                ls="none",
+                marker="o",
+                ms=9,
+                mfc="none",
+                mec=LIMIT_COLOR,
+                mew=1.4,
+                label=f"not converged ({len(failed)})",
+            )
+        )
     side.add_artist(side.legend(handles=geometry, fontsize=7.5, loc="upper left"))
     binding = [
         Line2D(

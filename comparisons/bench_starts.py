@@ -30,12 +30,15 @@ import numpy as np
 from bench_stacks import goal_sets
 
 import qpcom
+from qpcom.driver import solve
 from qpcom.methods.qp.backends import installed_backends, versions
-from qpcom.region.border import trace
+from qpcom.model import PlanarTree
+from qpcom.region.border import radial_goals, sample_centre, seeded_starts, trace
 from qpcom.region.metrics import measure_point
 from qpcom.region.reference import reference_region
-from qpcom.scenarios import SPEC_FIXED_END_Q0_DEG, arm20_fixed_end
+from qpcom.scenarios import SPEC_FIXED_END_Q0_DEG, arm20_fixed_end, custom_scenario
 from qpcom.settings import DriverSettings
+from qpcom.tasks import CoMTask, EffectorTask
 
 warnings.simplefilter("ignore")
 
@@ -81,6 +84,94 @@ def run(sc, ref, goals, method, backend, starts, seed):
             }
         )
     return rows, per_point
+
+
+def random_stack(kind: str, seed: int):
+    """Build a stack scenario without a reference: ``"chain"`` (tip held) or ``"tree"``.
+
+    ``chain``: 12 links, its tip held; ``tree``: 10 bodies with random parents, two leaves
+    held. Random limits of 10° to 40° each side (a quarter of the tree's joints
+    unlimited), start at half a random posture; the held levels at their start values,
+    the CoM moved.
+    """
+    rng = np.random.default_rng(seed)
+    n = 12 if kind == "chain" else 10
+    parents = (
+        np.arange(n) - 1
+        if kind == "chain"
+        else np.array([-1] + [int(rng.integers(-1, i)) for i in range(1, n)])
+    )
+    lower = -np.radians(rng.uniform(10.0, 40.0, n))
+    upper = np.radians(rng.uniform(10.0, 40.0, n))
+    if kind == "tree":
+        free = rng.random(n) < 0.25
+        lower[free], upper[free] = -np.inf, np.inf
+    model = PlanarTree(
+        parents, rng.uniform(0.3, 1.0, n) / n, rng.uniform(0.5, 2.0, n), lower, upper
+    )
+    lo = np.where(np.isfinite(lower), lower, -np.pi)
+    hi = np.where(np.isfinite(upper), upper, np.pi)
+    q0 = 0.5 * rng.uniform(lo, hi)
+    children = {int(p) for p in parents if p >= 0}
+    leaves = [i for i in range(n) if i not in children]
+    bodies = (
+        [leaves[-1]] if kind == "chain" else [leaves[-1], leaves[0] if len(leaves) > 1 else n // 2]
+    )
+    held = [EffectorTask(model.effector(q0, b), body=b) for b in bodies]
+    sc = custom_scenario(model, q0, [*held, CoMTask(model.com(q0))], name=f"random-{kind}")
+    sc.solve_options = {"max_step": 0.01}
+    return sc
+
+
+def generality(count: int, goals: int, seed: int) -> list[str]:
+    """Share of goals at the best of 16 starts: one start, + the box centre, + a random start.
+
+    On ``count`` random chains and trees (:func:`random_stack`), ``goals`` CoM goals each
+    (a third far radial, the others uniform in a disc of 0.8 times the radius of the
+    reachable sample around its centre). "At the best" is within ``1e-6 × reach`` of the
+    least converged CoM error over the protocol's start, the box centre and 15 uniform
+    starts (all projected on the held manifold by :func:`seeded_starts`).
+    """
+    lines = [
+        "| stacks | goals | one start | + box centre | + one uniform start (mean of 15) |",
+        "|---|---|---|---|---|",
+    ]
+    for kind in ("chain", "tree"):
+        tally = np.zeros(3)
+        n_goals = 0
+        for k in range(count):
+            sc = random_stack(kind, seed + k)
+            m = sc.model
+            starts = seeded_starts(sc, 16, seed=seed + k, **sc.solve_options)
+            if len(starts) < 2:
+                continue
+            rng = np.random.default_rng(seed + k)
+            far = radial_goals(sc, max(1, goals // 3), seed=seed + k)
+            c, r = sample_centre(sc, seed + k)
+            ang = rng.uniform(0, 2 * np.pi, goals - len(far))
+            rad = 0.8 * r * np.sqrt(rng.uniform(0, 1, goals - len(far)))
+            near = c + rad[:, None] * np.column_stack((np.cos(ang), np.sin(ang)))
+            for g in np.vstack((far, near)):
+                tasks = [*sc.tasks[:-1], CoMTask(g)]
+                errs = []
+                for q in [sc.q0, *starts]:
+                    res = solve(m, tasks, q, **sc.solve_options)
+                    errs.append(float(np.linalg.norm(res.errors[-1])) if res.converged else np.inf)
+                best = min(errs) + 1e-6 * float(m.reach)
+                one = errs[0] <= best
+                tally += (
+                    one,
+                    min(errs[0], errs[1]) <= best,
+                    np.mean([min(errs[0], e) <= best for e in errs[2:]]),
+                )
+                n_goals += 1
+        share = 100 * tally / max(n_goals, 1)
+        lines.append(
+            f"| {count} random {kind}s | {n_goals} | {share[0]:.0f} % | {share[1]:.0f} % | "
+            f"{share[2]:.0f} % |"
+        )
+        print(lines[-1], flush=True)
+    return lines
 
 
 def summary(rows: list[dict], reach: float) -> dict:
@@ -134,8 +225,21 @@ def main() -> None:
         default=["scenario", "spec"],
         help="which starts of arm20-fixed-end (default both)",
     )
+    ap.add_argument(
+        "--generality",
+        type=int,
+        default=0,
+        metavar="COUNT",
+        help="instead: the box-centre start against a uniform one on COUNT random chains "
+        "and trees (no reference; against the best of 16 starts)",
+    )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_starts.md"))
     args = ap.parse_args()
+    if args.generality:
+        lines = generality(args.generality, 24, args.seed)
+        out = Path(args.out).with_name("bench_starts_generality.md")
+        out.write_text("\n".join(lines) + "\n")
+        return
 
     every = {
         "scenario": ("scenario start", qpcom.scenario("arm20-fixed-end")),

@@ -12,6 +12,8 @@ after ``k`` steps). Also the arm20-fixed-end goals where the raw
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from conftest import random_posture, random_tree
@@ -20,6 +22,9 @@ from hypothesis import strategies as st
 from tolerances import HELD_RTOL, LIMIT_SLACK, POSITION_ATOL, STATIONARITY
 
 from qpcom.driver import solve
+from qpcom.harness import tables
+from qpcom.harness.compare import compare
+from qpcom.harness.records import Comparison
 from qpcom.methods.sqp import stack_stationarity
 from qpcom.optimality import stationarity_levels
 from qpcom.scenarios import SPEC_FIXED_END_Q0_DEG, Scenario, arm20_fixed_end, scenario
@@ -183,3 +188,20 @@ def test_goals_where_cic_active_drifted_hold_the_tip(which, goal):
     assert np.linalg.norm(res.errors[0]) <= HELD_RTOL * m.reach
     assert res.max_stationarity <= STATIONARITY
     _check_targets(m, tasks, sc.q0, "cic-active", dict(sc.solve_options))
+
+
+def test_compare_reports_the_held_levels():
+    cmp = compare(
+        scenarios=["arm20-fixed-end"], methods=["cic-active"], goals=4, finishes=["newton"]
+    )
+    reach = float(cmp.scenarios["arm20-fixed-end"].model.reach)
+    for r in cmp.points:
+        assert r.held_error == r.level_errors[0] <= HELD_RTOL * reach
+    (o,) = cmp.outlines
+    assert o.held_error_worst == max(r.held_error for r in cmp.points)
+    loaded = Comparison.from_dict(json.loads(tables.json_text(tables.json_doc(cmp))))
+    assert [r.held_error for r in loaded.points] == [r.held_error for r in cmp.points]
+    assert "Held levels" in tables.tables_markdown(cmp)
+    single = compare(scenarios=["arm3"], methods=["cic-active"], goals=3, finishes=["newton"])
+    assert all(r.held_error == 0.0 for r in single.points)
+    assert "Held levels" not in tables.tables_markdown(single)

@@ -149,6 +149,9 @@ class PointRecord(_Record):
         Largest joint-limit violation [rad].
     level_errors : list of float
         Every task level's error at θ (first = highest priority).
+    held_error : float
+        Largest error of the held levels, the non-posture levels above the moved task
+        (:attr:`~qpcom.region.metrics.PointMeasures.constraint_error`; 0 without) [length].
     label : str
         One of :data:`qpcom.region.metrics.LABELS`.
     on_axis, goal_inside : bool
@@ -194,6 +197,7 @@ class PointRecord(_Record):
     on_axis: bool
     goal_inside: bool
     start: str = "q0"
+    held_error: float = 0.0
     start_won: int = 0
     starts_tried: int = 1
     step_times: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
@@ -242,6 +246,7 @@ class PointRecord(_Record):
             on_axis=m.ambiguous,
             goal_inside=m.goal_inside,
             start=bp.start,
+            held_error=float(m.constraint_error),
             start_won=int(bp.info.get("start_won", 0)),
             starts_tried=int(bp.info.get("starts_tried", 1)),
             step_times=steps,
@@ -288,6 +293,9 @@ class OutlineSummary(_Record):
         Summed solve time of the outline [s]; wall_seconds : its wall time [s].
     points_per_second : float
         Border points over ``outline_seconds``.
+    held_error_worst : float
+        Largest :attr:`PointRecord.held_error` over the points (0 without held levels)
+        [length].
     starts_tried : int
         Most solves run for one goal (``trace``'s ``starts``; 1 for a single start).
     seeded_won : int
@@ -324,6 +332,7 @@ class OutlineSummary(_Record):
     outline_seconds: float
     wall_seconds: float
     points_per_second: float
+    held_error_worst: float = 0.0
     starts_tried: int = 1
     seeded_won: int = 0
 
@@ -380,6 +389,7 @@ class OutlineSummary(_Record):
             outline_seconds=seconds,
             wall_seconds=wall,
             points_per_second=len(recs) / seconds if seconds > 0 else math.nan,
+            held_error_worst=worst(r.held_error for r in recs),
             starts_tried=max(r.starts_tried for r in recs),
             seeded_won=sum(r.start_won >= 1 for r in recs),
         )

@@ -34,6 +34,8 @@ import numpy as np
 
 from qpcom.errors import InvalidInputError
 from qpcom.harness.records import Comparison, run_name, worst
+from qpcom.region.border import moved_level
+from qpcom.tasks import PostureTask
 
 __all__ = [
     "environment",
@@ -252,6 +254,7 @@ POINT_COLUMNS = [
     "limits",
     "limit_violation",
     "level_errors",
+    "held_error",
     "label",
     "on_axis",
     "goal_inside",
@@ -285,6 +288,7 @@ OUTLINE_COLUMNS = [
     "labels",
     "on_axis",
     "success_tol",
+    "held_error_worst",
     "starts_tried",
     "seeded_won",
 ]
@@ -378,6 +382,15 @@ JSON (--format json): one document with environment, settings, claims, outlines,
 """
 
 
+def _holds_levels(cmp: Comparison, outline: Mapping) -> bool:
+    """Whether the outline's scenario holds levels above its moved task."""
+    sc = cmp.scenarios.get(outline["scenario"])
+    if sc is None:
+        return bool(outline["held_error_worst"] > 0)
+    tasks = list(sc.tasks)
+    return any(not isinstance(t, PostureTask) for t in tasks[: moved_level(tasks)])
+
+
 def tables_markdown(cmp: Comparison) -> str:
     """Write the human report: headline table, Fig. 5 and Fig. 2 checks, claims, environment."""
     outlines = [o.as_dict() for o in cmp.outlines]
@@ -395,6 +408,18 @@ def tables_markdown(cmp: Comparison) -> str:
                     f"{o['scenario']} {run_name(o['method'], o['backend'])} {o['finish']} "
                     f"{o['protocol']}: {o['labels']['fold']} fold, {o['labels']['local']} local"
                     for o in folds
+                )
+            )
+            out.append("")
+        held = [o for o in outlines if _holds_levels(cmp, o)]
+        if held:
+            out.append(
+                "Held levels (the non-posture levels above the moved task), worst error over "
+                "the outline's points [length]: "
+                + "; ".join(
+                    f"{o['scenario']} {run_name(o['method'], o['backend'])} {o['finish']} "
+                    f"{o['protocol']}: {format_value(o['held_error_worst'])}"
+                    for o in held
                 )
             )
             out.append("")

@@ -64,6 +64,7 @@ __all__ = [
     "doubly_curved_posture",
     "moved_level",
     "seeded_starts",
+    "sample_centre",
     "START_HOLD_RTOL",
     "START_TIE_RTOL",
 ]
@@ -289,8 +290,13 @@ def moved_level(tasks: Sequence[Task]) -> int:
     )
 
 
-def _sample_centre(scenario: Scenario, seed: int) -> tuple[np.ndarray, float]:
-    """Centre and radius of a seeded sample of reachable points (no reference needed)."""
+def sample_centre(scenario: Scenario, seed: int) -> tuple[np.ndarray, float]:
+    """Return the centre (2,) and radius [length] of a seeded sample of reachable points.
+
+    The moved task's point at 400 uniform postures inside the limits (``±π`` where a
+    joint is unlimited) and at the two extreme postures ``lower`` and ``upper``; the
+    centre is their mean, the radius the largest distance from it. No reference needed.
+    """
     model = scenario.model
     rng = np.random.default_rng(seed)
     lo = np.where(np.isfinite(model.lower), model.lower, -np.pi)
@@ -332,7 +338,7 @@ def radial_goals(
         pts = reference.outline_points()
         rr = float(np.linalg.norm(pts - c, axis=1).max()) if len(pts) else 0.0
     else:
-        c, rr = _sample_centre(scenario, seed)
+        c, rr = sample_centre(scenario, seed)
     if centre is not None:
         c = check_finite_vector("centre", centre, 2)
     if radius is None:

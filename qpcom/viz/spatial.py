@@ -182,6 +182,15 @@ _SUPPORT_COLOR = "#e8c9a0"
 _SOLE_EDGE = "#8a5a2b"
 _REGION_FILL = "#dfe8f3"
 _DPI = 110
+_POINT_STYLE: dict[str, Any] = {"ls": "none", "marker": "o", "ms": 6.5, "mec": "k", "mew": 0.5}
+_RING_STYLE: dict[str, Any] = {
+    "ls": "none",
+    "marker": "o",
+    "ms": 11,
+    "mfc": "none",
+    "mec": LIMIT_COLOR,
+    "mew": 1.4,
+}
 MAX_POSTURES = 6
 """Most postures :func:`posture_figure` draws (one 3-D panel each)."""
 VIEW_ELEVATION = 16.0
@@ -539,29 +548,14 @@ def ground_region_figure(
         ax.plot(
             coms[idx, 0],
             coms[idx, 1],
-            ls="none",
-            marker="o",
-            ms=6.5,
             mfc=colour,
-            mec="k",
-            mew=0.5,
             label=group_label(grp, scenario.name),
             zorder=5,
+            **_POINT_STYLE,
         )
     failed = [i for i, p in enumerate(points) if p.status != "converged"]
     if failed:
-        ax.plot(
-            coms[failed, 0],
-            coms[failed, 1],
-            ls="none",
-            marker="o",
-            ms=11,
-            mfc="none",
-            mec=LIMIT_COLOR,
-            mew=1.4,
-            label="not converged",
-            zorder=5.5,
-        )
+        ax.plot(coms[failed, 0], coms[failed, 1], label="not converged", zorder=5.5, **_RING_STYLE)
     for i, c in enumerate(coms):
         d = c - start
         d = d / (np.linalg.norm(d) or 1.0)
@@ -609,31 +603,15 @@ def ground_region_figure(
     if reference is not None:
         geometry.insert(1, Line2D([], [], ls="--", lw=1.0, color="k", label="reference"))
     if failed:
-        geometry.append(
-            Line2D(
-                [],
-                [],
-                ls="none",
-                marker="o",
-                ms=9,
-                mfc="none",
-                mec=LIMIT_COLOR,
-                mew=1.4,
-                label=f"not converged ({len(failed)})",
-            )
-        )
+        geometry.append(Line2D([], [], label=f"not converged ({len(failed)})", **_RING_STYLE))
     side.add_artist(side.legend(handles=geometry, fontsize=7.5, loc="upper left"))
     binding = [
         Line2D(
             [],
             [],
-            ls="none",
-            marker="o",
-            ms=6.5,
             mfc=colour,
-            mec="k",
-            mew=0.5,
             label=f"{group_label(grp, scenario.name)} ({sum(g == grp for g in groups)})",
+            **_POINT_STYLE,
         )
         for grp, colour in colours.items()
     ]

@@ -43,7 +43,9 @@ Formulations
     answers each prioritized level is certified from.
 
 Every level's answer is certified by :mod:`qpcom.methods.qp.levels` (and polished there
-where the preset says so). After each level the step is projected on the box
+where the preset says so). A :class:`QPStepSolver` serves one solve: it keeps each box
+level's last active set (tried first at the next step: at a border the level is then
+solved without a solver call) and its back end keeps its own warm start per level. After each level the step is projected on the box
 (``np.clip``, then joints within :data:`~qpcom.methods.qp.thresholds.SNAP_ATOL` of a
 bound whose multiplier points outward are set exactly on it), so it is inside
 ``[lb, ub]`` to the last bit; the violation it removed is recorded. A failed task level

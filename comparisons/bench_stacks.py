@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import qpcom
+from qpcom.batch import solve_batch
 from qpcom.methods import sqp
 from qpcom.methods.qp.backends import versions
 from qpcom.optimality import stationarity_levels
@@ -111,6 +112,54 @@ def summary(rows):
     }
 
 
+def step_cost(goals: int, repeats: int = 3) -> list[str]:
+    """Time per step and per point of stack solves against one-level and batched ones.
+
+    ``arm20-fixed-end`` (tip held, CoM moved: every step is a stack SQP step) and ``arm20``
+    (one CoM level: first-order steps and the one-level Newton finish) goal by goal with
+    :func:`qpcom.solve`, and ``arm20`` with :func:`qpcom.batch.solve_batch` (lock-step:
+    every goal advances until the slowest converges). ``goals`` radial goals, the best of
+    ``repeats`` runs.
+    """
+
+    def best(run, *args):
+        times, out = [], None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            out = run(*args)
+            times.append(time.perf_counter() - t0)
+        return min(times), out
+
+    def each(sc, G):
+        return [qpcom.solve(sc.model, sc.with_com_goal(g), sc.q0, **sc.solve_options) for g in G]
+
+    def batch(sc, G):
+        return solve_batch(sc.model, G, sc.q0, "cic-active", **sc.solve_options)
+
+    lines = [
+        "| scenario | route | ms / point | steps / point | finish steps | ms / step |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in ("arm20-fixed-end", "arm20"):
+        sc = qpcom.scenario(name)
+        G = radial_goals(sc, goals)
+        t, res = best(each, sc, G)
+        steps = sum(r.iterations for r in res)
+        newton = sum(r.newton_steps for r in res)
+        lines.append(
+            f"| {name} | solve, goal by goal | {1e3 * t / len(G):.2f} | {steps / len(G):.1f} | "
+            f"{100 * newton / steps:.0f} % | {1e3 * t / steps:.3f} |"
+        )
+        if name == "arm20":
+            tb, out = best(batch, sc, G)
+            its = np.asarray(out.iterations)
+            lines.append(
+                f"| arm20 | solve_batch | {1e3 * tb / len(G):.2f} | {its.mean():.1f} | – | "
+                f"{1e3 * tb / (its.max() * len(G)):.3f} per goal |"
+            )
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--far", type=int, default=16)
@@ -129,8 +178,18 @@ def main() -> None:
         help="which starts (default both)",
     )
     ap.add_argument("--max-iters", type=int, default=DriverSettings().max_iters)
+    ap.add_argument(
+        "--step-cost",
+        type=int,
+        default=0,
+        metavar="GOALS",
+        help="instead: time per step of stack solves against one-level and batched ones",
+    )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_stacks.md"))
     args = ap.parse_args()
+    if args.step_cost:
+        print("\n".join(step_cost(args.step_cost)))
+        return
 
     every = {
         "scenario": ("scenario start", qpcom.scenario("arm20-fixed-end")),

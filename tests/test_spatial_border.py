@@ -36,8 +36,8 @@ def talos():
 
 @pytest.fixture(scope="module")
 def traced(talos):
-    """Two far goals (radial) and the first of them again with its reference."""
-    return trace_ground(talos, K=4)[:1] + trace_ground(talos, ground_goals(talos, 4)[2:3])
+    """Two far goals, radial (the first: qpcom and the reference settle on one point)."""
+    return trace_ground(talos, ground_goals(talos, 4)[[0, 2]])
 
 
 def test_ground_goals_circle_around_start_com(talos):
@@ -154,3 +154,14 @@ def test_cli_compare_standing_usage_errors(argv, capsys):
     with pytest.raises(SystemExit) as e:
         main(["compare", "--scenario", "talos-standing", *argv])
     assert e.value.code == 2
+
+
+def test_human_standing_reaches_an_inside_goal():
+    human = scenario("human-standing")
+    g = ground_goals(human, 1, radius=0.05)
+    (p,) = trace_ground(human, g)
+    ref = ground_reference(human, g, starts=1)
+    (m,) = measure_ground([p], human, ref)
+    assert p.status == "converged" and m.success
+    assert m.lp_stationarity <= SPATIAL_LP_CONVERGED_ATOL
+    assert np.linalg.norm(p.com - ref.points[0]) <= SPATIAL_REFERENCE_ATOL

@@ -119,8 +119,9 @@ PEERS_SOFT_DRIFT_ATOL = 1e-9
 # Pink's configuration limit keeps the box only to the QP back end's primal tolerance:
 # 9e-7 rad measured with DAQP holding the soles as constraints, 1e-5 with ProxQP.
 PEERS_BOX_ATOL = 1e-5
-# BORDER-3D (issue 13): SPEC 8's LP stationarity at a converged Talos ground point
-# (measured <= 3.1e-11 m^2/rad on 16 radial goals and 5 cm goals); the issue's 1e-7 target.
+# BORDER-3D (issue 13): SPEC 8's LP stationarity at a converged standing ground point
+# (measured <= 2.8e-10 m^2/rad on 16 goals 1 m out, <= 4.2e-14 on goals 5 cm from the start
+# CoM, Talos and human: comparisons/bench_spatial.py); the issue's target is 1e-7.
 SPATIAL_LP_CONVERGED_ATOL = 1e-9
 # The independent reference (Pinocchio + SLSQP) and qpcom agree on a border point to this
 # [m] (the brief's 1e-6; measured 2.5e-10 on the goal where both settle on one point).

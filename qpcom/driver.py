@@ -39,7 +39,7 @@ from qpcom.methods import METHODS, StepSolver, step_solver
 from qpcom.methods.newton import MAX_JOINTS as NEWTON_MAX_JOINTS
 from qpcom.methods.newton import escape_saddle, newton_direction_from, projected_search
 from qpcom.methods.sqp import stack_finish_step, stack_stationarity
-from qpcom.model import PlanarTree, check_model
+from qpcom.model import KinematicModel, check_model
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, stationarity_levels
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
 from qpcom.result import SolveResult, Status
@@ -192,7 +192,7 @@ class _Evaluator:
 
     __slots__ = ("model", "levels", "q", "frames", "errors", "penalty")
 
-    def __init__(self, model: PlanarTree, levels: list[Task], q: np.ndarray):
+    def __init__(self, model: KinematicModel, levels: list[Task], q: np.ndarray):
         self.model = model
         self.levels = levels
         self.q = q
@@ -224,7 +224,7 @@ class _Evaluator:
 
 
 def solve(
-    model: PlanarTree,
+    model: KinematicModel,
     tasks: Task | list[Task],
     q0: Any,
     method: str = "cic-active",
@@ -273,7 +273,7 @@ def solve(
 
 
 def _drive(
-    model: PlanarTree,
+    model: KinematicModel,
     levels: list[Task],
     posture: PostureTask | None,
     q: np.ndarray,

@@ -39,10 +39,17 @@ from qpcom.kinematics import (
     effector_point,
     kinetic_jacobian,
 )
-from qpcom.robot import RobotModel
+from qpcom.robot import RobotFrames, RobotModel
 from qpcom.validation import as_float_array, check_finite_vector, check_positive
 
-__all__ = ["PlanarTree", "PlanarChain", "PointMass", "check_model"]
+__all__ = [
+    "PlanarTree",
+    "PlanarChain",
+    "PointMass",
+    "KinematicModel",
+    "KinematicFrames",
+    "check_model",
+]
 
 
 @dataclass(frozen=True)
@@ -391,7 +398,14 @@ class PlanarTree:
         return f"<{type(self).__name__} {kind} n={self.n} mass={self.total_mass:g}>"
 
 
-def check_model(model: object) -> PlanarTree | RobotModel:
+KinematicModel = PlanarTree | RobotModel
+"""A figure the driver steps: a planar tree or a spatial (Pinocchio) model."""
+
+KinematicFrames = Frames | RobotFrames
+"""The kinematics of one posture of a :data:`KinematicModel` (``model.frames(q)``)."""
+
+
+def check_model(model: object) -> KinematicModel:
     """Return ``model`` if it is a :class:`PlanarTree` or a spatial :class:`RobotModel`.
 
     Raises

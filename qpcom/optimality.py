@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from qpcom.model import PlanarTree
+from qpcom.model import KinematicModel
 from qpcom.tasks import check_tasks
 
 __all__ = [
@@ -175,7 +175,7 @@ def stationarity_levels(
     return out
 
 
-def stationarity(model: PlanarTree, tasks, q, atol: float = LIMIT_ATOL) -> float:
+def stationarity(model: KinematicModel, tasks, q, atol: float = LIMIT_ATOL) -> float:
     """Largest stationarity over the task levels of ``tasks`` at posture ``q``."""
     levels, _ = check_tasks(model, tasks)
     q = model.check_posture(q)

@@ -469,15 +469,15 @@ class PostureTask(Task):
             return PostureTask(model.check_posture(self.rest), self.gain, self.weight)
         return self
 
-    def value(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+    def value(self, model: Any, frames: Any) -> np.ndarray:
         """Return the posture ``q`` (n,) [rad]."""
         return frames.q
 
-    def error(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+    def error(self, model: Any, frames: Any) -> np.ndarray:
         """Return ``gain (rest - q)`` (n,) [rad]."""
         return self.gain * (self.rest - frames.q)
 
-    def jacobian(self, model: PlanarTree, frames: Frames) -> np.ndarray:
+    def jacobian(self, model: Any, frames: Any) -> np.ndarray:
         """Return the identity (n, n)."""
         return np.eye(model.n)
 

@@ -61,9 +61,8 @@ from typing import Any
 import numpy as np
 
 from qpcom.errors import InvalidInputError
-from qpcom.kinematics import Frames
 from qpcom.methods.newton import ARMIJO, ESCAPE_RTOL, MAX_HALVINGS, NEG_CURVATURE_RTOL, ROUNDING
-from qpcom.model import PlanarTree
+from qpcom.model import KinematicFrames, KinematicModel
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, held_multipliers, limit_masks
 from qpcom.tasks import PostureTask, Task
 
@@ -116,7 +115,7 @@ class _Held:
     rows: np.ndarray
 
     def evaluate(
-        self, model: PlanarTree, frames: Frames
+        self, model: KinematicModel, frames: KinematicFrames
     ) -> tuple[np.ndarray, np.ndarray, list[slice], list[float]]:
         """Return ``(c, A, slices, objective norms |e_h|)`` at the posture of ``frames``."""
         n = model.n
@@ -164,7 +163,7 @@ class _Held:
         return out
 
 
-def _error(task: Task, model: PlanarTree, frames: Frames) -> np.ndarray:
+def _error(task: Task, model: KinematicModel, frames: KinematicFrames) -> np.ndarray:
     """``x* - x(θ)`` (m,): a posture level's unscaled ``rest - q`` (its Jacobian is I)."""
     if isinstance(task, PostureTask):
         return task.rest - frames.q
@@ -176,7 +175,9 @@ def _unscaled(levels: Sequence[Task], errors: Sequence[np.ndarray]) -> list[np.n
     return [e / t.gain if isinstance(t, PostureTask) else e for t, e in zip(levels, errors)]
 
 
-def _curvature(task: Task, model: PlanarTree, frames: Frames, r: np.ndarray) -> np.ndarray | None:
+def _curvature(
+    task: Task, model: KinematicModel, frames: KinematicFrames, r: np.ndarray
+) -> np.ndarray | None:
     """``Σ_d r_d ∂²x_d/∂θ∂θ`` (n, n); zeros for a posture level (linear), ``None`` if unknown."""
     if isinstance(task, PostureTask):
         return np.zeros((model.n, model.n))
@@ -184,9 +185,9 @@ def _curvature(task: Task, model: PlanarTree, frames: Frames, r: np.ndarray) -> 
 
 
 def lagrangian_hessian(
-    model: PlanarTree,
+    model: KinematicModel,
     levels: Sequence[Task],
-    frames: Frames,
+    frames: KinematicFrames,
     errors: Sequence[np.ndarray],
     jacobians: Sequence[np.ndarray],
     multipliers: np.ndarray,
@@ -312,10 +313,10 @@ def _kkt_direction(
 
 
 def _held_step(
-    model: PlanarTree,
+    model: KinematicModel,
     levels: Sequence[Task],
     q: np.ndarray,
-    frames: Frames,
+    frames: KinematicFrames,
     errors: Sequence[np.ndarray],
     jacobians: Sequence[np.ndarray],
     optimal: Sequence[bool],
@@ -433,7 +434,7 @@ def _gradient_direction(
 
 
 def _search(
-    model: PlanarTree,
+    model: KinematicModel,
     objective: Task,
     held: _Held,
     q: np.ndarray,
@@ -489,7 +490,7 @@ def _search(
 
 
 def _restored(
-    model: PlanarTree,
+    model: KinematicModel,
     objective: Task,
     held: _Held,
     q: np.ndarray,
@@ -538,10 +539,10 @@ def _check_lengths(levels: Sequence[Task], errors: Sequence, jacobians: Sequence
 
 
 def stack_sqp_step(
-    model: PlanarTree,
+    model: KinematicModel,
     levels: Sequence[Task],
     q: np.ndarray,
-    frames: Frames,
+    frames: KinematicFrames,
     errors: Sequence[np.ndarray],
     jacobians: Sequence[np.ndarray],
     lower: np.ndarray,
@@ -595,10 +596,10 @@ def stack_sqp_step(
 
 
 def _classify(
-    model: PlanarTree,
+    model: KinematicModel,
     levels: Sequence[Task],
     q: np.ndarray,
-    frames: Frames,
+    frames: KinematicFrames,
     errors: Sequence[np.ndarray],
     jacobians: Sequence[np.ndarray],
     lower: np.ndarray,
@@ -649,7 +650,7 @@ def _classify(
 
 
 def stack_stationarity(
-    model: PlanarTree,
+    model: KinematicModel,
     levels: Sequence[Task],
     q: np.ndarray,
     tol: float,
@@ -671,10 +672,10 @@ def stack_stationarity(
 
 
 def stack_finish_step(
-    model: PlanarTree,
+    model: KinematicModel,
     levels: Sequence[Task],
     q: np.ndarray,
-    frames: Frames,
+    frames: KinematicFrames,
     errors: Sequence[np.ndarray],
     jacobians: Sequence[np.ndarray],
     lower: np.ndarray,
@@ -712,7 +713,7 @@ def stack_finish_step(
 
 
 def finish_loop(
-    model: PlanarTree,
+    model: KinematicModel,
     levels: Sequence[Task],
     q0: np.ndarray,
     fallback: Callable[[np.ndarray], np.ndarray],

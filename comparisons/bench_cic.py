@@ -13,8 +13,10 @@ Times, in one run and interleaved repeat by repeat, on ``arm20`` with the goal (
   per step (one, plus one per backtracking halving).
 
 The kernels are swapped by replacing the step solver the driver builds
-(``qpcom.driver.step_solver``) for the timed solves only. Every kernel takes the same
-steps to rounding; the largest difference of the final postures is printed.
+(``qpcom.driver.step_solver``) for the timed solves only. Times are CPU times
+(``time.process_time``), minima over the repeats, so the load of other processes on a
+shared machine inflates them least. Every kernel takes the same steps to rounding; the
+largest difference of the final postures is printed.
 
 Usage::
 
@@ -52,7 +54,7 @@ KERNELS = ("loop", "dual", "dual+previous")
 
 
 class Timed:
-    """A step solver that adds up its own time [s] and counts its calls."""
+    """A step solver that adds up its own CPU time [s] and counts its calls."""
 
     def __init__(self, kernel: str):
         self.kernel = kernel
@@ -62,25 +64,25 @@ class Timed:
 
     def __call__(self, problem):
         """Solve one step with the kernel, timed."""
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         if self.step is not None:
             sol = self.step(problem)
         else:
             sol = cic_step(problem, "cic-active", True, "bounds", dual=self.kernel == "dual")
-        self.seconds += time.perf_counter() - t0
+        self.seconds += time.process_time() - t0
         self.calls += 1
         return sol
 
 
 def timed_solve(kernel: str, model, tasks, q0, steps: int) -> tuple[float, float, object]:
-    """Return the wall time per step, the kernel's time per step [s] and the result."""
+    """Return the CPU time per step, the kernel's time per step [s] and the result."""
     step = Timed(kernel)
     original = qpcom.driver.step_solver
     qpcom.driver.step_solver = lambda method, qp=None: (step, None)
     try:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         res = qpcom.solve(model, tasks, q0, finish=None, tol=0.0, max_iters=steps)
-        wall = time.perf_counter() - t0
+        wall = time.process_time() - t0
     finally:
         qpcom.driver.step_solver = original
     return wall / steps, step.seconds / max(step.calls, 1), res
@@ -107,7 +109,7 @@ def merit_evaluations(model, tasks, q0, steps: int) -> float:
 def main(argv=None) -> int:
     """Run the benchmark and print its table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=7, help="interleaved repeats (medians)")
+    ap.add_argument("--repeat", type=int, default=7, help="interleaved repeats (minima)")
     args = ap.parse_args(argv)
     s = DriverSettings()
     sc = qpcom.scenario("arm20")
@@ -120,25 +122,27 @@ def main(argv=None) -> int:
     rows: dict[str, list] = {}
     last = {}
     for _ in range(args.repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for _ in range(calls):
             bare(border)
-        rows.setdefault("bare", []).append((time.perf_counter() - t0) / calls)
+        rows.setdefault("bare", []).append((time.process_time() - t0) / calls)
         for kernel in KERNELS:
             wall, own, res = timed_solve(kernel, m, tasks, zero, 200)
             rows.setdefault((kernel, "approach"), []).append((wall, own, res.passes.mean()))
             last[kernel] = res.q
             wall, own, res = timed_solve(kernel, m, tasks, border, 300)
             rows.setdefault((kernel, "border"), []).append((wall, own, res.passes.mean()))
-    bare_t = float(np.median(rows["bare"]))
+    bare_t = float(np.min(rows["bare"]))
     print(f"qpcom {qpcom.__version__}, numpy {np.__version__}, Python {platform.python_version()}")
-    print(f"load average {os.getloadavg()[0]:.2f}; {args.repeat} interleaved repeats, medians")
+    print(
+        f"load average {os.getloadavg()[0]:.2f}; {args.repeat} interleaved repeats, CPU-time minima"
+    )
     print(f"bare numpy DLS step: {bare_t * 1e6:.1f} µs")
     print("| kernel | where | step µs (× bare) | kernel µs/step | passes/step |")
     print("|---|---|---|---|---|")
     for kernel in KERNELS:
         for where in ("approach", "border"):
-            wall, own, passes = np.median(np.array(rows[(kernel, where)]), axis=0)
+            wall, own, passes = np.min(np.array(rows[(kernel, where)]), axis=0)
             print(
                 f"| {kernel} | {where} | {wall * 1e6:.1f} ({wall / bare_t:.2f}) "
                 f"| {own * 1e6:.1f} | {passes:.2f} |"

@@ -240,7 +240,7 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds):
     The same passes goal by goal: the first pass on the pattern ``lo`` / ``hi`` (M, n),
     the start along ``-F(0)`` or at that pass's Newton point, then Newton passes on the
     dual with the exact line search between them. ``zero_bounds`` (M,) says which goals'
-    guess holds joints on their bounds only. Returns ``dq`` (M, n), ``passes`` (M,),
+    guess holds joints on their bounds only (there the loop may take over). Returns ``dq`` (M, n), ``passes`` (M,),
     ``clamped`` (M, n) and ``failed`` (M,): the goals for which the kernel returned None
     (their ``dq`` and ``clamped`` unset; ``passes`` the passes it made, 0 where it handed
     the step to the loop after its first pass, which the loop makes again).
@@ -391,7 +391,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
                 lo = np.where(g, (warm == AT_LOWER) & (lb > -np.inf), lo)
                 hi = np.where(g, (warm == AT_UPPER) & (ub < np.inf), hi)
             hi &= ~lo
-        zero_bounds = np.ones(M, dtype=bool) if guess is None else ~guess
+        zero_bounds = ~((lo & (lb != 0.0)) | (hi & (ub != 0.0))).any(axis=1)
         dq, passes, clamped, failed = _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi,
                                                   zero_bounds)  # fmt: skip
         if failed.any():  # the CIC loop with its release phase, as cic_step falls back

@@ -204,6 +204,23 @@ def _dual_coefficients(
     return y, full
 
 
+def _walk(events: list[tuple[float, float]], slope: float, curvature: float) -> float:
+    """Root of a continuous non-decreasing piecewise-linear slope from its breakpoints.
+
+    ``slope`` and ``curvature`` are the slope's value and derivative at ``α = 0``;
+    ``events`` the sorted ``(α, change of the derivative)`` at the breakpoints.
+    """
+    start = 0.0
+    for a, w in events:
+        at = slope + curvature * (a - start)
+        if at >= 0.0:
+            break
+        slope, start, curvature = at, a, curvature + w
+    if not curvature > 0.0:  # rounding
+        return start
+    return start - slope / curvature
+
+
 def _line_minimum(
     t: np.ndarray, dt: np.ndarray, s0: float, a1: float, lb: np.ndarray, ub: np.ndarray
 ) -> float:
@@ -214,31 +231,18 @@ def _line_minimum(
     ``s0 = φ'(0) < 0``, is continuous and non-decreasing, and is linear between the
     breakpoints where a ``t_i + α dt_i`` meets a bound, with the curvature
     ``a1 + Σ dt_i²`` over the joints inside their box (``a1 = λ²|d|²``): a joint entering
-    the box adds its ``dt_i²`` at its breakpoint, one leaving removes it. Over the sorted
-    breakpoints these are running sums; the root is on the first piece where ``φ'``
-    reaches 0.
+    the box adds its ``dt_i²`` at its breakpoint, one leaving removes it. The breakpoints
+    are walked in order (:func:`_walk`) until ``φ'`` reaches 0.
     """
     br = np.concatenate(((lb - t) / dt, (ub - t) / dt))
     w = dt * np.abs(dt)  # + dt² entering at lb (dt > 0), leaving at lb (dt < 0)
     w = np.concatenate((w, -w))
-    free = ((t > lb) | ((t == lb) & (dt > 0.0))) & ((t < ub) | ((t == ub) & (dt < 0.0)))
-    curvature = a1 + float(np.sum(np.where(free, dt * dt, 0.0)))
-    valid = (br > 0.0) & (br < math.inf)  # 0/0 (NaN) and unlimited joints drop out
-    if not np.count_nonzero(valid):
-        return -s0 / curvature
+    # A joint on a bound counts from its breakpoint at 0 where it enters the box.
+    valid = ((br > 0.0) | ((br == 0.0) & (w > 0.0))) & (br < math.inf)
+    curvature = a1 + float((dt * dt).dot((t > lb) & (t < ub)))
     br, w = br[valid], w[valid]
     order = np.argsort(br, kind="stable")
-    br, w = br[order], w[order]
-    curv = curvature + np.cumsum(w)  # the curvature after each breakpoint
-    before = np.concatenate(((curvature,), curv[:-1]))
-    slopes = s0 + np.cumsum(before * np.diff(br, prepend=0.0))
-    k = int(np.count_nonzero(slopes < 0.0))
-    if k == 0:
-        return -s0 / curvature
-    a, sl, c = float(br[k - 1]), float(slopes[k - 1]), float(curv[k - 1])
-    if not c > 0.0:  # rounding: the root is at the next breakpoint (or this one)
-        return float(br[k]) if k < br.size else a
-    return a - sl / c
+    return _walk(list(zip(br[order].tolist(), w[order].tolist())), s0, curvature)
 
 
 def _segment_minimum(
@@ -254,7 +258,7 @@ def _segment_minimum(
 
     On the segment only the ``changed`` joints (another side at ``α = 1`` than at 0) meet
     a bound; ``curvature`` is ``a1`` plus ``dt_i²`` over the other joints inside their box.
-    Their few breakpoints are walked in order in scalar arithmetic.
+    Their few breakpoints are walked in order (:func:`_walk`).
     """
     idx = np.flatnonzero(changed)
     events = []
@@ -271,15 +275,7 @@ def _segment_minimum(
             if 0.0 < a < 1.0:
                 events.append((a, -w))
     events.sort()
-    slope, start = s0, 0.0
-    for a, w in events:
-        at = slope + curvature * (a - start)
-        if at >= 0.0:
-            break
-        slope, start, curvature = at, a, curvature + w
-    if not curvature > 0.0:  # rounding
-        return start
-    return min(start - slope / curvature, 1.0)
+    return min(_walk(events, s0, curvature), 1.0)
 
 
 def _dual_active_set(
@@ -503,7 +499,10 @@ def cic_step(
         else:  # the whole guess: any pattern is a start of the dual's Newton passes
             guess_lo = (warm_start == AT_LOWER) & (lb > -math.inf)
             guess_hi = (warm_start == AT_UPPER) & (ub < math.inf) & ~guess_lo
-            sol, tried, first = _dual_active_set(problem, guess_lo, guess_hi, closed_form, False)
+            on_bounds = not count(lb[guess_lo]) and not count(ub[guess_hi])
+            # (On their bounds, the guessed joints are the loop's warm start too.)
+            sol, tried, first = _dual_active_set(problem, guess_lo, guess_hi, closed_form,
+                                                 on_bounds)  # fmt: skip
         if sol is not None:
             return sol
         if first is not None:

@@ -16,8 +16,10 @@ markdown table and writes comparisons/results/bench_stacks.md.
 from __future__ import annotations
 
 import argparse
+import cProfile
 import math
 import platform
+import pstats
 import time
 import warnings
 from pathlib import Path
@@ -150,6 +152,9 @@ def step_cost(goals: int, repeats: int = 3) -> list[str]:
             f"| {name} | solve, goal by goal | {1e3 * t / len(G):.2f} | {steps / len(G):.1f} | "
             f"{100 * newton / steps:.0f} % | {1e3 * t / steps:.3f} |"
         )
+        if name == "arm20-fixed-end":
+            calls = call_counts(each, sc, G)
+            per = {k: v / steps for k, v in calls.items()}
         if name == "arm20":
             tb, out = best(batch, sc, G)
             its = np.asarray(out.iterations)
@@ -157,7 +162,31 @@ def step_cost(goals: int, repeats: int = 3) -> list[str]:
                 f"| arm20 | solve_batch | {1e3 * tb / len(G):.2f} | {its.mean():.1f} | – | "
                 f"{1e3 * tb / (its.max() * len(G)):.3f} per goal |"
             )
+    lines += [
+        "",
+        "Calls per arm20-fixed-end step: "
+        + ", ".join(f"{k} {v:.1f}" for k, v in per.items())
+        + " (cProfile of one goal-by-goal run).",
+    ]
     return lines
+
+
+def call_counts(run, *args) -> dict[str, int]:
+    """Count the SVD, multiplier and kinematics calls while ``run(*args)`` executes."""
+    prof = cProfile.Profile()
+    prof.runcall(run, *args)
+    stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    want = {
+        ("_linalg.py", "svd"): "SVD",
+        ("optimality.py", "held_multipliers"): "multiplier solves",
+        ("kinematics.py", "__init__"): "kinematics (Frames)",
+    }
+    out = dict.fromkeys(want.values(), 0)
+    for (path, _, func), (_, ncalls, *_) in stats.items():
+        key = (Path(path).name, func)
+        if key in want:
+            out[want[key]] += ncalls
+    return out
 
 
 def main() -> None:

@@ -15,7 +15,11 @@ at the global optimum). Time per point: the trace's wall time over its points (t
 seeded starts' projections included).
 
 Run: ``python comparisons/bench_starts.py [--backend proxsuite daqp] [--starts 1 8]``;
-prints markdown tables and writes comparisons/results/bench_starts.md.
+prints markdown tables and writes comparisons/results/bench_starts.md. ``--basins``: why one
+start misses (the same goals under other trust radii of the stack SQP, under continuation
+in the goal, and with one more start: the box centre or a uniform draw;
+results/bench_starts_basins.md). ``--generality COUNT``: the box-centre start against a
+uniform one on random chains and trees (results/bench_starts_generality.md).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import argparse
 import platform
 import time
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,9 +36,16 @@ from bench_stacks import goal_sets
 
 import qpcom
 from qpcom.driver import solve
+from qpcom.methods import sqp
 from qpcom.methods.qp.backends import installed_backends, versions
 from qpcom.model import PlanarTree
-from qpcom.region.border import radial_goals, sample_centre, seeded_starts, trace
+from qpcom.region.border import (
+    START_TIE_RTOL,
+    radial_goals,
+    sample_centre,
+    seeded_starts,
+    trace,
+)
 from qpcom.region.metrics import measure_point
 from qpcom.region.reference import reference_region
 from qpcom.scenarios import SPEC_FIXED_END_Q0_DEG, arm20_fixed_end, custom_scenario
@@ -174,6 +186,74 @@ def generality(count: int, goals: int, seed: int) -> list[str]:
     return lines
 
 
+def basins(origins: list[tuple[str, object]], far: int, near: int, concave: int) -> list[str]:
+    """Global-optimum share at one start under changes of the path, not of the start.
+
+    ``cic-active`` on the target goals (:func:`bench_stacks.goal_sets`) with the stack
+    SQP's trust radius (:data:`qpcom.methods.sqp.TRUST_RADIUS`, set for the run) at 1,
+    0.3, 0.1 and 0.03 rad, and with continuation in the goal: the goal moved from the
+    start's CoM to its target in 4 and 16 stages, each solve warm-started from the last.
+    Then the start with one more: the box centre, or one of three uniform draws (both
+    projected on the held manifold by :func:`seeded_starts`), whose point replaces the
+    start's when it is stationary and better by ``START_TIE_RTOL × reach``.
+    """
+    data = []
+    for si, (_, sc) in enumerate(origins):
+        ref = reference_region(sc)
+        goals = np.array([g for _, g in goal_sets(sc, ref, far, near, concave, seed=si)])
+        data.append((sc, ref, goals))
+    n = sum(len(g) for _, _, g in data)
+    lines = ["| path | at the global optimum | median steps |", "|---|---|---|"]
+    kept = sqp.TRUST_RADIUS
+    try:
+        for radius in (1.0, 0.3, 0.1, 0.03):
+            sqp.TRUST_RADIUS = radius
+            ok, steps = 0, []
+            for sc, ref, goals in data:
+                out = trace(sc, goal_points=goals, reference=ref, max_iters=2000)
+                ok += sum(measure_point(p, ref, sc).label == "ok" for p in out.points)
+                steps += [p.steps for p in out.points]
+            lines.append(f"| trust radius {radius:g} rad | {ok} / {n} | {np.median(steps):.0f} |")
+            print(lines[-1], flush=True)
+    finally:
+        sqp.TRUST_RADIUS = kept
+    for stages in (4, 16):
+        ok, steps = 0, []
+        for sc, ref, goals in data:
+            c0 = sc.model.com(sc.q0)
+            for g in goals:
+                q, total = sc.q0, 0
+                for t in np.linspace(1.0 / stages, 1.0, stages):
+                    res = solve(
+                        sc.model, sc.with_com_goal(c0 + t * (g - c0)), q, **sc.solve_options
+                    )
+                    q, total = res.q, total + res.iterations
+                point = trace(sc, goal_points=[g], reference=ref, max_iters=1).points[0]
+                point.q = q  # measure_point recomputes everything from the posture
+                ok += measure_point(point, ref, sc).label == "ok"
+                steps.append(total)
+        lines.append(
+            f"| goal continuation, {stages} stages | {ok} / {n} | {np.median(steps):.0f} |"
+        )
+        print(lines[-1], flush=True)
+    # A second start: the box centre (seeded_starts' first) or one of its uniform draws.
+    names = ["box centre", "uniform draw 1", "uniform draw 2", "uniform draw 3"]
+    tally = dict.fromkeys(names, 0)
+    for sc, ref, goals in data:
+        base = trace(sc, goal_points=goals, reference=ref).points
+        for name, q in zip(names, seeded_starts(sc, len(names), **sc.solve_options)):
+            other = trace(replace(sc, q0=q), goal_points=goals, reference=ref).points
+            for p0, p1 in zip(base, other):
+                better = p1.stationarity <= DriverSettings().tol and (
+                    p1.errors[-1] < p0.errors[-1] - START_TIE_RTOL * float(sc.model.reach)
+                )
+                tally[name] += measure_point(p1 if better else p0, ref, sc).label == "ok"
+    for name in names:
+        lines.append(f"| the start and the {name} | {tally[name]} / {n} | – |")
+        print(lines[-1], flush=True)
+    return lines
+
+
 def summary(rows: list[dict], reach: float) -> dict:
     """Shares, worst drift [× reach], median steps over ``rows``."""
     return {
@@ -233,10 +313,21 @@ def main() -> None:
         help="instead: the box-centre start against a uniform one on COUNT random chains "
         "and trees (no reference; against the best of 16 starts)",
     )
+    ap.add_argument(
+        "--basins",
+        action="store_true",
+        help="instead: one start under other SQP trust radii and under goal continuation",
+    )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_starts.md"))
     args = ap.parse_args()
     if args.generality:
         lines = generality(args.generality, 24, args.seed)
+        lines[:0] = [
+            f"`python comparisons/bench_starts.py --generality {args.generality} --seed "
+            f"{args.seed}`: per stack 24 CoM goals; share at the best of 16 starts "
+            "(1e-6 x reach).",
+            "",
+        ]
         out = Path(args.out).with_name("bench_starts_generality.md")
         out.write_text("\n".join(lines) + "\n")
         return
@@ -245,6 +336,10 @@ def main() -> None:
         "scenario": ("scenario start", qpcom.scenario("arm20-fixed-end")),
         "spec": ("SPEC start", arm20_fixed_end(SPEC_FIXED_END_Q0_DEG)),
     }
+    if args.basins:
+        lines = basins([every[o] for o in args.origins], args.far, args.near, args.concave)
+        Path(args.out).with_name("bench_starts_basins.md").write_text("\n".join(lines) + "\n")
+        return
     todo = routes(args.backend)
     if args.no_cic:
         todo = todo[1:]

@@ -483,24 +483,25 @@ def cic_step(
     count = np.count_nonzero  # cheaper than ndarray.any() on small arrays
     fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
     convex = variant == "cic-active" and single and problem.damping > 0
-    if convex and warm_start is not None:
-        lo, hi = lb == 0.0, ub == 0.0
-        if not isinstance(warm_start, str):
-            lo &= warm_start == AT_LOWER
-            hi &= warm_start == AT_UPPER
-        hi &= ~lo
-    else:
-        lo = hi = np.zeros(n, dtype=bool)
+    lo = hi = np.zeros(n, dtype=bool)  # the loop's warm start: guessed joints on their bound
     tried = 0  # passes of the dual kernel before a fall back to the loop
     first = None  # the loop's first pass, where the dual kernel made it
+    if convex and warm_start is not None:
+        if isinstance(warm_start, str):
+            lo, hi = lb == 0.0, ub == 0.0
+            hi &= ~lo
+            on_bounds = True
+        else:
+            lo = (warm_start == AT_LOWER) & (lb > -math.inf)
+            hi = (warm_start == AT_UPPER) & (ub < math.inf) & ~lo
+            on_bounds = not count(lb[lo]) and not count(ub[hi])
+        guess_lo, guess_hi = lo, hi
+        if not on_bounds:
+            lo, hi = lo & (lb == 0.0), hi & (ub == 0.0)
     if convex and dual:
-        if warm_start is None or isinstance(warm_start, str):
+        if warm_start is None:
             sol, tried, first = _dual_active_set(problem, lo, hi, closed_form, True)
         else:  # the whole guess: any pattern is a start of the dual's Newton passes
-            guess_lo = (warm_start == AT_LOWER) & (lb > -math.inf)
-            guess_hi = (warm_start == AT_UPPER) & (ub < math.inf) & ~guess_lo
-            on_bounds = not count(lb[guess_lo]) and not count(ub[guess_hi])
-            # (On their bounds, the guessed joints are the loop's warm start too.)
             sol, tried, first = _dual_active_set(problem, guess_lo, guess_hi, closed_form,
                                                  on_bounds)  # fmt: skip
         if sol is not None:

@@ -46,7 +46,7 @@ from qpcom.harness.records import (
 from qpcom.harness.references import reference_regions
 from qpcom.harness.tables import environment
 from qpcom.methods.qp import backends as qp_backends
-from qpcom.model import PlanarTree
+from qpcom.model import KinematicModel
 from qpcom.optimality import LIMIT_ATOL, stationarity
 from qpcom.region.border import PROTOCOLS, limit_state_label, trace
 from qpcom.region.metrics import (
@@ -213,7 +213,7 @@ def _border_records(
 
 
 # --------------------------------------------------------------------------- effector / path
-def _bounds(model: PlanarTree) -> list[tuple[float | None, float | None]]:
+def _bounds(model: KinematicModel) -> list[tuple[float | None, float | None]]:
     return [
         (None if not np.isfinite(a) else float(a), None if not np.isfinite(b) else float(b))
         for a, b in zip(model.lower, model.upper)
@@ -221,7 +221,7 @@ def _bounds(model: PlanarTree) -> list[tuple[float | None, float | None]]:
 
 
 def _task_reference(
-    model: PlanarTree, task: Task, q0: np.ndarray, seed: int
+    model: KinematicModel, task: Task, q0: np.ndarray, seed: int
 ) -> tuple[float, np.ndarray]:
     """Smallest task error over the box and a posture reaching it [task units], (n,) [rad].
 
@@ -308,7 +308,7 @@ def _effector_records(
 
 
 def _drive_raw(
-    model: PlanarTree,
+    model: KinematicModel,
     tasks: list[Task],
     q: np.ndarray,
     goal: np.ndarray,

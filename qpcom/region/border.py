@@ -42,6 +42,7 @@ from scipy.spatial import ConvexHull
 from qpcom.batch import solve_batch
 from qpcom.driver import solve
 from qpcom.errors import InvalidInputError, UnknownNameError
+from qpcom.model import PlanarTree
 from qpcom.optimality import LIMIT_ATOL, stationarity
 from qpcom.region.contours import level_curves
 from qpcom.region.raster import ReferenceRegion
@@ -603,8 +604,13 @@ def _trace_batched(
             "batched: expected a single CoM task and a CIC method, got tasks "
             f"{[t.kind for t in tasks0]} with backend {backend!r}"
         )
+    model = scenario.model
+    if not isinstance(model, PlanarTree):
+        raise InvalidInputError(
+            f"batched: expected a planar model (PlanarTree), got {type(model).__name__}"
+        )
     G = np.array([g for g, _ in plan], float).reshape(-1, 2)
-    out = solve_batch(scenario.model, G, scenario.q0, method, finish=finish, **options)
+    out = solve_batch(model, G, scenario.q0, method, finish=finish, **options)
     points = []
     for i in range(len(G)):
         res = out.result(i, scenario.model.names)

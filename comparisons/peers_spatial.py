@@ -420,10 +420,10 @@ def fmt(x: float, spec: str = ".1e") -> str:
     return "–" if not np.isfinite(x) else format(x, spec)
 
 
-def median_us(points: list[Point], attr: str = "step_seconds") -> float:
-    """Median over every step of ``points`` [µs]."""
+def median_us(points: list[Point], attr: str = "step_seconds", q: float = 50) -> float:
+    """Return the ``q``-th percentile (default the median) over every step of ``points`` [µs]."""
     t = [s for p in points for s in getattr(p, attr)]
-    return float(np.median(t)) * 1e6 if t else float("nan")
+    return float(np.percentile(t, q)) * 1e6 if t else float("nan")
 
 
 def header(args: argparse.Namespace) -> list[str]:
@@ -487,28 +487,24 @@ def report(res: dict) -> list[str]:
     base_name = next((n for n in res["pink"] if "daqp" in n), next(iter(res["pink"])))
     base = median_us(res["pink"][base_name])
     lines += [
-        "### Time of one step (medians over every step of every goal, same run)",
+        "### Time of one step (over every step of every goal, same run)",
         "",
-        f"| solver | steps timed | median step [µs] | of which solve [µs] | / {base_name} |",
-        "|---|---|---|---|---|",
+        f"| solver | steps timed | median step [µs] | 10th percentile [µs] | of which "
+        f"solve_ik, median [µs] | median / {base_name}'s |",
+        "|---|---|---|---|---|---|",
     ]
-    for n, pts in res["pink"].items():
+    rows = [(n, pts, True) for n, pts in res["pink"].items()]
+    rows += [(f"qpcom {n}, raw step (`finish=None`)", pts, False) for n, pts in res["raw"].items()]
+    rows += [
+        (f"qpcom {n}, default finish (SQP steps)", pts, False)
+        for n, pts in res["converged"].items()
+    ]
+    for n, pts, pink in rows:
         t = median_us(pts)
+        solve = f"{median_us(pts, 'solve_seconds'):.0f}" if pink else "–"
         lines.append(
             f"| {n} | {sum(len(p.step_seconds) for p in pts)} | {t:.0f} | "
-            f"{median_us(pts, 'solve_seconds'):.0f} | {t / base:.2f} |"
-        )
-    for n, pts in res["raw"].items():
-        t = median_us(pts)
-        lines.append(
-            f"| qpcom {n}, raw step (`finish=None`) | {sum(len(p.step_seconds) for p in pts)} "
-            f"| {t:.0f} | – | {t / base:.2f} |"
-        )
-    for n, pts in res["converged"].items():
-        t = median_us(pts)
-        lines.append(
-            f"| qpcom {n}, default finish (SQP steps) | "
-            f"{sum(len(p.step_seconds) for p in pts)} | {t:.0f} | – | {t / base:.2f} |"
+            f"{median_us(pts, q=10):.0f} | {solve} | {t / base:.2f} |"
         )
     target = {n: median_us(res["raw"][n]) for n in ("cic-active", "qp (daqp)")}
     met = all(t <= base for t in target.values())
@@ -554,13 +550,13 @@ def report(res: dict) -> list[str]:
         "",
         f"### Pink's approach to qpcom's point (within {NEAR:g} m of cic-active's CoM)",
         "",
-        "| solver | goals where Pink came that near (out / in) | median steps to it | "
-        "median step time to it [s] | median last `|v dt|` (out) |",
+        "| solver | goals where Pink came that near (out / in) | median steps to it (out) | "
+        "median step time to it (out) [s] | median last `|v dt|` (out) |",
         "|---|---|---|---|---|",
     ]
     out_idx = [i for i, k in enumerate(kinds) if k == "out"]
     for name, pts in res["pink"].items():
-        near = [p for p in pts if p.near_step]
+        near = [pts[i] for i in out_idx if pts[i].near_step]
         counts = [
             f"{sum(bool(pts[i].near_step) for i, k in enumerate(kinds) if k == kind)}"
             f"/{kinds.count(kind)}"
@@ -661,6 +657,8 @@ def main(argv: list[str] | None = None) -> int:
     with threadpool_limits(limits=1):
         for sc in scenarios:
             lines += report(compare_scenario(sc, args))
+    end = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    lines += [f"Load average at the end of the run: {end} (2 cores, shared).", ""]
     text = "\n".join(lines)
     print(text)
     if args.markdown is not None:

@@ -338,6 +338,11 @@ def main() -> None:
     }
     if args.basins:
         lines = basins([every[o] for o in args.origins], args.far, args.near, args.concave)
+        lines[:0] = [
+            "`python comparisons/bench_starts.py --basins`: arm20-fixed-end, cic-active, the "
+            "target goals of both starts, one start unless said.",
+            "",
+        ]
         Path(args.out).with_name("bench_starts_basins.md").write_text("\n".join(lines) + "\n")
         return
     todo = routes(args.backend)

@@ -4,8 +4,9 @@ For each standing scenario: ``--goals`` ground goals on a circle of 1 m around t
 CoM's ground projection (outside the region in every direction) and ``--inside`` goals
 5 cm around it (reachable), traced by every run of
 :func:`qpcom.harness.spatial.default_runs` (``cic-active``; ``qp`` with each installed
-fast-path back end) with :func:`qpcom.region.spatial.trace_ground` (radial protocol, the
-scenario's solve options, the driver's defaults otherwise: the stack SQP finish), and
+fast-path back end) with :func:`qpcom.region.spatial.trace_ground` (radial protocol, and
+continuation on the outside goals; the scenario's solve options, the driver's defaults
+otherwise: the stack SQP finish), and
 measured against the independent reference (Pinocchio + SLSQP, ``--starts`` starts per
 goal, cached in ``comparisons/results/spatial_reference.json``).
 
@@ -20,7 +21,7 @@ the convex hull of the ``foot_mesh.STL`` vertices (at the URDF's scale) within
 ``SOLE_BAND`` of the lowest one, placed by the foot frames.
 
 Run: ``python comparisons/bench_spatial.py [--scenario talos-standing] [--goals 16]
-[--inside 8] [--starts 4]``; prints the tables and writes comparisons/results/spatial.md
+[--inside 8] [--starts 4] [--protocol radial continuation]``; prints the tables and writes comparisons/results/spatial.md
 and spatial.json.
 """
 
@@ -131,6 +132,7 @@ def region_rows(cmp, names) -> list[str]:
                         if p["scenario"] == name
                         and p["goal_set"] == "outside"
                         and p["method"] == run
+                        and p["protocol"] == "radial"
                         and p["backend"] in (None, "daqp")
                     ]
                 )
@@ -149,21 +151,23 @@ def region_rows(cmp, names) -> list[str]:
 def target_rows(cmp) -> list[str]:
     """Markdown rows: the issue's targets per scenario and run."""
     lines = [
-        "| scenario | goals | run | soles <= 1e-9 | limits <= 1e-12 | LP <= 1e-7 share | "
-        "target | all converged | outline s (< 5 s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| scenario | goals | protocol | run | soles <= 1e-9 | limits <= 1e-12 | "
+        "LP <= 1e-7 share | target | all converged | ok (global) | outline s (< 5 s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in cmp.rows:
         run = (r.method, r.backend)
         share_ok = r.stationary_rate >= STATIONARY_SHARE
         timed = r.scenario == "talos-standing" and r.goal_set == "outside" and r.points == 16
         lines.append(
-            f"| {r.scenario} | {r.goal_set} | {r.method}{'/' + r.backend if r.backend else ''} "
+            f"| {r.scenario} | {r.goal_set} | {r.protocol} "
+            f"| {r.method}{'/' + r.backend if r.backend else ''} "
             f"| {'yes' if r.max_held_drift <= HELD_ATOL else 'NO'} ({r.max_held_drift:.1e}) "
             f"| {'yes' if r.max_limit_violation <= LIMIT_ATOL else 'NO'} "
             f"| {r.stationary_rate:.0%} "
             f"| {('met' if share_ok else 'MISSED') if run in TARGET_RUNS else '-'} "
             f"| {r.converged}/{r.points} "
+            f"| {r.labels.get('ok', 0)}/{r.points} "
             f"| {r.outline_seconds:.2f}"
             + (f" ({'met' if r.outline_seconds < OUTLINE_SECONDS else 'MISSED'})" if timed else "")
             + " |"
@@ -178,23 +182,37 @@ def main(argv: list[str] | None = None) -> int:
         "--scenario", nargs="+", default=["talos-standing", "human-standing"], metavar="NAME"
     )
     ap.add_argument("--goals", type=int, default=16)
-    ap.add_argument("--inside", type=int, default=8)
+    ap.add_argument("--inside", type=int, default=8, help="goals 5 cm out (radial only)")
     ap.add_argument("--starts", type=int, default=4, help="reference starts per goal")
     ap.add_argument("--backend", nargs="+", default=None)
+    ap.add_argument(
+        "--protocol",
+        nargs="+",
+        default=["radial", "continuation"],
+        help="protocols (continuation: the outside goals only, each from the previous point)",
+    )
     ap.add_argument("--cache", default=str(RESULTS / "spatial_reference.json"))
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
-    cmp = compare_spatial(
-        args.scenario,
-        default_runs(None, args.backend),
-        goals=args.goals,
-        inside=args.inside,
-        reference_starts=args.starts,
-        reference_cache=args.cache,
-        progress=sys.stderr,
-    )
+    parts = [
+        compare_spatial(
+            args.scenario,
+            default_runs(None, args.backend),
+            goals=args.goals,
+            inside=args.inside if protocol == "radial" else 0,
+            protocol=protocol,
+            reference_starts=args.starts,
+            reference_cache=args.cache,
+            progress=sys.stderr,
+        )
+        for protocol in args.protocol
+    ]
+    cmp = parts[0]
+    for part in parts[1:]:
+        cmp.rows += part.rows
+        cmp.points += part.points
     total = time.perf_counter() - t0
     load1 = os.getloadavg()[0]
     refs = [
@@ -208,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
             "# Standing figures: the ground region and its border per method (issue 13)",
             "",
             f"`python comparisons/bench_spatial.py --scenario {' '.join(args.scenario)} "
-            f"--goals {args.goals} --inside {args.inside} --starts {args.starts}` "
+            f"--goals {args.goals} --inside {args.inside} --starts {args.starts} "
+            f"--protocol {' '.join(args.protocol)}` "
             f"({total:.0f} s in all, references from the cache where present; load average "
             f"{load0:.1f} at the start, {load1:.1f} at the end, on "
             f"{os.cpu_count()} cores: times scale with it).",

@@ -126,6 +126,7 @@ class SpatialRow:
 ROW_COLUMNS = [
     ("scenario", "scenario"),
     ("goal_set", "goals"),
+    ("protocol", "protocol"),
     ("method", "method"),
     ("backend", "backend"),
     ("points", "n"),

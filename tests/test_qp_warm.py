@@ -241,8 +241,7 @@ def test_warm_steps_equal_the_frozen_cold_steps(reference, backend, formulation)
     A step may differ only where the cold path kept a level whose certificate was not at
     round-off (a polished candidate merely within the acceptance thresholds) and the new
     step's every level is certified at round-off: it is then the exact minimiser, which
-    the cold step was not (measured: 6e-11 on ProxSuite's arm20-fixed-end steps, where
-    the warm active set is exact and the cold polish kept a dual residual of 1e-11).
+    the cold step was not (docs/qp.md, "The steps did not change").
     """
     if backend not in installed_backends():
         pytest.skip(f"{backend} not installed")

@@ -242,8 +242,9 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds):
     dual with the exact line search between them. ``zero_bounds`` (M,) says which goals'
     guess holds joints on their bounds only (there the loop may take over). Returns ``dq`` (M, n), ``passes`` (M,),
     ``clamped`` (M, n) and ``failed`` (M,): the goals for which the kernel returned None
-    (their ``dq`` and ``clamped`` unset; ``passes`` the passes it made, 0 where it handed
-    the step to the loop after its first pass, which the loop makes again).
+    (their ``dq`` and ``clamped`` unset; ``passes`` the passes it made), ``handed`` (M,):
+    the goals handed to the loop after the first pass (``passes`` 0: the loop counts it),
+    and ``first`` (M, n): that pass's step, the loop's own first pass.
     """
     M, n = J0.shape
     dq = np.zeros((M, n))
@@ -293,15 +294,18 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds):
     passes[:] = 1
     bounds = np.where(lo, lb, np.where(hi, ub, 0.0))
     w0, w1, wt, t = newton(rows, lo | hi, bounds)
-    go = ~settled(rows, t, lo, hi)
-    # Few joints changing side: the loop (its own first pass is this one, not counted twice).
+    # Few joints changing side: the loop takes the step, going on from this pass (its own
+    # first, counted once), ties and all; the others settle here or go on.
     crossing = np.count_nonzero(((t < lb) != lo) | ((t > ub) != hi), axis=1)
-    loop = go & zero_bounds & (crossing <= LOOP_CROSSINGS)
-    failed[loop] = True
-    passes[loop] = 0
-    rows = rows[go & ~loop]
+    handed = (crossing > 0) & zero_bounds & (crossing <= LOOP_CROSSINGS)
+    first = np.where(lo | hi, 0.0, t)
+    passes[handed] = 0
+    rest = np.flatnonzero(~handed)
+    go = np.zeros(M, dtype=bool)
+    go[rest] = ~settled(rest, t[rest], lo[rest], hi[rest])
+    rows = rows[go]
     if not rows.size:
-        return dq, passes, clamped, failed
+        return dq, passes, clamped, failed, handed, first
     with np.errstate(divide="ignore", invalid="ignore"):
         lbr, ubr = lb[rows], ub[rows]
         j0, j1 = J0[rows], J1[rows]
@@ -360,16 +364,18 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds):
             alpha = _line_minimum_rows(t, dt, s0, a1, lb[rows], ub[rows])
             y0, y1 = y0 + alpha * e0, y1 + alpha * e1
             t = t + alpha[:, None] * dt
-    return dq, passes, clamped, failed
+    return dq, passes, clamped, failed, handed, first
 
 
-def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, guess=None):
+def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, guess=None,
+               first=None):  # fmt: skip
     """Take the CIC step of :func:`~qpcom.methods.cic.cic_step` for M goals in lock step.
 
     One two-row level per goal (rows ``J0``, ``J1`` (M, n), clamped targets ``dx`` (M, 2)),
     step boxes ``lb``, ``ub`` (M, n), the warm start ``warm`` ((M, n) int, or None): the
     joints on a bound of their box, or where ``guess`` (M,) is set the previous step's
-    clamped set (``cic_step``'s array ``warm_start``). Every goal makes its own passes:
+    clamped set (``cic_step``'s array ``warm_start``); ``first`` (M, n), if given, is every
+    goal's first pass of the loop, already made. Every goal makes its own passes:
     for ``cic-active`` with damping the dual kernel (:func:`_dual_batch`), with the CIC
     loop and release phase where it returns None; for the other variants the CIC loop,
     then for ``cic-active`` the release phase as a per-goal state machine (select the
@@ -380,7 +386,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
     M, n = J0.shape
     lam2 = lam * lam
     d0, d1 = dx[:, 0], dx[:, 1]
-    if dual and variant == "cic-active" and lam > 0.0:
+    if dual and variant == "cic-active" and lam > 0.0 and n > LOOP_CROSSINGS:
         if warm is None:
             lo = hi = np.zeros((M, n), dtype=bool)
         else:
@@ -392,14 +398,18 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
                 hi = np.where(g, (warm == AT_UPPER) & (ub < np.inf), hi)
             hi &= ~lo
         zero_bounds = ~((lo & (lb != 0.0)) | (hi & (ub != 0.0))).any(axis=1)
-        dq, passes, clamped, failed = _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi,
-                                                  zero_bounds)  # fmt: skip
-        if failed.any():  # the CIC loop with its release phase, as cic_step falls back
-            r = np.flatnonzero(failed)
-            w = None if warm is None else warm[r]
-            dq[r], p, clamped[r] = _cic_batch(J0[r], J1[r], dx[r], lb[r], ub[r], lam, rank_tol,
-                                              variant, w, dual=False)  # fmt: skip
-            passes[r] += p
+        dq, passes, clamped, failed, handed, first = _dual_batch(
+            J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds
+        )
+        # The CIC loop with its release phase, as cic_step takes it: from the kernel's first
+        # pass where it handed the step over, from scratch where it gave up.
+        for r, f in ((np.flatnonzero(handed), first), (np.flatnonzero(failed), None)):
+            if r.size:
+                w = None if warm is None else warm[r]
+                dq[r], p, clamped[r] = _cic_batch(J0[r], J1[r], dx[r], lb[r], ub[r], lam,
+                                                  rank_tol, variant, w, dual=False,
+                                                  first=None if f is None else f[r])  # fmt: skip
+                passes[r] += p
         return dq, passes, clamped
     clamped = np.zeros((M, n), dtype=int)
     fixed = np.zeros((M, n))
@@ -427,7 +437,8 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
     # The CIC loop proper, each goal until a pass flags nothing.
     while rows.size:
         passes[rows] += 1
-        z = solve_free(rows)
+        z = solve_free(rows) if first is None else first
+        first = None
         lbr, ubr, fr = lb[rows], ub[rows], free[rows]
         below = fr & (z < lbr)
         above = fr & (z > ubr)

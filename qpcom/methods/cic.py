@@ -342,11 +342,12 @@ def _dual_active_set(
         return full, t_full, np.where(held, t_full, t)
 
     def settled(
-        t: np.ndarray, lo: np.ndarray, hi: np.ndarray
+        t: np.ndarray, lo: np.ndarray, hi: np.ndarray, handing: bool = False
     ) -> tuple[StepSolution | None, np.ndarray]:
         """Return the step if the pattern ``lo`` / ``hi`` reproduces itself from ``t``.
 
         Else None; and the mask of the joints that change side (read where no step).
+        ``handing``: no tie test where the loop would take the step over.
         """
         lo2, hi2 = t < lb, t > ub
         if lo2.tobytes() == lo.tobytes() and hi2.tobytes() == hi.tobytes():
@@ -356,6 +357,8 @@ def _dual_active_set(
         # (ub) with t just above (below) it, free with t just outside the box. The first
         # joint that changed rejects most patterns on its own.
         changed = (lo2 != lo) | (hi2 != hi)
+        if handing and count(changed) <= LOOP_CROSSINGS:
+            return None, changed  # the loop takes the step, ties and all
         tie = TIE_RTOL * (1.0 + float(np.abs(t).max()))
         i = int(changed.argmax())
         ti = float(t[i])
@@ -383,7 +386,7 @@ def _dual_active_set(
     held = lo | hi
     bounds = None if zero_bounds or not count(held) else np.where(lo, lb, np.where(hi, ub, 0.0))
     y_w, t_w, t = newton(held, bounds)
-    sol, changed = settled(t, lo, hi)
+    sol, changed = settled(t, lo, hi, zero_bounds)
     if sol is not None:
         return sol, passes, None
     if zero_bounds and count(changed) <= LOOP_CROSSINGS:
@@ -498,7 +501,7 @@ def cic_step(
         guess_lo, guess_hi = lo, hi
         if not on_bounds:
             lo, hi = lo & (lb == 0.0), hi & (ub == 0.0)
-    if convex and dual:
+    if convex and dual and n > LOOP_CROSSINGS:  # (with fewer joints the loop's passes win)
         if warm_start is None:
             sol, tried, first = _dual_active_set(problem, lo, hi, closed_form, True)
         else:  # the whole guess: any pattern is a start of the dual's Newton passes

@@ -382,6 +382,12 @@ JSON (--format json): one document with environment, settings, claims, outlines,
 """
 
 
+def _outline_name(outline: Mapping) -> str:
+    """``"arm3 qp/osqp newton radial"``: scenario, run, finish and protocol of an outline."""
+    o = outline
+    return f"{o['scenario']} {run_name(o['method'], o['backend'])} {o['finish']} {o['protocol']}"
+
+
 def _holds_levels(cmp: Comparison, outline: Mapping) -> bool:
     """Whether the outline's scenario holds levels above its moved task."""
     sc = cmp.scenarios.get(outline["scenario"])
@@ -405,8 +411,7 @@ def tables_markdown(cmp: Comparison) -> str:
                 "Points labelled fold (stationary, goal inside the region) or local (stationary "
                 "on another arc): "
                 + "; ".join(
-                    f"{o['scenario']} {run_name(o['method'], o['backend'])} {o['finish']} "
-                    f"{o['protocol']}: {o['labels']['fold']} fold, {o['labels']['local']} local"
+                    f"{_outline_name(o)}: {o['labels']['fold']} fold, {o['labels']['local']} local"
                     for o in folds
                 )
             )
@@ -417,9 +422,7 @@ def tables_markdown(cmp: Comparison) -> str:
                 "Held levels (the non-posture levels above the moved task), worst error over "
                 "the outline's points [length]: "
                 + "; ".join(
-                    f"{o['scenario']} {run_name(o['method'], o['backend'])} {o['finish']} "
-                    f"{o['protocol']}: {format_value(o['held_error_worst'])}"
-                    for o in held
+                    f"{_outline_name(o)}: {format_value(o['held_error_worst'])}" for o in held
                 )
             )
             out.append("")
@@ -429,8 +432,7 @@ def tables_markdown(cmp: Comparison) -> str:
                 "Multi-start (the protocol's start and seeded starts on the held manifold; "
                 "the stationary point with the least task error kept): "
                 + "; ".join(
-                    f"{o['scenario']} {run_name(o['method'], o['backend'])} {o['finish']} "
-                    f"{o['protocol']}: {o['starts_tried']} starts, a seeded start kept on "
+                    f"{_outline_name(o)}: {o['starts_tried']} starts, a seeded start kept on "
                     f"{o['seeded_won']} of {o['points']}"
                     for o in multi
                 )

@@ -63,6 +63,22 @@ def test_seeded_starts_hold_the_higher_levels_inside_the_limits(fixed_end):
         assert err <= START_HOLD_RTOL * float(model.reach)
 
 
+def test_first_seeded_start_is_the_box_centre(fixed_end, arm3_reference):
+    sc, _ = arm3_reference
+    m = sc.model
+    first = seeded_starts(sc, 3, seed=2)[0]
+    centre = np.where(np.isfinite(m.lower) & np.isfinite(m.upper), 0.5 * (m.lower + m.upper), 0.0)
+    np.testing.assert_array_equal(first, centre)  # a single task: used as drawn
+    # with a held level: the centre projected, the same for every seed
+    fe, _ = fixed_end
+    a = seeded_starts(fe, 1, seed=0, **fe.solve_options)
+    b = seeded_starts(fe, 1, seed=9, **fe.solve_options)
+    assert len(a) == len(b) == 1
+    np.testing.assert_array_equal(a[0], b[0])
+    tip = np.linalg.norm(fe.tasks[0].error(fe.model, fe.model.frames(a[0])))
+    assert tip <= START_HOLD_RTOL * float(fe.model.reach)
+
+
 def test_reachable_goals_keep_the_protocols_start(fixed_end):
     """Goals the CoM reaches from the start: every start ends at the goal, within the
     solves' tolerance, so a seeded start never replaces the protocol's start."""

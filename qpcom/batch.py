@@ -234,17 +234,14 @@ def _line_minimum_rows(t, dt, s0, a1, lb, ub):
     return alpha
 
 
-def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds):
+def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
     """Row-wise :func:`~qpcom.methods.cic._dual_active_set` for M goals in lock step.
 
     The same passes goal by goal: the first pass on the pattern ``lo`` / ``hi`` (M, n),
     the start along ``-F(0)`` or at that pass's Newton point, then Newton passes on the
-    dual with the exact line search between them. ``zero_bounds`` (M,) says which goals'
-    guess holds joints on their bounds only (there the loop may take over). Returns ``dq`` (M, n), ``passes`` (M,),
+    dual with the exact line search between them. Returns ``dq`` (M, n), ``passes`` (M,),
     ``clamped`` (M, n) and ``failed`` (M,): the goals for which the kernel returned None
-    (their ``dq`` and ``clamped`` unset; ``passes`` the passes it made), ``handed`` (M,):
-    the goals handed to the loop after the first pass (``passes`` 0: the loop counts it),
-    and ``first`` (M, n): that pass's step, the loop's own first pass.
+    (their ``dq`` and ``clamped`` unset; ``passes`` the passes it made).
     """
     M, n = J0.shape
     dq = np.zeros((M, n))
@@ -294,18 +291,9 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds):
     passes[:] = 1
     bounds = np.where(lo, lb, np.where(hi, ub, 0.0))
     w0, w1, wt, t = newton(rows, lo | hi, bounds)
-    # Few joints changing side: the loop takes the step, going on from this pass (its own
-    # first, counted once), ties and all; the others settle here or go on.
-    crossing = np.count_nonzero(((t < lb) != lo) | ((t > ub) != hi), axis=1)
-    handed = (crossing > 0) & zero_bounds & (crossing <= LOOP_CROSSINGS)
-    first = np.where(lo | hi, 0.0, t)
-    passes[handed] = 0
-    rest = np.flatnonzero(~handed)
-    go = np.zeros(M, dtype=bool)
-    go[rest] = ~settled(rest, t[rest], lo[rest], hi[rest])
-    rows = rows[go]
+    rows = rows[~settled(rows, t, lo, hi)]
     if not rows.size:
-        return dq, passes, clamped, failed, handed, first
+        return dq, passes, clamped, failed
     with np.errstate(divide="ignore", invalid="ignore"):
         lbr, ubr = lb[rows], ub[rows]
         j0, j1 = J0[rows], J1[rows]
@@ -364,64 +352,85 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds):
             alpha = _line_minimum_rows(t, dt, s0, a1, lb[rows], ub[rows])
             y0, y1 = y0 + alpha * e0, y1 + alpha * e1
             t = t + alpha[:, None] * dt
-    return dq, passes, clamped, failed, handed, first
+    return dq, passes, clamped, failed
 
 
-def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, guess=None,
-               first=None):  # fmt: skip
+def _dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, z, viol, has,
+                     clamped, scale, dq, passes, finished):  # fmt: skip
+    """After the loop's first pass, hand the goals with many crossings to the dual kernel.
+
+    ``rows`` of the first pass are all M goals (``z``, ``viol``, ``has`` over them). A goal
+    with violating joints whose count plus that of its held joints with a favourable
+    multiplier exceeds ``LOOP_CROSSINGS`` is solved by :func:`_dual_batch` from the guess
+    (the warm start, or the previous step's set where ``guess``); where that succeeds its
+    ``dq``, ``clamped`` and ``passes`` are written and it is ``finished``, where it gives up
+    its passes are added and the loop goes on. Returns the (M,) mask of finished goals.
+    """
+    M, n = J0.shape
+    r0 = d0 - np.einsum("ij,ij->i", J0, z)
+    r1 = d1 - np.einsum("ij,ij->i", J1, z)
+    helps = (lam2 * z - (r0[:, None] * J0 + r1[:, None] * J1)) * clamped
+    crossing = np.count_nonzero(viol, axis=1) + np.count_nonzero(helps > scale[:, None], axis=1)
+    r = np.flatnonzero(has & (crossing > LOOP_CROSSINGS))
+    out = np.zeros(M, dtype=bool)
+    if not r.size:
+        return out
+    if warm is None:
+        lo = hi = np.zeros((r.size, n), dtype=bool)
+    else:
+        w, lbr, ubr = warm[r], lb[r], ub[r]
+        lo = (w == AT_LOWER) & (lbr == 0.0)
+        hi = (w == AT_UPPER) & (ubr == 0.0)
+        if guess is not None:  # the whole guess where it is a previous step's set
+            g = guess[r][:, None]
+            lo = np.where(g, (w == AT_LOWER) & (lbr > -np.inf), lo)
+            hi = np.where(g, (w == AT_UPPER) & (ubr < np.inf), hi)
+        hi &= ~lo
+    sdq, sp, sc, failed = _dual_batch(J0[r], J1[r], d0[r], d1[r], lb[r], ub[r], lam2, rank_tol,
+                                      lo, hi)  # fmt: skip
+    passes[r] += sp
+    ok = r[~failed]
+    dq[ok], clamped[ok] = sdq[~failed], sc[~failed]
+    finished[ok] = True
+    out[ok] = True
+    return out
+
+
+def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, guess=None):
     """Take the CIC step of :func:`~qpcom.methods.cic.cic_step` for M goals in lock step.
 
     One two-row level per goal (rows ``J0``, ``J1`` (M, n), clamped targets ``dx`` (M, 2)),
     step boxes ``lb``, ``ub`` (M, n), the warm start ``warm`` ((M, n) int, or None): the
     joints on a bound of their box, or where ``guess`` (M,) is set the previous step's
-    clamped set (``cic_step``'s array ``warm_start``); ``first`` (M, n), if given, is every
-    goal's first pass of the loop, already made. Every goal makes its own passes:
-    for ``cic-active`` with damping the dual kernel (:func:`_dual_batch`), with the CIC
-    loop and release phase where it returns None; for the other variants the CIC loop,
-    then for ``cic-active`` the release phase as a per-goal state machine (select the
-    joint with the most favourable multiplier, re-solve, cut at the first bound).
+    clamped set (``cic_step``'s array ``warm_start``). Every goal makes its own passes:
+    the CIC loop, then for ``cic-active`` the release phase as a per-goal state machine
+    (select the joint with the most favourable multiplier, re-solve, cut at the first
+    bound); for ``cic-active`` with damping, a goal with more than ``LOOP_CROSSINGS``
+    joints to change side after the first pass goes to the dual kernel
+    (:func:`_dual_takes_over`).
     Returns ``dq`` (M, n), ``passes`` (M,) and ``clamped`` (M, n): the kernel's answer
     goal by goal, to rounding.
     """
     M, n = J0.shape
     lam2 = lam * lam
     d0, d1 = dx[:, 0], dx[:, 1]
-    if dual and variant == "cic-active" and lam > 0.0 and n > LOOP_CROSSINGS:
-        if warm is None:
-            lo = hi = np.zeros((M, n), dtype=bool)
-        else:
-            lo = (warm == AT_LOWER) & (lb == 0.0)
-            hi = (warm == AT_UPPER) & (ub == 0.0)
-            if guess is not None:  # the whole guess where it is a previous step's set
-                g = guess[:, None]
-                lo = np.where(g, (warm == AT_LOWER) & (lb > -np.inf), lo)
-                hi = np.where(g, (warm == AT_UPPER) & (ub < np.inf), hi)
-            hi &= ~lo
-        zero_bounds = ~((lo & (lb != 0.0)) | (hi & (ub != 0.0))).any(axis=1)
-        dq, passes, clamped, failed, handed, first = _dual_batch(
-            J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi, zero_bounds
-        )
-        # The CIC loop with its release phase, as cic_step takes it: from the kernel's first
-        # pass where it handed the step over, from scratch where it gave up.
-        for r, f in ((np.flatnonzero(handed), first), (np.flatnonzero(failed), None)):
-            if r.size:
-                w = None if warm is None else warm[r]
-                dq[r], p, clamped[r] = _cic_batch(J0[r], J1[r], dx[r], lb[r], ub[r], lam,
-                                                  rank_tol, variant, w, dual=False,
-                                                  first=None if f is None else f[r])  # fmt: skip
-                passes[r] += p
-        return dq, passes, clamped
     clamped = np.zeros((M, n), dtype=int)
     fixed = np.zeros((M, n))
     free = np.ones((M, n), dtype=bool)
     if warm is not None:
         lo = (warm == AT_LOWER) & (lb == 0.0)
-        hi = (warm == AT_UPPER) & (ub == 0.0)
+        hi = (warm == AT_UPPER) & (ub == 0.0) & ~lo
         clamped[lo] = AT_LOWER
         clamped[hi] = AT_UPPER
         fixed[lo] = lb[lo]
         fixed[hi] = ub[hi]
         free = ~(lo | hi)
+    # With more joints than LOOP_CROSSINGS, the dual kernel may take a goal's step over
+    # after the first pass (cic_step's rule); those goals are ``finished``.
+    switch = dual and variant == "cic-active" and lam > 0.0 and n > LOOP_CROSSINGS
+    finished = np.zeros(M, dtype=bool)
+    absJ = np.maximum(np.abs(J0).max(axis=1, initial=0.0), np.abs(J1).max(axis=1, initial=0.0))
+    scale = MULTIPLIER_RTOL * np.maximum(1.0, absJ * np.abs(dx).max(axis=1))
 
     def solve_free(rows):
         fr = free[rows]
@@ -437,8 +446,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
     # The CIC loop proper, each goal until a pass flags nothing.
     while rows.size:
         passes[rows] += 1
-        z = solve_free(rows) if first is None else first
-        first = None
+        z = solve_free(rows)
         lbr, ubr, fr = lb[rows], ub[rows], free[rows]
         below = fr & (z < lbr)
         above = fr & (z > ubr)
@@ -449,6 +457,10 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
         dq[rows] = z
         viol = below | above
         has = viol.any(axis=1)
+        if switch:
+            switch = False
+            has &= ~_dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, z,
+                                     viol, has, clamped, scale, dq, passes, finished)  # fmt: skip
         if not has.any():
             break
         rows, below, above, viol = rows[has], below[has], above[has], viol[has]
@@ -464,13 +476,11 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
 
     # Release phase: per goal "select" (pick the clamped joint with the most favourable
     # multiplier, or stop) then "resolve" passes until the step is feasible again.
-    absJ = np.maximum(np.abs(J0).max(axis=1, initial=0.0), np.abs(J1).max(axis=1, initial=0.0))
-    scale = MULTIPLIER_RTOL * np.maximum(1.0, absJ * np.abs(dx).max(axis=1))
     max_passes = passes + 6 * n + 10
     tabu = np.zeros((M, n), dtype=bool)
     released = np.full(M, -1)
     selecting = np.ones(M, dtype=bool)
-    done = np.zeros(M, dtype=bool)
+    done = finished.copy()
     limit_hit = np.zeros(M, dtype=bool)
     while not done.all():
         sel = np.flatnonzero(selecting & ~done)

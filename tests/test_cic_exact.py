@@ -239,11 +239,13 @@ def test_step_solver_warm_start_from_the_previous_step(approach):
     assert np.mean(warm) < 0.8 * np.mean(cold)
 
 
-def test_fall_back_to_the_loop(monkeypatch):
-    """Where the dual kernel gives up, the loop's step is returned, its passes added."""
-    problem, _ = random_problem(7, 8, True, "com", 1e-2, math.inf, 1.0)
+def test_fall_back_to_the_loop(monkeypatch, approach):
+    """Where the dual kernel gives up, the loop goes on from its first pass, the kernel's
+    passes added (an approach step: more than LOOP_CROSSINGS joints to change side)."""
+    problem = approach[100]
     ref = cic_step(problem, "cic-active", True, "bounds", dual=False)
-    monkeypatch.setattr(cic_module, "_dual_active_set", lambda *args: (None, 3, None))
+    assert cic_step(problem, "cic-active", True, "bounds").passes < ref.passes
+    monkeypatch.setattr(cic_module, "_dual_active_set", lambda *args: (None, 3))
     got = cic_step(problem, "cic-active", True, "bounds")
     np.testing.assert_array_equal(got.dq, ref.dq)
     assert got.passes == ref.passes + 3

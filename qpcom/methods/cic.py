@@ -60,7 +60,8 @@ SATISFIED_RTOL = 1e-3
 """A higher level whose residual is below this fraction of its target counts as met, so a
 lower level decides the release (the residual left by damping is not a multiplier)."""
 LOOP_CROSSINGS = 3
-"""Joints changing side at the first pass up to which ``cic-active`` takes the loop."""
+"""Joints to change side after the loop's first pass up to which ``cic-active`` keeps the
+loop (one pass each); above it the dual kernel takes the step."""
 TIE_RTOL = 64 * np.finfo(float).eps
 """Relative size (of ``1 + max|Jᵀy|``) within which a joint's ``Jᵀy`` sits on its bound."""
 
@@ -280,7 +281,7 @@ def _segment_minimum(
 
 def _dual_active_set(
     problem: StepProblem, lo: np.ndarray, hi: np.ndarray, closed_form: bool, zero_bounds: bool
-) -> tuple[StepSolution | None, int, np.ndarray | None]:
+) -> tuple[StepSolution | None, int]:
     """Exact box-constrained damped least-squares step by Newton steps on the dual.
 
     The step minimises ``½|J Δθ - Δx|² + ½λ²|Δθ|²`` on ``lb <= Δθ <= ub`` (λ > 0). With
@@ -310,12 +311,8 @@ def _dual_active_set(
     the lower in ``φ`` of its Newton point and the minimiser of ``φ`` along the steepest
     descent ``-F(0)`` from ``y = 0``.
 
-    Returns ``(step, passes, first)``. The step is None where the caller takes the CIC
-    loop with its release phase instead: where no descent is left (rounding) or after
-    ``2 n + 10`` passes, and where, from a guess of joints on their bounds, at most
-    :data:`LOOP_CROSSINGS` joints change side at the first pass (the loop makes one pass
-    per such joint, the dual kernel about three whatever their number); then ``first``
-    is that pass's step, the loop's own first pass, for the loop to go on from.
+    Returns ``(step, passes)``; the step is None where no descent is left (rounding) or
+    after ``2 n + 10`` passes, and the caller's loop goes on.
     """
     J, dx = problem.jacobians[0], problem.targets[0]
     lb, ub = problem.lb, problem.ub
@@ -342,12 +339,11 @@ def _dual_active_set(
         return full, t_full, np.where(held, t_full, t)
 
     def settled(
-        t: np.ndarray, lo: np.ndarray, hi: np.ndarray, handing: bool = False
+        t: np.ndarray, lo: np.ndarray, hi: np.ndarray
     ) -> tuple[StepSolution | None, np.ndarray]:
         """Return the step if the pattern ``lo`` / ``hi`` reproduces itself from ``t``.
 
         Else None; and the mask of the joints that change side (read where no step).
-        ``handing``: no tie test where the loop would take the step over.
         """
         lo2, hi2 = t < lb, t > ub
         if lo2.tobytes() == lo.tobytes() and hi2.tobytes() == hi.tobytes():
@@ -357,8 +353,6 @@ def _dual_active_set(
         # (ub) with t just above (below) it, free with t just outside the box. The first
         # joint that changed rejects most patterns on its own.
         changed = (lo2 != lo) | (hi2 != hi)
-        if handing and count(changed) <= LOOP_CROSSINGS:
-            return None, changed  # the loop takes the step, ties and all
         tie = TIE_RTOL * (1.0 + float(np.abs(t).max()))
         i = int(changed.argmax())
         ti = float(t[i])
@@ -386,13 +380,9 @@ def _dual_active_set(
     held = lo | hi
     bounds = None if zero_bounds or not count(held) else np.where(lo, lb, np.where(hi, ub, 0.0))
     y_w, t_w, t = newton(held, bounds)
-    sol, changed = settled(t, lo, hi, zero_bounds)
+    sol, _ = settled(t, lo, hi)
     if sol is not None:
-        return sol, passes, None
-    if zero_bounds and count(changed) <= LOOP_CROSSINGS:
-        # Few joints change side: the loop, one pass per joint, takes this step in fewer
-        # operations; it goes on from this pass (the same as its own first pass).
-        return None, passes, np.where(held, 0.0, t)
+        return sol, passes
     with np.errstate(divide="ignore", invalid="ignore"):
         # The start: the minimiser of φ along -F(0) = Δx - J clip(0) from y = 0, or the
         # warm start's Newton point where φ is lower there.
@@ -416,13 +406,13 @@ def _dual_active_set(
             y_new, t_new, t_pass = newton(held, c * held)
             sol, changed = settled(t_pass, lo, hi)
             if sol is not None:
-                return sol, passes, None
+                return sol, passes
             d = y_new - y
             dt = t_new - t
             a0 = lam2 * float(d.dot(y)) - float(dx.dot(d))
             s0 = a0 + float(c.dot(dt))
             if not s0 < 0.0:
-                return None, passes, None  # no descent left: rounding
+                return None, passes  # no descent left: rounding
             a1 = lam2 * float(d.dot(d))
             c_new = np.minimum(np.maximum(t_new, lb), ub)
             if a0 + a1 + float(c_new.dot(dt)) > 0.0:  # φ'(1) > 0: the root is in (0, 1)
@@ -434,7 +424,7 @@ def _dual_active_set(
             else:
                 alpha = _line_minimum(t, dt, s0, a1, lb, ub)
             y, t = y + alpha * d, t + alpha * dt
-    return None, passes, None
+    return None, passes
 
 
 def cic_step(
@@ -487,13 +477,11 @@ def cic_step(
     fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
     convex = variant == "cic-active" and single and problem.damping > 0
     lo = hi = np.zeros(n, dtype=bool)  # the loop's warm start: guessed joints on their bound
-    tried = 0  # passes of the dual kernel before a fall back to the loop
-    first = None  # the loop's first pass, where the dual kernel made it
+    guess_lo, guess_hi, on_bounds = lo, hi, True  # the dual kernel's
     if convex and warm_start is not None:
         if isinstance(warm_start, str):
             lo, hi = lb == 0.0, ub == 0.0
             hi &= ~lo
-            on_bounds = True
         else:
             lo = (warm_start == AT_LOWER) & (lb > -math.inf)
             hi = (warm_start == AT_UPPER) & (ub < math.inf) & ~lo
@@ -501,33 +489,36 @@ def cic_step(
         guess_lo, guess_hi = lo, hi
         if not on_bounds:
             lo, hi = lo & (lb == 0.0), hi & (ub == 0.0)
-    if convex and dual and n > LOOP_CROSSINGS:  # (with fewer joints the loop's passes win)
-        if warm_start is None:
-            sol, tried, first = _dual_active_set(problem, lo, hi, closed_form, True)
-        else:  # the whole guess: any pattern is a start of the dual's Newton passes
-            sol, tried, first = _dual_active_set(problem, guess_lo, guess_hi, closed_form,
-                                                 on_bounds)  # fmt: skip
-        if sol is not None:
-            return sol
-        if first is not None:
-            tried -= 1  # that pass is the loop's first
+    # With more joints than LOOP_CROSSINGS, the dual kernel may take the step over.
+    switch = convex and dual and n > LOOP_CROSSINGS
     clamped = hi.astype(int)
     clamped[lo] = AT_LOWER
     free = clamped == 0
     moved = False  # whether a fixed joint has a non-zero step (else no target shift)
 
     # The CIC loop proper: solve, flag every violating joint, re-solve until none.
-    passes = tried
+    passes = 0
     while True:
         passes += 1
-        if first is None:
-            dq = solve_free(problem, free, fixed_dq, moved)
-        else:
-            dq, first = first, None
+        dq = solve_free(problem, free, fixed_dq, moved)
         # A fixed joint's step is its fixed value, inside the box: only free joints violate.
         violating = (dq < lb) | (dq > ub)
         if not count(violating):
             break
+        if switch:
+            # After the first pass: more than LOOP_CROSSINGS joints to change side (the
+            # violating ones and the held ones whose multiplier asks for a release) cost the
+            # loop a pass each, the dual kernel about three passes whatever their number.
+            switch = False
+            J, dx = problem.jacobians[0], problem.targets[0]
+            helps = (problem.damping**2 * dq - (dx - J.dot(dq)).dot(J)) * clamped
+            scale = MULTIPLIER_RTOL * max(1.0, float(abs(J).max()) * float(abs(dx).max()))
+            if count(violating) + count(helps > scale) > LOOP_CROSSINGS:
+                sol, made = _dual_active_set(problem, guess_lo, guess_hi, closed_form, on_bounds)
+                if sol is not None:
+                    sol.passes += passes
+                    return sol
+                passes += made  # the loop goes on from its first pass
         below = violating & (dq < lb)
         above = violating & ~below
         if variant == "naive":

@@ -55,6 +55,7 @@ from qpcom.region.metrics import (
     SUCCESS_RTOL,
     limit_violation,
     measure_points,
+    planar_model,
     success_tolerance,
 )
 from qpcom.region.raster import ReferenceRegion
@@ -467,6 +468,8 @@ def compare(
         s if isinstance(s, Scenario) else scenario(s)
         for s in _as_list(scenarios, DEFAULT_SCENARIOS, "scenario", list(SCENARIOS))
     ]
+    for sc in scs:
+        planar_model(sc, "compare")  # standing figures: qpcom.harness.spatial.compare_spatial
     meths = _as_list(methods, METHODS, "method", METHODS)
     fins = _as_list(finishes, tuple(FINISH_LABELS), "finish", list(FINISH_LABELS))
     protos = _as_list(protocols, DEFAULT_PROTOCOLS, "protocol", PROTOCOLS)

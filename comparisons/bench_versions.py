@@ -3,8 +3,9 @@
     git worktree add /tmp/qpcom-old 0834bc0
     python comparisons/bench_versions.py --old /tmp/qpcom-old
 
-The other checkout's ``qpcom`` package is copied under the name ``qpcom_old`` (its modules
-import each other relatively, so the copy imports itself), and both are timed in
+The other checkout's ``qpcom`` package is copied under the name ``qpcom_old`` with its
+absolute imports (``from qpcom.x import``, ``import qpcom``, module paths in strings)
+rewritten to ``qpcom_old``, so the copy imports only itself, and both are timed in
 alternation on the same goals: the raw ``cic-active`` step and the Newton step at a
 converged ``arm20`` border posture (300-step solves with ``tol=0``), and the 360-goal
 radial outline goal by goal and batched. Times are minima of ``process_time`` over the
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -28,14 +30,33 @@ import numpy as np  # noqa: E402
 import qpcom  # noqa: E402
 from qpcom.region.border import radial_goals  # noqa: E402
 
+IMPORTS = (
+    (re.compile(r"\bfrom qpcom([. ])"), r"from qpcom_old\1"),
+    (re.compile(r"\bimport qpcom\b"), "import qpcom_old"),
+    (re.compile(r"([\"'])qpcom\."), r"\1qpcom_old."),
+)
+"""Rewrites that make a copy of the package import itself instead of ``qpcom``."""
+
 
 def load_old(checkout: Path):
-    """Import the other checkout's package as ``qpcom_old``."""
+    """Import the other checkout's package as ``qpcom_old`` (its imports rewritten)."""
     folder = Path(tempfile.mkdtemp())
-    shutil.copytree(checkout / "qpcom", folder / "qpcom_old")
+    target = folder / "qpcom_old"
+    shutil.copytree(checkout / "qpcom", target)
+    for path in target.rglob("*.py"):
+        text = path.read_text(encoding="utf-8")
+        for pattern, repl in IMPORTS:
+            text = pattern.sub(repl, text)
+        path.write_text(text, encoding="utf-8")
     sys.path.insert(0, str(folder))
     import qpcom_old  # noqa: PLC0415 - a copy made at run time
 
+    old_modules = [m for m in sys.modules if m == "qpcom_old" or m.startswith("qpcom_old.")]
+    if any(
+        getattr(sys.modules[m], "__file__", "") and str(folder) not in str(sys.modules[m].__file__)
+        for m in old_modules
+    ):
+        raise SystemExit("qpcom_old resolved outside its copy")
     return qpcom_old
 
 

@@ -33,7 +33,8 @@ class SolveResult:
     status : :class:`Status`.
     iterations : steps taken (each one simulation step of the driver).
     method, backend, formulation : what solved the steps (backend/formulation for QPs).
-    passes : (iterations,) int, inner solves per step (CIC passes, QP solves).
+    passes : (iterations,) int, inner solves per step: CIC passes; for ``qp``, back-end
+        solves (0 where the previous step's active set gave a certified step).
     newton_steps : how many of the steps were second-order finish steps.
     finish : ``"newton"``, ``None``, or a sentence saying why the finish did not apply.
     limits : (n,) int, -1 / +1 for a joint ending at its lower / upper limit, else 0.

@@ -12,6 +12,7 @@ pytest.importorskip("pinocchio")
 from qpcom.cli import main  # noqa: E402
 from qpcom.driver import solve  # noqa: E402
 from qpcom.errors import InvalidInputError  # noqa: E402
+from qpcom.harness.compare import compare  # noqa: E402
 from qpcom.harness.spatial import compare_spatial, spatial_json, spatial_markdown  # noqa: E402
 from qpcom.region.metrics import measure_points  # noqa: E402
 from qpcom.region.spatial import (  # noqa: E402
@@ -128,6 +129,8 @@ def test_planar_scenarios_refused():
 def test_planar_metrics_refuse_a_robot_model(talos, traced):
     with pytest.raises(InvalidInputError, match="planar"):
         measure_points([], None, talos)
+    with pytest.raises(InvalidInputError, match="compare_spatial"):
+        compare([talos], methods=["cic-active"], goals=3)
 
 
 def test_compare_spatial_row_and_json(talos):

@@ -86,7 +86,8 @@ def planar_model(scenario: Scenario, what: str) -> PlanarTree:
     if not isinstance(model, PlanarTree):
         raise InvalidInputError(
             f"scenario: {what} measures planar figures, got {scenario.name!r} with a "
-            f"{type(model).__name__} (use qpcom.region.spatial for standing figures)"
+            f"{type(model).__name__} (standing figures: qpcom.region.spatial, "
+            "qpcom.harness.spatial.compare_spatial, or qpcom compare --scenario NAME)"
         )
     return model
 

@@ -355,26 +355,29 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
     return dq, passes, clamped, failed
 
 
-def _dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, z, viol, has,
+def _dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows, z, viol, has,
                      clamped, scale, dq, passes, finished):  # fmt: skip
-    """After the loop's first pass, hand the goals with many crossings to the dual kernel.
+    """After the loop's second pass, hand the goals with many crossings to the dual kernel.
 
-    ``rows`` of the first pass are all M goals (``z``, ``viol``, ``has`` over them). A goal
+    ``rows`` are the goals of the second pass (``z``, ``viol``, ``has`` over them). A goal
     with violating joints whose count plus that of its held joints with a favourable
     multiplier exceeds ``LOOP_CROSSINGS`` is solved by :func:`_dual_batch` from the guess
     (the warm start, or the previous step's set where ``guess``); where that succeeds its
     ``dq``, ``clamped`` and ``passes`` are written and it is ``finished``, where it gives up
-    its passes are added and the loop goes on. Returns the (M,) mask of finished goals.
+    its passes are added and the loop goes on. Returns the mask over ``rows`` of the
+    finished goals.
     """
-    M, n = J0.shape
-    r0 = d0 - np.einsum("ij,ij->i", J0, z)
-    r1 = d1 - np.einsum("ij,ij->i", J1, z)
-    helps = (lam2 * z - (r0[:, None] * J0 + r1[:, None] * J1)) * clamped
-    crossing = np.count_nonzero(viol, axis=1) + np.count_nonzero(helps > scale[:, None], axis=1)
-    r = np.flatnonzero(has & (crossing > LOOP_CROSSINGS))
-    out = np.zeros(M, dtype=bool)
-    if not r.size:
+    n = J0.shape[1]
+    j0, j1 = J0[rows], J1[rows]
+    r0 = d0[rows] - np.einsum("ij,ij->i", j0, z)
+    r1 = d1[rows] - np.einsum("ij,ij->i", j1, z)
+    helps = (lam2 * z - (r0[:, None] * j0 + r1[:, None] * j1)) * clamped[rows]
+    many = np.count_nonzero(viol, axis=1) + np.count_nonzero(helps > scale[rows, None], axis=1)
+    pick = np.flatnonzero(has & (many > LOOP_CROSSINGS))
+    out = np.zeros(rows.size, dtype=bool)
+    if not pick.size:
         return out
+    r = rows[pick]
     if warm is None:
         lo = hi = np.zeros((r.size, n), dtype=bool)
     else:
@@ -392,7 +395,7 @@ def _dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, z, vio
     ok = r[~failed]
     dq[ok], clamped[ok] = sdq[~failed], sc[~failed]
     finished[ok] = True
-    out[ok] = True
+    out[pick[~failed]] = True
     return out
 
 
@@ -406,7 +409,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
     the CIC loop, then for ``cic-active`` the release phase as a per-goal state machine
     (select the joint with the most favourable multiplier, re-solve, cut at the first
     bound); for ``cic-active`` with damping, a goal with more than ``LOOP_CROSSINGS``
-    joints to change side after the first pass goes to the dual kernel
+    joints to change side after the second pass goes to the dual kernel
     (:func:`_dual_takes_over`).
     Returns ``dq`` (M, n), ``passes`` (M,) and ``clamped`` (M, n): the kernel's answer
     goal by goal, to rounding.
@@ -426,7 +429,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
         fixed[hi] = ub[hi]
         free = ~(lo | hi)
     # With more joints than LOOP_CROSSINGS, the dual kernel may take a goal's step over
-    # after the first pass (cic_step's rule); those goals are ``finished``.
+    # after the second pass (cic_step's rule); those goals are ``finished``.
     switch = dual and variant == "cic-active" and lam > 0.0 and n > LOOP_CROSSINGS
     finished = np.zeros(M, dtype=bool)
     absJ = np.maximum(np.abs(J0).max(axis=1, initial=0.0), np.abs(J1).max(axis=1, initial=0.0))
@@ -443,6 +446,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
     passes = np.zeros(M, dtype=int)
     dq = np.zeros((M, n))
     rows = np.arange(M)
+    first_rows = None  # set after the first pass: the switch is tested at the second
     # The CIC loop proper, each goal until a pass flags nothing.
     while rows.size:
         passes[rows] += 1
@@ -457,10 +461,11 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
         dq[rows] = z
         viol = below | above
         has = viol.any(axis=1)
-        if switch:
+        if switch and first_rows is not None:
             switch = False
-            has &= ~_dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, z,
-                                     viol, has, clamped, scale, dq, passes, finished)  # fmt: skip
+            has &= ~_dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows,
+                                     z, viol, has, clamped, scale, dq, passes, finished)  # fmt: skip
+        first_rows = rows
         if not has.any():
             break
         rows, below, above, viol = rows[has], below[has], above[has], viol[has]

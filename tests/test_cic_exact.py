@@ -219,10 +219,11 @@ def approach_problems(steps):
 
 def test_passes_do_not_grow_with_the_joints_that_cross(approach):
     """On the approach the loop releases and clamps joints one pass at a time (10 passes
-    a step and more); the dual kernel moves every joint that changes side in each pass."""
+    a step and more); after the loop's two passes the dual kernel moves every joint that
+    changes side in each of its passes."""
     new, old = np.array([[s.passes for s in assert_same_step(p)] for p in approach]).T
     assert old.mean() >= 10.0
-    assert new.max() <= 6 and new.mean() <= 0.35 * old.mean()
+    assert new.max() <= 8 and new.mean() <= 0.35 * old.mean()
 
 
 def test_step_solver_warm_start_from_the_previous_step(approach):
@@ -240,7 +241,7 @@ def test_step_solver_warm_start_from_the_previous_step(approach):
 
 
 def test_fall_back_to_the_loop(monkeypatch, approach):
-    """Where the dual kernel gives up, the loop goes on from its first pass, the kernel's
+    """Where the dual kernel gives up, the loop goes on from its second pass, the kernel's
     passes added (an approach step: more than LOOP_CROSSINGS joints to change side)."""
     problem = approach[100]
     ref = cic_step(problem, "cic-active", True, "bounds", dual=False)

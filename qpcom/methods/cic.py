@@ -23,12 +23,13 @@ free, then looks at the joints whose new value ``θ_i + Δθ_i`` leaves the step
     iterate is feasible and the objective decreases, so it terminates.
 
 Where that step is the unique minimiser of a strictly convex problem (``cic-active``, one
-task level, no posture level, damping ``λ > 0``), :func:`cic_step` computes it without
-one pass per joint that changes side: Newton passes on the task-space dual (``m``
-unknowns for ``m`` task rows) with an exact line search between them
-(:func:`_dual_active_set`), each pass the same damped pseudo-inverse of the
-column-masked Jacobian as a pass of the loop, so the step is the release phase's to
-rounding. The loop stays as that kernel's fall back and for every step whose answer
+task level, no posture level, damping ``λ > 0``) and, after the loop's second pass, more
+than :data:`LOOP_CROSSINGS` joints are to change side, :func:`cic_step` computes it
+without one pass per such joint: Newton passes on the task-space dual (``m`` unknowns for
+``m`` task rows) with an exact line search between them (:func:`_dual_active_set`), each
+pass the same damped pseudo-inverse of the column-masked Jacobian as a pass of the loop,
+so the step is the release phase's to rounding. The loop stays where few joints change
+side (it is cheaper there), as the kernel's fall back, and for every step whose answer
 depends on the path (the other variants, stacks, a posture level, ``λ = 0``).
 
 Zeroing a column and solving on the remaining joints are the same thing for the task
@@ -60,7 +61,7 @@ SATISFIED_RTOL = 1e-3
 """A higher level whose residual is below this fraction of its target counts as met, so a
 lower level decides the release (the residual left by damping is not a multiplier)."""
 LOOP_CROSSINGS = 3
-"""Joints to change side after the loop's first pass up to which ``cic-active`` keeps the
+"""Joints to change side after the loop's second pass up to which ``cic-active`` keeps the
 loop (one pass each); above it the dual kernel takes the step."""
 TIE_RTOL = 64 * np.finfo(float).eps
 """Relative size (of ``1 + max|Jᵀy|``) within which a joint's ``Jᵀy`` sits on its bound."""
@@ -505,10 +506,11 @@ def cic_step(
         violating = (dq < lb) | (dq > ub)
         if not count(violating):
             break
-        if switch:
-            # After the first pass: more than LOOP_CROSSINGS joints to change side (the
-            # violating ones and the held ones whose multiplier asks for a release) cost the
-            # loop a pass each, the dual kernel about three passes whatever their number.
+        if switch and passes == 2:
+            # After the second pass (the first pass's violators held): more than
+            # LOOP_CROSSINGS joints still to change side (the violating ones and the held
+            # ones whose multiplier asks for a release) cost the loop a pass each, and more
+            # keep coming; the dual kernel takes about three passes whatever their number.
             switch = False
             J, dx = problem.jacobians[0], problem.targets[0]
             helps = (problem.damping**2 * dq - (dx - J.dot(dq)).dot(J)) * clamped
@@ -518,7 +520,7 @@ def cic_step(
                 if sol is not None:
                     sol.passes += passes
                     return sol
-                passes += made  # the loop goes on from its first pass
+                passes += made  # the loop goes on from its second pass
         below = violating & (dq < lb)
         above = violating & ~below
         if variant == "naive":
@@ -583,8 +585,8 @@ class CICStepSolver:
     ``solver(problem)`` is ``cic_step(problem, variant, True, warm)`` with ``warm`` the
     ``clamped`` set of the previous ``cic-active`` step of the same solver (the joints on a
     bound of the step box, ``"bounds"``, before the first). One solver per solve: along a
-    solve the clamped set changes little from step to step, so the dual kernel's first
-    pass is usually the answer; only the pass count depends on the guess.
+    solve the clamped set changes little from step to step, so where the dual kernel takes
+    the step its first pass is often the answer; only the pass count depends on the guess.
     """
 
     __slots__ = ("variant", "previous")

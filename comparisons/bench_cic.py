@@ -18,9 +18,13 @@ The kernels are swapped by replacing the step solver the driver builds
 shared machine inflates them least. Every kernel takes the same steps to rounding; the
 largest difference of the final postures is printed.
 
+``--outline`` also times the 360-goal radial outline of ``arm20`` (``cic-active`` with the
+Newton finish) goal by goal and batched, with the dual kernel switched off (the loop
+alone, in ``qpcom.solve`` and in ``solve_batch``) and on, alternated in one process.
+
 Usage::
 
-    python comparisons/bench_cic.py [--repeat 7]
+    python comparisons/bench_cic.py [--repeat 7] [--outline]
 """
 
 from __future__ import annotations
@@ -45,8 +49,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench import make_bare_step  # noqa: E402
 
 import qpcom  # noqa: E402
+import qpcom.batch  # noqa: E402
 import qpcom.driver  # noqa: E402
 from qpcom.methods.cic import CICStepSolver, cic_step  # noqa: E402
+from qpcom.region.border import radial_goals  # noqa: E402
 from qpcom.settings import DriverSettings  # noqa: E402
 
 GOAL = np.array([0.3, 0.9])
@@ -106,10 +112,47 @@ def merit_evaluations(model, tasks, q0, steps: int) -> float:
     return count[0] / steps
 
 
+def outline(repeat: int) -> None:
+    """Time the 360-goal outline with the dual kernel off and on (CPU-time minima)."""
+    sc = qpcom.scenario("arm20")
+    m = sc.model
+    goals = radial_goals(sc, 360)
+    takes_over = qpcom.batch._dual_takes_over
+    original = qpcom.driver.step_solver
+
+    def never(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows, *rest):  # noqa: ARG001
+        return np.zeros(rows.size, dtype=bool)  # no goal handed to the dual kernel
+
+    def loop_only(method, qp=None):
+        return (lambda problem: cic_step(problem, method, True, "bounds", dual=False)), None
+
+    times: dict[str, list] = {"off": [], "on": []}
+    for _ in range(repeat):
+        for mode in ("off", "on"):
+            if mode == "off":
+                qpcom.driver.step_solver = loop_only
+                qpcom.batch._dual_takes_over = never
+            try:
+                t0 = time.process_time()
+                qpcom.solve_batch(m, goals, sc.q0)
+                t1 = time.process_time()
+                for g in goals:
+                    qpcom.solve(m, [qpcom.CoMTask(g)], sc.q0)
+                t2 = time.process_time()
+            finally:
+                qpcom.driver.step_solver = original
+                qpcom.batch._dual_takes_over = takes_over
+            times[mode].append((t2 - t1, t1 - t0))
+    for mode, label in (("off", "loop alone"), ("on", "loop, then the dual kernel")):
+        seq, batch = np.min(np.array(times[mode]), axis=0)
+        print(f"360-goal outline, {label}: goal by goal {seq:.3f} s, batched {batch:.3f} s")
+
+
 def main(argv=None) -> int:
     """Run the benchmark and print its table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7, help="interleaved repeats (minima)")
+    ap.add_argument("--outline", action="store_true", help="also time the 360-goal outline")
     args = ap.parse_args(argv)
     s = DriverSettings()
     sc = qpcom.scenario("arm20")
@@ -151,6 +194,8 @@ def main(argv=None) -> int:
     print(f"merit evaluations per approach step (1 + backtracking halvings): {merits:.2f}")
     gap = max(float(np.abs(last[k] - last["loop"]).max()) for k in KERNELS)
     print(f"largest difference of the final approach postures between kernels: {gap:.1e} rad")
+    if args.outline:
+        outline(args.repeat)
     return 0
 
 

@@ -355,25 +355,19 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
     return dq, passes, clamped, failed
 
 
-def _dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows, z, viol, has,
-                     clamped, scale, dq, passes, finished):  # fmt: skip
+def _dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows, viol, has,
+                     clamped, dq, passes, finished):  # fmt: skip
     """After the loop's second pass, hand the goals with many crossings to the dual kernel.
 
-    ``rows`` are the goals of the second pass (``z``, ``viol``, ``has`` over them). A goal
-    with violating joints whose count plus that of its held joints with a favourable
-    multiplier exceeds ``LOOP_CROSSINGS`` is solved by :func:`_dual_batch` from the guess
+    ``rows`` are the goals of the second pass (``viol``, ``has`` over them). A goal with
+    more than ``LOOP_CROSSINGS`` violating joints is solved by :func:`_dual_batch` from the guess
     (the warm start, or the previous step's set where ``guess``); where that succeeds its
     ``dq``, ``clamped`` and ``passes`` are written and it is ``finished``, where it gives up
     its passes are added and the loop goes on. Returns the mask over ``rows`` of the
     finished goals.
     """
     n = J0.shape[1]
-    j0, j1 = J0[rows], J1[rows]
-    r0 = d0[rows] - np.einsum("ij,ij->i", j0, z)
-    r1 = d1[rows] - np.einsum("ij,ij->i", j1, z)
-    helps = (lam2 * z - (r0[:, None] * j0 + r1[:, None] * j1)) * clamped[rows]
-    many = np.count_nonzero(viol, axis=1) + np.count_nonzero(helps > scale[rows, None], axis=1)
-    pick = np.flatnonzero(has & (many > LOOP_CROSSINGS))
+    pick = np.flatnonzero(has & (np.count_nonzero(viol, axis=1) > LOOP_CROSSINGS))
     out = np.zeros(rows.size, dtype=bool)
     if not pick.size:
         return out
@@ -464,7 +458,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
         if switch and first_rows is not None:
             switch = False
             has &= ~_dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows,
-                                     z, viol, has, clamped, scale, dq, passes, finished)  # fmt: skip
+                                     viol, has, clamped, dq, passes, finished)  # fmt: skip
         first_rows = rows
         if not has.any():
             break

@@ -23,8 +23,8 @@ free, then looks at the joints whose new value ``θ_i + Δθ_i`` leaves the step
     iterate is feasible and the objective decreases, so it terminates.
 
 Where that step is the unique minimiser of a strictly convex problem (``cic-active``, one
-task level, no posture level, damping ``λ > 0``) and, after the loop's second pass, more
-than :data:`LOOP_CROSSINGS` joints are to change side, :func:`cic_step` computes it
+task level, no posture level, damping ``λ > 0``) and more than :data:`LOOP_CROSSINGS`
+joints still violate at the loop's second pass (a cascade of clamps and releases), :func:`cic_step` computes it
 without one pass per such joint: Newton passes on the task-space dual (``m`` unknowns for
 ``m`` task rows) with an exact line search between them (:func:`_dual_active_set`), each
 pass the same damped pseudo-inverse of the column-masked Jacobian as a pass of the loop,
@@ -61,8 +61,8 @@ SATISFIED_RTOL = 1e-3
 """A higher level whose residual is below this fraction of its target counts as met, so a
 lower level decides the release (the residual left by damping is not a multiplier)."""
 LOOP_CROSSINGS = 3
-"""Joints to change side after the loop's second pass up to which ``cic-active`` keeps the
-loop (one pass each); above it the dual kernel takes the step."""
+"""Joints violating at the loop's second pass up to which ``cic-active`` keeps the loop
+(one pass per joint to clamp or release); above it the dual kernel takes the step."""
 TIE_RTOL = 64 * np.finfo(float).eps
 """Relative size (of ``1 + max|Jᵀy|``) within which a joint's ``Jᵀy`` sits on its bound."""
 
@@ -507,15 +507,11 @@ def cic_step(
         if not count(violating):
             break
         if switch and passes == 2:
-            # After the second pass (the first pass's violators held): more than
-            # LOOP_CROSSINGS joints still to change side (the violating ones and the held
-            # ones whose multiplier asks for a release) cost the loop a pass each, and more
-            # keep coming; the dual kernel takes about three passes whatever their number.
+            # After the second pass (the first pass's violators held), more than
+            # LOOP_CROSSINGS joints still violating mark a cascade: the loop makes a pass
+            # per joint to clamp or release, the dual kernel about three passes in all.
             switch = False
-            J, dx = problem.jacobians[0], problem.targets[0]
-            helps = (problem.damping**2 * dq - (dx - J.dot(dq)).dot(J)) * clamped
-            scale = MULTIPLIER_RTOL * max(1.0, float(abs(J).max()) * float(abs(dx).max()))
-            if count(violating) + count(helps > scale) > LOOP_CROSSINGS:
+            if count(violating) > LOOP_CROSSINGS:
                 sol, made = _dual_active_set(problem, guess_lo, guess_hi, closed_form, on_bounds)
                 if sol is not None:
                     sol.passes += passes

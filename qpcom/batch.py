@@ -13,11 +13,11 @@ leading goal axis ``(K, ...)`` and the driver's per-goal decisions become masks:
   positive-definiteness test and the projected Armijo search;
 * otherwise the method's first-order step, the two-row case of
   :func:`~qpcom.methods.cic.cic_step` in lock step, every goal making its own passes
-  (the closed-form 2x2 damped pseudo-inverse vectorised): for ``cic-active`` with
-  damping the Newton passes on the task-space dual and their exact line searches, row by
-  row; elsewhere, and where that kernel gives up, the CIC loop with per-goal "over range"
-  flags and the release phase; then the commit with the snap to the limits and the
-  backtracking safeguard;
+  (the closed-form 2x2 damped pseudo-inverse vectorised): the CIC loop with per-goal
+  "over range" flags and, for ``cic-active``, the release phase; for ``cic-active`` with
+  damping, the goals whose second pass shows a cascade go to the Newton passes on the
+  task-space dual and their exact line searches, row by row; then the commit with the
+  snap to the limits and the backtracking safeguard;
 * the escape from first-order maxima and saddles, goal by goal (rare).
 
 Each goal therefore takes the driver's steps, to rounding. On converged runs the

@@ -6,7 +6,8 @@ CoM's ground projection (outside the region in every direction) and ``--inside``
 :func:`qpcom.harness.spatial.default_runs` (``cic-active``; ``qp`` with each installed
 fast-path back end) with :func:`qpcom.region.spatial.trace_ground` (radial protocol, and
 continuation on the outside goals; the scenario's solve options, the driver's defaults
-otherwise: the stack SQP finish), and
+otherwise: the stack SQP finish; and raw, without the finish, on the radial outside
+goals), and
 measured against the independent reference (Pinocchio + SLSQP, ``--starts`` starts per
 goal, cached in ``comparisons/results/spatial_reference.json``).
 
@@ -133,6 +134,7 @@ def region_rows(cmp, names) -> list[str]:
                         and p["goal_set"] == "outside"
                         and p["method"] == run
                         and p["protocol"] == "radial"
+                        and p["finish"] == "newton"
                         and p["backend"] in (None, "daqp")
                     ]
                 )
@@ -151,16 +153,21 @@ def region_rows(cmp, names) -> list[str]:
 def target_rows(cmp) -> list[str]:
     """Markdown rows: the issue's targets per scenario and run."""
     lines = [
-        "| scenario | goals | protocol | run | soles <= 1e-9 | limits <= 1e-12 | "
+        "| scenario | goals | protocol | finish | run | soles <= 1e-9 | limits <= 1e-12 | "
         "LP <= 1e-7 share | target | all converged | ok (global) | outline s (< 5 s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in cmp.rows:
         run = (r.method, r.backend)
         share_ok = r.stationary_rate >= STATIONARY_SHARE
-        timed = r.scenario == "talos-standing" and r.goal_set == "outside" and r.points == 16
+        timed = (
+            r.scenario == "talos-standing"
+            and r.goal_set == "outside"
+            and r.points == 16
+            and r.finish == "newton"
+        )
         lines.append(
-            f"| {r.scenario} | {r.goal_set} | {r.protocol} "
+            f"| {r.scenario} | {r.goal_set} | {r.protocol} | {r.finish} "
             f"| {r.method}{'/' + r.backend if r.backend else ''} "
             f"| {'yes' if r.max_held_drift <= HELD_ATOL else 'NO'} ({r.max_held_drift:.1e}) "
             f"| {'yes' if r.max_limit_violation <= LIMIT_ATOL else 'NO'} "
@@ -191,23 +198,32 @@ def main(argv: list[str] | None = None) -> int:
         default=["radial", "continuation"],
         help="protocols (continuation: the outside goals only, each from the previous point)",
     )
+    ap.add_argument(
+        "--no-raw",
+        dest="raw",
+        action="store_false",
+        help="skip the raw rows (no second-order finish; outside goals, radial)",
+    )
     ap.add_argument("--cache", default=str(RESULTS / "spatial_reference.json"))
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
+    plan = [(protocol, "newton") for protocol in args.protocol]
+    plan += [("radial", "raw")] if args.raw else []
     parts = [
         compare_spatial(
             args.scenario,
             default_runs(None, args.backend),
             goals=args.goals,
-            inside=args.inside if protocol == "radial" else 0,
+            inside=args.inside if (protocol, finish) == ("radial", "newton") else 0,
             protocol=protocol,
             reference_starts=args.starts,
             reference_cache=args.cache,
             progress=sys.stderr,
+            **({"finish": None} if finish == "raw" else {}),
         )
-        for protocol in args.protocol
+        for protocol, finish in plan
     ]
     cmp = parts[0]
     for part in parts[1:]:
@@ -227,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
             "",
             f"`python comparisons/bench_spatial.py --scenario {' '.join(args.scenario)} "
             f"--goals {args.goals} --inside {args.inside} --starts {args.starts} "
-            f"--protocol {' '.join(args.protocol)}` "
+            f"--protocol {' '.join(args.protocol)}{'' if args.raw else ' --no-raw'}` "
             f"({total:.0f} s in all, references from the cache where present; load average "
             f"{load0:.1f} at the start, {load1:.1f} at the end, on "
             f"{os.cpu_count()} cores: times scale with it).",

@@ -45,6 +45,7 @@ from qpcom.region.spatial import (
 )
 from qpcom.robot import RobotModel
 from qpcom.scenarios import Scenario, scenario
+from qpcom.settings import DriverSettings
 
 __all__ = [
     "SPATIAL_METHODS",
@@ -61,6 +62,8 @@ __all__ = [
 
 SPATIAL_METHODS = ("cic-active", "qp")
 """Methods of the spatial rows (the issue's: the active-set CIC and the QP)."""
+FINISH_NAMES: dict[str | None, str] = {"newton": "newton", None: "raw"}
+"""Row label of the driver's ``finish`` setting."""
 INSIDE_RADIUS = 0.05
 """Radius of the inside goal circle around the start CoM [m]: well inside both regions."""
 
@@ -101,6 +104,7 @@ class SpatialRow:
     method: str
     backend: str | None
     protocol: str
+    finish: str
     points: int
     converged: int
     success_rate: float
@@ -127,6 +131,7 @@ ROW_COLUMNS = [
     ("scenario", "scenario"),
     ("goal_set", "goals"),
     ("protocol", "protocol"),
+    ("finish", "finish"),
     ("method", "method"),
     ("backend", "backend"),
     ("points", "n"),
@@ -184,6 +189,7 @@ def _row(
     method: str,
     backend: str | None,
     protocol: str,
+    finish: str,
     pts: list[GroundPoint],
     ms: list[GroundMeasures],
     ref: GroundReference,
@@ -199,6 +205,7 @@ def _row(
         method=method,
         backend=backend,
         protocol=protocol,
+        finish=finish,
         points=n,
         converged=sum(p.status == "converged" for p in pts),
         success_rate=sum(m.success for m in ms) / n if n else math.nan,
@@ -267,6 +274,8 @@ def compare_spatial(
                 f"(a {type(sc.model).__name__}; use qpcom.harness.compare for planar ones)"
             )
     run_list = list(runs) if runs is not None else default_runs()
+    chosen = options.get("finish", DriverSettings().finish)
+    finish = FINISH_NAMES.get(chosen, str(chosen))
     cmp = SpatialComparison(
         settings={
             "goals": goals,
@@ -307,7 +316,7 @@ def compare_spatial(
                     kw["backend"] = backend
                 pts = trace_ground(sc, G, method=method, protocol=protocol, **kw)
                 ms = measure_ground(pts, sc, ref)
-                row = _row(sc, name, method, backend, protocol, pts, ms, ref)
+                row = _row(sc, name, method, backend, protocol, finish, pts, ms, ref)
                 cmp.rows.append(row)
                 for p, m in zip(pts, ms):
                     cmp.points.append(
@@ -317,6 +326,7 @@ def compare_spatial(
                             "method": method,
                             "backend": backend,
                             "protocol": protocol,
+                            "finish": finish,
                             "index": p.index,
                             "goal": p.goal.tolist(),
                             "com": p.com.tolist(),

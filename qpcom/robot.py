@@ -330,9 +330,36 @@ class RobotModel:
         """Total centre of mass (3,) [m] in the world frame."""
         return self.frames(self.check_posture(q)).com.copy()
 
+    def _is_configuration(self, q: Any) -> bool:
+        """Whether ``q`` is a configuration (nq,) rather than chart coordinates (nv,)."""
+        return self.nq != self.nv and np.shape(q) == (self.nq,)
+
+    def _tangent(self, J: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Turn a chart Jacobian (m, nv) at ``x`` into Pinocchio's tangent one at ``q(x)``.
+
+        ``J_x = J_v dIntegrate(q_a, x)``: the curved blocks are solved back.
+        """
+        if not self._curved_blocks:
+            return J
+        pin = self._pin
+        T = np.asarray(pin.dIntegrate(self.model, self.anchor, x, pin.ArgumentPosition.ARG1))
+        J = J.copy()
+        for a, b in self._curved_blocks:
+            J[:, a:b] = np.linalg.solve(T[a:b, a:b].T, J[:, a:b].T).T
+        return J
+
     def com_jacobian(self, q: Any) -> np.ndarray:
-        """CoM Jacobian (3, nv) [m per chart unit] (the kinetic Jacobian of paper eq. 7)."""
-        return self.frames(self.check_posture(q)).com_jacobian.copy()
+        """CoM Jacobian (3, nv) [m per unit] (the kinetic Jacobian of paper eq. 7).
+
+        The derivative with respect to what ``q`` is: for a configuration (nq,),
+        Pinocchio's Jacobian on the tangent space at ``q`` (``jacobianCenterOfMass``;
+        a free-flyer's twist in its own frame); for chart coordinates (nv,), the
+        derivative with respect to them (what the methods use). Where ``nq == nv`` the
+        two are the same.
+        """
+        x = self.check_posture(q)
+        J = self.frames(x).com_jacobian.copy()
+        return self._tangent(J, x) if self._is_configuration(q) else J
 
     def frame_pose(self, q: Any, frame: str) -> np.ndarray:
         """Placement of ``frame`` in the world, a 4×4 homogeneous matrix [m]."""
@@ -342,10 +369,14 @@ class RobotModel:
         """Frame Jacobian (6, nv), linear rows first.
 
         ``reference`` is ``"local"`` (twist in the frame) or ``"world-aligned"`` (the
-        frame's origin, world axes: Pinocchio's ``LOCAL_WORLD_ALIGNED``).
+        frame's origin, world axes: Pinocchio's ``LOCAL_WORLD_ALIGNED``). With respect to
+        what ``q`` is, as :meth:`com_jacobian`: Pinocchio's tangent Jacobian
+        (``computeFrameJacobian``) for a configuration, the chart's for chart
+        coordinates.
         """
-        fr = self.frames(self.check_posture(q))
-        return fr.frame_jacobian(self.frame_id(frame), reference).copy()
+        x = self.check_posture(q)
+        J = self.frames(x).frame_jacobian(self.frame_id(frame), reference).copy()
+        return self._tangent(J, x) if self._is_configuration(q) else J
 
     def __repr__(self) -> str:
         """Name, sizes and mass."""

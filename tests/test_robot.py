@@ -441,3 +441,23 @@ def test_non_finite_and_bad_targets(human):
         CoMTask(np.zeros(3), axes="xy")
     with pytest.raises(InvalidInputError, match="axes='xy'"):
         qpcom.solve(robot, [human.tasks[0], CoMTask(np.zeros(2))], human.q0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_configuration_jacobians_are_pinocchios_tangent_ones(human, seed):
+    """Given a configuration (nq,), the Jacobians are Pinocchio's, on the tangent space."""
+    import pinocchio as pin
+
+    robot = human.model
+    q = robot.configuration(random_chart(np.random.default_rng(seed), robot))
+    data = robot.model.createData()
+    np.testing.assert_allclose(
+        robot.com_jacobian(q), pin.jacobianCenterOfMass(robot.model, data, q), atol=EXACT_ATOL
+    )
+    fid = robot.model.getFrameId("left_foot")
+    for name, rf in (("local", pin.LOCAL), ("world-aligned", pin.LOCAL_WORLD_ALIGNED)):
+        np.testing.assert_allclose(
+            robot.frame_jacobian(q, "left_foot", name),
+            pin.computeFrameJacobian(robot.model, data, q, fid, rf),
+            atol=EXACT_ATOL,
+        )

@@ -34,12 +34,18 @@ imported when a :class:`RobotModel` is first built.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, OptionalDependencyError, UnknownNameError
+from qpcom.errors import (
+    InvalidInputError,
+    OptionalDependencyError,
+    QpcomWarning,
+    UnknownNameError,
+)
 from qpcom.validation import as_float_array
 
 if TYPE_CHECKING:
@@ -51,6 +57,8 @@ LIMIT_INFINITY = 1e300
 """A URDF or Pinocchio position limit at or beyond this magnitude means "no limit"."""
 QUATERNION_ATOL = 1e-9
 """How far from unit norm a configuration's quaternions may be before it is refused."""
+CHART_ANGLE_WARN = 0.75 * np.pi
+"""A rotation farther than this from the anchor's [rad] draws a :class:`QpcomWarning`."""
 CURVATURE_STEP = 1e-4
 """Relative step of the central differences of the Jacobians (second derivatives).
 
@@ -253,7 +261,19 @@ class RobotModel:
         arr = self._check_configuration(q, name)
         if self._identity_chart:
             return arr
-        return np.asarray(self._pin.difference(self.model, self.anchor, arr), dtype=float)
+        x = np.asarray(self._pin.difference(self.model, self.anchor, arr), dtype=float)
+        for a, b in self._curved_blocks:
+            if b - a in (3, 6):  # a spherical joint or a free flyer: its rotation vector
+                angle = float(np.linalg.norm(x[b - 3 : b]))
+                if angle > CHART_ANGLE_WARN:
+                    warnings.warn(
+                        f"{name}: joint {self.names[a].split(':')[0]!r} is turned by "
+                        f"{angle:.3f} rad from the chart's anchor, near the chart's edge at pi; "
+                        "build the model with anchor= a configuration near this one",
+                        QpcomWarning,
+                        stacklevel=3,
+                    )
+        return x
 
     def configuration(self, x: np.ndarray) -> np.ndarray:
         """Return the configuration ``q = integrate(q_a, x)`` (nq,) of chart coordinates (nv,)."""

@@ -461,3 +461,14 @@ def test_configuration_jacobians_are_pinocchios_tangent_ones(human, seed):
             pin.computeFrameJacobian(robot.model, data, q, fid, rf),
             atol=EXACT_ATOL,
         )
+
+
+def test_a_base_turned_near_the_charts_edge_is_warned(talos):
+    robot = talos.model
+    x = robot.check_posture(talos.q0)
+    x[5] = 2.6  # yaw of the free flyer, 0.83 pi from the anchor's
+    q = robot.configuration(x)
+    with pytest.warns(qpcom.errors.QpcomWarning, match="root_joint.*turned by 2.600 rad"):
+        robot.check_posture(q)
+    turned = RobotModel(robot.model, anchor=q)  # re-anchored: no warning, same kinematics
+    np.testing.assert_allclose(turned.com(q), robot.com(x), atol=EXACT_ATOL)

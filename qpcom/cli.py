@@ -403,6 +403,7 @@ def _run_compare_spatial(args: argparse.Namespace, names: list[str]) -> int:
             radius=args.radius,
             inside=args.inside,
             protocol=protocols[0],
+            starts=args.starts,
             seed=args.seed,
             progress=None if args.quiet else sys.stderr,
             **options,

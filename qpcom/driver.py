@@ -43,6 +43,7 @@ from qpcom.model import KinematicModel, check_model
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, stationarity_levels
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
 from qpcom.result import SolveResult, Status
+from qpcom.robot import REANCHOR_ANGLE, RobotModel
 from qpcom.settings import DriverSettings, QPOptions, check_option_names
 from qpcom.tasks import PostureTask, Task, check_tasks
 
@@ -266,6 +267,8 @@ def solve(
     t_start = time.perf_counter()
     s, qp_options = settings_from(method, settings, qp, options)
     check_model(model)
+    if isinstance(model, RobotModel) and model.turn_from_anchor(q0, "q0") > REANCHOR_ANGLE:
+        model = model.reanchored(q0)  # the chart centred near the start (it ends at π)
     levels, posture = check_tasks(model, tasks)
     q = model.check_posture(q0, "q0", within_limits=True)
     step, qp_used = step_solver(method, qp_options)

@@ -34,7 +34,7 @@ imported when a :class:`RobotModel` is first built.
 
 from __future__ import annotations
 
-import warnings
+import copy
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, cast
 
@@ -43,7 +43,6 @@ import numpy as np
 from qpcom.errors import (
     InvalidInputError,
     OptionalDependencyError,
-    QpcomWarning,
     UnknownNameError,
 )
 from qpcom.validation import as_float_array
@@ -57,8 +56,8 @@ LIMIT_INFINITY = 1e300
 """A URDF or Pinocchio position limit at or beyond this magnitude means "no limit"."""
 QUATERNION_ATOL = 1e-9
 """How far from unit norm a configuration's quaternions may be before it is refused."""
-CHART_ANGLE_WARN = 0.75 * np.pi
-"""A rotation farther than this from the anchor's [rad] draws a :class:`QpcomWarning`."""
+REANCHOR_ANGLE = 0.5 * np.pi
+"""A solve whose start is turned farther than this from the anchor [rad] re-anchors."""
 CURVATURE_STEP = 1e-4
 """Relative step of the central differences of the Jacobians (second derivatives).
 
@@ -261,19 +260,39 @@ class RobotModel:
         arr = self._check_configuration(q, name)
         if self._identity_chart:
             return arr
-        x = np.asarray(self._pin.difference(self.model, self.anchor, arr), dtype=float)
-        for a, b in self._curved_blocks:
-            if b - a in (3, 6):  # a spherical joint or a free flyer: its rotation vector
-                angle = float(np.linalg.norm(x[b - 3 : b]))
-                if angle > CHART_ANGLE_WARN:
-                    warnings.warn(
-                        f"{name}: joint {self.names[a].split(':')[0]!r} is turned by "
-                        f"{angle:.3f} rad from the chart's anchor, near the chart's edge at pi; "
-                        "build the model with anchor= a configuration near this one",
-                        QpcomWarning,
-                        stacklevel=3,
-                    )
-        return x
+        return np.asarray(self._pin.difference(self.model, self.anchor, arr), dtype=float)
+
+    def turn_from_anchor(self, q: Any, name: str = "q") -> float:
+        """Largest rotation [rad] of a free flyer or spherical joint from the anchor's.
+
+        The chart ends at π; :func:`qpcom.solve` re-anchors (:meth:`reanchored`) a start
+        turned by more than :data:`REANCHOR_ANGLE`.
+        """
+        x = self.check_posture(q, name)
+        turns = [
+            float(np.linalg.norm(x[b - 3 : b])) for a, b in self._curved_blocks if b - a in (3, 6)
+        ]
+        return max(turns, default=0.0)
+
+    def reanchored(self, q: Any) -> RobotModel:
+        """Return this figure with its chart anchored at configuration ``q``'s curved joints.
+
+        The same ``pinocchio.Model`` (shared, never modified) with its own data; the
+        vector-space joints keep their coordinates (``x_j = q_j``), so the box, the names
+        and every configuration's kinematics are unchanged.
+        """
+        q = self.configuration(self.check_posture(q))
+        view = copy.copy(self)
+        a = self.anchor.copy()
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            if jm.nq != jm.nv:
+                a[jm.idx_q : jm.idx_q + jm.nq] = q[jm.idx_q : jm.idx_q + jm.nq]
+        view.anchor = a
+        view.data = self.model.createData()
+        view._holder, view._level = None, 0
+        view._frame_ids = dict(self._frame_ids)
+        return view
 
     def configuration(self, x: np.ndarray) -> np.ndarray:
         """Return the configuration ``q = integrate(q_a, x)`` (nq,) of chart coordinates (nv,)."""

@@ -463,12 +463,25 @@ def test_configuration_jacobians_are_pinocchios_tangent_ones(human, seed):
         )
 
 
-def test_a_base_turned_near_the_charts_edge_is_warned(talos):
+def test_a_solve_from_a_turned_base_reanchors_its_chart(talos):
     robot = talos.model
     x = robot.check_posture(talos.q0)
-    x[5] = 2.6  # yaw of the free flyer, 0.83 pi from the anchor's
+    x[5] = 2.6  # yaw of the free flyer, 0.83 pi from the anchor's: near the chart's edge
     q = robot.configuration(x)
-    with pytest.warns(qpcom.errors.QpcomWarning, match="root_joint.*turned by 2.600 rad"):
-        robot.check_posture(q)
-    turned = RobotModel(robot.model, anchor=q)  # re-anchored: no warning, same kinematics
-    np.testing.assert_allclose(turned.com(q), robot.com(x), atol=EXACT_ATOL)
+    assert robot.turn_from_anchor(q) == pytest.approx(2.6, abs=1e-12)
+    turned = robot.reanchored(q)
+    assert turned.turn_from_anchor(q) <= 1e-12 and turned.model is robot.model
+    np.testing.assert_allclose(turned.com(q), robot.com(q), atol=EXACT_ATOL)
+    np.testing.assert_array_equal(turned.lower, robot.lower)
+    assert turned.names == robot.names
+    tasks = [
+        qpcom.TaskGroup(
+            [FrameTask(f, robot.frame_pose(q, f)) for f in ("left_sole_link", "right_sole_link")]
+        ),
+        CoMTask(robot.com(q)[:2] + [0.1, 0.0], axes="xy"),
+    ]
+    a = qpcom.solve(robot, tasks, q)  # re-anchors at q
+    b = qpcom.solve(turned, tasks, q)
+    assert a.converged and b.converged and a.iterations == b.iterations
+    np.testing.assert_allclose(a.q, b.q, atol=EXACT_ATOL)
+    assert float(np.abs(a.errors[0]).max()) <= 1e-9

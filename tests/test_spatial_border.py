@@ -14,6 +14,7 @@ from qpcom.driver import solve  # noqa: E402
 from qpcom.errors import InvalidInputError  # noqa: E402
 from qpcom.harness.compare import compare  # noqa: E402
 from qpcom.harness.spatial import compare_spatial, spatial_json, spatial_markdown  # noqa: E402
+from qpcom.region.border import START_TIE_RTOL  # noqa: E402
 from qpcom.region.metrics import measure_points  # noqa: E402
 from qpcom.region.spatial import (  # noqa: E402
     HELD_ATOL,
@@ -168,3 +169,17 @@ def test_human_standing_reaches_an_inside_goal():
     assert p.status == "converged" and m.success
     assert m.lp_stationarity <= SPATIAL_LP_CONVERGED_ATOL
     assert np.linalg.norm(p.com - ref.points[0]) <= SPATIAL_REFERENCE_ATOL
+
+
+def test_starts_seed_each_goal_with_its_neighbours_postures(talos):
+    """More starts never keep a worse point, and on Talos's far goals they find better ones."""
+    G = ground_goals(talos, 6)
+    one = trace_ground(talos, G)
+    three = trace_ground(talos, G, starts=3)
+    tie = START_TIE_RTOL * talos.model.reach
+    for a, b in zip(one, three):
+        assert b.status == "converged" and b.held_drift <= HELD_ATOL
+        assert b.distance_to_goal <= a.distance_to_goal + tie
+        assert b.start == "q0" or b.start.startswith("goal ")
+    # Measured: three of the six radial points are stationary ~4 cm short of the border.
+    assert sum(a.distance_to_goal - b.distance_to_goal > 1e-3 for a, b in zip(one, three)) >= 1

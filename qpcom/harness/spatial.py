@@ -238,6 +238,7 @@ def compare_spatial(
     inside: int = 0,
     inside_radius: float = INSIDE_RADIUS,
     protocol: str = "radial",
+    starts: int = 1,
     reference_starts: int = 4,
     seed: int = 0,
     reference_cache: str | Path | None = None,
@@ -254,6 +255,8 @@ def compare_spatial(
     radius : radius of the outside circle [m].
     inside : goals on the inside circle (0: none); inside_radius [m].
     protocol : ``"radial"`` or ``"continuation"`` (:func:`~qpcom.region.spatial.trace_ground`).
+    starts : starts per goal of :func:`~qpcom.region.spatial.trace_ground` (neighbours'
+        postures as seeds).
     reference_starts, seed : the reference's starts per goal and their seed.
     reference_cache : a JSON file keeping the references between runs (read if it holds
         this scenario, goal set, starts and seed with the same goals and start
@@ -283,6 +286,7 @@ def compare_spatial(
             "inside": inside,
             "inside_radius": inside_radius,
             "protocol": protocol,
+            "starts": starts,
             "reference_starts": reference_starts,
             "seed": seed,
             "runs": [list(r) for r in run_list],
@@ -314,7 +318,7 @@ def compare_spatial(
                 kw = dict(options)
                 if backend is not None:
                     kw["backend"] = backend
-                pts = trace_ground(sc, G, method=method, protocol=protocol, **kw)
+                pts = trace_ground(sc, G, method=method, protocol=protocol, starts=starts, **kw)
                 ms = measure_ground(pts, sc, ref)
                 row = _row(sc, name, method, backend, protocol, finish, pts, ms, ref)
                 cmp.rows.append(row)

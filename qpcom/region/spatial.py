@@ -49,7 +49,7 @@ from scipy.spatial import ConvexHull
 from qpcom.driver import solve
 from qpcom.errors import InvalidInputError, SolverError
 from qpcom.optimality import LIMIT_ATOL
-from qpcom.region.border import DEFAULT_PHASE
+from qpcom.region.border import DEFAULT_PHASE, START_HOLD_RTOL, START_TIE_RTOL
 from qpcom.region.metrics import SUCCESS_RTOL, hausdorff, limit_violation, point_label
 from qpcom.robot import RobotModel, load_pinocchio
 from qpcom.scenarios import Scenario
@@ -190,6 +190,7 @@ def trace_ground(
     K: int = 16,
     radius: float = 1.0,
     protocol: str = "radial",
+    starts: int = 1,
     **options: Any,
 ) -> list[GroundPoint]:
     """Solve the scenario's stack for ground goals of the CoM, one :class:`GroundPoint` each.
@@ -210,12 +211,22 @@ def trace_ground(
     protocol : str
         ``"radial"`` (every goal from ``scenario.q0``) or ``"continuation"`` (each from
         the previous final configuration).
+    starts : int
+        Starts per goal (default 1). With ``K > 1``, every goal is solved again from the
+        final configurations of the ``K - 1`` goals nearest to it in the list (``i ± 1``,
+        ``i ± 2``, ...: neighbours on the goal circle), taken as they stand after the
+        goals before it were improved; a converged solve whose soles stay held and whose
+        CoM ends nearer its goal (by more than ``START_TIE_RTOL`` of the figure's reach)
+        replaces the kept point. The stationary points of a standing stack are many
+        (different joints on their limits); neighbours' postures lead out of the poorer.
     **options
         Driver settings and QP options, over ``scenario.solve_options``.
 
     Returns
     -------
     list of GroundPoint
+        ``start`` says where the kept solve began: ``"q0"``, ``"warm"`` (the previous
+        goal's configuration) or ``"goal j"`` (goal ``j``'s configuration, a seed).
     """
     model, held, com_task, level = _standing(scenario)
     if protocol not in GROUND_PROTOCOLS:
@@ -228,37 +239,58 @@ def trace_ground(
         G = np.asarray(goals, dtype=float)
         if G.ndim != 2 or G.shape[1] != 2 or not np.all(np.isfinite(G)):
             raise InvalidInputError(f"goals: expected finite ground goals (k, 2), got {G.shape}")
+    starts = check_int("starts", starts, minimum=1)
     opts = {**scenario.solve_options, **options}
-    q = np.asarray(scenario.q0, dtype=float)
-    out: list[GroundPoint] = []
-    for i, goal in enumerate(G):
-        tasks = scenario.with_com_goal(goal)
-        start = scenario.q0 if protocol == "radial" or i == 0 else q
-        res = solve(model, tasks, start, method=method, **opts)
+    hold = START_HOLD_RTOL * model.reach
+    tie = START_TIE_RTOL * model.reach
+
+    def run(i: int, goal: np.ndarray, start: Any, label: str) -> GroundPoint:
+        res = solve(model, scenario.with_com_goal(goal), start, method=method, **opts)
         q = np.asarray(res.q, dtype=float)
         fr = model.frames(model.check_posture(q))
         drift = max((float(np.linalg.norm(t.error(model, fr))) for t in held), default=0.0)
-        out.append(
-            GroundPoint(
-                goal=np.array(goal, dtype=float),
-                com=np.array(fr.com[:2], dtype=float),
-                configuration=q.copy(),
-                status=res.status.value,
-                stationarity=res.max_stationarity,
-                held_drift=drift,
-                limits=res.at_limits,
-                seconds=float(res.seconds),
-                steps=int(res.iterations),
-                newton_steps=int(res.newton_steps),
-                method=res.method,
-                backend=res.backend,
-                protocol=protocol,
-                start="q0" if protocol == "radial" or i == 0 else "warm",
-                index=i,
-                step_seconds=np.asarray(res.step_seconds, dtype=float),
-            )
+        return GroundPoint(
+            goal=np.array(goal, dtype=float),
+            com=np.array(fr.com[:2], dtype=float),
+            configuration=q.copy(),
+            status=res.status.value,
+            stationarity=res.max_stationarity,
+            held_drift=drift,
+            limits=res.at_limits,
+            seconds=float(res.seconds),
+            steps=int(res.iterations),
+            newton_steps=int(res.newton_steps),
+            method=res.method,
+            backend=res.backend,
+            protocol=protocol,
+            start=label,
+            index=i,
+            step_seconds=np.asarray(res.step_seconds, dtype=float),
         )
+
+    out: list[GroundPoint] = []
+    q = np.asarray(scenario.q0, dtype=float)
+    for i, goal in enumerate(G):
+        warm = protocol == "continuation" and i > 0
+        out.append(run(i, goal, q if warm else scenario.q0, "warm" if warm else "q0"))
+        q = out[-1].configuration
+    k = len(out)
+    for i in range(k if starts > 1 else 0):
+        seeds = sorted((j for j in range(k) if j != i), key=lambda j: (_ring(i, j, k), j))
+        for j in seeds[: starts - 1]:
+            trial = run(i, G[i], out[j].configuration, f"goal {j}")
+            best = out[i]
+            gain = np.linalg.norm(best.com - best.goal) - np.linalg.norm(trial.com - trial.goal)
+            if trial.status == "converged" and trial.held_drift <= hold and gain > tie:
+                trial.seconds += best.seconds
+                out[i] = trial
     return out
+
+
+def _ring(i: int, j: int, k: int) -> int:
+    """Distance of index ``j`` from ``i`` on a ring of ``k`` goals."""
+    d = abs(i - j) % k
+    return min(d, k - d)
 
 
 class HeldKinematics:

@@ -29,7 +29,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from qpcom.errors import InvalidInputError, SolverError
-from qpcom.model import PlanarTree
+from qpcom.model import KinematicModel, PlanarTree
 from qpcom.optimality import LIMIT_ATOL, stationarity
 from qpcom.region.border import BorderPoint, moved_level
 from qpcom.region.problem import RegionProblem, blas_single_thread
@@ -255,7 +255,7 @@ def reference_accuracy(reference: ReferenceRegion | None) -> float:
     return float(acc.get("check_max_abs_difference", 0.0) or 0.0)
 
 
-def success_tolerance(model: PlanarTree, reference: ReferenceRegion | None) -> float:
+def success_tolerance(model: KinematicModel, reference: ReferenceRegion | None) -> float:
     """``max(SUCCESS_RTOL × reach, reference accuracy)`` [length]."""
     return max(SUCCESS_RTOL * float(model.reach), reference_accuracy(reference))
 

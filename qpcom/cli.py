@@ -252,10 +252,10 @@ def _register_compare(sub) -> None:
     p.add_argument(
         "--starts",
         type=int,
-        default=1,
+        default=None,
         metavar="K",
         help="starts per border goal: the protocol's and K-1 seeded postures on the held "
-        "manifold, the best stationary point kept (default 1)",
+        "manifold, the best stationary point kept (default 2 for a held stack, else 1)",
     )
     p.add_argument(
         "--resolution",
@@ -288,7 +288,7 @@ def _run_compare(args: argparse.Namespace) -> int:
         parser.error(f"argument --goals: expected an integer >= 3, got {args.goals}")  # exits 2
     if args.seed < 0:
         parser.error(f"argument --seed: expected an integer >= 0, got {args.seed}")
-    if args.starts < 1:
+    if args.starts is not None and args.starts < 1:
         parser.error(f"argument --starts: expected an integer >= 1, got {args.starts}")
     if args.jobs is not None and args.jobs < 1:
         parser.error(f"argument --jobs: expected an integer >= 1, got {args.jobs}")
@@ -403,7 +403,7 @@ def _run_compare_spatial(args: argparse.Namespace, names: list[str]) -> int:
             radius=args.radius,
             inside=args.inside,
             protocol=protocols[0],
-            starts=args.starts,
+            starts=1 if args.starts is None else args.starts,
             seed=args.seed,
             progress=None if args.quiet else sys.stderr,
             **options,

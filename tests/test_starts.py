@@ -17,6 +17,7 @@ from qpcom.harness import tables
 from qpcom.harness.compare import compare
 from qpcom.harness.records import Comparison, OutlineSummary, PointRecord
 from qpcom.region.border import (
+    HELD_STACK_STARTS,
     START_HOLD_RTOL,
     concave_goals,
     seeded_starts,
@@ -39,9 +40,14 @@ def fixed_end():
 
 def test_starts_lift_a_local_minimum_to_the_global_optimum(fixed_end):
     sc, ref = fixed_end
-    one = trace(sc, goal_points=[CONCAVE_GOAL], reference=ref).points[0]
+    one = trace(sc, goal_points=[CONCAVE_GOAL], reference=ref, starts=1).points[0]
     m1 = measure_point(one, ref, sc)
     assert m1.label == "local"
+    # The default for a held stack (HELD_STACK_STARTS: the box centre on the held
+    # manifold as a second start) already leaves this local minimum.
+    two = trace(sc, goal_points=[CONCAVE_GOAL], reference=ref).points[0]
+    assert two.info["starts_tried"] == HELD_STACK_STARTS == 2
+    assert measure_point(two, ref, sc).label == "ok"
     eight = trace(sc, goal_points=[CONCAVE_GOAL], reference=ref, starts=8).points[0]
     m8 = measure_point(eight, ref, sc)
     assert m8.label == "ok"
@@ -125,7 +131,7 @@ def test_starts_on_a_single_task_scenario(arm3_reference):
     assert out.settings["starts"] == 3
 
 
-@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "8", None])
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "8"])
 def test_bad_starts_named(arm3_reference, bad):
     sc, ref = arm3_reference
     with pytest.raises(InvalidInputError, match="starts"):
@@ -140,7 +146,7 @@ def test_starts_not_with_batched(arm3_reference):
 
 def test_compare_passes_starts_through_and_records_it():
     cmp = compare(scenarios=["arm3"], methods=["cic-active"], goals=4, finishes=["newton"])
-    assert cmp.settings["starts"] == 1
+    assert cmp.settings["starts"] is None  # the trace's default: 1 for a single task
     cmp = compare(
         scenarios=["arm3"], methods=["cic-active"], goals=4, finishes=["newton"], starts=3
     )

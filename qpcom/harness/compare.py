@@ -189,7 +189,7 @@ def _border_records(
     solve_options: dict,
     tol: float,
     local: bool = True,
-    starts: int = 1,
+    starts: int | None = None,
 ) -> tuple[list[PointRecord], float]:
     """Trace one outline and measure it; the records and the trace's wall time [s]."""
     t0 = time.perf_counter()
@@ -425,7 +425,7 @@ def compare(
     progress: IO[str] | None = None,
     solve_options: dict | None = None,
     jobs: int | None = None,
-    starts: int = 1,
+    starts: int | None = None,
 ) -> Comparison:
     """Run every method on every scenario and measure it (module docstring).
 
@@ -455,9 +455,10 @@ def compare(
     jobs : int, optional
         Worker processes for the reference regions to build
         (:func:`qpcom.harness.references.reference_regions`; default one per free core).
-    starts : int
+    starts : int, optional
         Starts per border goal (:func:`qpcom.region.border.trace`'s ``starts``): the
-        protocol's start and ``starts - 1`` seeded postures on the held manifold.
+        protocol's start and ``starts - 1`` seeded postures on the held manifold;
+        default the trace's (2 for a held stack, else 1).
 
     Returns
     -------
@@ -475,7 +476,8 @@ def compare(
     protos = _as_list(protocols, DEFAULT_PROTOCOLS, "protocol", PROTOCOLS)
     goals = check_int("goals", goals, minimum=3)
     seed = check_int("seed", seed, minimum=0)
-    starts = check_int("starts", starts, minimum=1)
+    if starts is not None:
+        starts = check_int("starts", starts, minimum=1)
     if backends is None:
         bks = [b for b in qp_backends.installed_backends() if ":" not in b] if "qp" in meths else []
     else:

@@ -68,6 +68,7 @@ __all__ = [
     "sample_centre",
     "START_HOLD_RTOL",
     "START_TIE_RTOL",
+    "HELD_STACK_STARTS",
 ]
 
 PROTOCOLS = ("radial", "continuation", "concave")
@@ -75,6 +76,13 @@ DEFAULT_PHASE = 0.1234
 """Fraction of the angular step added to the radial angles (keeps goals off the axes)."""
 START_HOLD_RTOL = 1e-10
 """A seeded start is kept when every held level's error is at most this × reach."""
+HELD_STACK_STARTS = 2
+"""Default starts per goal of :func:`trace` where a level is held above the moved task.
+
+The protocol's start and the first seeded start (the joint box's centre on the held
+manifold, :func:`seeded_starts`): on arm20-fixed-end's 80 far, near and concave goals
+the global optimum goes from 80 % to 96 % (``comparisons/bench_starts.py``, docs/stacks.md).
+"""
 START_TIE_RTOL = 1e-8
 """A later start replaces the kept one only when its moved-task error is smaller by more
 than this × reach. A converged solve resolves that error only to about ``tol / σ_min``
@@ -672,7 +680,7 @@ def trace(
     goal_points=None,
     progress: Callable[[int, int], None] | None = None,
     batched: bool = False,
-    starts: int = 1,
+    starts: int | None = None,
     **solve_options,
 ) -> Outline:
     """Trace a border of ``scenario`` with one method.
@@ -708,8 +716,10 @@ def trace(
         Solve all goals together with :func:`qpcom.batch.solve_batch` (vectorised, the
         same points to rounding): goals solved from the start posture (``radial``, or
         ``goal_points`` outside ``continuation``), a single CoM task, a CIC method.
-    starts : int
-        ``K >= 1``, the starts per goal. With ``K > 1`` each goal is also solved from the
+    starts : int, optional
+        ``K >= 1``, the starts per goal; default :data:`HELD_STACK_STARTS` where a level
+        is held above the moved task (a stack has many local minima on the held
+        manifold), else 1. With ``K > 1`` each goal is also solved from the
         ``K - 1`` postures of :func:`seeded_starts` (the same for every goal), and the
         point kept is the stationary one (stationarity ≤ the solve's ``tol``) with the
         least moved-task error, the earlier start on ties (within
@@ -733,12 +743,15 @@ def trace(
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
     k = check_int("goals", goals, minimum=1)
     seed = check_int("seed", seed, minimum=0)
-    starts = check_int("starts", starts, minimum=1)
-    if batched and starts > 1:
-        raise InvalidInputError(f"starts: expected 1 with batched=True, got {starts}")
     phase = _check_phase(phase)
     tasks0 = list(scenario.tasks)
     level = moved_level(tasks0)
+    if starts is None:
+        held = any(not isinstance(t, PostureTask) for t in tasks0[:level])
+        starts = HELD_STACK_STARTS if held and not batched else 1
+    starts = check_int("starts", starts, minimum=1)
+    if batched and starts > 1:
+        raise InvalidInputError(f"starts: expected 1 with batched=True, got {starts}")
     model = scenario.model
     plan = _plan(
         scenario,

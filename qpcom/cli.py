@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from qpcom.driver import METHODS, solve
-from qpcom.errors import InvalidInputError, QpcomError, SolverNotInstalledError, UnknownNameError
+from qpcom.errors import InvalidInputError, OptionalDependencyError, QpcomError, UnknownNameError
 from qpcom.harness.compare import DEFAULT_GOALS, compare
 from qpcom.harness.records import load_comparison
 from qpcom.harness.spatial import (
@@ -76,7 +76,7 @@ EXIT_CHECK_FAILED = 1
 EXIT_USAGE = 2
 """Bad arguments or input."""
 EXIT_MISSING_SOLVER = 3
-"""A required solver is not installed."""
+"""A required solver, or an optional extra (``robots``: Pinocchio), is not installed."""
 EXIT_INTERRUPTED = 130
 """Stopped by Ctrl-C (128 + SIGINT, the shell's convention)."""
 
@@ -690,7 +690,11 @@ def _register_scenarios(sub) -> None:
 
 def _run_scenarios(args: argparse.Namespace) -> int:
     for name, make in SCENARIOS.items():
-        sc = make()
+        try:
+            sc = make()
+        except OptionalDependencyError:
+            print(f"{name:18s} (a standing figure in 3-D: needs pip install 'qpcom[robots]')")
+            continue
         print(f"{name:18s} n={sc.model.n:<3d} {sc.description}")
     return EXIT_OK
 
@@ -728,7 +732,7 @@ def main(argv: list[str] | None = None) -> int:
         named = _flag_message(e)
         text = str(e) if named is None else f"argument {named[0]}: {named[1]}"
         print(f"qpcom: {text}", file=sys.stderr)
-        return EXIT_MISSING_SOLVER if isinstance(e, SolverNotInstalledError) else EXIT_USAGE
+        return EXIT_MISSING_SOLVER if isinstance(e, OptionalDependencyError) else EXIT_USAGE
 
 
 if __name__ == "__main__":  # pragma: no cover

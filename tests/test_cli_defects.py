@@ -256,3 +256,22 @@ def test_concave_with_few_goals_says_why(tmp_path, monkeypatch, capsys):
     main(argv)
     err = capsys.readouterr().err
     assert "concave" in err and "--goals 3" in err and "doubly curved" in err, err
+
+
+def test_standing_scenarios_without_the_robots_extra(monkeypatch, capsys):
+    """Without Pinocchio: the listing says what to install, a standing compare exits 3."""
+    import qpcom.scenarios
+    from qpcom.cli import main
+    from qpcom.errors import OptionalDependencyError
+
+    def missing():
+        raise OptionalDependencyError(
+            "pinocchio is needed for spatial models: pip install 'qpcom[robots]'"
+        )
+
+    monkeypatch.setattr(qpcom.scenarios, "load_pinocchio", missing)
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    assert "arm20" in out and "talos-standing" in out and "qpcom[robots]" in out
+    assert main(["compare", "--scenario", "talos-standing", "--goals", "4"]) == 3
+    assert "qpcom[robots]" in capsys.readouterr().err

@@ -913,7 +913,11 @@ def solve_batch(
         raise UnknownNameError("method (batched mode)", method, CIC_VARIANTS)
     check_option_names(options, DriverSettings.names(), "solve_batch")
     s = DriverSettings.merged(settings, options)
-    check_model(model)
+    if not isinstance(check_model(model), PlanarTree):
+        raise InvalidInputError(
+            f"model: solve_batch advances planar figures, got {type(model).__name__} "
+            "(solve a spatial figure goal by goal with qpcom.solve)"
+        )
     G, Q = _goals_and_starts(model, goals, q0)
     batch = _Batch(model, G, Q, method, s)
     step_times: list[float] = []

@@ -183,3 +183,14 @@ def test_starts_seed_each_goal_with_its_neighbours_postures(talos):
         assert b.start == "q0" or b.start.startswith("goal ")
     # Measured: three of the six radial points are stationary ~4 cm short of the border.
     assert sum(a.distance_to_goal - b.distance_to_goal > 1e-3 for a, b in zip(one, three)) >= 1
+
+
+def test_planar_entry_points_refuse_a_standing_figure_by_name(talos):
+    import qpcom
+
+    with pytest.raises(InvalidInputError, match="solve_batch advances planar figures"):
+        qpcom.solve_batch(talos.model, [[0.1, 0.0]], talos.q0)
+    with pytest.raises(InvalidInputError, match="trace_ground"):
+        qpcom.trace(talos)
+    with pytest.raises(InvalidInputError, match="ground_reference"):
+        qpcom.reference_region(talos)

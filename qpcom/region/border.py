@@ -739,6 +739,12 @@ def trace(
         batched trace of something other than the start-posture goals of a single CoM
         task, or ``starts > 1`` with ``batched``.
     """
+    if not isinstance(getattr(scenario, "model", None), PlanarTree):
+        raise InvalidInputError(
+            "scenario: trace follows planar borders, got "
+            f"{type(getattr(scenario, 'model', scenario)).__name__} (a standing figure's "
+            "ground border: qpcom.region.spatial.trace_ground)"
+        )
     if protocol not in PROTOCOLS:
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
     k = check_int("goals", goals, minimum=1)

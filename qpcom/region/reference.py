@@ -26,6 +26,7 @@ import sys
 from pathlib import Path
 
 from qpcom.errors import InvalidInputError
+from qpcom.model import PlanarTree
 from qpcom.region.build import Progress, build_region
 from qpcom.region.cache import (
     cache_key,
@@ -80,6 +81,12 @@ def _prepare(scenario, resolution, samples, seed, check_goals, cache_dir):
                 f"scenario: expected a Scenario (with model, q0, tasks), got "
                 f"{type(scenario).__name__} without {attr!r}"
             )
+    if not isinstance(scenario.model, PlanarTree):
+        raise InvalidInputError(
+            f"scenario: the reference region is built for planar figures, got "
+            f"{type(scenario.model).__name__} (a standing figure's reference: "
+            "qpcom.region.spatial.ground_reference)"
+        )
     if cache_dir is not None and not isinstance(cache_dir, (str, os.PathLike)):
         raise InvalidInputError(
             f"cache_dir: expected a path (str or os.PathLike), got {type(cache_dir).__name__}"

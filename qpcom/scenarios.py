@@ -16,8 +16,8 @@ name                      paper    figure
 ========================  =======  ==========================================================
 
 Standing figures in 3-D (SPEC section 8; need the ``robots`` extra): the support frames
-are held first (one level: a :class:`~qpcom.tasks.TaskGroup` of 6-D
-:class:`~qpcom.tasks.FrameTask` at their start pose, 12 rows for two feet), the CoM's
+are held first (a 6-D :class:`~qpcom.tasks.FrameTask` each at its start pose; with
+``one_level=True`` a :class:`~qpcom.tasks.TaskGroup`, SPEC 8's 12-row level), the CoM's
 ground projection (``CoMTask(goal, axes="xy")``) second, on a free-flyer
 base. The world's z axis is up.
 
@@ -282,6 +282,7 @@ def scenario_from_urdf(
     name: str = "urdf",
     description: str = "",
     solve_options: dict | None = None,
+    one_level: bool = False,
 ) -> Scenario:
     """Build a standing scenario from a URDF file and the frames it stands on.
 
@@ -290,7 +291,7 @@ def scenario_from_urdf(
     path : str or Path
         The URDF file.
     held_frames : sequence of str
-        Frames held at their start pose, together the first priority level (feet, hands).
+        Frames held at their start pose, first (feet, hands).
     q0 : (nq,) array-like, optional
         Start configuration (default neutral), inside the joint limits.
     floating_base : bool
@@ -302,11 +303,16 @@ def scenario_from_urdf(
     solve_options : dict, optional
         Solve defaults (default :data:`STANDING_SOLVE_OPTIONS`).
 
+    one_level : bool
+        Hold the frames as one priority level (a :class:`~qpcom.tasks.TaskGroup`, 6 rows
+        a frame: SPEC 8's 12-row first level for two feet) instead of one level each. At a
+        start where every frame is held both give the same points.
+
     Returns
     -------
     Scenario
-        Tasks: the held frames as one level (a :class:`~qpcom.tasks.TaskGroup` of one
-        :class:`FrameTask` each, 6 rows apiece), then the CoM on ``x, y``.
+        Tasks: one :class:`FrameTask` per held frame (6 rows each, its start pose), then
+        the CoM on ``x, y`` (``CoMTask(goal, axes="xy")``).
     """
     pin = load_pinocchio()
     if isinstance(held_frames, str) or not held_frames:
@@ -325,8 +331,9 @@ def scenario_from_urdf(
     else:
         robot = RobotModel(full.model, anchor=start, name=name)
     robot.check_posture(start, "q0", within_limits=True)
-    held = TaskGroup(tuple(FrameTask(f, robot.frame_pose(start, f)) for f in held_frames))
-    tasks: list[Task] = [held, CoMTask(robot.com(start)[:2], axes="xy")]
+    held: list[Task] = [FrameTask(f, robot.frame_pose(start, f)) for f in held_frames]
+    com = CoMTask(robot.com(start)[:2], axes="xy")
+    tasks: list[Task] = [TaskGroup(tuple(held)), com] if one_level else [*held, com]
     check_tasks(robot, tasks)
     return Scenario(
         name,

@@ -217,7 +217,7 @@ def test_frame_task_jacobian_is_minus_error_derivative(human, seed):
 def test_frame_task_at_target_has_zero_error(human):
     robot = human.model
     fr = robot.frames(robot.check_posture(human.q0))
-    feet = human.tasks[0].tasks  # the held level: a TaskGroup of the two feet
+    feet = human.tasks[:2]  # the held levels: the two feet
     assert [t.frame for t in feet] == ["left_foot", "right_foot"]
     for task in feet:
         assert np.abs(task.error(robot, fr)).max() <= EXACT_ATOL
@@ -440,7 +440,7 @@ def test_non_finite_and_bad_targets(human):
     with pytest.raises(InvalidInputError, match="goal"):
         CoMTask(np.zeros(3), axes="xy")
     with pytest.raises(InvalidInputError, match="axes='xy'"):
-        qpcom.solve(robot, [human.tasks[0], CoMTask(np.zeros(2))], human.q0)
+        qpcom.solve(robot, [*human.tasks[:2], CoMTask(np.zeros(2))], human.q0)
 
 
 @pytest.mark.parametrize("seed", range(3))

@@ -14,7 +14,7 @@ pytest.importorskip("pinocchio")
 
 import qpcom  # noqa: E402
 from qpcom.scenarios import HUMAN_SOLE_DEPTH  # noqa: E402
-from qpcom.tasks import TaskGroup  # noqa: E402
+from qpcom.tasks import CoMTask, FrameTask, TaskGroup  # noqa: E402
 from tests.tolerances import (  # noqa: E402
     STANDING_HELD_ATOL,
     STANDING_LIMIT_ATOL,
@@ -75,7 +75,7 @@ def lp_stationarity(model, tasks, q) -> float:
     """
     x = model.check_posture(q)
     fr = model.frames(x)
-    held, com = tasks[0], tasks[-1]
+    held, com = TaskGroup(tuple(tasks[:-1])), tasks[-1]  # every level above the CoM, stacked
     grad = -com.jacobian(model, fr).T @ com.error(model, fr)
     at_lo, at_hi = x <= model.lower + STANDING_LIMIT_ATOL, x >= model.upper - STANDING_LIMIT_ATOL
     bounds = [(0.0 if lo else -1.0, 0.0 if hi else 1.0) for lo, hi in zip(at_lo, at_hi)]
@@ -86,14 +86,14 @@ def lp_stationarity(model, tasks, q) -> float:
 
 
 def test_scenario_shape(standing):
-    """Both feet held as one level (a TaskGroup of two 6-D FrameTasks), then the CoM on x, y."""
-    held, com = standing.tasks
-    assert isinstance(held, TaskGroup) and len(held.tasks) == 2
-    assert all(t.target.shape == (4, 4) for t in held.tasks)
-    assert com.axes == "xy"
+    """Two 6-D FrameTasks (the feet, at their start pose), then the CoM on x, y."""
+    *held, com = standing.tasks
+    assert len(held) == 2 and all(isinstance(t, FrameTask) for t in held)
+    assert all(t.target.shape == (4, 4) for t in held)
+    assert isinstance(com, CoMTask) and com.axes == "xy"
     robot = standing.model
     robot.check_posture(standing.q0, within_limits=True)
-    z = [robot.frame_pose(standing.q0, t.frame)[2, 3] for t in held.tasks]
+    z = [robot.frame_pose(standing.q0, t.frame)[2, 3] for t in held]
     assert abs(z[0] - z[1]) <= STANDING_HELD_ATOL
 
 
@@ -128,7 +128,7 @@ def test_every_method_standing(standing, config):
         res = qpcom.solve(robot, tasks, standing.q0, method=method, **standing.solve_options, **qp)
         x = robot.check_posture(res.q)
         fr = robot.frames(x)
-        held = max(float(np.abs(t.error(robot, fr)).max()) for t in tasks[0].tasks)
+        held = max(float(np.abs(t.error(robot, fr)).max()) for t in tasks[:-1])
         below = float(np.max(robot.lower - x))
         above = float(np.max(x - robot.upper))
         lp = lp_stationarity(robot, tasks, res.q)

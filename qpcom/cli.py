@@ -630,17 +630,11 @@ def _run_solve(args: argparse.Namespace) -> int:
     tasks = list(sc.tasks)
     if goal is not None:
         tasks[level] = task.retarget(goal)
-    res = solve(
-        sc.model,
-        tasks,
-        sc.q0,
-        method=args.method,
-        backend=args.backend,
-        finish=None if args.no_finish else "newton",
-        max_iters=args.max_iters,
-    )
+    options = {**sc.solve_options, "max_iters": args.max_iters}  # the scenario's, then flags
+    options["finish"] = None if args.no_finish else "newton"
+    res = solve(sc.model, tasks, sc.q0, method=args.method, backend=args.backend, **options)
     backend = res.backend if res.backend or res.method != "qp" else DEFAULT_BACKEND
-    frames = sc.model.frames(res.q)
+    frames = sc.model.frames(sc.model.check_posture(res.q))
     point = np.asarray(tasks[level].value(sc.model, frames), dtype=float)
     com = sc.model.com(res.q)
     if args.json:

@@ -268,7 +268,13 @@ def solve(
     s, qp_options = settings_from(method, settings, qp, options)
     check_model(model)
     if isinstance(model, RobotModel) and model.turn_from_anchor(q0, "q0") > REANCHOR_ANGLE:
-        model = model.reanchored(q0)  # the chart centred near the start (it ends at π)
+        # The chart centred near the start (it ends at π). What the caller gave in the old
+        # chart's coordinates (a start, a rest posture of nv numbers) goes over as
+        # configurations first.
+        q0 = model.configuration(model.check_posture(q0, "q0"))
+        if isinstance(tasks, (list, tuple)):
+            tasks = [t.in_configuration(model) if isinstance(t, PostureTask) else t for t in tasks]
+        model = model.reanchored(q0)
     levels, posture = check_tasks(model, tasks)
     q = model.check_posture(q0, "q0", within_limits=True)
     step, qp_used = step_solver(method, qp_options)

@@ -160,6 +160,16 @@ class RobotModel:
             for j in range(1, m.njoints)
             if m.joints[j].nq != m.joints[j].nv
         ]
+        # The rotation coordinates of the chart's curved joints (its edge is a turn of π).
+        self._rotations: list[slice] = []
+        for j in range(1, m.njoints):
+            jm, kind = m.joints[j], m.joints[j].shortname()
+            if "FreeFlyer" in kind:
+                self._rotations.append(slice(jm.idx_v + 3, jm.idx_v + 6))
+            elif "Spherical" in kind and jm.nq != jm.nv:
+                self._rotations.append(slice(jm.idx_v, jm.idx_v + 3))
+            elif "Planar" in kind:
+                self._rotations.append(slice(jm.idx_v + 2, jm.idx_v + 3))
         a = np.asarray(pin.neutral(m), dtype=float)
         if anchor is not None:
             given = self._check_configuration(anchor, "anchor")
@@ -263,16 +273,13 @@ class RobotModel:
         return np.asarray(self._pin.difference(self.model, self.anchor, arr), dtype=float)
 
     def turn_from_anchor(self, q: Any, name: str = "q") -> float:
-        """Largest rotation [rad] of a free flyer or spherical joint from the anchor's.
+        """Largest rotation [rad] of a free flyer, spherical or planar joint from the anchor's.
 
         The chart ends at π; :func:`qpcom.solve` re-anchors (:meth:`reanchored`) a start
         turned by more than :data:`REANCHOR_ANGLE`.
         """
         x = self.check_posture(q, name)
-        turns = [
-            float(np.linalg.norm(x[b - 3 : b])) for a, b in self._curved_blocks if b - a in (3, 6)
-        ]
-        return max(turns, default=0.0)
+        return max((float(np.linalg.norm(x[r])) for r in self._rotations), default=0.0)
 
     def reanchored(self, q: Any) -> RobotModel:
         """Return this figure with its chart anchored at configuration ``q``'s curved joints.

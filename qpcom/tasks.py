@@ -463,6 +463,13 @@ class PostureTask(Task):
                 f"PostureTask.rest: expected {model.n} angles, got {self.rest.shape[0]}"
             )
 
+    def in_configuration(self, model: Any) -> PostureTask:
+        """Return the task with its rest posture as a configuration of ``model`` (nq,)."""
+        if isinstance(model, RobotModel) and self.rest.shape[0] != model.nq:
+            rest = model.configuration(model.check_posture(self.rest, "PostureTask.rest"))
+            return PostureTask(rest, self.gain, self.weight)
+        return self
+
     def in_chart(self, model: Any) -> PostureTask:
         """Return the task with its rest posture in ``model``'s chart coordinates (n,)."""
         if isinstance(model, RobotModel) and self.rest.shape[0] != model.n:

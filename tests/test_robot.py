@@ -485,3 +485,24 @@ def test_a_solve_from_a_turned_base_reanchors_its_chart(talos):
     assert a.converged and b.converged and a.iterations == b.iterations
     np.testing.assert_allclose(a.q, b.q, atol=EXACT_ATOL)
     assert float(np.abs(a.errors[0]).max()) <= 1e-9
+
+
+def test_a_turned_start_and_rest_mean_the_same_in_either_form(talos):
+    """Chart coordinates given for the start or a rest posture survive re-anchoring."""
+    robot = talos.model
+    x = robot.check_posture(talos.q0)
+    x[5] = 2.9  # the base turned 166° from the anchor: solve re-anchors
+    q = robot.configuration(x)
+    rest_x = x.copy()
+    rest_x[5] += 0.05
+    rest_q = robot.configuration(rest_x)
+    held = [FrameTask(f, robot.frame_pose(q, f)) for f in ("left_sole_link", "right_sole_link")]
+    com = CoMTask(robot.com(q)[:2] + [0.05, 0.0], axes="xy")
+    runs = [
+        qpcom.solve(robot, [*held, com, qpcom.PostureTask(rest, gain=0.5)], start, finish=None)
+        for start, rest in ((q, rest_q), (x, rest_x), (x, rest_q), (q, rest_x))
+    ]
+    for r in runs[1:]:
+        assert r.iterations == runs[0].iterations
+        np.testing.assert_allclose(r.q, runs[0].q, atol=EXACT_ATOL)
+    assert float(np.abs(runs[0].errors[0]).max()) <= 1e-9

@@ -191,15 +191,22 @@ class _Evaluator:
     reuses its :class:`~qpcom.kinematics.Frames` and errors.
     """
 
-    __slots__ = ("model", "levels", "q", "frames", "errors", "penalty")
+    __slots__ = ("model", "levels", "q", "frames", "errors", "penalty", "weights")
 
-    def __init__(self, model: KinematicModel, levels: list[Task], q: np.ndarray):
+    def __init__(
+        self,
+        model: KinematicModel,
+        levels: list[Task],
+        q: np.ndarray,
+        weights: list[float] | None = None,
+    ):
         self.model = model
         self.levels = levels
         self.q = q
         self.frames = model.frames(q)
         self.errors = [t.error(model, self.frames) for t in levels]
         self.penalty = 0.0  # exact-penalty weight of the higher levels, set each step
+        self.weights = weights  # soft priorities: the weighted sum instead of the penalty
 
     def at(self, q: np.ndarray) -> list[np.ndarray]:
         """Task errors at ``q`` (kept for the next call with the same array)."""
@@ -210,12 +217,18 @@ class _Evaluator:
         return self.errors
 
     def merit(self, q: np.ndarray) -> float:
-        """Return the merit at ``q``: ``½|e|²`` for one level, ``½|e_K|² + ρ Σ_{k<K} |e_k|`` for a stack."""
+        """Return the merit at ``q``.
+
+        ``½|e|²`` for one level; for a stack ``½|e_K|² + ρ Σ_{k<K} |e_k|``, or with soft
+        priorities (the weighted QP) the objective it weighs, ``½ Σ_k w_k |e_k|²``.
+        """
         if q is not self.q:
             fr = self.model.frames(q)
             self.q, self.frames = q, fr
             self.errors = [t.error(self.model, fr) for t in self.levels]
         errors = self.errors
+        if self.weights is not None:
+            return 0.5 * sum(w * float(e.dot(e)) for w, e in zip(self.weights, errors))
         e = errors[-1]
         value = 0.5 * float(e.dot(e))
         if len(errors) > 1:
@@ -313,7 +326,10 @@ def _drive(
 
     tol, max_step, backtrack = s.tol, s.max_step, s.safeguard == "backtrack"
     max_step2 = max_step * max_step
-    ev = _Evaluator(model, levels, q)
+    # The weighted QP trades the levels by their weights: its steps are judged by the sum
+    # it weighs, not by the exact penalty that keeps a higher level first.
+    soft = not single and qp is not None and qp.formulation == "weighted"
+    ev = _Evaluator(model, levels, q, weights if soft else None)
     merit = ev.merit
     count = np.count_nonzero
     perf = time.perf_counter
@@ -373,7 +389,9 @@ def _drive(
         sq = [float(e.dot(e)) for e in errors]  # for the merit, the penalty, the clamp
         f0 = 0.5 * sq[-1]
         moved = False  # known to have moved (a strict decrease of the merit)
-        if not single:
+        if soft:
+            f0 = 0.5 * sum(w * x for w, x in zip(weights, sq))
+        elif not single:
             # ρ above the higher levels' multipliers: moving the lower level can never pay
             # for a higher one.
             ev.penalty = 10.0 * max(math.sqrt(sq[-1]), 1e-12)

@@ -263,3 +263,17 @@ def test_a_nan_answer_not_marked_solved_says_non_finite():
     answer = QPAnswer(np.array([np.nan, 1.0]), None, False, "max iterations")
     res = accept(level, answer, PRESETS["raw"])
     assert not res.ok and res.status == "max iterations (non-finite answer)"
+
+
+def test_raw_weighted_stack_steps_are_judged_by_the_weighted_sum():
+    """Soft priorities trade the levels: the exact penalty used to refuse the first step."""
+    import qpcom
+
+    sc = qpcom.scenario("arm20-fixed-end")
+    res = qpcom.solve(sc.model, sc.with_com_goal([0.5, 0.3]), sc.q0, "qp",
+                      formulation="weighted", finish=None, **sc.solve_options)  # fmt: skip
+    assert res.iterations > 1
+    h = res.level_errors
+    weighted = 0.5 * (h[:, 0] ** 2 + h[:, 1] ** 2)  # both weights 1
+    assert weighted[-1] < weighted[0]
+    assert np.all(np.diff(weighted) <= 1e-15 * weighted[:-1])  # the safeguard's merit never rises

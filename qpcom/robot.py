@@ -141,6 +141,8 @@ class RobotModel:
             if nqj == nvj:
                 vector_space[iv : iv + nvj] = True
                 lo, hi = lo_q[iq : iq + nqj], hi_q[iq : iq + nqj]
+                if np.isnan(lo).any() or np.isnan(hi).any():
+                    raise InvalidInputError(f"model: joint {m.names[j]!r} has a NaN position limit")
                 lower[iv : iv + nvj] = np.where(np.abs(lo) < LIMIT_INFINITY, lo, -np.inf)
                 upper[iv : iv + nvj] = np.where(np.abs(hi) < LIMIT_INFINITY, hi, np.inf)
         bad = np.flatnonzero(lower > upper)
@@ -187,6 +189,20 @@ class RobotModel:
         # every RobotFrames computes together (tasks ask for theirs at validation)
         self.reach = self._reach()
 
+    def __getstate__(self) -> dict:
+        """Pickle the model without its scratch data and the Pinocchio module."""
+        state = dict(self.__dict__)
+        for key in ("_pin", "data", "_holder"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """Rebuild the scratch data on unpickling."""
+        self.__dict__.update(state)
+        self._pin = load_pinocchio()
+        self.data = self.model.createData()
+        self._holder, self._level = None, 0
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_urdf(
@@ -230,6 +246,11 @@ class RobotModel:
             raise InvalidInputError(f"path: could not read a URDF from {str(path)!r}: {e}") from e
         if locked_joints:
             model = _reduced(pin, model, locked_joints, reference)
+        elif reference is not None:
+            raise InvalidInputError(
+                "reference: only used with locked_joints (the configuration they are locked "
+                "at), got a reference and no joint to lock"
+            )
         return cls(model, anchor=anchor, name=name)
 
     @classmethod
@@ -442,16 +463,28 @@ def _check_finite(arr: np.ndarray, name: str) -> np.ndarray:
 
 def _reduced(pin: Any, model: Any, locked: Sequence[str], reference: Any) -> Any:
     """Return the model with the joints ``locked`` fixed at their value in ``reference``."""
+    if isinstance(locked, str) or not all(isinstance(n, str) for n in locked):
+        raise InvalidInputError(f"locked_joints: expected a list of joint names, got {locked!r}")
+    if len(set(locked)) != len(locked):
+        raise InvalidInputError(f"locked_joints: expected distinct joint names, got {list(locked)}")
     ids = []
     for name in locked:
-        if not model.existJointName(name):
+        if not model.existJointName(name) or name == "universe":
             known = [model.names[j] for j in range(1, model.njoints)]
             raise UnknownNameError("locked_joints", name, known)
         ids.append(int(model.getJointId(name)))
+    if len(ids) == model.njoints - 1:
+        raise InvalidInputError(
+            "locked_joints: expected to leave at least one joint free, got every joint locked"
+        )
     q = pin.neutral(model) if reference is None else as_float_array("reference", reference)
     if q.shape != (model.nq,):
         raise InvalidInputError(
             f"reference: expected a configuration of shape ({model.nq},), got {q.shape}"
+        )
+    if not np.all(np.isfinite(q)) or not pin.isNormalized(model, q, QUATERNION_ATOL):
+        raise InvalidInputError(
+            f"reference: expected a finite configuration with unit quaternions, got {q.tolist()}"
         )
     return pin.buildReducedModel(model, ids, q)
 

@@ -315,7 +315,12 @@ def scenario_from_urdf(
         the CoM on ``x, y`` (``CoMTask(goal, axes="xy")``).
     """
     pin = load_pinocchio()
-    if isinstance(held_frames, str) or not held_frames:
+    if (
+        isinstance(held_frames, str)
+        or not isinstance(held_frames, Sequence)
+        or not held_frames
+        or not all(isinstance(f, str) for f in held_frames)
+    ):
         raise InvalidInputError(f"held_frames: expected a list of frame names, got {held_frames!r}")
     full = RobotModel.from_urdf(str(path), floating_base)
     start = full.configuration(

@@ -506,3 +506,46 @@ def test_a_turned_start_and_rest_mean_the_same_in_either_form(talos):
         assert r.iterations == runs[0].iterations
         np.testing.assert_allclose(r.q, runs[0].q, atol=EXACT_ATOL)
     assert float(np.abs(runs[0].errors[0]).max()) <= 1e-9
+
+
+def test_adversarial_inputs_get_typed_errors(talos):
+    """Inputs an adversarial probe found untyped or silently accepted."""
+    import copy
+    import pickle
+
+    import pinocchio as pin
+
+    from qpcom.region.spatial import ground_reference, measure_ground, trace_ground
+
+    urdf = robot_data_dir() / "talos_data" / "robots" / "talos_reduced.urdf"
+    cases = [
+        (lambda: trace_ground("talos"), "scenario: expected a standing Scenario"),
+        (lambda: measure_ground([1, 2], talos), "points: expected the GroundPoints"),
+        (lambda: ground_reference(talos, [[np.nan, 0.0]]), "goals: expected finite"),
+        (lambda: ground_reference(talos, np.zeros((2, 3))), r"goals: expected .* \(k, 2\)"),
+        (lambda: qpcom.scenario_from_urdf(urdf, 5), "held_frames: expected a list"),
+        (lambda: RobotModel.from_urdf(urdf, True, locked_joints="head_1_joint"), "locked_joints"),
+        (lambda: RobotModel.from_urdf(urdf, True, locked_joints=[3]), "locked_joints"),
+        (
+            lambda: RobotModel.from_urdf(urdf, True, locked_joints=["head_1_joint"] * 2),
+            "locked_joints: expected distinct",
+        ),
+        (lambda: RobotModel.from_urdf(urdf, True, reference=np.zeros(39)), "reference: only used"),
+        (
+            lambda: RobotModel.from_urdf(
+                urdf, True, locked_joints=["head_1_joint"], reference=np.full(39, np.nan)
+            ),
+            "reference: expected a finite configuration",
+        ),
+    ]
+    for make, pattern in cases:
+        with pytest.raises(InvalidInputError, match=pattern):
+            make()
+    m = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+    m.lowerPositionLimit[7] = np.nan
+    with pytest.raises(InvalidInputError, match="NaN position limit"):
+        RobotModel(m)
+    # a model pickles and deep-copies (multiprocessing, copies of a Scenario)
+    robot = pickle.loads(pickle.dumps(talos.model))
+    np.testing.assert_array_equal(robot.com(talos.q0), talos.model.com(talos.q0))
+    assert copy.deepcopy(talos).model.nv == talos.model.nv

@@ -54,7 +54,7 @@ from qpcom.region.metrics import SUCCESS_RTOL, hausdorff, limit_violation, point
 from qpcom.robot import RobotModel, load_pinocchio
 from qpcom.scenarios import Scenario
 from qpcom.tasks import CoMTask, FrameTask, Task, TaskGroup
-from qpcom.validation import check_finite_vector, check_int, check_positive
+from qpcom.validation import as_float_array, check_finite_vector, check_int, check_positive
 
 __all__ = [
     "GROUND_PROTOCOLS",
@@ -138,8 +138,23 @@ class GroundPoint:
         return float(np.linalg.norm(self.com - self.goal))
 
 
+def check_ground_goals(goals: Any) -> np.ndarray:
+    """Return ``goals`` as a finite (k, 2) float array [m], or raise naming what came."""
+    G = as_float_array("goals", goals, "ground goals (k, 2)")
+    if G.ndim != 2 or G.shape[1] != 2 or G.shape[0] == 0:
+        raise InvalidInputError(f"goals: expected ground goals of shape (k, 2), got {G.shape}")
+    if not np.all(np.isfinite(G)):
+        raise InvalidInputError("goals: expected finite ground goals, got NaN or inf")
+    return G
+
+
 def _standing(scenario: Scenario) -> tuple[RobotModel, list[FrameTask], CoMTask, int]:
     """Check a standing scenario: its model, held frame tasks, ground CoM task and its level."""
+    if not isinstance(scenario, Scenario):
+        raise InvalidInputError(
+            f"scenario: expected a standing Scenario (e.g. qpcom.scenario('talos-standing')), "
+            f"got {type(scenario).__name__}"
+        )
     model = scenario.model
     if not isinstance(model, RobotModel):
         raise InvalidInputError(
@@ -212,8 +227,8 @@ def trace_ground(
         ``"radial"`` (every goal from ``scenario.q0``) or ``"continuation"`` (each from
         the previous final configuration).
     starts : int
-        Starts per goal (default 1). With ``K > 1``, every goal is solved again from the
-        final configurations of the ``K - 1`` goals nearest to it in the list (``i ± 1``,
+        Starts per goal (default 1). With ``starts > 1``, every goal is solved again from
+        the final configurations of the ``starts - 1`` goals nearest to it in the list (``i ± 1``,
         ``i ± 2``, ...: neighbours on the goal circle), taken as they stand after the
         goals before it were improved; a converged solve whose soles stay held and whose
         CoM ends nearer its goal (by more than ``START_TIE_RTOL`` of the figure's reach)
@@ -236,9 +251,7 @@ def trace_ground(
     if goals is None:
         G = ground_goals(scenario, K, radius=radius)
     else:
-        G = np.asarray(goals, dtype=float)
-        if G.ndim != 2 or G.shape[1] != 2 or not np.all(np.isfinite(G)):
-            raise InvalidInputError(f"goals: expected finite ground goals (k, 2), got {G.shape}")
+        G = check_ground_goals(goals)
     starts = check_int("starts", starts, minimum=1)
     opts = {**scenario.solve_options, **options}
     hold = START_HOLD_RTOL * model.reach
@@ -569,7 +582,7 @@ def ground_reference(
     """
     t0 = time.perf_counter()
     starts = check_int("starts", starts, minimum=1)
-    G = np.asarray(goals, dtype=float).reshape(-1, 2)
+    G = check_ground_goals(goals)
     kin = HeldKinematics(scenario)
     bounds = kin.box_x()
     rng = np.random.default_rng(seed)
@@ -668,6 +681,15 @@ def measure_ground(
     ``tol`` defaults to ``SUCCESS_RTOL × reach`` of the model [m].
     """
     model, _, _, _ = _standing(scenario)
+    bad = (
+        next((p for p in points if not isinstance(p, GroundPoint)), None)
+        if not isinstance(points, (str, bytes))
+        else points
+    )
+    if bad is not None:
+        raise InvalidInputError(
+            f"points: expected the GroundPoints of trace_ground, got {type(bad).__name__}"
+        )
     kin = HeldKinematics(scenario)
     if tol is None:
         tol = SUCCESS_RTOL * float(model.reach)

@@ -10,7 +10,8 @@ Safeguards are options, off when reproducing the paper (``safeguard=None``):
 ``"backtrack"`` halves a step until the merit does not increase, and the solve stalls
 when no halving is accepted. The merit is ``½|e|²`` for one task level and, for a stack,
 the exact penalty ``½|e_K|² + ρ Σ_{k<K} |e_k|`` with ``ρ = 10 |e_K|`` fixed for the step,
-so a lower level never buys its progress with a higher level's error.
+so a lower level never buys its progress with a higher level's error; the weighted QP's
+raw steps (soft priorities) are judged by the sum it weighs, ``½ Σ_k w_k |e_k|²``.
 
 The finish (``finish="newton"``, the default) is the same for every method. For one task
 level, wherever the projected Newton step of :mod:`qpcom.methods.newton` applies

@@ -35,7 +35,9 @@ imported when a :class:`RobotModel` is first built.
 from __future__ import annotations
 
 import copy
+import os
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
@@ -237,6 +239,7 @@ class RobotModel:
             The file does not exist or cannot be parsed; an unknown joint to lock.
         """
         pin = load_pinocchio()
+        _check_urdf_file(path)
         try:
             if floating_base:
                 model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
@@ -459,6 +462,21 @@ def _check_finite(arr: np.ndarray, name: str) -> np.ndarray:
         bad = np.flatnonzero(~np.isfinite(arr)).tolist()
         raise InvalidInputError(f"{name}: expected finite values, got NaN or inf at {bad}")
     return arr
+
+
+def _check_urdf_file(path: Any) -> None:
+    """Refuse a path that is no readable URDF file before Pinocchio's parser prints to stderr."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise InvalidInputError(f"path: expected a URDF file path, got {type(path).__name__}")
+    p = Path(path)
+    if not p.is_file():
+        raise InvalidInputError(f"path: expected a URDF file, got {str(p)!r} (no such file)")
+    try:
+        head = p.read_text(encoding="utf-8", errors="replace")[:65536]
+    except OSError as e:
+        raise InvalidInputError(f"path: could not read {str(p)!r}: {e}") from e
+    if "<robot" not in head:
+        raise InvalidInputError(f"path: expected a URDF (a <robot> element), got {str(p)!r}")
 
 
 def _reduced(pin: Any, model: Any, locked: Sequence[str], reference: Any) -> Any:

@@ -369,9 +369,16 @@ def test_frames_of_two_postures_do_not_mix(human):
 # ---------------------------------------------------------------- errors
 
 
-def test_bad_urdf_path():
-    with pytest.raises(InvalidInputError, match="path"):
+def test_bad_urdf_path(tmp_path, capfd):
+    with pytest.raises(InvalidInputError, match="no such file"):
         RobotModel.from_urdf("/nonexistent/robot.urdf")
+    text = tmp_path / "notes.urdf"
+    text.write_text("not a robot", encoding="utf-8")
+    with pytest.raises(InvalidInputError, match="a <robot> element"):
+        RobotModel.from_urdf(text)
+    with pytest.raises(InvalidInputError, match="path: expected a URDF file path"):
+        RobotModel.from_urdf(5)  # type: ignore[arg-type]
+    assert capfd.readouterr().err == ""  # refused before the C++ parser prints anything
 
 
 def test_not_a_pinocchio_model():

@@ -191,6 +191,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--goals", type=int, default=16)
     ap.add_argument("--inside", type=int, default=8, help="goals 5 cm out (radial only)")
     ap.add_argument("--starts", type=int, default=4, help="reference starts per goal")
+    ap.add_argument(
+        "--trace-starts",
+        type=int,
+        default=1,
+        help="starts per goal of trace_ground (the neighbours' postures as seeds)",
+    )
+    ap.add_argument("--method", nargs="+", default=None)
     ap.add_argument("--backend", nargs="+", default=None)
     ap.add_argument(
         "--protocol",
@@ -214,10 +221,11 @@ def main(argv: list[str] | None = None) -> int:
     parts = [
         compare_spatial(
             args.scenario,
-            default_runs(None, args.backend),
+            default_runs(args.method, args.backend),
             goals=args.goals,
             inside=args.inside if (protocol, finish) == ("radial", "newton") else 0,
             protocol=protocol,
+            starts=args.trace_starts,
             reference_starts=args.starts,
             reference_cache=args.cache,
             progress=sys.stderr,
@@ -243,7 +251,10 @@ def main(argv: list[str] | None = None) -> int:
             "",
             f"`python comparisons/bench_spatial.py --scenario {' '.join(args.scenario)} "
             f"--goals {args.goals} --inside {args.inside} --starts {args.starts} "
-            f"--protocol {' '.join(args.protocol)}{'' if args.raw else ' --no-raw'}` "
+            f"--trace-starts {args.trace_starts} "
+            + (f"--method {' '.join(args.method)} " if args.method else "")
+            + (f"--backend {' '.join(args.backend)} " if args.backend else "")
+            + f"--protocol {' '.join(args.protocol)}{'' if args.raw else ' --no-raw'}` "
             f"({total:.0f} s in all, references from the cache where present; load average "
             f"{load0:.1f} at the start, {load1:.1f} at the end, on "
             f"{os.cpu_count()} cores: times scale with it).",

@@ -158,13 +158,11 @@ class CoMTask(Task):
         """The CoM goal (k,) [length]."""
         return self.goal
 
-    def _indices(self, model: Any) -> tuple:
-        """Return the rows of ``G`` the task reads (``()`` for the planar fast path x, y)."""
-        spatial = isinstance(model, RobotModel)
-        rows = self._rows or (tuple(range(3)) if spatial else ())
-        if not spatial and rows in ((0, 1),):
-            return ()
-        return rows
+    def _indices(self, model: Any) -> list[int] | None:
+        """Return the rows of ``G`` the task reads; ``None``: a planar figure's x and y."""
+        if isinstance(model, RobotModel):
+            return list(self._rows or (0, 1, 2))
+        return None if self._rows in ((), (0, 1)) else list(self._rows)
 
     def validate(self, model: Any) -> None:
         """Check the axes and the goal's size against ``model``."""
@@ -182,27 +180,27 @@ class CoMTask(Task):
     def value(self, model: Any, frames: Any) -> np.ndarray:
         """Return the centre of mass on the task's axes ``G(q)[axes]`` (k,) [length]."""
         rows = self._indices(model)
-        return frames.com[list(rows)] if rows else frames.com
+        return frames.com if rows is None else frames.com[rows]
 
     def error(self, model: Any, frames: Any) -> np.ndarray:
         """Return ``goal - G(q)[axes]`` (k,) [length]."""
         rows = self._indices(model)
-        if rows:
-            return self.goal - frames.com[list(rows)]
+        if rows is not None:
+            return self.goal - frames.com[rows]
         d = self._goal_c - frames.com_complex
         return np.array((d.real, d.imag))
 
     def jacobian(self, model: Any, frames: Any) -> np.ndarray:
         """Return the kinetic Jacobian's rows ``J_G[axes]`` (k, n) [length/rad]."""
         rows = self._indices(model)
-        return frames.com_jacobian[list(rows)] if rows else frames.com_jacobian
+        return frames.com_jacobian if rows is None else frames.com_jacobian[rows]
 
     def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray:
         """Return ``sum_d r_d ∂²G_d/∂q∂q`` over the task's axes (n, n) [length/rad²]."""
-        rows = list(self._indices(model))
+        rows = self._indices(model)
         if isinstance(frames, RobotFrames):
             return frames.curvature(lambda fr: fr.com_jacobian[rows], r)
-        if rows:
+        if rows is not None:
             full = np.zeros(2)
             full[rows] = r
             r = full

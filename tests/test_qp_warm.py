@@ -22,14 +22,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import random_posture, random_tree
 from tolerances import EXACT_ATOL
 
+import qpcom
+import qpcom.driver as driver
 from qpcom.methods.qp import make_qp_solver
 from qpcom.methods.qp.backends import PRESETS, installed_backends, make_backend
 from qpcom.methods.qp.backends.base import Backend, LevelQP
 from qpcom.methods.qp.formulations import QPStepSolver
 from qpcom.methods.qp.levels import solve_level, warm_level
 from qpcom.problem import StepProblem
+from qpcom.region.border import radial_goals
 
 REFERENCE = Path(__file__).parent / "data" / "qp_steps_reference.npz"
 
@@ -52,8 +56,6 @@ _FIELDS = ("q", "lower", "upper", "weights", "damping", "rank_tol", "max_joint_s
 # ------------------------------------------------------------------ the problems
 def _captured(model, tasks, q0, steps: int, **options) -> list[StepProblem]:
     """The step problems a raw ``qp`` solve (DAQP) hands its step solver, in order."""
-    import qpcom
-    import qpcom.driver as driver
 
     real = driver.step_solver
     seen: list[StepProblem] = []
@@ -79,9 +81,6 @@ def _captured(model, tasks, q0, steps: int, **options) -> list[StepProblem]:
 def _random_stacks(count: int) -> list[StepProblem]:
     """Random trees with 1 to 3 task levels, a posture level or not, a joint step bound or not."""
     sys.path.insert(0, str(Path(__file__).parent))
-    from conftest import random_posture, random_tree
-
-    import qpcom
 
     out = []
     for seed in range(count):
@@ -118,8 +117,6 @@ def _random_stacks(count: int) -> list[StepProblem]:
 
 def build_sequences() -> dict[str, list[StepProblem]]:
     """The frozen sequences: name -> step problems in the order a solve meets them."""
-    import qpcom
-    from qpcom.region.border import radial_goals
 
     arm20 = qpcom.scenario("arm20")
     goal = np.array([0.3, 0.9])

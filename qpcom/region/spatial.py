@@ -241,7 +241,8 @@ def trace_ground(
     -------
     list of GroundPoint
         ``start`` says where the kept solve began: ``"q0"``, ``"warm"`` (the previous
-        goal's configuration) or ``"goal j"`` (goal ``j``'s configuration, a seed).
+        goal's configuration) or ``"goal j"`` (goal ``j``'s configuration, a seed);
+        ``seconds`` is the time of every start tried for the goal.
     """
     model, held, com_task, level = _standing(scenario)
     if protocol not in GROUND_PROTOCOLS:
@@ -295,8 +296,10 @@ def trace_ground(
             best = out[i]
             gain = np.linalg.norm(best.com - best.goal) - np.linalg.norm(trial.com - trial.goal)
             if trial.status == "converged" and trial.held_drift <= hold and gain > tie:
-                trial.seconds += best.seconds
+                trial.seconds += best.seconds  # the point's time counts every start tried
                 out[i] = trial
+            else:
+                best.seconds += trial.seconds
     return out
 
 

@@ -156,7 +156,6 @@ class RobotModel:
             )
         self.lower, self.upper = lower, upper
         self.names = tuple(names)
-        self._vector_space = vector_space
         self._identity_chart = bool(vector_space.all())
         # The chart's Jacobian differs from the identity on the blocks of these joints.
         self._curved_blocks = [

@@ -195,7 +195,12 @@ def _exact(info: dict) -> bool:
     )
 
 
-def _run(backend: str, formulation: str, sequences: dict[str, list[StepProblem]]):
+_ROUTE_KEYS = {b for b, _ in ROUTES}
+
+
+def _run(
+    backend: str, formulation: str, sequences: dict[str, list[StepProblem]], cold: bool = False
+):
     """Steps (concatenated), verdicts and exactness of the route over every sequence.
 
     One step solver per sequence, run over its problems in order as a solve runs them;
@@ -206,20 +211,29 @@ def _run(backend: str, formulation: str, sequences: dict[str, list[StepProblem]]
     for problems in sequences.values():
         solver = make_qp_solver(backend, formulation)
         for p in problems:
-            sol = solver(p)
+            sol = (make_qp_solver(backend, formulation) if cold else solver)(p)
             dq.append(sol.dq if sol.ok else np.full(p.n, np.nan))
             ok.append(sol.ok)
             exact.append(sol.ok and _exact(sol.info))
     return np.concatenate(dq), np.array(ok), np.array(exact)
 
 
-def freeze(path: Path) -> None:
-    """Write the sequences and every route's steps with the installed qpcom."""
-    data = _pack(build_sequences())
+def freeze(path: Path, keep_problems: bool = False) -> None:
+    """Write the sequences and every route's cold steps with the installed qpcom.
+
+    ``keep_problems``: the problems of the file at ``path``, only the steps recomputed.
+    """
+    if keep_problems:
+        with np.load(path) as old:
+            data = {k: old[k] for k in old.files if k.split("/")[0] not in _ROUTE_KEYS}
+    else:
+        data = _pack(build_sequences())
     frozen = _unpack(data)
     for backend, formulation in ROUTES:
         key = f"{backend}/{formulation}/"
-        data[key + "dq"], data[key + "ok"], data[key + "exact"] = _run(backend, formulation, frozen)
+        data[key + "dq"], data[key + "ok"], data[key + "exact"] = _run(
+            backend, formulation, frozen, cold=True
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(path, **data)
 
@@ -301,6 +315,29 @@ def test_a_stale_active_set_is_not_kept():
     np.testing.assert_allclose(res.y, optimal.y, rtol=0, atol=EXACT_ATOL)
 
 
+@pytest.mark.parametrize("backend", ["daqp", "proxsuite", "osqp"])
+def test_a_box_level_step_is_the_cic_step(reference, backend):
+    """One task level, no posture: the QP step is the unique minimiser of the box-bounded
+    damped least squares, which ``cic-active`` computes too; both solve it on its active
+    set with the same damped pseudo-inverse, so the steps agree to round-off, at the
+    singular border as well (a primal solve there was 2e-12 to 2e-11 off and its raw steps
+    wandered along the border)."""
+    if backend not in installed_backends():
+        pytest.skip(f"{backend} not installed")
+    cic = driver.step_solver("cic-active", None)[0]
+    checked = 0
+    for problems in _unpack(reference).values():
+        solver = make_qp_solver(backend)
+        for p in problems:
+            sol = solver(p)
+            if len(p.jacobians) != 1 or p.posture is not None:
+                continue
+            assert sol.ok
+            np.testing.assert_allclose(sol.dq, cic(p).dq, rtol=0, atol=EXACT_ATOL)
+            checked += 1
+    assert checked >= 100
+
+
 class _Counting(Backend):
     """A back end that counts the calls of another."""
 
@@ -318,4 +355,6 @@ class _Counting(Backend):
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--freeze", type=Path, required=True, help="write the reference here")
-    freeze(ap.parse_args().freeze)
+    ap.add_argument("--keep-problems", action="store_true", help="recompute the steps only")
+    args = ap.parse_args()
+    freeze(args.freeze, args.keep_problems)

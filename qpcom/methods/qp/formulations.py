@@ -189,17 +189,26 @@ def _null_bases(problem: StepProblem) -> list[np.ndarray | None]:
 
 
 def _task_level(
-    J: np.ndarray, r: np.ndarray, Z: np.ndarray | None, lam2: float, lo: np.ndarray, hi: np.ndarray
+    J: np.ndarray,
+    r: np.ndarray,
+    Z: np.ndarray | None,
+    damping: float,
+    rank_tol: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
 ) -> LevelQP:
-    """``H = (JZ)ᵀ(JZ) + λ²I``, ``g = -(JZ)ᵀ r``, rows ``lo <= Z y <= hi`` (``Z=None``: box)."""
+    """``H = (JZ)ᵀ(JZ) + λ²I``, ``g = -(JZ)ᵀ r``, rows ``lo <= Z y <= hi`` (``Z=None``: box).
+
+    A box level carries its least-squares form ``(J, r, λ, rank_tol)`` (``LevelQP.lsq``).
+    """
     JZ = J if Z is None else J.dot(Z)
     JZt = JZ.T
     H = JZt.dot(JZ)
     diag = H.reshape(-1)[:: H.shape[0] + 1]  # a view (H is new and contiguous)
-    diag += lam2
+    diag += damping * damping
     g = JZt.dot(r)
     np.negative(g, out=g)
-    return LevelQP(H, g, Z, lo, hi)
+    return LevelQP(H, g, Z, lo, hi, (J, r, damping, rank_tol) if Z is None else None)
 
 
 def _posture_level(r: np.ndarray, Z: np.ndarray | None, lo: np.ndarray, hi: np.ndarray) -> LevelQP:
@@ -224,7 +233,7 @@ def _cascade(
     the task levels, and ``posture_fallback`` says why (``preset``: for the message).
     """
     lb, ub = problem.lb, problem.ub
-    lam2 = problem.damping**2
+    damping = problem.damping
     dq = np.zeros(problem.n)
     levels: list[LevelResult] = []
     away: list[float] = []
@@ -237,7 +246,9 @@ def _cascade(
         if k < tasks:
             J = np.asarray(problem.jacobians[k], float)
             dx = np.asarray(problem.targets[k], float)
-            level = _task_level(J, dx - J.dot(dq) if k else dx, Z, lam2, lo, hi)
+            level = _task_level(
+                J, dx - J.dot(dq) if k else dx, Z, damping, problem.rank_tol, lo, hi
+            )
         else:
             level = _posture_level(np.asarray(problem.posture, float) - dq, Z, lo, hi)
         res = level_result(k, level)

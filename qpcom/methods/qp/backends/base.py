@@ -35,6 +35,10 @@ class LevelQP:
     g : (p,) linear term.
     C : (r, p) constraint rows, or ``None`` for the box ``lo <= y <= hi`` (then r = p).
     lo, hi : (r,) row bounds, ``±inf`` allowed.
+    lsq : ``(J, r, λ, rank_tol)`` when the level is the damped least squares
+        ``½|J y - r|² + ½λ²|y|²``, ``H = JᵀJ + λ²I``, ``g = -Jᵀr`` (J: (m, p)), or
+        ``None``. Only the exact solves of a box level read it: with fewer task rows than
+        free unknowns they solve in the task space, with the damped pseudo-inverse.
     absmax : ``(|H|_max, |g|_max)`` (0 for empty arrays).
     scale : ``max(1, |H|_max, |g|_max)``: the size the acceptance thresholds are relative to.
     """
@@ -44,6 +48,7 @@ class LevelQP:
     C: np.ndarray | None
     lo: np.ndarray
     hi: np.ndarray
+    lsq: tuple[np.ndarray, np.ndarray, float, float] | None = None
     absmax: tuple[float, float] = field(init=False, repr=False)
     scale: float = field(init=False, repr=False)
 

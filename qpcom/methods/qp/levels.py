@@ -35,7 +35,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv
 from scipy.optimize import nnls
 
-from qpcom.methods.pseudoinverse import dls_pinv_unchecked, dls_solve_2row
+from qpcom.methods.pseudoinverse import dls_solve_2row
 from qpcom.methods.qp.backends.base import Backend, LevelQP, QPAnswer
 from qpcom.methods.qp.thresholds import (
     ACTIVE_ATOL,
@@ -256,18 +256,39 @@ def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
-def _dual_solve(J: np.ndarray, r: np.ndarray, damping: float, rank_tol: float) -> np.ndarray:
-    """``J⁺ r`` (p,) with the damped pseudo-inverse of :mod:`qpcom.methods.pseudoinverse`.
+def _lsq_box_solve(
+    level: LevelQP, act_lo: np.ndarray, act: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`_box_polish` of a two-row damped least-squares level in the task space, or ``None``.
 
-    For ``λ > 0`` the minimiser of ``½|J y - r|² + ½λ²|y|²``, computed in the task space
-    as the CIC kernel computes it (the closed form for two rows), so that a QP step and a
-    CIC step on the same active set agree to rounding, and with the same rank decision:
-    at a singular border, where ``Jᵀr`` vanishes, a primal solve of ``(JᵀJ + λ²I) y = Jᵀr``
-    leaves a rounding error the next steps amplify.
+    ``y_A = b`` and ``y_F = J_F⁺(r - J_A b)`` with the damped pseudo-inverse of the free
+    columns (rank threshold ``rank_tol``) in the closed form a CIC pass uses
+    (:func:`~qpcom.methods.pseudoinverse.dls_solve_2row` on the Jacobian with the fixed
+    columns zeroed), so that a QP step and a CIC step on the same active set agree to
+    rounding, with the same rank decision. At a singular border, where ``Jᵀr`` vanishes, a
+    primal solve of ``H_FF y_F = …`` leaves a rounding error that the next steps amplify.
+    ``None`` where the level has no two-row least-squares form, is undamped, or has no
+    more free unknowns than task rows. (More rows go to the primal solve: an SVD of the
+    free columns costs more and is not more accurate there.)
     """
-    if J.shape[0] == 2:
-        return dls_solve_2row(J, r, damping, rank_tol)
-    return dls_pinv_unchecked(J, damping, rank_tol).dot(r)
+    lsq = level.lsq
+    if lsq is None or lsq[0].shape[0] != 2:
+        return None
+    J, r, damping, rank_tol = lsq
+    n_act = np.count_nonzero(act)
+    if damping <= 0.0 or 2 >= level.p - n_act:
+        return None
+    if n_act:
+        y = np.where(act_lo, level.lo, np.where(act, level.hi, 0.0))  # zero on the free rows
+        r = r - J.dot(y)
+        Jf = J * ~act
+    else:
+        y, Jf = np.zeros(level.p), J
+    y += dls_solve_2row(Jf, r, damping, rank_tol)  # exactly zero on the zeroed columns
+    grad = level.H.dot(y)
+    grad += level.g
+    grad *= act
+    return y, np.negative(grad, out=grad)
 
 
 def _box_polish(
@@ -278,27 +299,21 @@ def _box_polish(
     Rows ``act`` sit on ``lo`` where ``act_lo``, else on ``hi``: ``y_A = b``,
     ``H_FF y_F = -(g_F + H_FA b)``, multipliers ``z_A = -(H y + g)_A`` (zero on the free
     rows). An empty active set is one solve ``H y = -g``. A damped least-squares level
-    (``level.lsq``) with fewer task rows ``m`` than free rows solves for ``y_F`` in the
-    task space instead: ``y_F = J_Fᵀ(J_F J_Fᵀ + λ²I)⁻¹(r - J_A b)`` (:func:`_dual_solve`).
+    (``level.lsq``) with fewer task rows than free rows solves in the task space instead
+    (:func:`_lsq_box_solve`).
     """
+    out = _lsq_box_solve(level, act_lo, act)
+    if out is not None:
+        return out
     H, g = level.H, level.g
     z = np.zeros(level.p)
     ai = act.nonzero()[0]
-    lsq = level.lsq
-    if lsq is not None and (lsq[2] <= 0.0 or lsq[0].shape[0] >= level.p - ai.size):
-        lsq = None  # the task-space form only where it is smaller, and only when damped
     if not ai.size:
-        if lsq is None:
-            return _spd_solve(H, -g), z
-        J, r, damping, rank_tol = lsq
-        return _dual_solve(J, r, damping, rank_tol), z
+        return _spd_solve(H, -g), z
     y = np.where(act_lo, level.lo, level.hi)  # the free rows' entries are replaced below
     b = y[ai]
     fi = (~act).nonzero()[0]
-    if lsq is not None:
-        J, r, damping, rank_tol = lsq
-        y[fi] = _dual_solve(J[:, fi], r - J[:, ai].dot(b), damping, rank_tol)
-    elif fi.size:
+    if fi.size:
         H_F = H[fi]  # the free rows; H_F[:, fi] = H_FF, H_F[:, ai] = H_FA
         rhs = H_F[:, ai].dot(b)
         rhs += g[fi]
@@ -498,10 +513,11 @@ def accept(
     than round-off, goes to the polish directly and is certified only if no polished
     candidate is accepted. The polish tries the cheap candidates first and stops at the
     first whose certificate holds, so a level is usually certified once: the exact solve
-    on the active set of the solver's own multipliers. A box level in least-squares form
-    (``level.lsq``) is always polished when the polish is on, even after an exact answer:
-    its exact solve is the damped pseudo-inverse's (:func:`_dual_solve`), so its step is
-    the CIC kernel's to rounding whatever the back end.
+    on the active set of the solver's own multipliers. A two-row box level in least-squares form
+    (``level.lsq``, a CoM or point task) is always polished when the polish is on, even
+    after an exact answer: its exact solve is the damped pseudo-inverse's
+    (:func:`_lsq_box_solve`), so its step is the CIC kernel's to rounding whatever the
+    back end.
 
     An answer of the wrong type or shape is a :func:`failed_level`. An answer with a
     non-finite entry in ``y`` or ``z`` is not solved, whatever the solver said (its
@@ -526,11 +542,11 @@ def accept(
         slacks = level.slacks(y)
         if not polish:
             cert = certify(level, y, z, slacks)
-        elif exact_answers and solved and level.lsq is None:
+        elif exact_answers and solved and (level.lsq is None or level.lsq[0].shape[0] != 2):
             # an answer off its bounds by more than round-off cannot be exact: the polish
             # (or, failing it, the certificate at the end) without a certificate first.
-            # (A least-squares box level is always polished: its task-space solve is the
-            # CIC kernel's, more accurate at a singular border than any primal solve.)
+            # (A two-row least-squares box level is always polished: its task-space solve
+            # is the CIC kernel's, more accurate at a singular border than a primal solve.)
             _, slack_lo, slack_hi = slacks
             off = -min(float(_min(slack_lo)), float(_min(slack_hi)), 0.0) if level.rows else 0.0
             if off <= EXACT * level.scale:

@@ -37,8 +37,8 @@ class LevelQP:
     lo, hi : (r,) row bounds, ``±inf`` allowed.
     lsq : ``(J, r, λ, rank_tol)`` when the level is the damped least squares
         ``½|J y - r|² + ½λ²|y|²``, ``H = JᵀJ + λ²I``, ``g = -Jᵀr`` (J: (m, p)), or
-        ``None``. Only the exact solves of a box level read it: with fewer task rows than
-        free unknowns they solve in the task space, with the damped pseudo-inverse.
+        ``None``. Only the exact solves of a box level read it: with two task rows and
+        more free unknowns they solve in the task space, with the damped pseudo-inverse.
     absmax : ``(|H|_max, |g|_max)`` (0 for empty arrays).
     scale : ``max(1, |H|_max, |g|_max)``: the size the acceptance thresholds are relative to.
     """

@@ -42,7 +42,7 @@ from qpcom.methods.newton import escape_saddle, newton_direction_from, projected
 from qpcom.methods.sqp import stack_finish_step, stack_stationarity
 from qpcom.model import KinematicModel, check_model
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, stationarity_levels
-from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem
+from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
 from qpcom.result import SolveResult, Status
 from qpcom.robot import REANCHOR_ANGLE, RobotModel
 from qpcom.settings import DriverSettings, QPOptions, check_option_names
@@ -339,7 +339,7 @@ def _drive(
     step_times: list[float] = []
     newton_steps = 0
     status = Status.MAX_ITERS
-    info: dict = {}
+    last: StepSolution | None = None  # the last method step (its info goes on the record)
     iterations = 0
     errors = ev.at(q)
     # A stack records each level's error norm after every step (``SolveResult.level_errors``):
@@ -441,7 +441,7 @@ def _drive(
             )
             sol = solve_step(problem)
             passes.append(sol.passes)
-            info = sol.info
+            last = sol
             if not sol.ok:
                 status = Status.FAILED
                 step_times.append(perf() - t0)
@@ -493,7 +493,7 @@ def _drive(
         joint_names=model.names,
         backend=qp.backend if qp is not None else None,
         formulation=qp.formulation if qp is not None else None,
-        info=info,
+        info={} if last is None else last.info,
         level_errors=(np.asarray(history) if history is not None else np.zeros((0, len(levels)))),
     )
 

@@ -9,6 +9,7 @@ therefore compares methods, not plumbing.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -132,11 +133,13 @@ class StepSolution:
         of it (paper CIC), ``0`` free.
     ok : bool
         False when the method could not solve the step (then ``info`` says why).
-    info : dict, optional
-        Method-specific details (solver status, residuals, times).
+    info : dict or callable, optional
+        Method-specific details (solver status, residuals, times), or a function of no
+        arguments that returns them: it is called once, when :attr:`info` is first read
+        (a solve reads only its last step's).
     """
 
-    __slots__ = ("dq", "passes", "clamped", "ok", "info")
+    __slots__ = ("dq", "passes", "clamped", "ok", "_info")
 
     def __init__(
         self,
@@ -144,13 +147,21 @@ class StepSolution:
         passes: int = 1,
         clamped: np.ndarray | None = None,
         ok: bool = True,
-        info: dict | None = None,
+        info: dict | Callable[[], dict] | None = None,
     ):
         self.dq = dq
         self.passes = passes
         self.clamped = clamped
         self.ok = ok
-        self.info = {} if info is None else info
+        self._info = {} if info is None else info
+
+    @property
+    def info(self) -> dict:
+        """Method-specific details (built on first reading where a function was given)."""
+        info = self._info
+        if not isinstance(info, dict):
+            info = self._info = info()
+        return info
 
     def __repr__(self) -> str:
         """Show the passes, clamped joints and status."""

@@ -528,19 +528,26 @@ class QPStepSolver:
         """
         t0 = time.perf_counter()
         outcome = self._route(problem, self.backend, self._preset, self._warm)
-        info = {
-            "backend": self.backend.name,
-            "formulation": self.formulation,
-            "tolerance": self.tolerance,
-            "tolerance_values": dict(self.tolerance_values),
-            **outcome.as_dict(),
-            "step_seconds": time.perf_counter() - t0,
-        }
+        seconds = time.perf_counter() - t0
+
+        def info() -> dict[str, Any]:
+            out = {
+                "backend": self.backend.name,
+                "formulation": self.formulation,
+                "tolerance": self.tolerance,
+                "tolerance_values": dict(self.tolerance_values),
+                **outcome.as_dict(),
+                "step_seconds": seconds,
+            }
+            if not outcome.ok:
+                out["reason"] = outcome.reason(self._preset)
+            return out
+
         n = problem.n
         if not outcome.ok:
-            info["reason"] = outcome.reason(self._preset)
-            return StepSolution(np.zeros(n), outcome.passes, np.zeros(n, dtype=int), False, info)
+            return StepSolution(np.zeros(n), outcome.passes, np.zeros(n, dtype=int), False, info())
         dq = outcome.dq
+        # (the details are built only when read: a solve reads its last step's)
         return StepSolution(dq, outcome.passes, _clamped(dq, problem.lb, problem.ub), True, info)
 
 

@@ -66,12 +66,15 @@ from qpcom.tasks import FrameTask, TaskGroup
 
 SCENARIOS = ("talos-standing", "human-standing")
 """The standing scenarios compared (those that exist in this checkout)."""
-ROUTES: tuple[tuple[str, str | None], ...] = (
-    ("cic-active", None),
-    ("qp", "daqp"),
-    ("qp", "proxsuite"),
+ROUTES: tuple[tuple[str, str | None, str | None], ...] = (
+    ("cic-active", None, None),
+    ("qp", "daqp", None),
+    ("qp", "proxsuite", None),
+    ("qp", "daqp", "weighted"),
 )
-"""qpcom's routes: (method, QP back end)."""
+"""qpcom's routes: (method, QP back end, QP formulation; ``None``: the default, prioritized).
+The weighted formulation poses the problem Pink poses (one QP, the levels weighted), so its
+raw step is the like-for-like step beside Pink's."""
 PINK_SOLVERS = {"daqp": "daqp", "proxsuite": "proxqp"}
 """Pink's back ends, qpcom's name to qpsolvers' name."""
 PINK_HOLDS = ("soft", "hard")
@@ -211,11 +214,14 @@ def run_qpcom(
     backend: str | None,
     raw: bool,
     raw_iters: int | None = None,
+    formulation: str | None = None,
 ) -> Point:
     """Solve one goal with one qpcom route (``raw``: ``finish=None``, ``raw_iters`` steps at most)."""
     opts: dict[str, Any] = dict(sc.solve_options)
     if backend is not None:
         opts["backend"] = backend
+    if formulation is not None:
+        opts["formulation"] = formulation
     if raw:
         opts["finish"] = None
         if raw_iters is not None:
@@ -343,9 +349,13 @@ class PinkProblem:
         )
 
 
-def route_name(method: str, backend: str | None) -> str:
-    """``cic-active`` or ``qp (daqp)``."""
-    return method if backend is None else f"{method} ({backend})"
+def route_name(method: str, backend: str | None, formulation: str | None = None) -> str:
+    """``cic-active``, ``qp (daqp)`` or ``qp (daqp, weighted)``."""
+    if backend is None:
+        return method
+    return (
+        f"{method} ({backend})" if formulation is None else f"{method} ({backend}, {formulation})"
+    )
 
 
 def pink_name(solver: str, hold: str) -> str:
@@ -360,15 +370,15 @@ def compare_scenario(sc: qpcom.Scenario, args: argparse.Namespace) -> dict:
     goals += [("in", g) for g in goals_around(c0, args.inside, args.inside_radius)]
     costs = {"daqp": args.sole_cost_daqp, "proxsuite": args.sole_cost_proxsuite}
     problems = {s: PinkProblem(sc, costs[s], args.lm_damping) for s in args.pink_solvers}
-    names = [route_name(m, b) for m, b in ROUTES]
+    names = [route_name(*route) for route in ROUTES]
     pinks = [(s, h) for h in args.holds for s in args.pink_solvers]
     converged: dict[str, list[Point]] = {n: [] for n in names}
     raw: dict[str, list[Point]] = {n: [] for n in names}
     pink_pts: dict[str, list[Point]] = {pink_name(s, h): [] for s, h in pinks}
     for kind, g in goals:
-        for (method, backend), n in zip(ROUTES, names):
-            converged[n].append(run_qpcom(sc, g, method, backend, raw=False))
-            raw[n].append(run_qpcom(sc, g, method, backend, raw=True, raw_iters=args.raw_iters))
+        for (method, backend, form), n in zip(ROUTES, names):
+            converged[n].append(run_qpcom(sc, g, method, backend, False, None, form))
+            raw[n].append(run_qpcom(sc, g, method, backend, True, args.raw_iters, form))
         ref = converged[names[0]][-1].com
         for s, h in pinks:
             pink_pts[pink_name(s, h)].append(
@@ -540,6 +550,16 @@ def report(res: dict) -> list[str]:
         + f" against {base:.0f} µs: **{'met' if met else 'not met'}**.",
         "",
     ]
+    like = "qp (daqp, weighted)"
+    if like in res["raw"]:
+        t = median_us(res["raw"][like])
+        lines += [
+            f"The like-for-like step, qpcom's {like} raw step (one QP weighing the levels, "
+            f"the problem Pink poses): {t:.0f} µs, {t / base:.2f} x {base_name}'s. The "
+            "prioritized routes solve one QP per level, each in the null space of the "
+            "levels above (an SVD per level) and certified.",
+            "",
+        ]
 
     # Per solver.
     lines += [

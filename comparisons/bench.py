@@ -293,13 +293,6 @@ def bench_border(repeat: int, steps: int = 100, approach_steps: int = 200) -> di
     routes = [r for r in QP_ROUTES if r in installed_backends()]
     for r in routes:
         fns[f"qp {r}"] = solve_with(f"qp {r}", qb, steps, method="qp", backend=r)
-    # Two raw steps further along the border, where every method's raw steps wander
-    # (cic-active's first step from the converged posture happens to be 3e-14, the
-    # exact one 2e-12): the same start for all, the same driver work per step.
-    q2 = qpcom.solve(m, tasks, qb, "qp", tol=0.0, max_iters=2, finish=None).q
-    fns["cic-active further"] = solve_with("cic-active further", q2, steps)
-    for r in routes:
-        fns[f"qp {r} further"] = solve_with(f"qp {r} further", q2, steps, method="qp", backend=r)
     t = interleaved(fns, repeat)
     return {
         "times": t,
@@ -334,14 +327,11 @@ def report_border(b: dict, repeat: int) -> None:
         (f"cic-active, approach from the zero posture ({b['approach_steps']} steps)",
          "cic-active approach"),
     ] + [(f"qp {r}, at the border ({b['steps']} steps)", f"qp {r}") for r in b["routes"]]  # fmt: skip
-    rows += [("cic-active, two raw qp steps further along the border", "cic-active further")]
-    rows += [(f"qp {r}, from there", f"qp {r} further") for r in b["routes"]]
     for label, key in rows:
         wall, cpu = t[key]
         run = runs.get(key)
         passes = "1 (1)" if run is None else f"{np.median(run.passes):g} ({run.passes.max()})"
-        ref = t["cic-active further"][0] if key.endswith("further") else cic
-        vs_cic = "" if key == "bare" else f"{wall / ref:.2f}"
+        vs_cic = "" if key == "bare" else f"{wall / cic:.2f}"
         if key in targets:
             vs_cic += f" (≤ {targets[key]})"
         out(
@@ -354,11 +344,10 @@ def report_border(b: dict, repeat: int) -> None:
         if qp is None
         else f" Over the {b['steps']} raw qp steps the posture moves by "
         f"{np.abs(qp.q - runs['cic-active border'].q).max():.1e} rad (largest joint) from "
-        "where the cic-active steps leave it: raw Gauss-Newton steps wander along this "
-        "singular border (SPEC 2) once a step is not exactly zero, and the driver's "
-        "backtracking then evaluates the merit several times a step. From two raw steps "
-        "further (the last rows, ratios to the cic-active row there) every method's steps "
-        "wander alike. The QP step alone, on the same border problems, is "
+        "where the cic-active steps leave it: a box level's exact solve is the CIC "
+        "kernel's damped pseudo-inverse, so at the border both take the same steps (a "
+        "primal solve's rounding made raw QP steps wander along this singular border, "
+        "SPEC 2, before qpcom 0.3.1). The QP step alone, on the same border problems, is "
         "comparisons/bench_qp.py's."
     )
     out(

@@ -377,7 +377,8 @@ def _held_step(
         out = None
         if not free.any():
             break
-    directions: list[tuple[str, np.ndarray, float]] = []
+    # (the gradient direction, the last resort, is built only when it is tried)
+    directions: list[tuple[str, np.ndarray | None, float]] = []
     if out is not None:
         lam, w_min = out[1], out[2]
         # The largest α <= 1 inside the box: the joint that blocks stops on its bound
@@ -390,13 +391,14 @@ def _held_step(
         if alpha_max < 1.0:
             directions.append(("arc", d, 1.0))
     if not escape:
-        directions.append(("gradient", _gradient_direction(g, A, c, free0), 1.0))
+        directions.append(("gradient", None, 1.0))
     mu = PENALTY_FACTOR * max(
         float(np.abs(lam).max(initial=0.0)), float(np.abs(lam0).max(initial=0.0))
     )
     f0 = 0.5 * float(errors[-1].dot(errors[-1]))
     caps = held.caps(c, slices, norms, hold)
-    for name, d, alpha0 in directions:
+    for name, direction, alpha0 in directions:
+        d = _gradient_direction(g, A, c, free0) if direction is None else direction
         if not np.count_nonzero(d):
             continue
         found = _search(model, levels[-1], held, q, g, c, d, alpha0, f0, mu, caps, lower,

@@ -39,7 +39,7 @@ from qpcom.errors import InvalidInputError, QpcomWarning, UnknownNameError
 from qpcom.methods import METHODS, StepSolver, step_solver
 from qpcom.methods.newton import MAX_JOINTS as NEWTON_MAX_JOINTS
 from qpcom.methods.newton import escape_saddle, newton_direction_from, projected_search
-from qpcom.methods.sqp import stack_finish_step, stack_stationarity
+from qpcom.methods.sqp import classify_stack, stack_finish_step, stack_stationarity
 from qpcom.model import KinematicModel, check_model
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, stationarity_levels
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
@@ -353,9 +353,13 @@ def _drive(
             # Newton direction and its search (with tol = 0 and no finish, nothing).
             at_lo, at_hi = q <= lo_atol, q >= hi_atol
             grad = -errors[0].dot(jacobians[0])
+        classified = None  # a stack's levels classified at q, for the test and the step
         if tol > 0:
             if single:
                 stat = gradient_stationarity(grad, at_lo, at_hi)
+            elif newton_ok:
+                classified = classify_stack(model, levels, q, frames, errors, jacobians, tol)
+                stat = max(classified.stationarity)
             else:
                 stat = max(stack_levels_stationarity(jacobians, errors, q))
         if tol > 0 and stat <= tol:
@@ -369,7 +373,8 @@ def _drive(
                                                 lower, upper, LIMIT_ATOL)  # fmt: skip
                 else:
                     out = stack_finish_step(model, levels, q, frames, errors, jacobians, lower,
-                                            upper, tol, escape=True)  # fmt: skip
+                                            upper, tol, escape=True,
+                                            classified=classified)  # fmt: skip
                     escaped = None if out is None else out[0]
             if escaped is None:
                 status = Status.CONVERGED
@@ -402,7 +407,7 @@ def _drive(
             # The stack's finish (SQP on the manifold the higher levels hold), from the
             # first step on; where it finds no acceptable step, the method's own step.
             out = stack_finish_step(model, levels, q, frames, errors, jacobians, lower, upper,
-                                    tol)  # fmt: skip
+                                    tol, classified=classified)  # fmt: skip
             if out is not None:
                 accepted = out[0]
                 newton_steps += 1

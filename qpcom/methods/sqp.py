@@ -79,6 +79,8 @@ __all__ = [
     "higher_levels_satisfiable",
     "stack_sqp_step",
     "stack_finish_step",
+    "StackClassification",
+    "classify_stack",
     "stack_stationarity",
     "finish_loop",
 ]
@@ -597,6 +599,51 @@ def stack_sqp_step(
                       [False] * (K - 1), lower, upper, hold, atol, escape)  # fmt: skip
 
 
+@dataclass(frozen=True, slots=True)
+class StackClassification:
+    """How each level of a stack stands at a posture (:func:`classify_stack`).
+
+    Attributes
+    ----------
+    stationarity : per level, its lexicographic stationarity [task units²/rad]
+        (``inf`` below a level still moving).
+    optimal : per held level, whether it is held by its first-order optimality (not
+        satisfiable but stationary) instead of its target.
+    objective : the level a step minimises (the first neither satisfiable nor
+        stationary, else the last).
+    locked : (n,) joints at a limit that an unsatisfiable held level presses on.
+    """
+
+    stationarity: list[float]
+    optimal: list[bool]
+    objective: int
+    locked: np.ndarray
+
+
+def classify_stack(
+    model: KinematicModel,
+    levels: Sequence[Task],
+    q: np.ndarray,
+    frames: KinematicFrames,
+    errors: Sequence[np.ndarray],
+    jacobians: Sequence[np.ndarray],
+    tol: float,
+    atol: float = LIMIT_ATOL,
+) -> StackClassification:
+    """Classify the levels at ``q`` (SPEC section 7's lexicographic form; :func:`_classify`).
+
+    ``errors`` and ``jacobians`` are the tasks' at ``frames`` (a posture level's error as
+    the task gives it). The driver computes this once per step: the convergence test reads
+    :attr:`StackClassification.stationarity` and :func:`stack_finish_step` the rest.
+    """
+    _check_lengths(levels, errors, jacobians)
+    stats, optimal, objective, locked = _classify(
+        model, levels, q, frames, _unscaled(levels, errors), jacobians, model.lower,
+        model.upper, tol, atol
+    )  # fmt: skip
+    return StackClassification(stats, optimal, objective, locked)
+
+
 def _classify(
     model: KinematicModel,
     levels: Sequence[Task],
@@ -667,10 +714,9 @@ def stack_stationarity(
     ``inf``. A posture level is measured on its unscaled error ``rest - q``.
     """
     fr = model.frames(q)
-    errors = [_error(t, model, fr) for t in levels]
+    errors = [t.error(model, fr) for t in levels]
     jacobians = [t.jacobian(model, fr) for t in levels]
-    return _classify(model, levels, q, fr, errors, jacobians, model.lower, model.upper, tol,
-                     atol)[0]  # fmt: skip
+    return classify_stack(model, levels, q, fr, errors, jacobians, tol, atol).stationarity
 
 
 def stack_finish_step(
@@ -686,6 +732,7 @@ def stack_finish_step(
     *,
     atol: float = LIMIT_ATOL,
     escape: bool = False,
+    classified: StackClassification | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]] | None:
     """One step of the lexicographic finish, for satisfiable or unsatisfiable levels.
 
@@ -696,14 +743,19 @@ def stack_finish_step(
     is :func:`stack_sqp_step`.
 
     Parameters are those of :func:`stack_sqp_step`, plus ``tol``, the stationarity below
-    which an unsatisfiable level counts as minimised [task units²/rad]. The ``info`` of
-    the result also has ``objective`` (the index of the level minimised) and
+    which an unsatisfiable level counts as minimised [task units²/rad], and
+    ``classified``, the levels' :func:`classify_stack` at ``q`` when already computed
+    (with ``lower``, ``upper`` the model's limits and the same ``tol`` and ``atol``). The
+    ``info`` of the result also has ``objective`` (the index of the level minimised) and
     ``optimal`` (per held level, whether it is held by its optimality).
     """
     _check_lengths(levels, errors, jacobians)
     errors = _unscaled(levels, errors)
-    _, optimal, objective, locked = _classify(model, levels, q, frames, errors, jacobians,
-                                              lower, upper, tol, atol)  # fmt: skip
+    if classified is None:
+        _, optimal, objective, locked = _classify(model, levels, q, frames, errors, jacobians,
+                                                  lower, upper, tol, atol)  # fmt: skip
+    else:
+        optimal, objective, locked = classified.optimal, classified.objective, classified.locked
     k = objective + 1
     out = _held_step(model, levels[:k], q, frames, errors[:k], jacobians[:k], optimal, lower,
                      upper, HOLD_RTOL * model.reach, atol, escape, locked)  # fmt: skip

@@ -44,6 +44,7 @@ from qpcom.harness.spatial import (
     spatial_markdown,
 )
 from qpcom.region.spatial import (
+    GROUND_STARTS,
     HELD_ATOL,
     LP_STATIONARY_TOL,
     convex_hull,
@@ -194,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--trace-starts",
         type=int,
-        default=1,
+        default=GROUND_STARTS,
         help="starts per goal of trace_ground (the neighbours' postures as seeds)",
     )
     ap.add_argument("--method", nargs="+", default=None)

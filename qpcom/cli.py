@@ -52,7 +52,7 @@ from qpcom.harness.tables import (
 )
 from qpcom.methods.qp.backends import DEFAULT_BACKEND, make_backend
 from qpcom.region.border import PROTOCOLS, moved_level
-from qpcom.region.spatial import GROUND_PROTOCOLS
+from qpcom.region.spatial import GROUND_PROTOCOLS, GROUND_STARTS
 from qpcom.robot import RobotModel
 from qpcom.scenarios import SCENARIOS, STANDING_SCENARIOS, scenario
 from qpcom.viz.figures import save_figures
@@ -255,7 +255,8 @@ def _register_compare(sub) -> None:
         default=None,
         metavar="K",
         help="starts per border goal: the protocol's and K-1 seeded postures on the held "
-        "manifold, the best stationary point kept (default 2 for a held stack, else 1)",
+        "manifold, the best stationary point kept (default 2 for a held stack, 3 for a "
+        "standing figure, else 1)",
     )
     p.add_argument(
         "--resolution",
@@ -403,7 +404,7 @@ def _run_compare_spatial(args: argparse.Namespace, names: list[str]) -> int:
             radius=args.radius,
             inside=args.inside,
             protocol=protocols[0],
-            starts=1 if args.starts is None else args.starts,
+            starts=GROUND_STARTS if args.starts is None else args.starts,
             seed=args.seed,
             progress=None if args.quiet else sys.stderr,
             **options,

@@ -174,7 +174,7 @@ def test_human_standing_reaches_an_inside_goal():
 def test_starts_seed_each_goal_with_its_neighbours_postures(talos):
     """More starts never keep a worse point, and on Talos's far goals they find better ones."""
     G = ground_goals(talos, 6)
-    one = trace_ground(talos, G)
+    one = trace_ground(talos, G, starts=1)
     three = trace_ground(talos, G, starts=3)
     tie = START_TIE_RTOL * talos.model.reach
     for a, b in zip(one, three):

@@ -32,6 +32,7 @@ from qpcom.errors import InvalidInputError
 from qpcom.harness.tables import environment, environment_markdown, json_text
 from qpcom.methods.qp.backends import FAST_PATHS, installed_backends
 from qpcom.region.spatial import (
+    GROUND_STARTS,
     HELD_ATOL,
     LP_STATIONARY_TOL,
     GroundMeasures,
@@ -238,7 +239,7 @@ def compare_spatial(
     inside: int = 0,
     inside_radius: float = INSIDE_RADIUS,
     protocol: str = "radial",
-    starts: int = 1,
+    starts: int = GROUND_STARTS,
     reference_starts: int = 4,
     seed: int = 0,
     reference_cache: str | Path | None = None,
@@ -256,7 +257,7 @@ def compare_spatial(
     inside : goals on the inside circle (0: none); inside_radius [m].
     protocol : ``"radial"`` or ``"continuation"`` (:func:`~qpcom.region.spatial.trace_ground`).
     starts : starts per goal of :func:`~qpcom.region.spatial.trace_ground` (neighbours'
-        postures as seeds).
+        postures as seeds; default :data:`~qpcom.region.spatial.GROUND_STARTS`).
     reference_starts, seed : the reference's starts per goal and their seed.
     reference_cache : a JSON file keeping the references between runs (read if it holds
         this scenario, goal set, starts and seed with the same goals and start

@@ -58,6 +58,7 @@ from qpcom.validation import as_float_array, check_finite_vector, check_int, che
 
 __all__ = [
     "GROUND_PROTOCOLS",
+    "GROUND_STARTS",
     "HELD_ATOL",
     "LP_STATIONARY_TOL",
     "GroundPoint",
@@ -77,6 +78,11 @@ __all__ = [
 
 GROUND_PROTOCOLS = ("radial", "continuation")
 """Protocols of :func:`trace_ground`."""
+GROUND_STARTS = 3
+"""Starts per goal of :func:`trace_ground` by default: the protocol's and the final postures
+of the two neighbouring goals. A standing stack has many stationary points (different
+joints on their limits); the neighbours' postures lead out of the poorer ones
+(docs/spatial.md, "Local optima", measures how many)."""
 HELD_ATOL = 1e-9
 """A held frame holds when its pose error ``|log6|`` is at most this [m, rad] (issue 13)."""
 LP_STATIONARY_TOL = 1e-7
@@ -205,7 +211,7 @@ def trace_ground(
     K: int = 16,
     radius: float = 1.0,
     protocol: str = "radial",
-    starts: int = 1,
+    starts: int = GROUND_STARTS,
     **options: Any,
 ) -> list[GroundPoint]:
     """Solve the scenario's stack for ground goals of the CoM, one :class:`GroundPoint` each.
@@ -227,7 +233,8 @@ def trace_ground(
         ``"radial"`` (every goal from ``scenario.q0``) or ``"continuation"`` (each from
         the previous final configuration).
     starts : int
-        Starts per goal (default 1). With ``starts > 1``, every goal is solved again from
+        Starts per goal (default :data:`GROUND_STARTS`; 1: the protocol's start only).
+        With ``starts > 1``, every goal is solved again from
         the final configurations of the ``starts - 1`` goals nearest to it in the list (``i ± 1``,
         ``i ± 2``, ...: neighbours on the goal circle), taken as they stand after the
         goals before it were improved; a converged solve whose soles stay held and whose

@@ -24,9 +24,16 @@ Task Jacobians are taken in the chart: ``∂(·)/∂x = J(q) · dIntegrate(q_a, 
 ``J(q)`` is Pinocchio's Jacobian on the tangent space at ``q``; the second factor is the
 identity except on the blocks of non-vector-space joints.
 
-Second derivatives (the curvature terms the second-order finish uses) are the central
-differences of these exact Jacobians, ``Σ_d r_d ∂²x_d/∂x∂x ≈ (∂/∂x)(Jᵀ r)``, with steps
-``h = 1e-4`` (:data:`CURVATURE_STEP`; docs/spatial.md gives the measured error).
+Second derivatives (the curvature terms ``Σ_d r_d ∂²x_d/∂x∂x`` the second-order finish
+uses) are analytic in the joints: with ``(v_k, ω_k)`` the world twist of coordinate ``k``
+(Pinocchio's ``data.J``), a point ``p`` moved by coordinates ``l`` upstream of ``k`` has
+``∂J_p,k/∂q_l = ω_l × J_p,k`` (``k`` upstream of ``l``: ``ω_k × J_p,l``), so the CoM's
+is one product of the angular Jacobian with ``J_G × r``; a ``LOCAL`` frame Jacobian's
+column ``k`` changes only with coordinates ``l`` below it, by ``ad(J_k) J_l``. Two
+six-dimensional factors have no derivative in Pinocchio and are differentiated by
+Richardson-extrapolated central differences (:data:`TANGENT_STEP`; no kinematics, about
+1e-13): the pose error's ``Jlog6(X) Ad(X⁻¹)`` along the six twists of ``X``, and the
+chart's ``dIntegrate`` on the blocks of the non-vector-space joints.
 
 Pinocchio is the optional extra ``robots`` (``pip install "qpcom[robots]"``); it is
 imported when a :class:`RobotModel` is first built.
@@ -35,8 +42,9 @@ imported when a :class:`RobotModel` is first built.
 from __future__ import annotations
 
 import copy
+import functools
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -60,12 +68,33 @@ QUATERNION_ATOL = 1e-9
 """How far from unit norm a configuration's quaternions may be before it is refused."""
 REANCHOR_ANGLE = 0.5 * np.pi
 """A solve whose start is turned farther than this from the anchor [rad] re-anchors."""
-CURVATURE_STEP = 1e-4
-"""Relative step of the central differences of the Jacobians (second derivatives).
+TANGENT_STEP = 1e-2
+"""Step ``h`` of the differences of the six-dimensional factors (second derivatives).
 
-The error is ``h² |J‴| / 6`` (truncation) plus ``δ / h`` (the Jacobians' own rounding
-``δ``, well above ``ε |J|`` after a kinematic chain): ``1e-4`` balances the two on the
-standing figures, where ``ε^{1/3}`` left the rounding term 20 to 50 times larger."""
+``f'(0) ≈ [32 D(h) - 5 D(2h) + D(4h)/8] / (45 h)``, ``D(s) = f(s) - f(-s)``: the sixth-order
+Richardson extrapolation of central differences, truncation ``~h⁶ |f⁽⁷⁾|`` and rounding
+``~ε/h``; measured within 1e-13 of the exact derivative of ``Jlog6(X) Ad(X⁻¹)``."""
+ROUGH_ANGLE = 5e-3
+"""Pinocchio 4.1's ``Jlog6`` and ``Jexp6`` lose accuracy to cancellation at rotation
+angles from about 1e-4 rad up to this [rad] (``Jlog6`` up to 1e-5 with a metre of
+translation, ``Jexp6`` up to 2e-8): the differences' perturbed rotations stay out of
+that range (:func:`_clear_step`)."""
+_RICHARDSON = ((1.0, 32.0 / 45.0), (2.0, -5.0 / 45.0), (4.0, 1.0 / 360.0))
+"""``(s / h, weight · h)`` of :data:`TANGENT_STEP`'s extrapolation, on ``f(s) - f(-s)``."""
+
+
+def _clear_step(angle: float) -> float:
+    """Return the differences' step ``h`` for a rotation of ``angle`` [rad] from the identity.
+
+    A perturbation by ``s`` about an axis gives a rotation between ``|angle - s|`` and
+    ``angle + s``; with ``s`` in ``{h, 2h, 4h}`` all of them stay above
+    :data:`ROUGH_ANGLE` (or the perturbed angle below ``angle``): ``h`` is
+    :data:`TANGENT_STEP`, raised past ``angle + ROUGH_ANGLE`` for small angles and
+    lowered to ``(angle - ROUGH_ANGLE) / 4`` between.
+    """
+    if angle <= 3.0 * ROUGH_ANGLE:
+        return max(TANGENT_STEP, angle + ROUGH_ANGLE)
+    return min(TANGENT_STEP, (angle - ROUGH_ANGLE) / 4.0)
 
 
 def load_pinocchio() -> Any:
@@ -162,6 +191,23 @@ class RobotModel:
             (m.joints[j].idx_v, m.joints[j].idx_v + m.joints[j].nv)
             for j in range(1, m.njoints)
             if m.joints[j].nq != m.joints[j].nv
+        ]
+        # upstream[l, k]: coordinate l belongs to a joint supporting coordinate k's joint
+        # (its own included); same_joint[l, k]: both of one joint. The second derivatives'
+        # sparsity (RobotFrames.com_curvature).
+        upstream = np.zeros((self.nv, self.nv), dtype=bool)
+        same_joint = np.zeros((self.nv, self.nv), dtype=bool)
+        for j in range(1, m.njoints):
+            own = slice(m.joints[j].idx_v, m.joints[j].idx_v + m.joints[j].nv)
+            same_joint[own, own] = True
+            k = j
+            while k > 0:
+                upstream[m.joints[k].idx_v : m.joints[k].idx_v + m.joints[k].nv, own] = True
+                k = int(m.parents[k])
+        self._upstream, self._same_joint = upstream, same_joint
+        self._below = upstream & ~same_joint  # l strictly upstream of k
+        self._curved_kinds = [
+            m.joints[j].shortname() for j in range(1, m.njoints) if m.joints[j].nq != m.joints[j].nv
         ]
         # The rotation coordinates of the chart's curved joints (its edge is a turn of π).
         self._rotations: list[slice] = []
@@ -506,6 +552,83 @@ def _reduced(pin: Any, model: Any, locked: Sequence[str], reference: Any) -> Any
     return pin.buildReducedModel(model, ids, q)
 
 
+_SKEW3 = np.zeros((3, 3, 3))
+for _c, (_i, _j) in enumerate(((1, 2), (2, 0), (0, 1))):
+    _SKEW3[_c, _j, _i], _SKEW3[_c, _i, _j] = 1.0, -1.0
+_BRACKET6 = np.zeros((6, 6, 6))
+_BRACKET6[:3, :3, 3:] = _BRACKET6[:3, 3:, :3] = -_SKEW3
+_BRACKET6[3:, 3:, 3:] = -_SKEW3
+_SKEW = _SKEW3.reshape(3, 9)
+"""``[v]× = (v @ _SKEW).reshape(3, 3)`` (``[v]× u = v × u``)."""
+_BRACKET = _BRACKET6.reshape(6, 36)
+"""``ρ · ad(a) b = aᵀ Q b`` with ``Q = (ρ @ _BRACKET).reshape(6, 6)``, twists linear first."""
+
+
+@functools.lru_cache(maxsize=16)
+def _stencil(n: int, affine: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return the steps (K, n) and weights (n, K) of a derivative by differences.
+
+    ``Σ_k weights[i, k] f(x + steps[k]) ≈ ∂f/∂x_i``: the extrapolation of
+    :data:`_RICHARDSON` with step ``h``, except along the first ``affine`` coordinates,
+    where ``f`` is affine and one central difference of unit step is exact.
+    """
+    steps, weights = [], []
+    for i in range(n):
+        pairs = ((1.0, 0.5),) if i < affine else _RICHARDSON
+        hi = 1.0 if i < affine else h
+        for scale, w in pairs:
+            for sign in (1.0, -1.0):
+                step = np.zeros(n)
+                step[i] = sign * scale * hi
+                steps.append(step)
+                weights.append((i, sign * w / hi))
+    W = np.zeros((n, len(steps)))
+    for k, (i, w) in enumerate(weights):
+        W[i, k] = w
+    return np.array(steps), W
+
+
+def _block_chart(
+    pin: Any, robot: RobotModel, kind: str, a: int, b: int, x: np.ndarray
+) -> tuple[Any, int, float]:
+    """Return ``s ↦ dIntegrate(q_a, x + s)[a:b, a:b]`` on block ``[a, b)``, and its stencil.
+
+    The stencil: how many leading coordinates the block is affine in (a free flyer's
+    translation: ``Jexp6`` is affine in it) and the step (:func:`_clear_step` of the
+    block's rotation from the anchor).
+    """
+    if "FreeFlyer" in kind:
+        base = x[a:b].copy()
+        angle = float(np.linalg.norm(base[3:]))
+        return (lambda s: np.asarray(pin.Jexp6(base + s))), 3, _clear_step(angle)
+    arg = pin.ArgumentPosition.ARG1
+
+    def block(s: np.ndarray) -> np.ndarray:
+        z = x.copy()
+        z[a:b] += s
+        T = np.asarray(pin.dIntegrate(robot.model, robot.anchor, z, arg))
+        return T.reshape(robot.nv, robot.nv)[a:b, a:b]
+
+    angle = float(np.linalg.norm(x[a : a + 3])) if "Spherical" in kind else 0.0
+    return block, 0, _clear_step(angle)
+
+
+@functools.lru_cache(maxsize=16)
+def _twist_stencil(pin: Any, h: float) -> tuple[list, np.ndarray, np.ndarray]:
+    """Return the left translations of :meth:`RobotFrames.pose_curvature`'s differences.
+
+    ``steps``: the ``pinocchio.SE3`` ``E_k = exp(s_k)`` of :func:`_stencil`'s steps
+    (step ``h``) over the six twist coordinates (``F`` is affine along the three
+    translations: the rotation stays, ``log6``'s linear part is affine in the
+    translation); ``adjoints`` (K, 6, 6): ``Ad(E_k⁻¹)`` (``Ad((E X)⁻¹) = Ad(X⁻¹) Ad(E⁻¹)``);
+    ``weights`` (6, K): ``Σ_k weights[b, k] f(E_k X) ≈ ∂f(exp(t e_b) X)/∂t``.
+    """
+    twists, weights = _stencil(6, 3, h)
+    steps = [pin.exp6(pin.Motion(t)) for t in twists]
+    adjoints = np.array([np.asarray(E.inverse().action, dtype=float) for E in steps])
+    return steps, adjoints, weights
+
+
 REFERENCES = {"local": "LOCAL", "world-aligned": "LOCAL_WORLD_ALIGNED"}
 """The reference frames a frame Jacobian may be expressed in, by qpcom's name."""
 
@@ -527,7 +650,18 @@ class RobotFrames:
     com_jacobian : (3, nv) CoM Jacobian in chart coordinates.
     """
 
-    __slots__ = ("robot", "q", "configuration", "_com", "_jcom", "_poses", "_local", "_stencil")
+    __slots__ = (
+        "robot",
+        "q",
+        "configuration",
+        "_com",
+        "_jcom",
+        "_poses",
+        "_local",
+        "_chart",
+        "_omega",
+        "_slopes",
+    )
 
     def __init__(self, robot: RobotModel, q: np.ndarray):
         self.robot = robot
@@ -537,7 +671,9 @@ class RobotFrames:
         self._jcom: np.ndarray | None = None
         self._poses: dict[int, Any] = {}
         self._local: dict[int, np.ndarray] = {}
-        self._stencil: list | None = None
+        self._chart: list[np.ndarray] | None = None  # dIntegrate's curved blocks
+        self._omega: np.ndarray | None = None  # (3, nv) world angular Jacobian, chart
+        self._slopes: list[tuple[np.ndarray, np.ndarray]] | None = None  # (T⁻ᵀ, ∂T/∂x)
 
     def _sync(self, level: int) -> Any:
         """Make the model's data hold this posture up to ``level``; return the data."""
@@ -577,11 +713,9 @@ class RobotFrames:
             return
         J = np.vstack(blocks) if len(blocks) > 1 else blocks[0]
         if r._curved_blocks:
-            T = np.asarray(pin.dIntegrate(m, r.anchor, self.q, pin.ArgumentPosition.ARG1))
-            T = T.reshape(m.nv, m.nv)
             J = J.copy() if len(blocks) == 1 else J
-            for a, b in r._curved_blocks:
-                J[:, a:b] = J[:, a:b] @ T[a:b, a:b]
+            for (a, b), T in zip(r._curved_blocks, self._chart_blocks()):
+                J[:, a:b] = J[:, a:b] @ T
         i = 0
         if self._jcom is None:
             self._jcom, i = J[:3], 3
@@ -650,28 +784,131 @@ class RobotFrames:
         factor = np.asarray(pin.Jlog6(X), dtype=float) @ np.asarray(X.inverse().action)
         return factor @ self.frame_jacobian(fid, "local")
 
-    def curvature(self, jacobian: Callable[[RobotFrames], np.ndarray], r: np.ndarray) -> np.ndarray:
-        """Return ``Σ_d r_d ∂²x_d/∂x∂x`` (nv, nv) by central differences of ``jacobian``.
+    # -------------------------------------------------------------- second derivatives
+    def _chart_blocks(self) -> list[np.ndarray]:
+        """Return ``dIntegrate(q_a, x)`` on each curved block (the chart's Jacobian there)."""
+        if self._chart is None:
+            r = self.robot
+            pin = r._pin
+            T = np.asarray(pin.dIntegrate(r.model, r.anchor, self.q, pin.ArgumentPosition.ARG1))
+            T = T.reshape(r.nv, r.nv)
+            self._chart = [T[a:b, a:b].copy() for a, b in r._curved_blocks]
+        return self._chart
 
-        ``jacobian(frames)`` is the exact chart Jacobian (m, nv) of the task value ``x``;
-        the result is the symmetric part of ``∂(Jᵀ r)/∂x`` with steps
-        ``CURVATURE_STEP · max(1, |x_i|)``. The perturbed postures are kept, with what
-        they computed, for the next task's curvature at this posture.
+    def _chart_slopes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Return, per curved block ``[a, b)`` with chart block ``T``: ``(T⁻ᵀ, D)``.
+
+        ``D[k] = ∂T/∂x_{a+k}`` (n, n, n): differences (:func:`_block_chart`) of the
+        block's ``dIntegrate`` along its own coordinates (``Jexp6`` for a free flyer;
+        a one-coordinate block, a continuous joint, has ``T = 1``); the chart's Jacobian
+        is constant elsewhere.
         """
-        if self._stencil is None:
-            robot, x, stencil = self.robot, self.q, []
-            for i in range(x.shape[0]):
-                h = CURVATURE_STEP * max(1.0, abs(float(x[i])))
-                xp, xm = x.copy(), x.copy()
-                xp[i] += h
-                xm[i] -= h
-                stencil.append((h, RobotFrames(robot, xp), RobotFrames(robot, xm)))
-            self._stencil = stencil
-        n = self.q.shape[0]
-        H = np.empty((n, n))
-        for i, (h, fp, fm) in enumerate(self._stencil):
-            H[:, i] = (jacobian(fp) - jacobian(fm)).T @ r / (2.0 * h)
+        if self._slopes is None:
+            r = self.robot
+            pin = r._pin
+            slopes = []
+            for (a, b), kind, T in zip(r._curved_blocks, r._curved_kinds, self._chart_blocks()):
+                n = b - a
+                D = np.zeros((n, n, n))  # a continuous joint's T = 1
+                if n > 1:
+                    block, affine, h = _block_chart(pin, r, kind, a, b, self.q)
+                    steps, weights = _stencil(n, affine, h)
+                    values = np.array([block(step) for step in steps]).reshape(len(steps), -1)
+                    D = (weights @ values).reshape(n, n, n)
+                slopes.append((np.linalg.inv(T).T, D))
+            self._slopes = slopes
+        return self._slopes
+
+    def _with_chart_term(self, H: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+        """Add the chart's own curvature to ``H`` (n, n) and return its symmetric part.
+
+        ``H`` is ``Tᵀ (∂J/∂q) T`` (the task's tangent-space Jacobian ``J`` differentiated
+        along the chart's Jacobian ``T``); the second derivative in the chart adds
+        ``Σ_a g_a ∂T_a·/∂x`` with ``g = J_tangentᵀ r`` (``gradient`` is ``Tᵀ g``, the
+        chart's ``(J T)ᵀ r``), only on the curved blocks.
+        """
+        r = self.robot
+        for (a, b), (T_inv_t, D) in zip(r._curved_blocks, self._chart_slopes()):
+            H[a:b, a:b] += (T_inv_t @ gradient[a:b] @ D).T
         return 0.5 * (H + H.T)
+
+    @property
+    def world_angular(self) -> np.ndarray:
+        """(3, nv) angular rows of the world Jacobian in chart coordinates [rad per unit].
+
+        Column ``k``: the angular velocity ``ω_k`` of the bodies coordinate ``k`` moves
+        (zero where a coordinate is translational).
+        """
+        if self._omega is None:
+            r = self.robot
+            data = self._sync(2)
+            W = np.array(data.J, dtype=float).reshape(6, r.nv)[3:]
+            for (a, b), T in zip(r._curved_blocks, self._chart_blocks()):
+                W[:, a:b] = W[:, a:b] @ T
+            self._omega = W
+        return self._omega
+
+    def _point_curvature(self, omega: np.ndarray, Jp: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Return ``Σ_d w_d ∂²p_d/∂x∂x`` (n, n) of a point with chart Jacobian ``Jp`` (3, n).
+
+        ``∂J_p,k/∂q_l = ω_l × J_p,k`` for ``l`` upstream of ``k`` (its own joint included)
+        and ``ω_k × J_p,l`` for ``k`` strictly upstream of ``l``: with
+        ``A[l, k] = ω_l · (J_p,k × w)`` and ``C = A`` on the upstream pairs (zero
+        elsewhere), ``H = C + Cᵀ - A ∘ same_joint``. ``omega`` (3, n) are the
+        coordinates' angular velocities (world axes); ``Jp`` may be a mass-weighted sum of
+        points (the CoM: summed over a subtree, the same ``ω_l × J_p,k`` holds).
+        """
+        r = self.robot
+        A = (omega.T @ (w @ _SKEW).reshape(3, 3).T) @ Jp  # A[l, k] = ω_l · (J_p,k × w)
+        C = np.where(r._upstream, A, 0.0)
+        H = C + C.T - np.where(r._same_joint, A, 0.0)
+        return self._with_chart_term(H, Jp.T @ w)
+
+    def com_curvature(self, w: np.ndarray) -> np.ndarray:
+        """Return ``Σ_d w_d ∂²G_d/∂x∂x`` (nv, nv) [m per chart unit²], ``w`` (3,) on x, y, z.
+
+        Analytic (:meth:`_point_curvature` on the CoM Jacobian: ``J_G,k`` is the velocity
+        of coordinate ``k``'s subtree CoM times its mass share, so the bodies' sum is one
+        product), plus the chart's term; symmetric.
+        """
+        return self._point_curvature(self.world_angular, self.com_jacobian, w)
+
+    def point_curvature(self, fid: int, w: np.ndarray) -> np.ndarray:
+        """Return ``Σ_d w_d ∂²p_d/∂x∂x`` (nv, nv) for frame ``fid``'s origin ``p``, ``w`` (3,).
+
+        World axes (the rows of the ``"world-aligned"`` Jacobian); analytic as
+        :meth:`com_curvature`.
+        """
+        J = self.frame_jacobian(fid, "world-aligned")
+        return self._point_curvature(J[3:], J[:3], w)
+
+    def pose_curvature(self, fid: int, target: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Return ``Σ_d w_d ∂J_d/∂x`` (nv, nv) of ``J = F(X) J_local`` (:meth:`pose_jacobian`).
+
+        ``X = M⁻¹ M*``, ``F = Jlog6(X) Ad(X⁻¹)``; ``w`` (6,) weighs the rows of ``J`` (the
+        curvature of ``-w · log6(X)``). Moving coordinate ``l`` turns ``X`` by
+        ``exp(-t J_local,l)`` on the left, so
+
+            H = -J_localᵀ Pᵀ J_local + Σ_{k below l} ρ · ad(J_local,k) J_local,l,
+
+        with ``P[b] = wᵀ ∂F(exp(t e_b) X)/∂t`` (differences along the six twists ``e_b``,
+        step :func:`_clear_step` of ``X``'s angle) and ``ρ = Fᵀ w`` (a ``LOCAL``
+        Jacobian's column ``k`` changes only with coordinates ``l`` below it, by
+        ``ad(J_k) J_l``); plus the chart's term; symmetric.
+        """
+        pin = self.robot._pin
+        X = self.placement(fid).actInv(pin.SE3(target))
+        ad_inv = np.asarray(X.inverse().action)
+        F = np.asarray(pin.Jlog6(X), dtype=float) @ ad_inv
+        angle = float(np.linalg.norm(pin.log3(X.rotation)))
+        steps, adjoints, weights = _twist_stencil(pin, _clear_step(angle))
+        logs = np.array([pin.Jlog6(E * X) for E in steps])  # (K, 6, 6)
+        P = weights @ np.einsum("kc,kcd->kd", (w @ logs) @ ad_inv, adjoints)
+        J = self.frame_jacobian(fid, "local")
+        rho = F.T @ w
+        Q = (rho @ _BRACKET).reshape(6, 6)  # ρ · ad(J_k) J_l = J_kᵀ Q J_l
+        H = np.where(self.robot._below, J.T @ (Q @ J), 0.0) - J.T @ (P.T @ J)
+        return self._with_chart_term(H, J.T @ rho)
 
     def __repr__(self) -> str:
         """Short description with the CoM."""

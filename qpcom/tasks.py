@@ -199,7 +199,9 @@ class CoMTask(Task):
         """Return ``sum_d r_d ∂²G_d/∂q∂q`` over the task's axes (n, n) [length/rad²]."""
         rows = self._indices(model)
         if isinstance(frames, RobotFrames):
-            return frames.curvature(lambda fr: fr.com_jacobian[rows], r)
+            weights = np.zeros(3)
+            weights[rows] = r
+            return frames.com_curvature(weights)
         if rows is not None:
             full = np.zeros(2)
             full[rows] = r
@@ -407,8 +409,15 @@ class FrameTask(Task):
         return frames.pose_jacobian(fid, self.target)
 
     def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray:
-        """Return ``Σ_d r_d ∂²x_d/∂q∂q`` (n, n) by central differences of :meth:`jacobian`."""
-        return frames.curvature(lambda fr: self.jacobian(model, fr), r)
+        """Return ``Σ_d r_d ∂J_d/∂q`` (n, n), symmetric, of :meth:`jacobian`'s rows.
+
+        Pose form: :meth:`~qpcom.robot.RobotFrames.pose_curvature`; position form:
+        :meth:`~qpcom.robot.RobotFrames.point_curvature` (the origin's Hessian).
+        """
+        fid = model.frame_id(self.frame)
+        if self.position_only:
+            return frames.point_curvature(fid, r)
+        return frames.pose_curvature(fid, self.target, r)
 
     def retarget(self, target: Any) -> FrameTask:
         """Return the same task with another target pose or position."""

@@ -110,6 +110,20 @@ BROWSER_CORNER_PX = 12
 # eps|J|/h ~ 2e-12, truncation h²|J'''| ~ 1e-8).
 HESSIAN_FD_STEP = 1e-4
 HESSIAN_FD_ATOL = 1e-6
+# The analytic curvatures of the spatial tasks (tests/test_robot_hessians.py) against a
+# sixth-order Richardson extrapolation of central differences of the exact Jacobians
+# (steps 1e-2, 2e-2, 4e-2: truncation ~h⁶|J⁽⁷⁾|, rounding ~δ/h with δ the Jacobians' own
+# rounding; wide enough to step over the rotation angles, 1e-4 to 3e-3 rad, where
+# Pinocchio's Jexp6 and Jlog6 lose up to 2e-8 and 1e-5), relative to max(1, |H|): measured <= 2e-13 on Talos and the
+# human (start, turned bases, far targets).
+HESSIAN_RICHARDSON_STEP = 1e-2
+HESSIAN_RICHARDSON_ATOL = 2e-12
+# ... and against the library's former curvature, central differences with steps
+# 1e-4 max(1, |x_i|): measured <= 1.7e-9 relative, that stencil's own error (the
+# Jacobians' rounding over h, and the start's base rotations stepping into Pinocchio's
+# inaccurate angles); the issue asked for the same results to ~1e-9.
+HESSIAN_STENCIL_STEP = 1e-4
+HESSIAN_STENCIL_ATOL = 5e-9
 # Pink beside qpcom (comparisons/peers_spatial.py, issue 13 item 8). On an inside goal of
 # talos-standing Pink + DAQP stops (|v dt| <= 1e-8) with its CoM within 7.1e-7 m of the
 # goal (soft soles; 7e-17 hard): DAQP's own tolerances end the run, not the geometry.

@@ -1,0 +1,254 @@
+"""Exact second derivatives of the spatial tasks (issue 13 item 3): the analytic
+curvature of CoMTask and FrameTask on a RobotModel, against central differences of the
+exact chart Jacobians (the stencil the library used before, kept here as the oracle),
+a Richardson extrapolation of them, and the planar closed form on planar URDFs."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+pytest.importorskip("pinocchio")
+
+import qpcom  # noqa: E402
+from qpcom.kinematics import com_hessian_contracted  # noqa: E402
+from qpcom.robot import RobotModel  # noqa: E402
+from qpcom.tasks import CoMTask, FrameTask, Task, TaskGroup  # noqa: E402
+from qpcom.urdf import planar_urdf, tip_frame  # noqa: E402
+from tests.conftest import random_posture, random_tree  # noqa: E402
+from tests.tolerances import (  # noqa: E402
+    EXACT_ATOL,
+    HESSIAN_FD_ATOL,
+    HESSIAN_RICHARDSON_ATOL,
+    HESSIAN_RICHARDSON_STEP,
+    HESSIAN_STENCIL_ATOL,
+    HESSIAN_STENCIL_STEP,
+)
+
+SEEDS = st.integers(0, 2**32 - 1)
+
+
+@pytest.fixture(scope="module")
+def talos() -> qpcom.Scenario:
+    return qpcom.scenario("talos-standing")
+
+
+@pytest.fixture(scope="module")
+def human() -> qpcom.Scenario:
+    return qpcom.scenario("human-standing")
+
+
+# ---------------------------------------------------------------- the oracles
+
+
+def stencil(task: Task, robot: RobotModel, x: np.ndarray, r: np.ndarray, h) -> np.ndarray:
+    """``∂(Jᵀ r)/∂x`` (n, n) by central differences of the exact chart Jacobian, steps ``h``."""
+    steps = np.broadcast_to(h, x.shape)
+    cols = []
+    for i in range(x.shape[0]):
+        xp, xm = x.copy(), x.copy()
+        xp[i] += steps[i]
+        xm[i] -= steps[i]
+        dJ = task.jacobian(robot, robot.frames(xp)) - task.jacobian(robot, robot.frames(xm))
+        cols.append(dJ.T @ r / (2.0 * steps[i]))
+    return np.column_stack(cols)
+
+
+def old_stencil(task: Task, robot: RobotModel, x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The library's former curvature: symmetrised central differences, ``1e-4 max(1, |x_i|)``."""
+    G = stencil(task, robot, x, r, HESSIAN_STENCIL_STEP * np.maximum(1.0, np.abs(x)))
+    return 0.5 * (G + G.T)
+
+
+def richardson(task: Task, robot: RobotModel, x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Sixth-order Richardson extrapolation of :func:`stencil`, symmetrised.
+
+    Steps ``h, 2h, 4h`` with ``h = HESSIAN_RICHARDSON_STEP``: wide enough that the
+    perturbed base and frame rotations stay clear of the angles (1e-4 to 3e-3 rad) where
+    Pinocchio's ``Jexp6`` and ``Jlog6`` lose up to 2e-8 and 1e-5 (steps of 1e-3 and 5e-4 from the
+    anchor's base land there: their extrapolation is off by up to 6e-10 at the start).
+    """
+    h = HESSIAN_RICHARDSON_STEP
+    G1, G2, G4 = (stencil(task, robot, x, r, s * h) for s in (1.0, 2.0, 4.0))
+    G = (64.0 * G1 - 20.0 * G2 + G4) / 45.0
+    return 0.5 * (G + G.T)
+
+
+def check_against_oracles(
+    task: Task, robot: RobotModel, x: np.ndarray, r: Any, *, former: bool = True
+) -> None:
+    """Symmetric, within round-off of :func:`richardson` and (``former``) as before."""
+    H = np.asarray(task.curvature(robot, robot.frames(x), r))
+    assert H.shape == (robot.nv, robot.nv)
+    np.testing.assert_array_equal(H, H.T)
+    ref = richardson(task, robot, x, r)
+    scale = max(1.0, float(np.abs(ref).max()))
+    np.testing.assert_allclose(H, ref, rtol=0, atol=HESSIAN_RICHARDSON_ATOL * scale)
+    if former:
+        old = old_stencil(task, robot, x, r)
+        np.testing.assert_allclose(H, old, rtol=0, atol=HESSIAN_STENCIL_ATOL * scale)
+
+
+def turned_posture(rng: np.random.Generator, sc: qpcom.Scenario) -> np.ndarray:
+    """Chart coordinates in the box, near the start, the free-flyer base moved and turned."""
+    robot: Any = sc.model
+    x = robot.check_posture(sc.q0) + rng.normal(0.0, 0.1, robot.nv)
+    x[:3] += rng.uniform(-0.3, 0.3, 3)
+    x[3:6] = rng.uniform(-0.8, 0.8, 3)  # the base's rotation from the anchor [rad]
+    return np.clip(x, robot.lower, robot.upper)
+
+
+def spatial_tasks(sc: qpcom.Scenario, rng: np.random.Generator, x: np.ndarray) -> list[Task]:
+    """CoM on several axes, the first held frame's pose (target apart) and position."""
+    robot: Any = sc.model
+    frame = sc.tasks[0].frame
+    away = np.clip(x + rng.normal(0.0, 0.2, robot.nv), robot.lower, robot.upper)
+    target = robot.frame_pose(away, frame)
+    return [
+        CoMTask(np.zeros(2), axes="xy"),
+        CoMTask(np.zeros(3)),
+        CoMTask(np.zeros(1), axes="z"),
+        FrameTask(frame, target),
+        FrameTask(frame, sc.tasks[0].target),  # the scenario's own target
+        FrameTask(frame, target[:3, 3]),
+    ]
+
+
+# ---------------------------------------------------------------- standing figures
+
+
+@pytest.mark.parametrize("name", ["talos", "human"])
+@pytest.mark.parametrize("seed", [None, 1, 2, 3])
+def test_curvatures_match_the_jacobians_differences(request, name, seed):
+    """Every spatial task, at the start (seed None) and turned postures, r random."""
+    sc = request.getfixturevalue(name)
+    robot = sc.model
+    rng = np.random.default_rng(seed if seed is not None else 0)
+    x = robot.check_posture(sc.q0) if seed is None else turned_posture(rng, sc)
+    for task in spatial_tasks(sc, rng, x):
+        m = task.jacobian(robot, robot.frames(x)).shape[0]
+        check_against_oracles(task, robot, x, rng.normal(size=m))
+
+
+@settings(max_examples=6, deadline=None)
+@given(SEEDS)
+def test_hand_pose_curvature_human(human, seed):
+    """A frame far down a branch (the right hand), its target turned up to about 1 rad."""
+    robot = human.model
+    rng = np.random.default_rng(seed)
+    x = turned_posture(rng, human)
+    away = np.clip(x + rng.normal(0.0, 0.4, robot.nv), robot.lower, robot.upper)
+    task = FrameTask("right_hand", robot.frame_pose(away, "right_hand"))
+    check_against_oracles(task, robot, x, rng.normal(size=6))
+
+
+def test_group_curvature_is_the_members_sum(talos):
+    """The soles as one level: the members' curvatures with r split by rows."""
+    robot = talos.model
+    rng = np.random.default_rng(4)
+    x = turned_posture(rng, talos)
+    group = TaskGroup(tuple(talos.tasks[:2]))
+    r = rng.normal(size=12)
+    fr = robot.frames(x)
+    H = np.asarray(group.curvature(robot, fr, r))
+    parts = [
+        np.asarray(t.curvature(robot, fr, r[6 * i : 6 * i + 6])) for i, t in enumerate(group.tasks)
+    ]
+    np.testing.assert_allclose(H, parts[0] + parts[1], rtol=0, atol=EXACT_ATOL)
+    check_against_oracles(group, robot, x, r)
+
+
+def test_held_frame_curvature_from_values(human):
+    """A frame exactly at its target (X = 1, every held level at convergence): the
+    curvature equals the Hessian of -r·log6(M⁻¹M*) from its values alone."""
+    robot = human.model
+    rng = np.random.default_rng(9)
+    x = turned_posture(rng, human)
+    task = FrameTask("left_foot", robot.frame_pose(x, "left_foot"))
+    assert np.abs(task.error(robot, robot.frames(x))).max() <= EXACT_ATOL
+    r = rng.normal(size=6)
+    H = np.asarray(task.curvature(robot, robot.frames(x), r))
+    leg = [robot.names.index(f"left_{j}") for j in ("hip_Z", "hip_X", "hip_Y", "knee_Z")]
+    idx = np.array(list(range(6)) + leg)
+
+    def value(z_sub: np.ndarray) -> float:
+        z = x.copy()
+        z[idx] = z_sub
+        return float(-r @ task.error(robot, robot.frames(z)))
+
+    n, h = idx.shape[0], 1e-4
+    E = np.eye(n) * h
+    ref = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            ref[i, j] = (
+                value(x[idx] + E[i] + E[j])
+                - value(x[idx] + E[i] - E[j])
+                - value(x[idx] - E[i] + E[j])
+                + value(x[idx] - E[i] - E[j])
+            ) / (4 * h * h)
+    np.testing.assert_allclose(H[np.ix_(idx, idx)], ref, rtol=0, atol=HESSIAN_FD_ATOL)
+
+
+def test_curvature_does_not_disturb_the_frames(talos):
+    """Curvatures read the shared data; the frames' values and Jacobians stay as they were."""
+    robot = talos.model
+    x = turned_posture(np.random.default_rng(5), talos)
+    fr = robot.frames(x)
+    before = [t.jacobian(robot, fr).copy() for t in talos.tasks]
+    other = robot.frames(np.zeros(robot.nv))
+    assert other.com_jacobian.shape == (3, robot.nv)  # another posture takes the data
+    for t in talos.tasks:
+        t.curvature(robot, fr, np.ones(t.error(robot, fr).shape[0]))
+    fresh = robot.frames(x)
+    for t, J in zip(talos.tasks, before):
+        np.testing.assert_array_equal(t.jacobian(robot, fr), J)
+        np.testing.assert_array_equal(t.jacobian(robot, fresh), J)
+    H1 = talos.tasks[2].curvature(robot, fr, np.ones(2))
+    H2 = talos.tasks[2].curvature(robot, fresh, np.ones(2))
+    np.testing.assert_array_equal(H1, H2)
+
+
+# ---------------------------------------------------------------- planar URDFs (fixed base)
+
+
+def planar_robot(tree: qpcom.PlanarTree, folder) -> tuple[RobotModel, np.ndarray]:
+    path = folder / "planar.urdf"
+    path.write_text(planar_urdf(tree))
+    robot = RobotModel.from_urdf(str(path))
+    return robot, np.array([robot.names.index(n) for n in tree.names])
+
+
+@settings(max_examples=20, deadline=None)
+@given(SEEDS, st.integers(1, 9))
+def test_planar_urdf_com_hessian_is_the_planar_closed_form(tmp_path_factory, seed, n):
+    """Fixed base, revolute and continuous joints about z: the CoM's curvature equals
+    the planar model's ``com_hessian_contracted`` (no differences anywhere)."""
+    rng = np.random.default_rng(seed)
+    tree = random_tree(rng, n)
+    robot, perm = planar_robot(tree, tmp_path_factory.mktemp("urdf"))
+    q = random_posture(rng, tree)
+    free = np.isinf(tree.lower) & np.isinf(tree.upper)
+    x = np.zeros(robot.nv)
+    x[perm] = np.where(free, (q + np.pi) % (2 * np.pi) - np.pi, q)
+    r = rng.normal(size=2)
+    H = CoMTask(np.zeros(2), axes="xy").curvature(robot, robot.frames(x), r)
+    planar = com_hessian_contracted(tree, tree.frames(q), r)
+    np.testing.assert_allclose(H[np.ix_(perm, perm)], planar, rtol=0, atol=EXACT_ATOL)
+    # the tip: pose and position forms against the oracles
+    tip = tip_frame(tree)
+    # the target tilted 0.5 rad out of the plane: the pose error's rotation stays at 0.5
+    # rad or more, and the oracle's steps clear of the angles where Pinocchio's Jlog6 is
+    # rough (1e-4 to 3e-3 rad: up to 9e-6 off there)
+    away = robot.frame_pose(x + rng.normal(0.0, 0.3, robot.nv), tip)
+    c, s = np.cos(0.5), np.sin(0.5)
+    away[:3, :3] = away[:3, :3] @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    for task in (FrameTask(tip, away), FrameTask(tip, away[:3, 3])):
+        m = task.jacobian(robot, robot.frames(x)).shape[0]
+        # the former stencil's truncation grows with these chains' angles (steps up to
+        # 3e-4): 2e-8 off, so only the extrapolation judges here
+        check_against_oracles(task, robot, x, rng.normal(size=m), former=False)

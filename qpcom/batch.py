@@ -15,8 +15,9 @@ leading goal axis ``(K, ...)`` and the driver's per-goal decisions become masks:
   :func:`~qpcom.methods.cic.cic_step` in lock step, every goal making its own passes
   (the closed-form 2x2 damped pseudo-inverse vectorised): the CIC loop with per-goal
   "over range" flags and, for ``cic-active``, the release phase; for ``cic-active`` with
-  damping, the goals whose second pass shows a cascade go to the Newton passes on the
-  task-space dual and their exact line searches, row by row; then the commit with the
+  damping, the goals whose previous step's set holds joints off their bound, and those
+  whose second pass shows a cascade, go to the Newton passes on the task-space dual and
+  their exact line searches, row by row (``cic_step``'s rule); then the commit with the
   snap to the limits and the backtracking safeguard;
 * the escape from first-order maxima and saddles, goal by goal (rare).
 
@@ -237,9 +238,9 @@ def _line_minimum_rows(t, dt, s0, a1, lb, ub):
 def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
     """Row-wise :func:`~qpcom.methods.cic._dual_active_set` for M goals in lock step.
 
-    The same passes goal by goal: the first pass on the pattern ``lo`` / ``hi`` (M, n),
-    the start along ``-F(0)`` or at that pass's Newton point, then Newton passes on the
-    dual with the exact line search between them. Returns ``dq`` (M, n), ``passes`` (M,),
+    The same passes goal by goal: the first pass on the pattern ``lo`` / ``hi`` (M, n)
+    (its joints held at their bounds), then from that pass's Newton point Newton passes
+    on the dual with the exact line search between them. Returns ``dq`` (M, n), ``passes`` (M,),
     ``clamped`` (M, n) and ``failed`` (M,): the goals for which the kernel returned None
     (their ``dq`` and ``clamped`` unset; ``passes`` the passes it made).
     """
@@ -281,11 +282,6 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
             clamped[r] = hi[ok].astype(int) - lo[ok]
         return ok
 
-    def dual(rows, y0, y1, t):
-        c = np.minimum(np.maximum(t, lb[rows]), ub[rows])
-        return (0.5 * lam2 * (y0 * y0 + y1 * y1) - (d0[rows] * y0 + d1[rows] * y1)
-                + np.einsum("ij,ij->i", c, t - 0.5 * c))  # fmt: skip
-
     # The first pass: the guessed pattern solved (with no guess, the unconstrained step).
     rows = np.arange(M)
     passes[:] = 1
@@ -294,27 +290,9 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
     rows = rows[~settled(rows, t, lo, hi)]
     if not rows.size:
         return dq, passes, clamped, failed
+    # The search starts from the first pass's Newton point.
+    y0, y1, t = w0[rows], w1[rows], wt[rows]
     with np.errstate(divide="ignore", invalid="ignore"):
-        lbr, ubr = lb[rows], ub[rows]
-        j0, j1 = J0[rows], J1[rows]
-        t = np.zeros((rows.size, n))
-        c = np.minimum(np.maximum(t, lbr), ubr)
-        e0 = d0[rows] - np.einsum("ij,ij->i", j0, c)
-        e1 = d1[rows] - np.einsum("ij,ij->i", j1, c)
-        dt = e0[:, None] * j0 + e1[:, None] * j1
-        a0 = -(d0[rows] * e0 + d1[rows] * e1)
-        s0 = a0 + np.einsum("ij,ij->i", c, dt)
-        a1 = lam2 * (e0 * e0 + e1 * e1)
-        alpha = np.zeros(rows.size)
-        moving = a1 > 0.0  # elsewhere F(0) = 0
-        if moving.any():
-            m = moving
-            alpha[m] = _line_minimum_rows(t[m], dt[m], s0[m], a1[m], lbr[m], ubr[m])
-        y0, y1 = alpha * e0, alpha * e1
-        t = alpha[:, None] * dt
-        # The first pass's Newton point where φ is lower there.
-        b = np.flatnonzero(dual(rows, w0[rows], w1[rows], wt[rows]) < dual(rows, y0, y1, t))
-        y0[b], y1[b], t[b] = w0[rows[b]], w1[rows[b]], wt[rows[b]]
         limit = passes[rows] + 2 * n + 10
         while rows.size:
             over = passes[rows] >= limit
@@ -402,9 +380,10 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
     clamped set (``cic_step``'s array ``warm_start``). Every goal makes its own passes:
     the CIC loop, then for ``cic-active`` the release phase as a per-goal state machine
     (select the joint with the most favourable multiplier, re-solve, cut at the first
-    bound); for ``cic-active`` with damping, a goal with more than ``LOOP_CROSSINGS``
-    joints to change side after the second pass goes to the dual kernel
-    (:func:`_dual_takes_over`).
+    bound); for ``cic-active`` with damping, a goal whose previous step's set holds joints
+    off their bound starts with the dual kernel (:func:`_dual_batch`, the loop only where
+    it gives up), and a goal with more than ``LOOP_CROSSINGS`` joints to change side after
+    the loop's second pass goes to it (:func:`_dual_takes_over`).
     Returns ``dq`` (M, n), ``passes`` (M,) and ``clamped`` (M, n): the kernel's answer
     goal by goal, to rounding.
     """
@@ -439,7 +418,22 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
 
     passes = np.zeros(M, dtype=int)
     dq = np.zeros((M, n))
-    rows = np.arange(M)
+    eligible = np.ones(M, dtype=bool)  # for the switch at the second pass
+    if switch and guess is not None and warm is not None:
+        # A previous step's set with joints held off their bound: the dual kernel first.
+        glo = (warm == AT_LOWER) & (lb > -np.inf)
+        ghi = (warm == AT_UPPER) & (ub < np.inf)
+        b = np.where(glo, lb, np.where(ghi, ub, 0.0))
+        r = np.flatnonzero(guess & (np.count_nonzero(b, axis=1) > 0))
+        if r.size:
+            sdq, sp, sc, failed = _dual_batch(J0[r], J1[r], d0[r], d1[r], lb[r], ub[r], lam2,
+                                              rank_tol, glo[r], ghi[r])  # fmt: skip
+            passes[r] = sp
+            ok = r[~failed]
+            dq[ok], clamped[ok] = sdq[~failed], sc[~failed]
+            finished[ok] = True
+            eligible[r] = False
+    rows = np.flatnonzero(~finished)
     first_rows = None  # set after the first pass: the switch is tested at the second
     # The CIC loop proper, each goal until a pass flags nothing.
     while rows.size:
@@ -458,7 +452,8 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
         if switch and first_rows is not None:
             switch = False
             has &= ~_dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows,
-                                     viol, has, clamped, dq, passes, finished)  # fmt: skip
+                                     viol, has & eligible[rows], clamped, dq, passes,
+                                     finished)  # fmt: skip
         first_rows = rows
         if not has.any():
             break

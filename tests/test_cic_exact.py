@@ -20,8 +20,10 @@ from hypothesis import strategies as st
 from tolerances import CIC_KERNEL_ATOL, CLOSED_FORM_EPS_FACTOR, EXACT_ATOL
 
 import qpcom
+import qpcom.driver
 import qpcom.methods.cic as cic_module
 from qpcom.batch import _cic_batch
+from qpcom.methods import step_solver
 from qpcom.methods.cic import LOOP_CROSSINGS, MULTIPLIER_RTOL, CICStepSolver, cic_step
 from qpcom.problem import StepProblem
 
@@ -243,14 +245,24 @@ def test_step_solver_warm_start_from_the_previous_step(approach):
 
 def test_fall_back_to_the_loop(monkeypatch, approach):
     """Where the dual kernel gives up, the loop goes on from its second pass, the kernel's
-    passes added (an approach step: more than LOOP_CROSSINGS joints to change side)."""
+    passes added (an approach step: more than LOOP_CROSSINGS joints to change side); where
+    the kernel went first (a guess held off its bound), the loop takes the step from its
+    start, the kernel's passes added."""
     problem = approach[100]
     ref = cic_step(problem, "cic-active", True, "bounds", dual=False)
     assert cic_step(problem, "cic-active", True, "bounds").passes < ref.passes
+    # A previous step's set held off its bound: the kernel goes first, the loop after it.
+    previous = cic_step(approach[99], "cic-active", True, "bounds").clamped
+    held = previous != 0
+    assert np.any(np.where(previous < 0, problem.lb, problem.ub)[held] != 0.0)
+    ref_warm = cic_step(problem, "cic-active", True, previous, dual=False)
     monkeypatch.setattr(cic_module, "_dual_active_set", lambda *args: (None, 3))
     got = cic_step(problem, "cic-active", True, "bounds")
     np.testing.assert_array_equal(got.dq, ref.dq)
     assert got.passes == ref.passes + 3
+    got = cic_step(problem, "cic-active", True, previous)
+    np.testing.assert_array_equal(got.dq, ref_warm.dq)
+    assert got.passes == ref_warm.passes + 3
 
 
 @pytest.mark.parametrize("step_bound", [math.inf, 0.05])
@@ -295,3 +307,78 @@ def test_few_crossings_take_the_loop_and_its_passes():
         problem = problem_for(m, q, J, e * min(1.0, 0.3 / np.linalg.norm(e)), 1e-2)
         new, old = assert_same_step(problem)
         assert new.passes == old.passes
+
+
+def test_batched_kernel_from_previous_sets_equals_cic_step(approach):
+    """Previous steps' sets as the guess (the stateful solver's), on the approach where the
+    driver's backtracking leaves them off their bound: the batched twin starts those goals
+    with the dual kernel as :func:`cic_step` does, the same steps, clamped sets and passes."""
+    problems = approach[1:]
+    previous = np.array([cic_step(p, "cic-active", True, "bounds").clamped for p in approach[:-1]])
+    J = np.array([p.jacobians[0] for p in problems])
+    dx = np.array([p.targets[0] for p in problems])
+    lb = np.array([p.lb for p in problems])
+    ub = np.array([p.ub for p in problems])
+    guess = np.ones(len(problems), dtype=bool)
+    dq, passes, clamped = _cic_batch(J[:, 0], J[:, 1], dx, lb, ub, 1e-2, 1e-12, "cic-active",
+                                     previous, guess=guess)  # fmt: skip
+    off = 0
+    for k, p in enumerate(problems):
+        ref = cic_step(p, "cic-active", True, previous[k])
+        np.testing.assert_allclose(dq[k], ref.dq, rtol=0, atol=EXACT_ATOL)
+        np.testing.assert_array_equal(clamped[k], ref.clamped)
+        assert passes[k] == ref.passes
+        held = previous[k] != 0
+        off += bool(np.any(np.where(previous[k] < 0, p.lb, p.ub)[held] != 0.0))
+    assert off >= 100  # most approach steps start from a set held off its bound
+
+
+@pytest.mark.parametrize("step_bound", [math.inf, 0.05])
+def test_batched_kernel_with_random_guesses_equals_cic_step(step_bound):
+    """Random guesses (some of unlimited joints, some off their bound) on half of the goals,
+    the joints on a bound on the others: row by row the batched twin is :func:`cic_step`."""
+    rng = np.random.default_rng(21)
+    for _ in range(6):
+        model = random_tree(rng, int(rng.integers(2, 12)), chain=bool(rng.integers(2)))
+        model.lower[rng.random(model.n) < 0.2] = -np.inf
+        problems = []
+        for _ in range(30):
+            q = random_posture(rng, model)
+            fr = model.frames(q)
+            e, J = qpcom.CoMTask(model.com(q) + rng.normal(0, 2.0, 2)).evaluate(model, fr)
+            problems.append(problem_for(model, q, J, e * min(1.0, 0.3 / np.linalg.norm(e)),
+                                        1e-2, step_bound))  # fmt: skip
+        J = np.array([p.jacobians[0] for p in problems])
+        dx = np.array([p.targets[0] for p in problems])
+        lb = np.array([p.lb for p in problems])
+        ub = np.array([p.ub for p in problems])
+        guess = rng.random(len(problems)) < 0.5
+        random_sets = rng.choice([-1, 0, 1], size=lb.shape)
+        on_bounds = np.where(lb == 0.0, -1, np.where(ub == 0.0, 1, 0))
+        warm = np.where(guess[:, None], random_sets, on_bounds)
+        dq, passes, clamped = _cic_batch(J[:, 0], J[:, 1], dx, lb, ub, 1e-2, 1e-12,
+                                         "cic-active", warm, guess=guess)  # fmt: skip
+        for k, p in enumerate(problems):
+            ref = cic_step(p, "cic-active", True, warm[k] if guess[k] else "bounds")
+            np.testing.assert_allclose(dq[k], ref.dq, rtol=0, atol=EXACT_ATOL)
+            np.testing.assert_array_equal(clamped[k], ref.clamped)
+            assert passes[k] == ref.passes
+
+
+def test_driver_warm_starts_from_the_previous_step(monkeypatch):
+    """``qpcom.solve`` takes :class:`CICStepSolver` (one per solve): on the raw arm20 approach
+    it takes the stateless solver's steps to rounding, in fewer passes."""
+    assert isinstance(step_solver("cic-active")[0], CICStepSolver)
+    sc = qpcom.scenario("arm20")
+    m = sc.model
+    tasks = [qpcom.CoMTask(np.array([0.3, 0.9]))]
+    options = {"finish": None, "tol": 0.0, "max_iters": 120}
+    warm = qpcom.solve(m, tasks, np.zeros(m.n), **options)
+    monkeypatch.setattr(
+        qpcom.driver,
+        "step_solver",
+        lambda method, qp=None: ((lambda p: cic_step(p, method, True, "bounds")), None),
+    )
+    cold = qpcom.solve(m, tasks, np.zeros(m.n), **options)
+    np.testing.assert_allclose(warm.q, cold.q, rtol=0, atol=EXACT_ATOL)
+    assert warm.passes.mean() < 0.5 * cold.passes.mean()

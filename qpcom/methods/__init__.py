@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import replace
 
 from qpcom.errors import UnknownNameError
-from qpcom.methods.cic import CIC_VARIANTS, cic_step
+from qpcom.methods.cic import CIC_VARIANTS, CICStepSolver
 from qpcom.problem import StepProblem, StepSolution
 from qpcom.settings import QPOptions
 
@@ -38,16 +38,14 @@ def step_solver(method: str, qp: QPOptions | None = None) -> tuple[StepSolver, Q
     -------
     (callable, QPOptions or None)
         ``step(problem) -> StepSolution``, and for ``"qp"`` the options with the back end
-        that was actually built named (the default resolved). The CIC variants
-        warm-start ``cic-active``'s active set with the joints on a bound of the step box
-        (only the pass count changes; see :func:`~qpcom.methods.cic.cic_step`).
+        that was actually built named (the default resolved). A CIC variant's solver is a
+        :class:`~qpcom.methods.cic.CICStepSolver`, one per solve: ``cic-active``'s active
+        set is warm-started from the previous step's clamped set (the joints on a bound of
+        the step box at the first step); only the pass count changes (see
+        :func:`~qpcom.methods.cic.cic_step`).
     """
     if method in CIC_VARIANTS:
-
-        def step(problem: StepProblem) -> StepSolution:
-            return cic_step(problem, method, True, "bounds")
-
-        return step, None
+        return CICStepSolver(method), None
     if method != "qp":
         raise UnknownNameError("method", method, METHODS)
     qp = QPOptions() if qp is None else qp

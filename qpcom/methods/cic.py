@@ -23,14 +23,22 @@ free, then looks at the joints whose new value ``θ_i + Δθ_i`` leaves the step
     iterate is feasible and the objective decreases, so it terminates.
 
 Where that step is the unique minimiser of a strictly convex problem (``cic-active``, one
-task level, no posture level, damping ``λ > 0``) and more than :data:`LOOP_CROSSINGS`
-joints still violate at the loop's second pass (a cascade of clamps and releases), :func:`cic_step` computes it
-without one pass per such joint: Newton passes on the task-space dual (``m`` unknowns for
-``m`` task rows) with an exact line search between them (:func:`_dual_active_set`), each
-pass the same damped pseudo-inverse of the column-masked Jacobian as a pass of the loop,
-so the step is the release phase's to rounding. The loop stays where few joints change
-side (it is cheaper there), as the kernel's fall back, and for every step whose answer
-depends on the path (the other variants, stacks, a posture level, ``λ = 0``).
+task level, no posture level, damping ``λ > 0``), :func:`cic_step` can compute it without
+one pass per joint that changes side: Newton passes on the task-space dual (``m``
+unknowns for ``m`` task rows) with an exact line search between them
+(:func:`_dual_active_set`), each pass the same damped pseudo-inverse of the
+column-masked Jacobian as a pass of the loop, so the step is the release phase's to
+rounding. Who takes the step depends on the guess of the clamped set (``warm_start``):
+
+* a guess that holds joints off their bound (the previous step's set where the driver
+  shortened that step, so its clamped joints stopped short of their limits): the dual
+  kernel, from that guess; the loop can only start from joints on their bound;
+* otherwise the loop, and the dual kernel from the guess once more than
+  :data:`LOOP_CROSSINGS` joints still violate at the loop's second pass (a cascade of
+  clamps and releases); with fewer the loop is cheaper.
+
+The loop also stays as the kernel's fall back, and for every step whose answer depends on
+the path (the other variants, stacks, a posture level, ``λ = 0``).
 
 Zeroing a column and solving on the remaining joints are the same thing for the task
 levels; the reduced solve also keeps the null-space term ``P Δz`` off flagged joints,
@@ -62,7 +70,8 @@ SATISFIED_RTOL = 1e-3
 lower level decides the release (the residual left by damping is not a multiplier)."""
 LOOP_CROSSINGS = 3
 """Joints violating at the loop's second pass up to which ``cic-active`` keeps the loop
-(one pass per joint to clamp or release); above it the dual kernel takes the step."""
+(one pass per joint to clamp or release); above it the dual kernel takes the step. With
+at most this many joints the loop takes every step."""
 TIE_RTOL = 64 * np.finfo(float).eps
 """Relative size (of ``1 + max|Jᵀy|``) within which a joint's ``Jᵀy`` sits on its bound."""
 
@@ -236,7 +245,8 @@ def _line_minimum(
     the box adds its ``dt_i²`` at its breakpoint, one leaving removes it. The breakpoints
     are walked in order (:func:`_walk`) until ``φ'`` reaches 0.
     """
-    br = np.concatenate(((lb - t) / dt, (ub - t) / dt))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        br = np.concatenate(((lb - t) / dt, (ub - t) / dt))
     w = dt * np.abs(dt)  # + dt² entering at lb (dt > 0), leaving at lb (dt < 0)
     w = np.concatenate((w, -w))
     # A joint on a bound counts from its breakpoint at 0 where it enters the box.
@@ -281,7 +291,11 @@ def _segment_minimum(
 
 
 def _dual_active_set(
-    problem: StepProblem, lo: np.ndarray, hi: np.ndarray, closed_form: bool, zero_bounds: bool
+    problem: StepProblem,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    closed_form: bool,
+    held_bounds: np.ndarray | None,
 ) -> tuple[StepSolution | None, int]:
     """Exact box-constrained damped least-squares step by Newton steps on the dual.
 
@@ -305,109 +319,67 @@ def _dual_active_set(
     bound), ``y⁺`` solves ``F = 0`` and ``Δθ = clip(t⁺)``, the pattern being ``clamped``.
     Otherwise the next point is the exact minimiser of ``φ`` on the line through ``y`` and
     ``y⁺`` (:func:`_line_minimum`; full Newton steps alone flip-flop between patterns).
+    ``y⁺ - y`` is a descent direction of ``φ`` at ``y`` (``F(y) = H (y - y⁺)`` with
+    ``H = J_F J_Fᵀ + λ² I`` positive definite), so ``φ`` decreases from pass to pass.
     Every joint changes side in the same pass, so the pass count does not grow with the
-    number of joints that cross. The first pass solves the given pattern (the warm start,
-    with no joint held the unconstrained step; ``zero_bounds`` says that its joints sit on
-    their bounds, ``b_C = 0``); where it does not reproduce itself, the search starts from
-    the lower in ``φ`` of its Newton point and the minimiser of ``φ`` along the steepest
-    descent ``-F(0)`` from ``y = 0``.
+    number of joints that cross. The first pass solves the given pattern (the warm start;
+    with no joint held the unconstrained step), its joints held at ``held_bounds``
+    (``b_C`` on them, 0 elsewhere; None: all 0); where it does not reproduce itself the
+    search starts from its Newton point.
 
     Returns ``(step, passes)``; the step is None where no descent is left (rounding) or
-    after ``2 n + 10`` passes, and the caller's loop goes on.
+    after ``2 n + 10`` passes, and the caller's loop takes the step.
     """
     J, dx = problem.jacobians[0], problem.targets[0]
     lb, ub = problem.lb, problem.ub
     damping, rank_tol = problem.damping, problem.rank_tol
     lam2 = damping * damping
-    count = np.count_nonzero
-
-    def newton(
-        held: np.ndarray, held_bounds: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return the Newton point ``y⁺`` of a pattern, ``Jᵀy⁺``, and the pass's ``t``.
-
-        ``held_bounds`` is ``b_C`` on the held joints and 0 elsewhere (None: all 0). The
-        pass's ``t`` is the CIC pass's step ``J_F⁺ r`` on the free joints and ``Jᵀy⁺``
-        (the held joints' multipliers over ``λ²``) on the held ones; the two differ only
-        where the pass drops a singular value.
-        """
+    minimum, maximum = np.minimum, np.maximum
+    passes = 1
+    held = lo | hi
+    y = t = c = dx  # the point of the search and clip(t): set after the first pass
+    limit = passes + 2 * lb.shape[0] + 10
+    while True:
+        # The pass: the Newton point y⁺ of the pattern and t⁺ = Jᵀy⁺. The pass's t is the
+        # CIC pass's step J_F⁺ r on the free joints and Jᵀy⁺ (the held joints'
+        # multipliers over λ²) on the held ones; the two differ only where the pass
+        # drops a singular value.
         r = dx if held_bounds is None else dx - J.dot(held_bounds)
-        y, full = _dual_coefficients(J * ~held, r, damping, rank_tol, closed_form)
-        t = y.dot(J)
-        if full is None:
-            return y, t, t
-        t_full = full.dot(J)
-        return full, t_full, np.where(held, t_full, t)
-
-    def settled(
-        t: np.ndarray, lo: np.ndarray, hi: np.ndarray
-    ) -> tuple[StepSolution | None, np.ndarray]:
-        """Return the step if the pattern ``lo`` / ``hi`` reproduces itself from ``t``.
-
-        Else None; and the mask of the joints that change side (read where no step).
-        """
-        lo2, hi2 = t < lb, t > ub
+        y_new, full = _dual_coefficients(J * ~held, r, damping, rank_tol, closed_form)
+        t_pass = t_new = y_new.dot(J)
+        if full is not None:
+            y_new = full
+            t_new = full.dot(J)
+            t_pass = np.where(held, t_new, t_pass)
+        # Settled where the pattern reproduces itself from t (up to ties).
+        lo2, hi2 = t_pass < lb, t_pass > ub
         if lo2.tobytes() == lo.tobytes() and hi2.tobytes() == hi.tobytes():
-            dq = np.minimum(np.maximum(t, lb), ub)  # lb / ub on the held joints
-            return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int)), lo2
+            dq = minimum(maximum(t_pass, lb), ub)  # lb / ub on the held joints
+            return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int)), passes
         # Joints that leave their side only by rounding of the bound are ties: held at lb
         # (ub) with t just above (below) it, free with t just outside the box. The first
         # joint that changed rejects most patterns on its own.
         changed = (lo2 != lo) | (hi2 != hi)
-        tie = TIE_RTOL * (1.0 + float(np.abs(t).max()))
         i = int(changed.argmax())
-        ti = float(t[i])
+        ti = float(t_pass[i])
         if lo[i]:
             gap_i = ti - float(lb[i])
         elif hi[i]:
             gap_i = float(ub[i]) - ti
         else:
             gap_i = max(float(lb[i]) - ti, ti - float(ub[i]))
-        if gap_i > tie:
-            return None, changed
-        gap = np.where(lo, t - lb, np.where(hi, ub - t, np.maximum(lb - t, t - ub)))
-        if float(gap[changed].max()) > tie:
-            return None, changed
-        dq = np.where(lo, lb, np.where(hi, ub, np.minimum(np.maximum(t, lb), ub)))
-        return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int)), changed
-
-    def dual(y: np.ndarray, t: np.ndarray) -> float:
-        """Return ``φ(y)`` for ``t = Jᵀy``."""
-        c = np.minimum(np.maximum(t, lb), ub)
-        return 0.5 * lam2 * float(y.dot(y)) - float(dx.dot(y)) + float(c.dot(t - 0.5 * c))
-
-    # The first pass: the guessed pattern solved (with no guess, the unconstrained step).
-    passes = 1
-    held = lo | hi
-    bounds = None if zero_bounds or not count(held) else np.where(lo, lb, np.where(hi, ub, 0.0))
-    y_w, t_w, t = newton(held, bounds)
-    sol, _ = settled(t, lo, hi)
-    if sol is not None:
-        return sol, passes
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # The start: the minimiser of φ along -F(0) = Δx - J clip(0) from y = 0, or the
-        # warm start's Newton point where φ is lower there.
-        t = np.zeros_like(lb)
-        c = np.minimum(np.maximum(t, lb), ub)
-        d = dx - J.dot(c)
-        dt = d.dot(J)
-        a0 = -float(dx.dot(d))
-        s0 = a0 + float(c.dot(dt))
-        a1 = lam2 * float(d.dot(d))
-        alpha = _line_minimum(t, dt, s0, a1, lb, ub) if a1 > 0.0 else 0.0  # F(0) = 0
-        y, t = alpha * d, alpha * dt
-        if dual(y_w, t_w) < dual(y, t):
-            y, t = y_w, t_w
-        limit = passes + 2 * lb.shape[0] + 10
-        while passes < limit:
-            lo, hi = t < lb, t > ub
-            held = lo | hi
-            c = np.minimum(np.maximum(t, lb), ub)
-            passes += 1
-            y_new, t_new, t_pass = newton(held, c * held)
-            sol, changed = settled(t_pass, lo, hi)
-            if sol is not None:
-                return sol, passes
+        tie = TIE_RTOL * (1.0 + float(np.abs(t_pass).max()))
+        if gap_i <= tie:
+            gap = np.where(
+                lo, t_pass - lb, np.where(hi, ub - t_pass, maximum(lb - t_pass, t_pass - ub))
+            )
+            if float(gap[changed].max()) <= tie:
+                dq = np.where(lo, lb, np.where(hi, ub, minimum(maximum(t_pass, lb), ub)))
+                return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int)), passes
+        if passes == 1:
+            y, t = y_new, t_new  # the search starts from the first pass's Newton point
+        else:
+            # The exact minimiser of φ on the line through y and y⁺ (y⁺ - y descends).
             d = y_new - y
             dt = t_new - t
             a0 = lam2 * float(d.dot(y)) - float(dx.dot(d))
@@ -415,9 +387,9 @@ def _dual_active_set(
             if not s0 < 0.0:
                 return None, passes  # no descent left: rounding
             a1 = lam2 * float(d.dot(d))
-            c_new = np.minimum(np.maximum(t_new, lb), ub)
+            c_new = minimum(maximum(t_new, lb), ub)
             if a0 + a1 + float(c_new.dot(dt)) > 0.0:  # φ'(1) > 0: the root is in (0, 1)
-                if t_new is not t_pass:  # a dropped singular value: the sides of Jᵀy⁺
+                if full is not None:  # a dropped singular value: the sides of Jᵀy⁺
                     changed = ((t_new < lb) != lo) | ((t_new > ub) != hi)
                 inside = ~(held | changed)
                 curvature = a1 + float((dt * dt).dot(inside))
@@ -425,7 +397,14 @@ def _dual_active_set(
             else:
                 alpha = _line_minimum(t, dt, s0, a1, lb, ub)
             y, t = y + alpha * d, t + alpha * dt
-    return None, passes
+        if passes >= limit:
+            return None, passes
+        # The next pattern, read off t, its held joints at their bounds.
+        passes += 1
+        lo, hi = t < lb, t > ub
+        held = lo | hi
+        c = minimum(maximum(t, lb), ub)
+        held_bounds = c * held
 
 
 def cic_step(
@@ -454,7 +433,8 @@ def cic_step(
         ``λ > 0``, where the step is the unique minimiser of the strictly convex
         box-constrained problem ``½|J Δθ - Δx|² + ½λ²|Δθ|²`` and both kernels correct any
         guess, so only the pass count changes: the dual kernel starts from the whole
-        guess (joints with a finite guessed bound), the loop only from the joints still on
+        guess (joints with a finite guessed bound) and takes the step at once where the
+        guess holds joints off their bound; the loop starts only from the joints on
         their guessed bound. Ignored elsewhere (there the answer depends on the path).
     dual : bool
         Where the step is that minimiser, solve it by Newton passes on the task-space dual
@@ -471,34 +451,43 @@ def cic_step(
     n = problem.q.shape[0]
     lb, ub = problem.lb, problem.ub
     single = len(problem.jacobians) == 1 and problem.posture is None
+    convex = variant == "cic-active" and single and problem.damping > 0
+    count = np.count_nonzero  # cheaper than ndarray.any() on small arrays
+    bounds = None  # the guessed joints' bounds (0 elsewhere), None where all are 0
+    switch = convex and dual and n > LOOP_CROSSINGS  # the dual kernel may take the step
+    passes = 0
+    if convex and isinstance(warm_start, np.ndarray):
+        lo, hi = warm_start == AT_LOWER, warm_start == AT_UPPER
+        if count(lb[lo]) or count(ub[hi]):  # guessed joints off their bound, or unbounded
+            lo, hi = lo & (lb > -math.inf), hi & (ub < math.inf)
+            bounds = np.where(lo, lb, np.where(hi, ub, 0.0))
+            if not count(bounds):
+                bounds = None
+            elif switch:
+                # Joints held off their bound (a previous step the driver shortened): the
+                # loop cannot start from them, the dual kernel does.
+                switch = False
+                sol, passes = _dual_active_set(problem, lo, hi, closed_form, bounds)
+                if sol is not None:
+                    return sol
+                bounds = None
+            lo, hi = lo & (lb == 0.0), hi & (ub == 0.0)  # the loop's: those on their bound
+    elif convex and warm_start is not None:  # "bounds"
+        lo = lb == 0.0
+        hi = (ub == 0.0) & ~lo
+    else:
+        lo = hi = np.zeros(n, dtype=bool)
+    guess_lo, guess_hi = lo, hi  # the guess: joints held at their bound
     solve_free: PassSolver = _cascade_pass
     if closed_form and single and problem.jacobians[0].shape[0] == 2:
         solve_free = _two_row_pass
-    count = np.count_nonzero  # cheaper than ndarray.any() on small arrays
     fixed_dq = np.zeros(n)  # a joint on its bound (lb or ub == 0) has a zero step
-    convex = variant == "cic-active" and single and problem.damping > 0
-    lo = hi = np.zeros(n, dtype=bool)  # the loop's warm start: guessed joints on their bound
-    guess_lo, guess_hi, on_bounds = lo, hi, True  # the dual kernel's
-    if convex and warm_start is not None:
-        if isinstance(warm_start, str):
-            lo, hi = lb == 0.0, ub == 0.0
-            hi &= ~lo
-        else:
-            lo = (warm_start == AT_LOWER) & (lb > -math.inf)
-            hi = (warm_start == AT_UPPER) & (ub < math.inf) & ~lo
-            on_bounds = not count(lb[lo]) and not count(ub[hi])
-        guess_lo, guess_hi = lo, hi
-        if not on_bounds:
-            lo, hi = lo & (lb == 0.0), hi & (ub == 0.0)
-    # With more joints than LOOP_CROSSINGS, the dual kernel may take the step over.
-    switch = convex and dual and n > LOOP_CROSSINGS
     clamped = hi.astype(int)
     clamped[lo] = AT_LOWER
     free = clamped == 0
     moved = False  # whether a fixed joint has a non-zero step (else no target shift)
 
     # The CIC loop proper: solve, flag every violating joint, re-solve until none.
-    passes = 0
     while True:
         passes += 1
         dq = solve_free(problem, free, fixed_dq, moved)
@@ -507,12 +496,9 @@ def cic_step(
         if not count(violating):
             break
         if switch and passes == 2:
-            # After the second pass (the first pass's violators held), more than
-            # LOOP_CROSSINGS joints still violating mark a cascade: the loop makes a pass
-            # per joint to clamp or release, the dual kernel about three passes in all.
             switch = False
             if count(violating) > LOOP_CROSSINGS:
-                sol, made = _dual_active_set(problem, guess_lo, guess_hi, closed_form, on_bounds)
+                sol, made = _dual_active_set(problem, guess_lo, guess_hi, closed_form, bounds)
                 if sol is not None:
                     sol.passes += passes
                     return sol
@@ -580,20 +566,22 @@ class CICStepSolver:
 
     ``solver(problem)`` is ``cic_step(problem, variant, True, warm)`` with ``warm`` the
     ``clamped`` set of the previous ``cic-active`` step of the same solver (the joints on a
-    bound of the step box, ``"bounds"``, before the first). One solver per solve: along a
-    solve the clamped set changes little from step to step, so where the dual kernel takes
-    the step its first pass is often the answer; only the pass count depends on the guess.
+    bound of the step box, ``"bounds"``, before the first). One solver per solve (what
+    :func:`qpcom.methods.step_solver` returns): along a solve the clamped set changes
+    little from step to step, also where the driver's backtracking left the clamped
+    joints short of their bound, so the dual kernel's first pass is often the answer; only
+    the pass count depends on the guess.
     """
 
     __slots__ = ("variant", "previous")
 
     def __init__(self, variant: str):
         self.variant = variant
-        self.previous: np.ndarray | str = "bounds"
+        self.previous: np.ndarray | str | None = "bounds" if variant == "cic-active" else None
 
     def __call__(self, problem: StepProblem) -> StepSolution:
         """Solve one step (see the class docstring)."""
         sol = cic_step(problem, self.variant, True, self.previous)
-        if self.variant == "cic-active" and sol.clamped is not None:
+        if self.previous is not None:
             self.previous = sol.clamped
         return sol

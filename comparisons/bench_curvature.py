@@ -9,7 +9,7 @@ over the goals 1 m forward, backward and to the left of the start CoM.
 
 Run: ``python comparisons/bench_curvature.py [--repeat 30]``. To compare two versions of
 qpcom, run it alternately with ``PYTHONPATH`` pointing at each tree (interleaved: the
-machine's load drifts), and note ``uptime`` next to the numbers.
+machine's load drifts), and note ``uptime`` next to the numbers. BLAS runs on one thread.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import argparse
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from qpcom.driver import solve
 from qpcom.scenarios import scenario
@@ -59,8 +60,14 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=30)
     parser.add_argument("--scenarios", nargs="+", default=["talos-standing", "human-standing"])
     args = parser.parse_args()
-    for name in args.scenarios:
-        curv = curvature_seconds(name, args.repeat)
+    with threadpool_limits(1):  # small matrices; other processes share the cores
+        run(args.scenarios, args.repeat)
+
+
+def run(names: list[str], repeat: int) -> None:
+    """Measure and print each scenario's line."""
+    for name in names:
+        curv = curvature_seconds(name, repeat)
         step, n = step_seconds(name)
         print(
             f"{name}: curvature {curv * 1e3:.3f} ms/posture, step {step * 1e3:.3f} ms ({n} steps)"

@@ -6,9 +6,11 @@ Times, in one run and interleaved repeat by repeat, on ``arm20`` with the goal (
 * a raw ``cic-active`` driver step (``finish=None``, ``tol=0``) on the approach (200 steps
   from the zero posture) and at the converged border posture (300 steps), with each
   kernel: ``loop`` (the CIC loop and its release phase, ``cic_step(..., dual=False)``),
-  ``dual`` (Newton passes on the task-space dual, warm-started from the joints on a bound:
-  what ``qpcom.solve`` takes) and ``dual+previous`` (warm-started from the previous
-  step's clamped set, :class:`qpcom.methods.cic.CICStepSolver`);
+  ``dual`` (the loop, then Newton passes on the task-space dual where it shows a
+  cascade, warm-started from the joints on a bound of the step box, stateless) and
+  ``dual+previous`` (warm-started from the previous step's clamped set, the dual kernel
+  first where that set is held off its bound: :class:`qpcom.methods.cic.CICStepSolver`,
+  what ``qpcom.solve`` takes);
 * the kernel's own share of each step, its passes, and the driver's merit evaluations
   per step (one, plus one per backtracking halving).
 

@@ -147,10 +147,15 @@ def test_rank_loss_stretched_chain(closed_form):
         e, J = qpcom.CoMTask(np.array(goal)).evaluate(m, m.frames(q))
         e = e * min(1.0, 0.05 / np.linalg.norm(e))
         atol = EXACT_ATOL if closed_form else CIC_KERNEL_ATOL
-        assert_same_step(problem_for(m, q, J, e, 1e-2), closed_form=closed_form, atol=atol)
-        only = np.zeros_like(J)
-        only[:, 5] = J[:, 5]  # one joint left: rank 1 whatever the posture
-        assert_same_step(problem_for(m, q, only, e, 1e-2), closed_form=closed_form, atol=atol)
+        # Every joint guessed on its upper bound, off it at the zero posture: the dual
+        # kernel goes first.
+        for warm in ("bounds", np.ones(m.n, dtype=int)):
+            problem = problem_for(m, q, J, e, 1e-2)
+            assert_same_step(problem, warm, closed_form=closed_form, atol=atol)
+            only = np.zeros_like(J)
+            only[:, 5] = J[:, 5]  # one joint left: rank 1 whatever the posture
+            problem = problem_for(m, q, only, e, 1e-2)
+            assert_same_step(problem, warm, closed_form=closed_form, atol=atol)
 
 
 def test_every_joint_clamped():
@@ -165,6 +170,9 @@ def test_every_joint_clamped():
     tiny = problem_for(model, q, J, e, 1e-2, 1e-9)
     new, _ = assert_same_step(tiny)
     assert np.count_nonzero(new.clamped) == model.n
+    for warm in (new.clamped, -new.clamped, np.ones(model.n, dtype=int)):  # off the bound
+        again, _ = assert_same_step(tiny, warm)
+        np.testing.assert_array_equal(again.clamped, new.clamped)
 
 
 def test_ties_zero_columns_on_a_limit():
@@ -181,7 +189,8 @@ def test_ties_zero_columns_on_a_limit():
         e, J = task.evaluate(model, model.frames(q))
         assert np.count_nonzero(np.all(J == 0.0, axis=0)) >= 2
         e = e * min(1.0, 0.1 / np.linalg.norm(e))
-        for warm in ("bounds", None, np.zeros(n, dtype=int)):
+        off = np.array([1, -1, 1, -1, 1, 1])  # some of them guessed at the other bound
+        for warm in ("bounds", None, np.zeros(n, dtype=int), off):
             assert_same_step(problem_for(model, q, J, e, 1e-2), warm)
 
 

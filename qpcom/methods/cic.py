@@ -459,8 +459,10 @@ def cic_step(
     if convex and isinstance(warm_start, np.ndarray):
         lo, hi = warm_start == AT_LOWER, warm_start == AT_UPPER
         if count(lb[lo]) or count(ub[hi]):  # guessed joints off their bound, or unbounded
-            lo, hi = lo & (lb > -math.inf), hi & (ub < math.inf)
             bounds = np.where(lo, lb, np.where(hi, ub, 0.0))
+            if not math.isfinite(float(bounds.dot(bounds))):  # a bound that does not exist
+                lo, hi = lo & (lb > -math.inf), hi & (ub < math.inf)
+                bounds = np.where(lo, lb, np.where(hi, ub, 0.0))
             if not count(bounds):
                 bounds = None
             elif switch:

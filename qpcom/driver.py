@@ -19,7 +19,10 @@ level, wherever the projected Newton step of :mod:`qpcom.methods.newton` applies
 it replaces the method's step, from the second step on. For a stack, the SQP step of
 :mod:`qpcom.methods.sqp` (the last level minimised on the manifold the higher levels
 hold, lexicographically below a level out of reach) replaces it from the first step on,
-and the stack's convergence test is that module's lexicographic stationarity. Where the
+and the stack's convergence test is that module's lexicographic stationarity. A posture
+level is the last level of the finish's stack (a single task with a posture level is a
+stack there): it is minimised on the manifold the task levels hold, and the convergence
+test counts it. Where the
 finish finds no acceptable step, the method's own step is taken. A first-order
 stationary point that is a maximum or a saddle is left along its direction of negative
 curvature instead of being reported as converged. With ``finish=None`` the result is the
@@ -314,15 +317,28 @@ def _drive(
     single = len(levels) == 1
     finish_note, newton_ok = finish_scope(s.finish, len(levels), model.n)
     weights = [t.weight for t in levels]
+    # The finish works on the whole stack, a posture level last: it is minimised on the
+    # manifold the task levels hold (a single task with a posture level is a stack there).
+    finish_levels = levels if posture is None else [*levels, posture]
+    stacked = newton_ok and len(finish_levels) > 1
+
+    def finish_terms(errors, jacobians, frames):
+        """The finish's errors and Jacobians: the task levels', then the posture level's."""
+        if posture is None:
+            return errors, jacobians
+        return (
+            [*errors, posture.error(model, frames)],
+            [*jacobians, posture.jacobian(model, frames)],
+        )
 
     def stack_levels_stationarity(jacobians, errors, q):
-        """Return the stationarity per level.
+        """Return the stationarity per task level.
 
         SPEC 7's (the higher levels' multipliers); with the finish, its lexicographic
         form, which also covers higher levels out of reach.
         """
-        if newton_ok and not single:
-            return stack_stationarity(model, levels, q, tol)
+        if stacked:
+            return stack_stationarity(model, finish_levels, q, tol)[: len(levels)]
         return stationarity_levels(jacobians, errors, q, lower, upper)
 
     tol, max_step, backtrack = s.tol, s.max_step, s.safeguard == "backtrack"
@@ -354,28 +370,31 @@ def _drive(
             at_lo, at_hi = q <= lo_atol, q >= hi_atol
             grad = -errors[0].dot(jacobians[0])
         classified = None  # a stack's levels classified at q, for the test and the step
+        if stacked:
+            f_errors, f_jacobians = finish_terms(errors, jacobians, frames)
         if tol > 0:
-            if single:
-                stat = gradient_stationarity(grad, at_lo, at_hi)
-            elif newton_ok:
-                classified = classify_stack(model, levels, q, frames, errors, jacobians, tol)
+            if stacked:
+                classified = classify_stack(model, finish_levels, q, frames, f_errors,
+                                            f_jacobians, tol)  # fmt: skip
                 stat = max(classified.stationarity)
+            elif single:
+                stat = gradient_stationarity(grad, at_lo, at_hi)
             else:
                 stat = max(stack_levels_stationarity(jacobians, errors, q))
         if tol > 0 and stat <= tol:
             t0 = perf()
             escaped = None
             if newton_ok and iterations < s.max_iters:
-                if single:
+                if stacked:
+                    out = stack_finish_step(model, finish_levels, q, frames, f_errors,
+                                            f_jacobians, lower, upper, tol, escape=True,
+                                            classified=classified)  # fmt: skip
+                    escaped = None if out is None else out[0]
+                else:
                     curvature = levels[0].curvature(model, frames, -errors[0])
                     if curvature is not None:
                         escaped = escape_saddle(merit, q, jacobians[0], curvature, grad,
                                                 lower, upper, LIMIT_ATOL)  # fmt: skip
-                else:
-                    out = stack_finish_step(model, levels, q, frames, errors, jacobians, lower,
-                                            upper, tol, escape=True,
-                                            classified=classified)  # fmt: skip
-                    escaped = None if out is None else out[0]
             if escaped is None:
                 status = Status.CONVERGED
                 break
@@ -403,11 +422,11 @@ def _drive(
             ev.penalty = 10.0 * max(math.sqrt(sq[-1]), 1e-12)
             f0 += ev.penalty * sum(map(math.sqrt, sq[:-1]))
         accepted = None
-        if newton_ok and not single:
+        if stacked:
             # The stack's finish (SQP on the manifold the higher levels hold), from the
             # first step on; where it finds no acceptable step, the method's own step.
-            out = stack_finish_step(model, levels, q, frames, errors, jacobians, lower, upper,
-                                    tol, classified=classified)  # fmt: skip
+            out = stack_finish_step(model, finish_levels, q, frames, f_errors, f_jacobians,
+                                    lower, upper, tol, classified=classified)  # fmt: skip
             if out is not None:
                 accepted = out[0]
                 newton_steps += 1

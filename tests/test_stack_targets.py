@@ -162,12 +162,10 @@ def test_random_trees_effector_com_posture(seed, n, reach_share, route):
     _check_targets(model, tasks, q0, method, options)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the driver's convergence test leaves the posture level out: with the CoM goal "
-    "reached it stops before the posture is minimised on the held manifold",
-)
 def test_posture_level_is_minimised_where_the_com_goal_is_reached():
+    """The finish takes the posture level as the stack's last level: with the CoM goal
+    reached, the solve goes on until the posture is stationary on the held manifold
+    (before 0.3.1 it stopped there with the posture level at stationarity 0.7)."""
     sc = scenario("arm20-fixed-end")
     m = sc.model
     rng = np.random.default_rng(0)

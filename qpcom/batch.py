@@ -655,6 +655,7 @@ class _Batch:
         self.from_previous = isinstance(step_solver(method)[0], CICStepSolver)
         self.previous = np.zeros((K, model.n), dtype=int)
         self.has_previous = np.zeros(K, dtype=bool)
+        self.alpha = np.ones(K)  # per goal, the fraction the safeguard last accepted
 
     def merit(self, rows: np.ndarray, Qr: np.ndarray) -> np.ndarray:
         """(len(rows),) ``½|g - G(q)|²`` of the postures ``Qr`` of goals ``rows``."""
@@ -775,18 +776,26 @@ class _Batch:
         shi = (clamped == AT_UPPER) & (qn >= self.snap[1])
         qn = np.where(slo, lower, np.where(shi, upper, qn))
         if s.safeguard == "backtrack":
+            # the driver's: from twice the fraction last accepted (at most 1), halved
+            alpha = np.minimum(1.0, 2.0 * self.alpha[rows])
             slack = BACKTRACK_SLACK * np.maximum(f0, 1e-300)
             step = qn - q
+            part = np.flatnonzero(alpha < 1.0)
+            if part.size:
+                step[part] *= alpha[part, None]
+                qn[part] = np.minimum(np.maximum(q[part] + step[part], lower), upper)
             fn = self.merit(rows, qn)
             worse = np.flatnonzero(fn > f0 + slack)
             for _ in range(BACKTRACK_HALVINGS):
                 if not worse.size:
                     break
                 step[worse] *= 0.5
+                alpha[worse] *= 0.5
                 qn[worse] = np.minimum(np.maximum(q[worse] + step[worse], lower), upper)
                 fn[worse] = self.merit(rows[worse], qn[worse])
                 worse = worse[fn[worse] > f0[worse] + slack[worse]]
             qn[worse] = q[worse]
+            self.alpha[rows] = alpha
         return qn
 
     def step(self) -> None:

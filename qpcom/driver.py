@@ -7,8 +7,9 @@ build the :class:`~qpcom.problem.StepProblem`; let the method solve it; optional
 safeguard it; commit ``θ + Δθ``, joints the method clamped put exactly on their limit.
 
 Safeguards are options, off when reproducing the paper (``safeguard=None``):
-``"backtrack"`` halves a step until the merit does not increase, and the solve stalls
-when no halving is accepted. The merit is ``½|e|²`` for one task level and, for a stack,
+``"backtrack"`` halves a step until the merit does not increase, starting from twice
+the fraction it accepted at the previous step (at most the whole step), and the solve
+stalls when no halving is accepted. The merit is ``½|e|²`` for one task level and, for a stack,
 the exact penalty ``½|e_K|² + ρ Σ_{k<K} |e_k|`` with ``ρ = 10 |e_K|`` fixed for the step,
 so a lower level never buys its progress with a higher level's error; the weighted QP's
 raw steps (soft priorities) are judged by the sum it weighs, ``½ Σ_k w_k |e_k|²``.
@@ -353,6 +354,7 @@ def _drive(
 
     passes: list[int] = []
     step_times: list[float] = []
+    alpha = 1.0  # the fraction of the method's step the safeguard last accepted
     newton_steps = 0
     status = Status.MAX_ITERS
     last: StepSolution | None = None  # the last method step (its info goes on the record)
@@ -472,12 +474,19 @@ def _drive(
                 break
             qn = commit_step(q, sol.dq, sol.clamped, lower, upper, snap)
             if backtrack:
+                # The first fraction tried is twice the last one accepted (at most 1):
+                # where the raw steps creep, the halvings are not paid again every step.
+                alpha = min(1.0, 2.0 * alpha)
+                dq = qn - q  # the committed step, its fractions tried from here
+                if alpha < 1.0:
+                    dq = alpha * dq
+                    qn = np.minimum(np.maximum(q + dq, lower), upper)
                 fn = merit(qn)
                 slack = BACKTRACK_SLACK * max(f0, 1e-300)
                 if fn > f0 + slack:
-                    dq = qn - q  # the committed step, halved from here
                     for _ in range(BACKTRACK_HALVINGS):
                         dq = 0.5 * dq
+                        alpha *= 0.5
                         qn = np.minimum(np.maximum(q + dq, lower), upper)
                         fn = merit(qn)
                         if fn <= f0 + slack:

@@ -658,6 +658,7 @@ class RobotFrames:
         "_jcom",
         "_poses",
         "_local",
+        "_relative_poses",
         "_chart",
         "_omega",
         "_slopes",
@@ -671,6 +672,7 @@ class RobotFrames:
         self._jcom: np.ndarray | None = None
         self._poses: dict[int, Any] = {}
         self._local: dict[int, np.ndarray] = {}
+        self._relative_poses: dict[tuple[int, bytes], tuple[Any, np.ndarray, np.ndarray]] = {}
         self._chart: list[np.ndarray] | None = None  # dIntegrate's curved blocks
         self._omega: np.ndarray | None = None  # (3, nv) world angular Jacobian, chart
         self._slopes: list[tuple[np.ndarray, np.ndarray]] | None = None  # (T⁻ᵀ, ∂T/∂x)
@@ -768,21 +770,32 @@ class RobotFrames:
         R = np.asarray(self.placement(fid).rotation)
         return np.vstack((R @ J[:3], R @ J[3:]))
 
+    def _relative(self, fid: int, target: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray]:
+        """Return ``X = M⁻¹ M*`` (``pinocchio.SE3``), ``log6(X)`` (6,) and ``F`` (6, 6).
+
+        ``F = Jlog6(X) Ad(X⁻¹)``; kept per frame and target (the error, the Jacobian and
+        the curvature of a pose task read them at one posture).
+        """
+        key = (fid, target.tobytes())
+        rel = self._relative_poses.get(key)
+        if rel is None:
+            pin = self.robot._pin
+            X = self.placement(fid).actInv(pin.SE3(target))
+            F = np.asarray(pin.Jlog6(X), dtype=float) @ np.asarray(X.inverse().action)
+            rel = (X, np.array(pin.log6(X).vector, dtype=float), F)
+            self._relative_poses[key] = rel
+        return rel
+
     def pose_error(self, fid: int, target: np.ndarray) -> np.ndarray:
         """Return ``log6(M⁻¹ M*)`` (6,) [m, rad], linear part first, ``M`` frame ``fid``'s pose.
 
         ``target`` is the 4×4 homogeneous matrix of ``M*``.
         """
-        pin = self.robot._pin
-        X = self.placement(fid).actInv(pin.SE3(target))
-        return np.array(pin.log6(X).vector, dtype=float)
+        return self._relative(fid, target)[1].copy()
 
     def pose_jacobian(self, fid: int, target: np.ndarray) -> np.ndarray:
         """Return ``-∂ log6(M⁻¹ M*)/∂x = Jlog6(X) Ad(X⁻¹) J_local`` (6, nv), ``X = M⁻¹ M*``."""
-        pin = self.robot._pin
-        X = self.placement(fid).actInv(pin.SE3(target))
-        factor = np.asarray(pin.Jlog6(X), dtype=float) @ np.asarray(X.inverse().action)
-        return factor @ self.frame_jacobian(fid, "local")
+        return self._relative(fid, target)[2] @ self.frame_jacobian(fid, "local")
 
     # -------------------------------------------------------------- second derivatives
     def _chart_blocks(self) -> list[np.ndarray]:
@@ -897,9 +910,8 @@ class RobotFrames:
         ``ad(J_k) J_l``); plus the chart's term; symmetric.
         """
         pin = self.robot._pin
-        X = self.placement(fid).actInv(pin.SE3(target))
+        X, _, F = self._relative(fid, target)
         ad_inv = np.asarray(X.inverse().action)
-        F = np.asarray(pin.Jlog6(X), dtype=float) @ ad_inv
         angle = float(np.linalg.norm(pin.log3(X.rotation)))
         steps, adjoints, weights = _twist_stencil(pin, _clear_step(angle))
         logs = np.array([pin.Jlog6(E * X) for E in steps])  # (K, 6, 6)

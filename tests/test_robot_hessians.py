@@ -252,3 +252,22 @@ def test_planar_urdf_com_hessian_is_the_planar_closed_form(tmp_path_factory, see
         # the former stencil's truncation grows with these chains' angles (steps up to
         # 3e-4): 2e-8 off, so only the extrapolation judges here
         check_against_oracles(task, robot, x, rng.normal(size=m), former=False)
+
+
+def test_pose_terms_kept_per_target(human):
+    """The relative pose a RobotFrames keeps is per frame and target: two targets at one
+    posture give each its own error, Jacobian and curvature (as on fresh frames)."""
+    robot = human.model
+    rng = np.random.default_rng(10)
+    x = turned_posture(rng, human)
+    targets = [robot.frame_pose(turned_posture(rng, human), "left_foot") for _ in range(2)]
+    tasks = [FrameTask("left_foot", t) for t in targets] + [FrameTask("right_foot", targets[0])]
+    fr = robot.frames(x)
+    r = rng.normal(size=6)
+    shared = [(t.error(robot, fr), t.jacobian(robot, fr), t.curvature(robot, fr, r)) for t in tasks]
+    for t, values in zip(tasks, shared):
+        fresh = robot.frames(x)
+        alone = (t.error(robot, fresh), t.jacobian(robot, fresh), t.curvature(robot, fresh, r))
+        for a, b in zip(values, alone):
+            np.testing.assert_array_equal(a, b)
+    assert np.abs(shared[0][0] - shared[1][0]).max() > 1e-3

@@ -324,10 +324,11 @@ def test_a_box_level_step_is_the_cic_step(reference, backend):
     wandered along the border)."""
     if backend not in installed_backends():
         pytest.skip(f"{backend} not installed")
-    cic = driver.step_solver("cic-active", None)[0]
     checked = 0
     for problems in _unpack(reference).values():
+        # one step solver per sequence of each kind, as a solve makes (both keep state)
         solver = make_qp_solver(backend)
+        cic = driver.step_solver("cic-active", None)[0]
         for p in problems:
             sol = solver(p)
             if len(p.jacobians) != 1 or p.posture is not None:

@@ -256,6 +256,11 @@ def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
+def _two_row_lsq(level: LevelQP) -> bool:
+    """Whether ``level`` is a box level in two-row damped least-squares form (``level.lsq``)."""
+    return level.lsq is not None and level.lsq[0].shape[0] == 2
+
+
 def _lsq_box_solve(
     level: LevelQP, act_lo: np.ndarray, act: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray] | None:
@@ -271,10 +276,9 @@ def _lsq_box_solve(
     more free unknowns than task rows. (More rows go to the primal solve: an SVD of the
     free columns costs more and is not more accurate there.)
     """
-    lsq = level.lsq
-    if lsq is None or lsq[0].shape[0] != 2:
+    if not _two_row_lsq(level):
         return None
-    J, r, damping, rank_tol = lsq
+    J, r, damping, rank_tol = cast(tuple[np.ndarray, np.ndarray, float, float], level.lsq)
     n_act = np.count_nonzero(act)
     if damping <= 0.0 or 2 >= level.p - n_act:
         return None
@@ -298,9 +302,9 @@ def _box_polish(
 
     Rows ``act`` sit on ``lo`` where ``act_lo``, else on ``hi``: ``y_A = b``,
     ``H_FF y_F = -(g_F + H_FA b)``, multipliers ``z_A = -(H y + g)_A`` (zero on the free
-    rows). An empty active set is one solve ``H y = -g``. A damped least-squares level
-    (``level.lsq``) with fewer task rows than free rows solves in the task space instead
-    (:func:`_lsq_box_solve`).
+    rows). An empty active set is one solve ``H y = -g``. A two-row damped least-squares
+    level (``level.lsq``) with more free rows than task rows solves in the task space
+    instead (:func:`_lsq_box_solve`).
     """
     out = _lsq_box_solve(level, act_lo, act)
     if out is not None:
@@ -513,11 +517,11 @@ def accept(
     than round-off, goes to the polish directly and is certified only if no polished
     candidate is accepted. The polish tries the cheap candidates first and stops at the
     first whose certificate holds, so a level is usually certified once: the exact solve
-    on the active set of the solver's own multipliers. A two-row box level in least-squares form
-    (``level.lsq``, a CoM or point task) is always polished when the polish is on, even
-    after an exact answer: its exact solve is the damped pseudo-inverse's
-    (:func:`_lsq_box_solve`), so its step is the CIC kernel's to rounding whatever the
-    back end.
+    on the active set of the solver's own multipliers. A two-row box level in
+    least-squares form (``level.lsq``, a CoM or point task) is always polished when the
+    polish is on, even after an exact answer: its exact solve is the damped
+    pseudo-inverse's (:func:`_lsq_box_solve`), so its step is the CIC kernel's to
+    rounding whatever the back end.
 
     An answer of the wrong type or shape is a :func:`failed_level`. An answer with a
     non-finite entry in ``y`` or ``z`` is not solved, whatever the solver said (its
@@ -542,7 +546,7 @@ def accept(
         slacks = level.slacks(y)
         if not polish:
             cert = certify(level, y, z, slacks)
-        elif exact_answers and solved and (level.lsq is None or level.lsq[0].shape[0] != 2):
+        elif exact_answers and solved and not _two_row_lsq(level):
             # an answer off its bounds by more than round-off cannot be exact: the polish
             # (or, failing it, the certificate at the end) without a certificate first.
             # (A two-row least-squares box level is always polished: its task-space solve

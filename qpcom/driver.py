@@ -324,7 +324,7 @@ def _drive(
     stacked = newton_ok and len(finish_levels) > 1
 
     def finish_terms(errors, jacobians, frames):
-        """The finish's errors and Jacobians: the task levels', then the posture level's."""
+        """Return the finish's errors and Jacobians: the task levels', then the posture's."""
         if posture is None:
             return errors, jacobians
         return (

@@ -16,9 +16,9 @@ leading goal axis ``(K, ...)`` and the driver's per-goal decisions become masks:
   (the closed-form 2x2 damped pseudo-inverse vectorised): the CIC loop with per-goal
   "over range" flags and, for ``cic-active``, the release phase; for ``cic-active`` with
   damping, the goals whose previous step's set holds joints off their bound, and those
-  whose second pass shows a cascade, go to the Newton passes on the task-space dual and
-  their exact line searches, row by row (``cic_step``'s rule); then the commit with the
-  snap to the limits and the backtracking safeguard;
+  whose second pass or release phase shows a cascade, go to the Newton passes on the
+  task-space dual and their exact line searches, row by row (``cic_step``'s rule); then
+  the commit with the snap to the limits and the backtracking safeguard;
 * the escape from first-order maxima and saddles, goal by goal (rare).
 
 Each goal therefore takes the driver's steps, to rounding. On converged runs the
@@ -334,15 +334,15 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
 
 
 def _dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows, viol, has,
-                     clamped, dq, passes, finished):  # fmt: skip
+                     clamped, dq, passes, finished, spare):  # fmt: skip
     """After the loop's second pass, hand the goals with many crossings to the dual kernel.
 
     ``rows`` are the goals of the second pass (``viol``, ``has`` over them). A goal with
     more than ``LOOP_CROSSINGS`` violating joints is solved by :func:`_dual_batch` from the guess
     (the warm start, or the previous step's set where ``guess``); where that succeeds its
     ``dq``, ``clamped`` and ``passes`` are written and it is ``finished``, where it gives up
-    its passes are added and the loop goes on. Returns the mask over ``rows`` of the
-    finished goals.
+    its passes are added and the loop goes on (``spare`` cleared: the kernel was tried).
+    Returns the mask over ``rows`` of the finished goals.
     """
     n = J0.shape[1]
     pick = np.flatnonzero(has & (np.count_nonzero(viol, axis=1) > LOOP_CROSSINGS))
@@ -350,6 +350,7 @@ def _dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows, 
     if not pick.size:
         return out
     r = rows[pick]
+    spare[r] = False
     if warm is None:
         lo = hi = np.zeros((r.size, n), dtype=bool)
     else:
@@ -383,7 +384,8 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
     bound); for ``cic-active`` with damping, a goal whose previous step's set holds joints
     off their bound starts with the dual kernel (:func:`_dual_batch`, the loop only where
     it gives up), and a goal with more than ``LOOP_CROSSINGS`` joints to change side after
-    the loop's second pass goes to it (:func:`_dual_takes_over`).
+    the loop's second pass goes to it (:func:`_dual_takes_over`), as does one whose release
+    phase is to release more than ``LOOP_CROSSINGS`` joints (from its clamped set).
     Returns ``dq`` (M, n), ``passes`` (M,) and ``clamped`` (M, n): the kernel's answer
     goal by goal, to rounding.
     """
@@ -419,6 +421,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
     passes = np.zeros(M, dtype=int)
     dq = np.zeros((M, n))
     eligible = np.ones(M, dtype=bool)  # for the switch at the second pass
+    spare = np.full(M, switch)  # the kernel still untried (it may take a long release phase)
     if switch and guess is not None and warm is not None:
         # A previous step's set with joints held off their bound: the dual kernel first.
         glo = (warm == AT_LOWER) & (lb > -np.inf)
@@ -433,6 +436,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
             dq[ok], clamped[ok] = sdq[~failed], sc[~failed]
             finished[ok] = True
             eligible[r] = False
+            spare[r] = False
     rows = np.flatnonzero(~finished)
     first_rows = None  # set after the first pass: the switch is tested at the second
     # The CIC loop proper, each goal until a pass flags nothing.
@@ -453,7 +457,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
             switch = False
             has &= ~_dual_takes_over(J0, J1, d0, d1, lb, ub, lam2, rank_tol, warm, guess, rows,
                                      viol, has & eligible[rows], clamped, dq, passes,
-                                     finished)  # fmt: skip
+                                     finished, spare)  # fmt: skip
         first_rows = rows
         if not has.any():
             break
@@ -476,6 +480,7 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
     selecting = np.ones(M, dtype=bool)
     done = finished.copy()
     limit_hit = np.zeros(M, dtype=bool)
+    releases = np.zeros(M, dtype=int)
     while not done.all():
         sel = np.flatnonzero(selecting & ~done)
         if sel.size:
@@ -496,6 +501,22 @@ def _cic_batch(J0, J1, dx, lb, ub, lam, rank_tol, variant, warm, dual=True, gues
             go = helps[np.arange(sel.size), i] > 0.0
             done[sel[~go]] = True
             sel, i = sel[go], i[go]
+            releases[sel] += 1
+            hand = spare[sel] & (releases[sel] > LOOP_CROSSINGS)
+            if hand.any():
+                # A cascade of releases: the dual kernel takes the step from the clamped set.
+                h = sel[hand]
+                spare[h] = False
+                ch = clamped[h]
+                sdq, sp, sc, failed = _dual_batch(J0[h], J1[h], d0[h], d1[h], lb[h], ub[h],
+                                                  lam2, rank_tol, ch == AT_LOWER,
+                                                  ch == AT_UPPER)  # fmt: skip
+                passes[h] += sp
+                ok = h[~failed]
+                dq[ok], clamped[ok] = sdq[~failed], sc[~failed]
+                done[ok] = True
+                keep = ~np.isin(sel, ok)
+                sel, i = sel[keep], i[keep]
             free[sel, i] = True
             clamped[sel, i] = 0
             fixed[sel, i] = 0.0

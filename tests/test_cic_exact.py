@@ -340,6 +340,16 @@ def test_batched_kernel_from_previous_sets_equals_cic_step(approach):
         held = previous[k] != 0
         off += bool(np.any(np.where(previous[k] < 0, p.lb, p.ub)[held] != 0.0))
     assert off >= 100  # most approach steps start from a set held off its bound
+    # The stateless guess (the joints on a bound): the loop, its switches at the second
+    # pass and after LOOP_CROSSINGS releases.
+    warm = np.where(lb == 0.0, -1, np.where(ub == 0.0, 1, 0))
+    dq, passes, clamped = _cic_batch(J[:, 0], J[:, 1], dx, lb, ub, 1e-2, 1e-12, "cic-active",
+                                     warm)  # fmt: skip
+    for k, p in enumerate(problems):
+        ref = cic_step(p, "cic-active", True, "bounds")
+        np.testing.assert_allclose(dq[k], ref.dq, rtol=0, atol=EXACT_ATOL)
+        np.testing.assert_array_equal(clamped[k], ref.clamped)
+        assert passes[k] == ref.passes
 
 
 @pytest.mark.parametrize("step_bound", [math.inf, 0.05])
@@ -391,3 +401,23 @@ def test_driver_warm_starts_from_the_previous_step(monkeypatch):
     cold = qpcom.solve(m, tasks, np.zeros(m.n), **options)
     np.testing.assert_allclose(warm.q, cold.q, rtol=0, atol=EXACT_ATOL)
     assert warm.passes.mean() < 0.5 * cold.passes.mean()
+
+
+def test_a_long_release_phase_hands_over_to_the_dual_kernel(approach, monkeypatch):
+    """An approach step whose loop flags few joints at its second pass but then releases
+    them one pass at a time (28 passes): after LOOP_CROSSINGS releases the dual kernel
+    takes the step from the clamped set, the same step in far fewer passes."""
+    problem = approach[9]
+    loop = cic_step(problem, "cic-active", True, "bounds", dual=False)
+    assert loop.passes > 20
+    calls = []
+    kernel = cic_module._dual_active_set
+
+    def spy(*args):
+        out = kernel(*args)
+        calls.append(out[1])
+        return out
+
+    monkeypatch.setattr(cic_module, "_dual_active_set", spy)
+    new, _ = assert_same_step(problem)
+    assert len(calls) == 1 and new.passes <= 12

@@ -35,7 +35,8 @@ rounding. Who takes the step depends on the guess of the clamped set (``warm_sta
   kernel, from that guess; the loop can only start from joints on their bound;
 * otherwise the loop, and the dual kernel from the guess once more than
   :data:`LOOP_CROSSINGS` joints still violate at the loop's second pass (a cascade of
-  clamps and releases); with fewer the loop is cheaper.
+  clamps and releases), or from the clamped set once the release phase is to release
+  more than :data:`LOOP_CROSSINGS` joints; with fewer the loop is cheaper.
 
 The loop also stays as the kernel's fall back, and for every step whose answer depends on
 the path (the other variants, stacks, a posture level, ``λ = 0``).
@@ -69,9 +70,10 @@ SATISFIED_RTOL = 1e-3
 """A higher level whose residual is below this fraction of its target counts as met, so a
 lower level decides the release (the residual left by damping is not a multiplier)."""
 LOOP_CROSSINGS = 3
-"""Joints violating at the loop's second pass up to which ``cic-active`` keeps the loop
-(one pass per joint to clamp or release); above it the dual kernel takes the step. With
-at most this many joints the loop takes every step."""
+"""Joints violating at the loop's second pass, and joints its release phase releases, up
+to which ``cic-active`` keeps the loop (one pass per joint to clamp or release); above
+it the dual kernel takes the step. With at most this many joints the loop takes every
+step."""
 TIE_RTOL = 64 * np.finfo(float).eps
 """Relative size (of ``1 + max|Jᵀy|``) within which a joint's ``Jᵀy`` sits on its bound."""
 
@@ -455,6 +457,7 @@ def cic_step(
     count = np.count_nonzero  # cheaper than ndarray.any() on small arrays
     bounds = None  # the guessed joints' bounds (0 elsewhere), None where all are 0
     switch = convex and dual and n > LOOP_CROSSINGS  # the dual kernel may take the step
+    spare = switch  # the kernel still untried (it may take over a long release phase)
     passes = 0
     if convex and isinstance(warm_start, np.ndarray):
         lo, hi = warm_start == AT_LOWER, warm_start == AT_UPPER
@@ -468,7 +471,7 @@ def cic_step(
             elif switch:
                 # Joints held off their bound (a previous step the driver shortened): the
                 # loop cannot start from them, the dual kernel does.
-                switch = False
+                switch = spare = False
                 sol, passes = _dual_active_set(problem, lo, hi, closed_form, bounds)
                 if sol is not None:
                     return sol
@@ -500,6 +503,7 @@ def cic_step(
         if switch and passes == 2:
             switch = False
             if count(violating) > LOOP_CROSSINGS:
+                spare = False
                 sol, made = _dual_active_set(problem, guess_lo, guess_hi, closed_form, bounds)
                 if sol is not None:
                     sol.passes += passes
@@ -533,10 +537,23 @@ def cic_step(
 
     max_passes = passes + 6 * n + 10
     tabu = None
+    releases = 0
     while passes < max_passes:
         i = _release_candidate(problem, dq, clamped, tabu, scales)
         if i < 0:
             return StepSolution(dq, passes, clamped)
+        releases += 1
+        if spare and releases > LOOP_CROSSINGS:
+            # A cascade of releases: the dual kernel takes the step from the clamped set.
+            spare = False
+            held_bounds = fixed_dq if moved else None
+            sol, made = _dual_active_set(
+                problem, clamped == AT_LOWER, clamped == AT_UPPER, closed_form, held_bounds
+            )
+            if sol is not None:
+                sol.passes += passes
+                return sol
+            passes += made  # the release phase goes on
         free[i] = True
         clamped[i] = 0
         fixed_dq[i] = 0.0

@@ -232,6 +232,7 @@ class RobotModel:
             raise InvalidInputError(f"model: expected a positive total mass, got {self.total_mass}")
         self._holder: RobotFrames | None = None  # whose posture ``data`` holds
         self._level = 0  # 1: placements of the joints, 2: and the joint Jacobians
+        self._supports: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # frame_support
         self._frame_ids: dict[str, int] = {}  # the frames asked for, whose Jacobians
         # every RobotFrames computes together (tasks ask for theirs at validation)
         self.reach = self._reach()
@@ -433,6 +434,27 @@ class RobotModel:
             self._frame_ids[frame] = fid
         return fid
 
+    def frame_support(self, fid: int) -> tuple[np.ndarray, np.ndarray]:
+        """Return the coordinates moving frame ``fid`` (k,) and ``below`` on them (k, k), 0 or 1.
+
+        The coordinates of the joints supporting the frame's joint (root first): its
+        Jacobian's only nonzero columns; ``below[i, j]``: coordinate ``i`` strictly upstream
+        of coordinate ``j``.
+        """
+        got = self._supports.get(fid)
+        if got is None:
+            m = self.model
+            joints = list(m.supports[m.frames[fid].parentJoint])[1:]
+            idx = [
+                v
+                for j in joints
+                for v in range(m.joints[j].idx_v, m.joints[j].idx_v + m.joints[j].nv)
+            ]
+            sup = np.array(idx, dtype=int)
+            got = (sup, self._below[np.ix_(sup, sup)].astype(float))
+            self._supports[fid] = got
+        return got
+
     def frames(self, q: np.ndarray) -> RobotFrames:
         """Kinematics at chart coordinates ``q`` (nv,), computed as they are asked for.
 
@@ -620,13 +642,14 @@ def _twist_stencil(pin: Any, h: float) -> tuple[list, np.ndarray, np.ndarray]:
     ``steps``: the ``pinocchio.SE3`` ``E_k = exp(s_k)`` of :func:`_stencil`'s steps
     (step ``h``) over the six twist coordinates (``F`` is affine along the three
     translations: the rotation stays, ``log6``'s linear part is affine in the
-    translation); ``adjoints`` (K, 6, 6): ``Ad(E_k⁻¹)`` (``Ad((E X)⁻¹) = Ad(X⁻¹) Ad(E⁻¹)``);
+    translation); ``adjoints`` (6 K, 6): the ``Ad(E_k⁻¹)`` stacked (``Ad((E X)⁻¹) =
+    Ad(X⁻¹) Ad(E⁻¹)``);
     ``weights`` (6, K): ``Σ_k weights[b, k] f(E_k X) ≈ ∂f(exp(t e_b) X)/∂t``.
     """
     twists, weights = _stencil(6, 3, h)
     steps = [pin.exp6(pin.Motion(t)) for t in twists]
     adjoints = np.array([np.asarray(E.inverse().action, dtype=float) for E in steps])
-    return steps, adjoints, weights
+    return steps, adjoints.reshape(-1, 6), weights
 
 
 REFERENCES = {"local": "LOCAL", "world-aligned": "LOCAL_WORLD_ALIGNED"}
@@ -910,16 +933,20 @@ class RobotFrames:
         ``ad(J_k) J_l``); plus the chart's term; symmetric.
         """
         pin = self.robot._pin
-        X, _, F = self._relative(fid, target)
+        X, xi, F = self._relative(fid, target)
         ad_inv = np.asarray(X.inverse().action)
-        angle = float(np.linalg.norm(pin.log3(X.rotation)))
-        steps, adjoints, weights = _twist_stencil(pin, _clear_step(angle))
+        steps, adjoints, weights = _twist_stencil(pin, _clear_step(float(np.linalg.norm(xi[3:]))))
         logs = np.array([pin.Jlog6(E * X) for E in steps])  # (K, 6, 6)
-        P = weights @ np.einsum("kc,kcd->kd", (w @ logs) @ ad_inv, adjoints)
+        # P[b] = Σ_k weights[b, k] wᵀ Jlog6(E_k X) Ad(X⁻¹) Ad(E_k⁻¹)
+        V = (w @ logs) @ ad_inv  # (K, 6)
+        P = (weights[:, :, None] * V).reshape(6, -1) @ adjoints
         J = self.frame_jacobian(fid, "local")
         rho = F.T @ w
         Q = (rho @ _BRACKET).reshape(6, 6)  # ρ · ad(J_k) J_l = J_kᵀ Q J_l
-        H = np.where(self.robot._below, J.T @ (Q @ J), 0.0) - J.T @ (P.T @ J)
+        sup, below = self.robot.frame_support(fid)  # J's nonzero columns
+        Js = J[:, sup]
+        H = np.zeros((self.robot.nv, self.robot.nv))
+        H[np.ix_(sup, sup)] = below * (Js.T @ (Q @ Js)) - Js.T @ (P.T @ Js)
         return self._with_chart_term(H, J.T @ rho)
 
     def __repr__(self) -> str:

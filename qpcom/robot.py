@@ -79,6 +79,19 @@ ROUGH_ANGLE = 5e-3
 angles from about 1e-4 rad up to this [rad] (``Jlog6`` up to 1e-5 with a metre of
 translation, ``Jexp6`` up to 2e-8): the differences' perturbed rotations stay out of
 that range (:func:`_clear_step`)."""
+CONSTANT_SUBSPACE_JOINTS = frozenset(
+    "JointModel" + k
+    for k in (
+        "RX", "RY", "RZ", "RevoluteUnaligned", "RUBX", "RUBY", "RUBZ",
+        "RevoluteUnboundedUnaligned", "PX", "PY", "PZ", "PrismaticUnaligned", "HX", "HY", "HZ",
+        "HelicalUnaligned", "Translation", "Planar", "Spherical", "FreeFlyer",
+    )
+)  # fmt: skip
+"""Pinocchio joints whose motion subspace is constant in the joint's frame (the one-axis
+joints) or whose ``integrate`` is the exponential of their subgroup (planar, spherical,
+free flyer): a world Jacobian column then changes by ``∂J_k/∂q_l = ad(J_l) J_k``, which the
+analytic second derivatives rest on. Models with others (``SphericalZYX``, ``Universal``,
+``Ellipsoid``, composite or mimic joints) have none: the curvatures are ``None``."""
 _RICHARDSON = ((1.0, 32.0 / 45.0), (2.0, -5.0 / 45.0), (4.0, 1.0 / 360.0))
 """``(s / h, weight · h)`` of :data:`TANGENT_STEP`'s extrapolation, on ``f(s) - f(-s)``."""
 
@@ -139,6 +152,9 @@ class RobotModel:
         ``"<joint>:<k>"`` for coordinate ``k`` of a larger one.
     total_mass : float
         [kg]
+    analytic_curvature : bool
+        Whether every joint is one of :data:`CONSTANT_SUBSPACE_JOINTS` (the tasks'
+        second derivatives exist; else they are ``None``).
     """
 
     def __init__(self, model: pinocchio.Model, *, anchor: Any = None, name: str | None = None):
@@ -206,6 +222,9 @@ class RobotModel:
                 k = int(m.parents[k])
         self._upstream, self._same_joint = upstream, same_joint
         self._below = upstream & ~same_joint  # l strictly upstream of k
+        self.analytic_curvature = all(
+            m.joints[j].shortname() in CONSTANT_SUBSPACE_JOINTS for j in range(1, m.njoints)
+        )
         self._curved_kinds = [
             m.joints[j].shortname() for j in range(1, m.njoints) if m.joints[j].nq != m.joints[j].nv
         ]
@@ -900,25 +919,30 @@ class RobotFrames:
         H = C + C.T - np.where(r._same_joint, A, 0.0)
         return self._with_chart_term(H, Jp.T @ w)
 
-    def com_curvature(self, w: np.ndarray) -> np.ndarray:
+    def com_curvature(self, w: np.ndarray) -> np.ndarray | None:
         """Return ``Σ_d w_d ∂²G_d/∂x∂x`` (nv, nv) [m per chart unit²], ``w`` (3,) on x, y, z.
 
         Analytic (:meth:`_point_curvature` on the CoM Jacobian: ``J_G,k`` is the velocity
         of coordinate ``k``'s subtree CoM times its mass share, so the bodies' sum is one
-        product), plus the chart's term; symmetric.
+        product), plus the chart's term; symmetric. ``None`` without
+        :attr:`RobotModel.analytic_curvature`.
         """
+        if not self.robot.analytic_curvature:
+            return None
         return self._point_curvature(self.world_angular, self.com_jacobian, w)
 
-    def point_curvature(self, fid: int, w: np.ndarray) -> np.ndarray:
+    def point_curvature(self, fid: int, w: np.ndarray) -> np.ndarray | None:
         """Return ``Σ_d w_d ∂²p_d/∂x∂x`` (nv, nv) for frame ``fid``'s origin ``p``, ``w`` (3,).
 
         World axes (the rows of the ``"world-aligned"`` Jacobian); analytic as
-        :meth:`com_curvature`.
+        :meth:`com_curvature` (``None`` where that is).
         """
+        if not self.robot.analytic_curvature:
+            return None
         J = self.frame_jacobian(fid, "world-aligned")
         return self._point_curvature(J[3:], J[:3], w)
 
-    def pose_curvature(self, fid: int, target: np.ndarray, w: np.ndarray) -> np.ndarray:
+    def pose_curvature(self, fid: int, target: np.ndarray, w: np.ndarray) -> np.ndarray | None:
         """Return ``Σ_d w_d ∂J_d/∂x`` (nv, nv) of ``J = F(X) J_local`` (:meth:`pose_jacobian`).
 
         ``X = M⁻¹ M*``, ``F = Jlog6(X) Ad(X⁻¹)``; ``w`` (6,) weighs the rows of ``J`` (the
@@ -930,8 +954,11 @@ class RobotFrames:
         with ``P[b] = wᵀ ∂F(exp(t e_b) X)/∂t`` (differences along the six twists ``e_b``,
         step :func:`_clear_step` of ``X``'s angle) and ``ρ = Fᵀ w`` (a ``LOCAL``
         Jacobian's column ``k`` changes only with coordinates ``l`` below it, by
-        ``ad(J_k) J_l``); plus the chart's term; symmetric.
+        ``ad(J_k) J_l``); plus the chart's term; symmetric. ``None`` without
+        :attr:`RobotModel.analytic_curvature`.
         """
+        if not self.robot.analytic_curvature:
+            return None
         pin = self.robot._pin
         X, xi, F = self._relative(fid, target)
         ad_inv = np.asarray(X.inverse().action)

@@ -195,8 +195,12 @@ class CoMTask(Task):
         rows = self._indices(model)
         return frames.com_jacobian if rows is None else frames.com_jacobian[rows]
 
-    def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray:
-        """Return ``sum_d r_d ∂²G_d/∂q∂q`` over the task's axes (n, n) [length/rad²]."""
+    def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray | None:
+        """Return ``sum_d r_d ∂²G_d/∂q∂q`` over the task's axes (n, n) [length/rad²].
+
+        Spatial: :meth:`~qpcom.robot.RobotFrames.com_curvature` (``None`` on a model
+        without :attr:`~qpcom.robot.RobotModel.analytic_curvature`).
+        """
         rows = self._indices(model)
         if isinstance(frames, RobotFrames):
             weights = np.zeros(3)
@@ -408,11 +412,12 @@ class FrameTask(Task):
             return frames.frame_jacobian(fid, "world-aligned")[:3]
         return frames.pose_jacobian(fid, self.target)
 
-    def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray:
+    def curvature(self, model: Any, frames: Any, r: np.ndarray) -> np.ndarray | None:
         """Return ``Σ_d r_d ∂J_d/∂q`` (n, n), symmetric, of :meth:`jacobian`'s rows.
 
         Pose form: :meth:`~qpcom.robot.RobotFrames.pose_curvature`; position form:
-        :meth:`~qpcom.robot.RobotFrames.point_curvature` (the origin's Hessian).
+        :meth:`~qpcom.robot.RobotFrames.point_curvature` (the origin's Hessian). ``None``
+        on a model without :attr:`~qpcom.robot.RobotModel.analytic_curvature`.
         """
         fid = model.frame_id(self.frame)
         if self.position_only:

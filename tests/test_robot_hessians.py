@@ -236,7 +236,7 @@ def test_planar_urdf_com_hessian_is_the_planar_closed_form(tmp_path_factory, see
     x = np.zeros(robot.nv)
     x[perm] = np.where(free, (q + np.pi) % (2 * np.pi) - np.pi, q)
     r = rng.normal(size=2)
-    H = CoMTask(np.zeros(2), axes="xy").curvature(robot, robot.frames(x), r)
+    H = np.asarray(CoMTask(np.zeros(2), axes="xy").curvature(robot, robot.frames(x), r))
     planar = com_hessian_contracted(tree, tree.frames(q), r)
     np.testing.assert_allclose(H[np.ix_(perm, perm)], planar, rtol=0, atol=EXACT_ATOL)
     # the tip: pose and position forms against the oracles
@@ -271,3 +271,80 @@ def test_pose_terms_kept_per_target(human):
         for a, b in zip(values, alone):
             np.testing.assert_array_equal(a, b)
     assert np.abs(shared[0][0] - shared[1][0]).max() > 1e-3
+
+
+# ---------------------------------------------------------------- other joint types
+
+
+def joint_chain(kinds: list, seed: int) -> RobotModel:
+    """A chain of the given Pinocchio joints, random placements and inertias, a tip frame."""
+    pin = pytest.importorskip("pinocchio")
+    rng = np.random.default_rng(seed)
+    m = pin.Model()
+    parent = 0
+    for i, joint in enumerate(kinds):
+        place = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.3)
+        parent = m.addJoint(parent, joint, place, f"j{i}")
+        inertia = pin.Inertia(
+            rng.uniform(0.5, 2.0), rng.normal(size=3) * 0.1, np.diag(rng.uniform(0.01, 0.1, 3))
+        )
+        m.appendBodyToJoint(parent, inertia, pin.SE3.Identity())
+    tip = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.3)
+    m.addFrame(pin.Frame("tip", parent, tip, pin.FrameType.OP_FRAME))
+    return RobotModel(m)
+
+
+JOINT_CHAINS = {
+    "planar": ("Planar", "RX"),
+    "spherical": ("RY", "Spherical", "RZ"),
+    "free-flyer-translation": ("FreeFlyer", "Translation", "RX"),
+    "helical-continuous": ("HX", "HelicalUnaligned", "RUBZ"),
+    "prismatic": ("PX", "PrismaticUnaligned", "RevoluteUnaligned"),
+}
+
+
+def make_joint(pin: Any, kind: str) -> Any:
+    axis = np.array([0.0, 0.6, 0.8])
+    if kind in ("HX",):
+        return pin.JointModelHX(0.3)
+    if kind == "HelicalUnaligned":
+        return pin.JointModelHelicalUnaligned(axis, 0.2)
+    if kind in ("PrismaticUnaligned", "RevoluteUnaligned"):
+        return getattr(pin, f"JointModel{kind}")(axis)
+    return getattr(pin, f"JointModel{kind}")()
+
+
+@pytest.mark.parametrize("chain", sorted(JOINT_CHAINS))
+def test_other_joints_curvatures(chain):
+    """Planar, spherical, translation, helical, prismatic and continuous joints: the same
+    analytic curvatures (their integrate is their subgroup's exponential)."""
+    pin = pytest.importorskip("pinocchio")
+    robot = joint_chain([make_joint(pin, k) for k in JOINT_CHAINS[chain]], seed=len(chain))
+    assert robot.analytic_curvature
+    rng = np.random.default_rng(7)
+    x = np.clip(rng.uniform(-0.7, 0.7, robot.nv), robot.lower, robot.upper)
+    away = robot.frame_pose(x + rng.normal(0.0, 0.4, robot.nv), "tip")
+    for task in (CoMTask(np.zeros(3)), FrameTask("tip", away), FrameTask("tip", away[:3, 3])):
+        m = task.jacobian(robot, robot.frames(x)).shape[0]
+        check_against_oracles(task, robot, x, rng.normal(size=m), former=False)
+
+
+@pytest.mark.parametrize("kind", ["SphericalZYX", "Universal"])
+def test_joints_without_analytic_curvature(kind):
+    """A joint whose motion subspace turns with its own coordinates: no curvature (None),
+    and a solve still runs (the finish without its second-order step)."""
+    pin = pytest.importorskip("pinocchio")
+    joint = (
+        pin.JointModelUniversal(np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+        if kind == "Universal"
+        else pin.JointModelSphericalZYX()
+    )
+    robot = joint_chain([pin.JointModelRX(), joint, pin.JointModelRY()], seed=3)
+    assert not robot.analytic_curvature
+    fr = robot.frames(np.full(robot.nv, 0.2))
+    tasks = [CoMTask(np.zeros(3)), FrameTask("tip", robot.frame_pose(fr.q, "tip"))]
+    for task in tasks:
+        assert task.curvature(robot, fr, np.ones(task.error(robot, fr).shape[0])) is None
+    goal = robot.com(fr.q) + 0.05
+    result = qpcom.solve(robot, [CoMTask(goal)], fr.q, max_iters=20)
+    assert np.all(np.isfinite(result.q))

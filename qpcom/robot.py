@@ -96,18 +96,21 @@ _RICHARDSON = ((1.0, 32.0 / 45.0), (2.0, -5.0 / 45.0), (4.0, 1.0 / 360.0))
 """``(s / h, weight · h)`` of :data:`TANGENT_STEP`'s extrapolation, on ``f(s) - f(-s)``."""
 
 
-def _clear_step(angle: float) -> float:
+def _clear_step(angle: float, cut: float = np.inf) -> float:
     """Return the differences' step ``h`` for a rotation of ``angle`` [rad] from the identity.
 
     A perturbation by ``s`` about an axis gives a rotation between ``|angle - s|`` and
     ``angle + s``; with ``s`` in ``{h, 2h, 4h}`` all of them stay above
     :data:`ROUGH_ANGLE` (or the perturbed angle below ``angle``): ``h`` is
     :data:`TANGENT_STEP`, raised past ``angle + ROUGH_ANGLE`` for small angles and
-    lowered to ``(angle - ROUGH_ANGLE) / 4`` between.
+    lowered to ``(angle - ROUGH_ANGLE) / 4`` between; and below ``(cut - angle) / 5``
+    (``log6``'s cut at π: no perturbed rotation may cross it).
     """
     if angle <= 3.0 * ROUGH_ANGLE:
-        return max(TANGENT_STEP, angle + ROUGH_ANGLE)
-    return min(TANGENT_STEP, (angle - ROUGH_ANGLE) / 4.0)
+        h = max(TANGENT_STEP, angle + ROUGH_ANGLE)
+    else:
+        h = min(TANGENT_STEP, (angle - ROUGH_ANGLE) / 4.0)
+    return min(h, max((cut - angle) / 5.0, 1e-6))
 
 
 def load_pinocchio() -> Any:
@@ -962,7 +965,8 @@ class RobotFrames:
         pin = self.robot._pin
         X, xi, F = self._relative(fid, target)
         ad_inv = np.asarray(X.inverse().action)
-        steps, adjoints, weights = _twist_stencil(pin, _clear_step(float(np.linalg.norm(xi[3:]))))
+        h = _clear_step(float(np.linalg.norm(xi[3:])), cut=np.pi)
+        steps, adjoints, weights = _twist_stencil(pin, h)
         logs = np.array([pin.Jlog6(E * X) for E in steps])  # (K, 6, 6)
         # P[b] = Σ_k weights[b, k] wᵀ Jlog6(E_k X) Ad(X⁻¹) Ad(E_k⁻¹)
         V = (w @ logs) @ ad_inv  # (K, 6)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 pytest.importorskip("pinocchio")
@@ -137,12 +137,15 @@ def test_curvatures_match_the_jacobians_differences(request, name, seed):
 @settings(max_examples=6, deadline=None)
 @given(SEEDS)
 def test_hand_pose_curvature_human(human, seed):
-    """A frame far down a branch (the right hand), its target turned up to about 1 rad."""
+    """A frame far down a branch (the right hand), its target turned up to 2.5 rad."""
     robot = human.model
     rng = np.random.default_rng(seed)
     x = turned_posture(rng, human)
     away = np.clip(x + rng.normal(0.0, 0.4, robot.nv), robot.lower, robot.upper)
     task = FrameTask("right_hand", robot.frame_pose(away, "right_hand"))
+    # below 2.5 rad: near log6's cut at π, Jlog6's rounding grows (both the oracle's and
+    # the curvature's differences: 2e-11 at 3.1 rad)
+    assume(np.linalg.norm(task.error(robot, robot.frames(x))[3:]) < 2.5)
     check_against_oracles(task, robot, x, rng.normal(size=6))
 
 

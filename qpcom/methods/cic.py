@@ -339,7 +339,9 @@ def _dual_active_set(
     minimum, maximum = np.minimum, np.maximum
     passes = 1
     held = lo | hi
-    y = t = c = dx  # the point of the search and clip(t): set after the first pass
+    dxl = dx.tolist()
+    y: list[float] = dxl  # the point of the search, t = Jᵀy and clip(t): set after the
+    t = c = dx  # first pass
     limit = passes + 2 * lb.shape[0] + 10
     while True:
         # The pass: the Newton point y⁺ of the pattern and t⁺ = Jᵀy⁺. The pass's t is the
@@ -379,16 +381,21 @@ def _dual_active_set(
                 dq = np.where(lo, lb, np.where(hi, ub, minimum(maximum(t_pass, lb), ub)))
                 return StepSolution(dq, passes, np.subtract(hi, lo, dtype=int)), passes
         if passes == 1:
-            y, t = y_new, t_new  # the search starts from the first pass's Newton point
+            # The search starts from the first pass's Newton point (y as floats: m is small).
+            y, t = y_new.tolist(), t_new
+            if full is None:  # t is the pass's: its sides are read
+                lo, hi = lo2, hi2
+            else:
+                lo, hi = t < lb, t > ub
         else:
             # The exact minimiser of φ on the line through y and y⁺ (y⁺ - y descends).
-            d = y_new - y
+            d = [a - b for a, b in zip(y_new.tolist(), y)]
             dt = t_new - t
-            a0 = lam2 * float(d.dot(y)) - float(dx.dot(d))
+            a0 = lam2 * sum(a * b for a, b in zip(d, y)) - sum(a * b for a, b in zip(dxl, d))
             s0 = a0 + float(c.dot(dt))
             if not s0 < 0.0:
                 return None, passes  # no descent left: rounding
-            a1 = lam2 * float(d.dot(d))
+            a1 = lam2 * sum(a * a for a in d)
             c_new = minimum(maximum(t_new, lb), ub)
             if a0 + a1 + float(c_new.dot(dt)) > 0.0:  # φ'(1) > 0: the root is in (0, 1)
                 if full is not None:  # a dropped singular value: the sides of Jᵀy⁺
@@ -398,12 +405,13 @@ def _dual_active_set(
                 alpha = _segment_minimum(t, dt, changed, s0, curvature, lb, ub)
             else:
                 alpha = _line_minimum(t, dt, s0, a1, lb, ub)
-            y, t = y + alpha * d, t + alpha * dt
+            y = [a + alpha * b for a, b in zip(y, d)]
+            t = t + alpha * dt
+            lo, hi = t < lb, t > ub
         if passes >= limit:
             return None, passes
         # The next pattern, read off t, its held joints at their bounds.
         passes += 1
-        lo, hi = t < lb, t > ub
         held = lo | hi
         c = minimum(maximum(t, lb), ub)
         held_bounds = c * held

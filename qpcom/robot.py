@@ -737,7 +737,7 @@ class RobotFrames:
         return r.data
 
     def _jacobians(self, extra: int | None = None) -> None:
-        """Compute the CoM Jacobian and the ``LOCAL`` Jacobians of the known frames."""
+        """Compute the CoM Jacobian (and the world angular rows) and the known frames' ``LOCAL`` ones."""
         r = self.robot
         pin, m = r._pin, r.model
         data = self._sync(2)
@@ -746,6 +746,8 @@ class RobotFrames:
             fids.append(extra)
         blocks = []
         if self._jcom is None:
+            # the world angular rows (second derivatives), read before the CoM's pass
+            blocks.append(np.array(data.J, dtype=float).reshape(6, m.nv)[3:])
             jcom = pin.jacobianCenterOfMass(m, data, False)  # (3,) when nv == 1
             blocks.append(np.asarray(jcom, dtype=float).reshape(3, m.nv))
             if self._com is None:
@@ -760,12 +762,12 @@ class RobotFrames:
             return
         J = np.vstack(blocks) if len(blocks) > 1 else blocks[0]
         if r._curved_blocks:
-            J = J.copy() if len(blocks) == 1 else J
+            J = J.copy() if len(blocks) == 1 else J  # (a frame's block is Pinocchio's)
             for (a, b), T in zip(r._curved_blocks, self._chart_blocks()):
                 J[:, a:b] = J[:, a:b] @ T
         i = 0
         if self._jcom is None:
-            self._jcom, i = J[:3], 3
+            self._omega, self._jcom, i = J[:3], J[3:6], 6
         for fid in fids:
             self._local[fid] = J[i : i + 6]
             i += 6
@@ -898,13 +900,8 @@ class RobotFrames:
         (zero where a coordinate is translational).
         """
         if self._omega is None:
-            r = self.robot
-            data = self._sync(2)
-            W = np.array(data.J, dtype=float).reshape(6, r.nv)[3:]
-            for (a, b), T in zip(r._curved_blocks, self._chart_blocks()):
-                W[:, a:b] = W[:, a:b] @ T
-            self._omega = W
-        return self._omega
+            self._jacobians()  # computes it with the CoM Jacobian
+        return cast(np.ndarray, self._omega)
 
     def _point_curvature(self, omega: np.ndarray, Jp: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Return ``Σ_d w_d ∂²p_d/∂x∂x`` (n, n) of a point with chart Jacobian ``Jp`` (3, n).

@@ -351,3 +351,49 @@ def test_joints_without_analytic_curvature(kind):
     goal = robot.com(fr.q) + 0.05
     result = qpcom.solve(robot, [CoMTask(goal)], fr.q, max_iters=20)
     assert np.all(np.isfinite(result.q))
+
+
+# ---------------------------------------------------------------- Pinocchio's own Hessians
+
+
+def kinematic_hessian(pin: Any, robot: RobotModel, joint: int) -> np.ndarray:
+    """``H[:, k, l] = ∂J_k/∂q_l`` (6, nv, nv), Pinocchio's WORLD kinematic Hessian of ``joint``.
+
+    Pinocchio 4.1's binding returns the tensor with C strides over column-major memory
+    (indexed as returned, the entries are scrambled): the values are read in memory
+    order, column-major.
+    """
+    raw = np.asarray(pin.getJointKinematicHessian(robot.model, robot.data, joint, pin.WORLD))
+    return raw.ravel(order="K").reshape(raw.shape, order="F")
+
+
+def test_com_curvature_is_pinocchios_kinematic_hessians():
+    """Fixed-base Talos (chart = joint angles): the CoM's curvature equals the product
+    rule over Pinocchio's joint kinematic Hessians, body by body (the independent route:
+    Σ_i m_i r·(H_v + H_ω × p_i + ω_k × J_p,l) / M)."""
+    pin = pytest.importorskip("pinocchio")
+    from qpcom.scenarios import robot_data_dir
+
+    urdf = robot_data_dir() / "talos_data" / "robots" / "talos_reduced.urdf"
+    robot = RobotModel.from_urdf(str(urdf))
+    rng = np.random.default_rng(11)
+    x = np.clip(rng.uniform(-0.5, 0.5, robot.nv), robot.lower, robot.upper)
+    r = rng.normal(size=3)
+    H = np.asarray(CoMTask(np.zeros(3)).curvature(robot, robot.frames(x), r))
+    m, data = robot.model, robot.data
+    pin.computeJointJacobians(m, data, x)
+    pin.computeJointKinematicHessians(m, data, x)
+    robot._holder = None  # the test used the model's data
+    ref = np.zeros((robot.nv, robot.nv))
+    for j in range(1, m.njoints):
+        mass = m.inertias[j].mass
+        p = data.oMi[j].act(m.inertias[j].lever)  # the body's CoM [m], world
+        Jw = np.asarray(pin.getJointJacobian(m, data, j, pin.WORLD))
+        Jp = Jw[:3] + np.cross(Jw[3:].T, p).T  # J_p,k = v_k + ω_k × p
+        Hk = kinematic_hessian(pin, robot, j)
+        # r·(H_v[:, k, l] + H_ω[:, k, l] × p + ω_k × J_p,l)
+        term = np.einsum("d,dkl->kl", r, Hk[:3]) + np.einsum("d,dkl->kl", np.cross(p, r), Hk[3:])
+        term += Jw[3:].T @ (np.cross(Jp.T, r).T)
+        ref += mass * term
+    ref /= robot.total_mass
+    np.testing.assert_allclose(H, 0.5 * (ref + ref.T), rtol=0, atol=EXACT_ATOL)

@@ -201,7 +201,10 @@ def _dls2(J0, J1, d0, d1, lam2, rank_tol):
 
 
 def _line_minimum_rows(t, dt, s0, a1, lb, ub):
-    """Row-wise :func:`~qpcom.methods.cic._line_minimum`: (m,) step lengths ``α``.
+    """Row-wise exact minimiser of the dual along a line: (m,) step lengths ``α``.
+
+    The root of the slope of :func:`~qpcom.methods.cic._segment_minimum`, over every
+    breakpoint in ``(0, inf)``; where the root lies in ``(0, 1)`` it is that function's.
 
     ``t``, ``dt``, ``lb``, ``ub`` (m, n); ``s0``, ``a1`` (m,). Invalid breakpoints (not in
     ``(0, inf)``) are sorted last as ``inf`` with no curvature change and masked out; the
@@ -324,10 +327,19 @@ def _dual_batch(J0, J1, d0, d1, lb, ub, lam2, rank_tol, lo, hi):
                 go = ~stuck
                 rows, limit, t, y0, y1 = rows[go], limit[go], t[go], y0[go], y1[go]
                 e0, e1, dt, a0, s0 = e0[go], e1[go], dt[go], a0[go], s0[go]
+                t_new = t_new[go]
                 if not rows.size:
                     break
             a1 = lam2 * (e0 * e0 + e1 * e1)
-            alpha = _line_minimum_rows(t, dt, s0, a1, lb[rows], ub[rows])
+            # The Newton point where φ still decreases there (φ'(1) <= 0), else the root
+            # of φ' in (0, 1).
+            lbr, ubr = lb[rows], ub[rows]
+            c_new = np.minimum(np.maximum(t_new, lbr), ubr)
+            inner = np.flatnonzero(a0 + a1 + np.einsum("ij,ij->i", c_new, dt) > 0.0)
+            alpha = np.ones(rows.size)
+            if inner.size:
+                alpha[inner] = _line_minimum_rows(t[inner], dt[inner], s0[inner], a1[inner],
+                                                  lbr[inner], ubr[inner])  # fmt: skip
             y0, y1 = y0 + alpha * e0, y1 + alpha * e1
             t = t + alpha[:, None] * dt
     return dq, passes, clamped, failed

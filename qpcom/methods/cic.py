@@ -234,31 +234,6 @@ def _walk(events: list[tuple[float, float]], slope: float, curvature: float) -> 
     return start - slope / curvature
 
 
-def _line_minimum(
-    t: np.ndarray, dt: np.ndarray, s0: float, a1: float, lb: np.ndarray, ub: np.ndarray
-) -> float:
-    """Exact minimiser ``α > 0`` of the dual along a line, from its piecewise-linear slope.
-
-    Along ``y + α d`` (``t = Jᵀy``, ``dt = Jᵀd``) the slope of the dual,
-    ``φ'(α) = λ² dᵀ(y + α d) - Δxᵀd + Σ_i dt_i clip(t_i + α dt_i, lb_i, ub_i)``, starts at
-    ``s0 = φ'(0) < 0``, is continuous and non-decreasing, and is linear between the
-    breakpoints where a ``t_i + α dt_i`` meets a bound, with the curvature
-    ``a1 + Σ dt_i²`` over the joints inside their box (``a1 = λ²|d|²``): a joint entering
-    the box adds its ``dt_i²`` at its breakpoint, one leaving removes it. The breakpoints
-    are walked in order (:func:`_walk`) until ``φ'`` reaches 0.
-    """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        br = np.concatenate(((lb - t) / dt, (ub - t) / dt))
-    w = dt * np.abs(dt)  # + dt² entering at lb (dt > 0), leaving at lb (dt < 0)
-    w = np.concatenate((w, -w))
-    # A joint on a bound counts from its breakpoint at 0 where it enters the box.
-    valid = ((br > 0.0) | ((br == 0.0) & (w > 0.0))) & (br < math.inf)
-    curvature = a1 + float((dt * dt).dot((t > lb) & (t < ub)))
-    br, w = br[valid], w[valid]
-    order = np.argsort(br, kind="stable")
-    return _walk(list(zip(br[order].tolist(), w[order].tolist())), s0, curvature)
-
-
 def _segment_minimum(
     t: np.ndarray,
     dt: np.ndarray,
@@ -268,11 +243,18 @@ def _segment_minimum(
     lb: np.ndarray,
     ub: np.ndarray,
 ) -> float:
-    """:func:`_line_minimum` where the root is known to lie in ``(0, 1)`` (``φ'(1) > 0``).
+    """Exact minimiser ``α`` in ``(0, 1)`` of the dual on the segment from ``y`` to ``y + d``.
 
-    On the segment only the ``changed`` joints (another side at ``α = 1`` than at 0) meet
-    a bound; ``curvature`` is ``a1`` plus ``dt_i²`` over the other joints inside their box.
-    Their few breakpoints are walked in order (:func:`_walk`).
+    Along ``y + α d`` (``t = Jᵀy``, ``dt = Jᵀd``) the slope of the dual,
+    ``φ'(α) = λ² dᵀ(y + α d) - Δxᵀd + Σ_i dt_i clip(t_i + α dt_i, lb_i, ub_i)``, starts at
+    ``s0 = φ'(0) < 0``, is continuous and non-decreasing, and is linear between the
+    breakpoints where a ``t_i + α dt_i`` meets a bound, with the curvature
+    ``a1 + Σ dt_i²`` over the joints inside their box (``a1 = λ²|d|²``): a joint entering
+    the box adds its ``dt_i²`` at its breakpoint, one leaving removes it. Here
+    ``φ'(1) > 0``, so the root lies in ``(0, 1)``, and on the segment only the ``changed``
+    joints (another side at ``α = 1`` than at 0) meet a bound; ``curvature`` is ``a1``
+    plus ``dt_i²`` over the other joints inside their box. Their few breakpoints are
+    walked in order (:func:`_walk`) until ``φ'`` reaches 0.
     """
     idx = np.flatnonzero(changed)
     events = []
@@ -319,9 +301,10 @@ def _dual_active_set(
     the damped pseudo-inverse of the column-masked Jacobian of a pass of the CIC loop. If
     ``t⁺ = Jᵀ y⁺`` has the pattern it was solved with (up to ties within rounding of a
     bound), ``y⁺`` solves ``F = 0`` and ``Δθ = clip(t⁺)``, the pattern being ``clamped``.
-    Otherwise the next point is the exact minimiser of ``φ`` on the line through ``y`` and
-    ``y⁺`` (:func:`_line_minimum`; full Newton steps alone flip-flop between patterns).
-    ``y⁺ - y`` is a descent direction of ``φ`` at ``y`` (``F(y) = H (y - y⁺)`` with
+    Otherwise the next point is the exact minimiser of ``φ`` on the segment from ``y`` to
+    ``y⁺`` (:func:`_segment_minimum`; full Newton steps alone flip-flop between patterns),
+    which is ``y⁺`` itself where ``φ`` still decreases there (``φ'(1) <= 0``). ``y⁺ - y`` is
+    a descent direction of ``φ`` at ``y`` (``F(y) = H (y - y⁺)`` with
     ``H = J_F J_Fᵀ + λ² I`` positive definite), so ``φ`` decreases from pass to pass.
     Every joint changes side in the same pass, so the pass count does not grow with the
     number of joints that cross. The first pass solves the given pattern (the warm start;
@@ -388,7 +371,7 @@ def _dual_active_set(
             else:
                 lo, hi = t < lb, t > ub
         else:
-            # The exact minimiser of φ on the line through y and y⁺ (y⁺ - y descends).
+            # The exact minimiser of φ on the segment from y to y⁺ (y⁺ - y descends).
             d = [a - b for a, b in zip(y_new.tolist(), y)]
             dt = t_new - t
             a0 = lam2 * sum(a * b for a, b in zip(d, y)) - sum(a * b for a, b in zip(dxl, d))
@@ -403,8 +386,8 @@ def _dual_active_set(
                 inside = ~(held | changed)
                 curvature = a1 + float((dt * dt).dot(inside))
                 alpha = _segment_minimum(t, dt, changed, s0, curvature, lb, ub)
-            else:
-                alpha = _line_minimum(t, dt, s0, a1, lb, ub)
+            else:  # φ decreases all the way to the Newton point
+                alpha = 1.0
             y = [a + alpha * b for a, b in zip(y, d)]
             t = t + alpha * dt
             lo, hi = t < lb, t > ub

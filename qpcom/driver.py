@@ -23,7 +23,8 @@ hold, lexicographically below a level out of reach) replaces it from the first s
 and the stack's convergence test is that module's lexicographic stationarity. A posture
 level is the last level of the finish's stack (a single task with a posture level is a
 stack there): it is minimised on the manifold the task levels hold, and the convergence
-test counts it. Where the
+test counts it (not on a spatial figure without second derivatives,
+:attr:`~qpcom.robot.RobotModel.analytic_curvature`, where the finish takes no step). Where the
 finish finds no acceptable step, the method's own step is taken. A first-order
 stationary point that is a maximum or a saddle is left along its direction of negative
 curvature instead of being reported as converged. With ``finish=None`` the result is the
@@ -320,7 +321,10 @@ def _drive(
     weights = [t.weight for t in levels]
     # The finish works on the whole stack, a posture level last: it is minimised on the
     # manifold the task levels hold (a single task with a posture level is a stack there).
-    finish_levels = levels if posture is None else [*levels, posture]
+    # Not on a figure without second derivatives: there the finish takes no step, and the
+    # method's steps (judged by the task levels' merit) would leave the posture unmoved.
+    curved = not isinstance(model, RobotModel) or model.analytic_curvature
+    finish_levels = levels if posture is None or not curved else [*levels, posture]
     stacked = newton_ok and len(finish_levels) > 1
 
     def finish_terms(errors, jacobians, frames):
@@ -377,7 +381,8 @@ def _drive(
         if tol > 0:
             if stacked:
                 classified = classify_stack(model, finish_levels, q, frames, f_errors,
-                                            f_jacobians, tol)  # fmt: skip
+                                            f_jacobians, tol, LIMIT_ATOL, lower,
+                                            upper)  # fmt: skip
                 stat = max(classified.stationarity)
             elif single:
                 stat = gradient_stationarity(grad, at_lo, at_hi)

@@ -164,8 +164,7 @@ def test_random_trees_effector_com_posture(seed, n, reach_share, route):
 
 def test_posture_level_is_minimised_where_the_com_goal_is_reached():
     """The finish takes the posture level as the stack's last level: with the CoM goal
-    reached, the solve goes on until the posture is stationary on the held manifold
-    (before 0.3.1 it stopped there with the posture level at stationarity 0.7)."""
+    reached, the solve goes on until the posture is stationary on the held manifold."""
     sc = scenario("arm20-fixed-end")
     m = sc.model
     rng = np.random.default_rng(0)
@@ -203,3 +202,40 @@ def test_compare_reports_the_held_levels():
     single = compare(scenarios=["arm3"], methods=["cic-active"], goals=3, finishes=["newton"])
     assert all(r.held_error == 0.0 for r in single.points)
     assert "Held levels" not in tables.tables_markdown(single)
+
+
+@pytest.mark.parametrize("name", ["arm3", "arm20", "arm20-fixed-end"])
+@pytest.mark.parametrize("method", ["cic-active", "qp"])
+def test_a_posture_level_ends_stationary_near_and_far(name, method):
+    """Random rest postures, CoM goals from reachable to far out: every solve converges
+    with every level stationary, the posture level included (the finish minimises it on
+    the manifold the task levels hold, or finds it stationary where they leave no room)."""
+    sc = scenario(name)
+    m = sc.model
+    rng = np.random.default_rng(len(name))
+    c0 = m.com(sc.q0)
+    for radius in (0.05, 0.3, 2.0):
+        angle = rng.uniform(0.0, 2.0 * np.pi)
+        goal = c0 + radius * m.reach * np.array([np.cos(angle), np.sin(angle)])
+        tasks = sc.with_com_goal(goal) + [PostureTask(rng.uniform(m.lower, m.upper))]
+        res = solve(m, tasks, sc.q0, method, **sc.solve_options)
+        assert res.converged, (radius, res.status)
+        assert max(stack_stationarity(m, tasks, res.q, STATIONARITY)) <= STATIONARITY
+
+
+def test_a_posture_level_on_a_figure_without_second_derivatives_converges():
+    """No analytic curvature (a SphericalZYX joint): the finish takes no step, so the
+    posture level stays out of its convergence test and the CoM level converges."""
+    pin = pytest.importorskip("pinocchio")
+    from test_robot_hessians import joint_chain
+
+    robot = joint_chain(
+        [pin.JointModelRX(), pin.JointModelSphericalZYX(), pin.JointModelRY(), pin.JointModelRZ()],
+        seed=3,
+    )
+    assert not robot.analytic_curvature
+    x0 = np.full(robot.nv, 0.2)
+    rest = np.full(robot.nv, -0.3)
+    res = solve(robot, [CoMTask(robot.com(x0) + 0.05), PostureTask(rest)], x0)
+    assert res.converged, res.status
+    assert np.linalg.norm(res.errors[0]) <= POSITION_ATOL

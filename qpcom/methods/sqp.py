@@ -629,17 +629,21 @@ def classify_stack(
     jacobians: Sequence[np.ndarray],
     tol: float,
     atol: float = LIMIT_ATOL,
+    lower: np.ndarray | None = None,
+    upper: np.ndarray | None = None,
 ) -> StackClassification:
     """Classify the levels at ``q`` (SPEC section 7's lexicographic form; :func:`_classify`).
 
     ``errors`` and ``jacobians`` are the tasks' at ``frames`` (a posture level's error as
-    the task gives it). The driver computes this once per step: the convergence test reads
+    the task gives it); ``lower``, ``upper`` the limits (default the model's). The driver
+    computes this once per step: the convergence test reads
     :attr:`StackClassification.stationarity` and :func:`stack_finish_step` the rest.
     """
     _check_lengths(levels, errors, jacobians)
     stats, optimal, objective, locked = _classify(
-        model, levels, q, frames, _unscaled(levels, errors), jacobians, model.lower,
-        model.upper, tol, atol
+        model, levels, q, frames, _unscaled(levels, errors), jacobians,
+        model.lower if lower is None else lower, model.upper if upper is None else upper,
+        tol, atol,
     )  # fmt: skip
     return StackClassification(stats, optimal, objective, locked)
 
@@ -745,7 +749,7 @@ def stack_finish_step(
     Parameters are those of :func:`stack_sqp_step`, plus ``tol``, the stationarity below
     which an unsatisfiable level counts as minimised [task units²/rad], and
     ``classified``, the levels' :func:`classify_stack` at ``q`` when already computed
-    (with ``lower``, ``upper`` the model's limits and the same ``tol`` and ``atol``). The
+    (with the same ``lower``, ``upper``, ``tol`` and ``atol``). The
     ``info`` of the result also has ``objective`` (the index of the level minimised) and
     ``optimal`` (per held level, whether it is held by its optimality).
     """

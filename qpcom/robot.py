@@ -22,7 +22,10 @@ with finite limits are in the box; the other coordinates are unbounded.
 
 Task Jacobians are taken in the chart: ``∂(·)/∂x = J(q) · dIntegrate(q_a, x)`` where
 ``J(q)`` is Pinocchio's Jacobian on the tangent space at ``q``; the second factor is the
-identity except on the blocks of non-vector-space joints.
+identity except on the blocks of non-vector-space joints (a free flyer's is
+``Jexp6(x_base)``). Where Pinocchio's ``Jexp6`` and ``Jlog6`` (the pose error's
+Jacobian) are inaccurate, rotations from 1e-4 to 5e-3 rad, their series are summed
+instead (:data:`ROUGH_ANGLE`).
 
 Second derivatives (the curvature terms ``Σ_d r_d ∂²x_d/∂x∂x`` the second-order finish
 uses) are analytic in the joints: with ``(v_k, ω_k)`` the world twist of coordinate ``k``
@@ -76,9 +79,9 @@ Richardson extrapolation of central differences, truncation ``~h⁶ |f⁽⁷⁾|
 ``~ε/h``; measured within 1e-13 of the exact derivative of ``Jlog6(X) Ad(X⁻¹)``."""
 ROUGH_ANGLE = 5e-3
 """Pinocchio 4.1's ``Jlog6`` and ``Jexp6`` lose accuracy to cancellation at rotation
-angles from about 1e-4 rad up to this [rad] (``Jlog6`` up to 1e-5 with a metre of
-translation, ``Jexp6`` up to 2e-8): the differences' perturbed rotations stay out of
-that range (:func:`_clear_step`)."""
+angles from about 1e-4 rad up to this [rad] (up to 1e-5 with a metre of translation):
+there qpcom sums their series (:func:`_jlog6`, :func:`_jexp6`), and the differences'
+perturbed rotations stay out of that range (:func:`_clear_step`)."""
 CONSTANT_SUBSPACE_JOINTS = frozenset(
     "JointModel" + k
     for k in (
@@ -111,6 +114,53 @@ def _clear_step(angle: float, cut: float = np.inf) -> float:
     else:
         h = min(TANGENT_STEP, (angle - ROUGH_ANGLE) / 4.0)
     return min(h, max((cut - angle) / 5.0, 1e-6))
+
+
+TAYLOR_ANGLE = 1e-4
+"""Below this rotation angle [rad] Pinocchio's ``Jlog6`` and ``Jexp6`` take their Taylor
+branch (exact to round-off); from it up to :data:`ROUGH_ANGLE` qpcom sums their series."""
+_JLOG6_SERIES = (1.0, 0.5, 1.0 / 12.0, 0.0, -1.0 / 720.0, 0.0, 1.0 / 30240.0, 0.0, -1.0 / 1209600.0)
+"""``Jlog6(exp ξ) = Σ_n c_n ad(ξ)ⁿ`` (``B_n (-1)ⁿ / n!``); the next term is below 1e-30
+for rotations under :data:`ROUGH_ANGLE` (``ad(ξ)ⁿ`` has the translation once, at most)."""
+_JEXP6_SERIES = tuple((-1.0) ** n / float(np.prod(np.arange(1, n + 2))) for n in range(9))
+"""``Jexp6(ξ) = Σ_n (-1)ⁿ ad(ξ)ⁿ / (n + 1)!``."""
+
+
+def _rough(xi: np.ndarray) -> bool:
+    """Whether Pinocchio's ``Jlog6`` / ``Jexp6`` are inaccurate at twist ``xi`` (6,).
+
+    That is, whether its rotation angle ``|xi[3:]|`` is in ``[TAYLOR_ANGLE, ROUGH_ANGLE)``.
+    """
+    a2 = float(xi[3] * xi[3] + xi[4] * xi[4] + xi[5] * xi[5])
+    return TAYLOR_ANGLE * TAYLOR_ANGLE <= a2 < ROUGH_ANGLE * ROUGH_ANGLE
+
+
+def _twist_series(coefficients: tuple[float, ...], xi: np.ndarray) -> np.ndarray:
+    """Return ``Σ_n c_n ad(ξ)ⁿ`` (6, 6) for a twist ``ξ`` (6,), linear part first (Horner)."""
+    A = np.zeros((6, 6))
+    A[:3, :3] = A[3:, 3:] = np.array(
+        ((0.0, -xi[5], xi[4]), (xi[5], 0.0, -xi[3]), (-xi[4], xi[3], 0.0))
+    )
+    A[:3, 3:] = ((0.0, -xi[2], xi[1]), (xi[2], 0.0, -xi[0]), (-xi[1], xi[0], 0.0))
+    out = coefficients[-1] * np.eye(6)
+    for c in coefficients[-2::-1]:
+        out = out @ A
+        out[np.diag_indices(6)] += c
+    return out
+
+
+def _jlog6(pin: Any, X: Any, xi: np.ndarray) -> np.ndarray:
+    """Return ``Jlog6(X)`` (6, 6), ``xi = log6(X)``: Pinocchio's, or its series where rough."""
+    if _rough(xi):
+        return _twist_series(_JLOG6_SERIES, xi)
+    return np.asarray(pin.Jlog6(X), dtype=float)
+
+
+def _jexp6(pin: Any, v: np.ndarray) -> np.ndarray:
+    """Return ``Jexp6(v)`` (6, 6): Pinocchio's, or its series where rough (:func:`_rough`)."""
+    if _rough(v):
+        return _twist_series(_JEXP6_SERIES, v)
+    return np.asarray(pin.Jexp6(v), dtype=float)
 
 
 def load_pinocchio() -> Any:
@@ -493,6 +543,27 @@ class RobotModel:
         """Whether ``q`` is a configuration (nq,) rather than chart coordinates (nv,)."""
         return self.nq != self.nv and np.shape(q) == (self.nq,)
 
+    def _chart_blocks(self, x: np.ndarray) -> list[np.ndarray]:
+        """Return ``dIntegrate(q_a, x)`` on each curved block [a, b) (the chart's Jacobian).
+
+        A free flyer's block is ``Jexp6(x[a:b])``, summed as a series where Pinocchio's
+        is rough (:func:`_rough`: up to 3e-6 off at 2e-4 rad with 0.4 m of translation).
+        """
+        pin = self._pin
+        blocks: list[np.ndarray] = []
+        T = None
+        for (a, b), kind in zip(self._curved_blocks, self._curved_kinds):
+            if "FreeFlyer" in kind:
+                blocks.append(_jexp6(pin, x[a:b]))
+                continue
+            if T is None:
+                T = np.asarray(
+                    pin.dIntegrate(self.model, self.anchor, x, pin.ArgumentPosition.ARG1)
+                )
+                T = T.reshape(self.nv, self.nv)
+            blocks.append(T[a:b, a:b].copy())
+        return blocks
+
     def _tangent(self, J: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Turn a chart Jacobian (m, nv) at ``x`` into Pinocchio's tangent one at ``q(x)``.
 
@@ -500,11 +571,9 @@ class RobotModel:
         """
         if not self._curved_blocks:
             return J
-        pin = self._pin
-        T = np.asarray(pin.dIntegrate(self.model, self.anchor, x, pin.ArgumentPosition.ARG1))
         J = J.copy()
-        for a, b in self._curved_blocks:
-            J[:, a:b] = np.linalg.solve(T[a:b, a:b].T, J[:, a:b].T).T
+        for (a, b), T in zip(self._curved_blocks, self._chart_blocks(x)):
+            J[:, a:b] = np.linalg.solve(T.T, J[:, a:b].T).T
         return J
 
     def com_jacobian(self, q: Any) -> np.ndarray:
@@ -828,8 +897,8 @@ class RobotFrames:
         if rel is None:
             pin = self.robot._pin
             X = self.placement(fid).actInv(pin.SE3(target))
-            F = np.asarray(pin.Jlog6(X), dtype=float) @ np.asarray(X.inverse().action)
-            rel = (X, np.array(pin.log6(X).vector, dtype=float), F)
+            xi = np.array(pin.log6(X).vector, dtype=float)
+            rel = (X, xi, _jlog6(pin, X, xi) @ np.asarray(X.inverse().action))
             self._relative_poses[key] = rel
         return rel
 
@@ -848,11 +917,7 @@ class RobotFrames:
     def _chart_blocks(self) -> list[np.ndarray]:
         """Return ``dIntegrate(q_a, x)`` on each curved block (the chart's Jacobian there)."""
         if self._chart is None:
-            r = self.robot
-            pin = r._pin
-            T = np.asarray(pin.dIntegrate(r.model, r.anchor, self.q, pin.ArgumentPosition.ARG1))
-            T = T.reshape(r.nv, r.nv)
-            self._chart = [T[a:b, a:b].copy() for a, b in r._curved_blocks]
+            self._chart = self.robot._chart_blocks(self.q)
         return self._chart
 
     def _chart_slopes(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -873,7 +938,13 @@ class RobotFrames:
                 if n > 1:
                     block, affine, h = _block_chart(pin, r, kind, a, b, self.q)
                     steps, weights = _stencil(n, affine, h)
-                    values = np.array([block(step) for step in steps]).reshape(len(steps), -1)
+                    values = np.array([block(step) for step in steps])
+                    if "FreeFlyer" in kind and _rough(self.q[a:b]):
+                        # the translated points keep the rough rotation (the turned ones
+                        # are clear of it): Jexp6's series there
+                        for k in range(2 * affine):
+                            values[k] = _jexp6(pin, self.q[a:b] + steps[k])
+                    values = values.reshape(len(steps), -1)
                     D = (weights @ values).reshape(n, n, n)
                 slopes.append((np.linalg.inv(T).T, D))
             self._slopes = slopes
@@ -965,6 +1036,10 @@ class RobotFrames:
         h = _clear_step(float(np.linalg.norm(xi[3:])), cut=np.pi)
         steps, adjoints, weights = _twist_stencil(pin, h)
         logs = np.array([pin.Jlog6(E * X) for E in steps])  # (K, 6, 6)
+        if _rough(xi):  # the translations keep X's rotation
+            for k in range(6):
+                Y = steps[k] * X
+                logs[k] = _jlog6(pin, Y, pin.log6(Y).vector)
         # P[b] = Σ_k weights[b, k] wᵀ Jlog6(E_k X) Ad(X⁻¹) Ad(E_k⁻¹)
         V = (w @ logs) @ ad_inv  # (K, 6)
         P = (weights[:, :, None] * V).reshape(6, -1) @ adjoints

@@ -25,6 +25,7 @@ from tests.tolerances import (  # noqa: E402
     HESSIAN_FD_ATOL,
     HESSIAN_RICHARDSON_ATOL,
     HESSIAN_RICHARDSON_STEP,
+    HESSIAN_ROUGH_ATOL,
     HESSIAN_STENCIL_ATOL,
     HESSIAN_STENCIL_STEP,
 )
@@ -79,15 +80,21 @@ def richardson(task: Task, robot: RobotModel, x: np.ndarray, r: np.ndarray) -> n
 
 
 def check_against_oracles(
-    task: Task, robot: RobotModel, x: np.ndarray, r: Any, *, former: bool = True
+    task: Task,
+    robot: RobotModel,
+    x: np.ndarray,
+    r: Any,
+    *,
+    former: bool = True,
+    atol: float = HESSIAN_RICHARDSON_ATOL,
 ) -> None:
-    """Symmetric, within round-off of :func:`richardson` and (``former``) as before."""
+    """Symmetric, within ``atol`` of :func:`richardson` and (``former``) as before."""
     H = np.asarray(task.curvature(robot, robot.frames(x), r))
     assert H.shape == (robot.nv, robot.nv)
     np.testing.assert_array_equal(H, H.T)
     ref = richardson(task, robot, x, r)
     scale = max(1.0, float(np.abs(ref).max()))
-    np.testing.assert_allclose(H, ref, rtol=0, atol=HESSIAN_RICHARDSON_ATOL * scale)
+    np.testing.assert_allclose(H, ref, rtol=0, atol=atol * scale)
     if former:
         old = old_stencil(task, robot, x, r)
         np.testing.assert_allclose(H, old, rtol=0, atol=HESSIAN_STENCIL_ATOL * scale)
@@ -397,3 +404,51 @@ def test_com_curvature_is_pinocchios_kinematic_hessians():
         ref += mass * term
     ref /= robot.total_mass
     np.testing.assert_allclose(H, 0.5 * (ref + ref.T), rtol=0, atol=EXACT_ATOL)
+
+
+# ---------------------------------------------------------------- Pinocchio's rough angles
+
+
+def wide_derivative(f, x: np.ndarray) -> np.ndarray:
+    """Jacobian (m, n) of ``f`` by :func:`richardson`'s sixth-order extrapolation."""
+    h = HESSIAN_RICHARDSON_STEP
+    cols = []
+    for e in np.eye(x.shape[0]):
+
+        def D(s: float, e: np.ndarray = e) -> np.ndarray:
+            return np.asarray(f(x + s * e)) - np.asarray(f(x - s * e))
+
+        cols.append((32.0 * D(h) - 5.0 * D(2 * h) + D(4 * h) / 8.0) / (45.0 * h))
+    return np.column_stack(cols)
+
+
+@pytest.mark.parametrize("angle", [2e-4, 1e-3, 3e-3])
+def test_jacobians_and_curvatures_at_rough_angles(talos, angle):
+    """The base turned ``angle`` from the anchor and a sole's target turned ``angle``
+    from it, 0.6 m away: where Pinocchio 4.1's Jexp6 and Jlog6 lose up to 6e-6, the
+    chart's and the pose error's Jacobians and their curvatures stay exact."""
+    pin = pytest.importorskip("pinocchio")
+    robot = talos.model
+    rng = np.random.default_rng(12)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    x = robot.check_posture(talos.q0).copy()
+    x[:3] += (0.3, -0.2, 0.1)
+    x[3:6] = angle * axis
+    frame = talos.tasks[0].frame
+    target = robot.frame_pose(x, frame)
+    target[:3, :3] = target[:3, :3] @ pin.exp3(angle * axis)
+    target[:3, 3] += (0.5, 0.3, -0.2)
+    pose = FrameTask(frame, target)
+    com = CoMTask(np.zeros(3))
+    J = robot.com_jacobian(x)
+    np.testing.assert_allclose(
+        J, wide_derivative(robot.com, x), rtol=0, atol=HESSIAN_RICHARDSON_ATOL
+    )
+    Jp = pose.jacobian(robot, robot.frames(x))
+    ref = -wide_derivative(lambda z: pose.error(robot, robot.frames(z)), x)
+    np.testing.assert_allclose(Jp, ref, rtol=0, atol=HESSIAN_RICHARDSON_ATOL)
+    for task in (com, pose):
+        m = task.jacobian(robot, robot.frames(x)).shape[0]
+        r = rng.normal(size=m)
+        check_against_oracles(task, robot, x, r, former=False, atol=HESSIAN_ROUGH_ATOL)

@@ -118,6 +118,11 @@ HESSIAN_FD_ATOL = 1e-6
 # human (start, turned bases, far targets).
 HESSIAN_RICHARDSON_STEP = 1e-2
 HESSIAN_RICHARDSON_ATOL = 2e-12
+# The same with the free-flyer base turned 2e-4 to 3e-3 rad from the anchor and moved 0.4 m
+# (tests/test_robot_hessians.py, Pinocchio's rough angles): the chart's differences read
+# Pinocchio's Jexp6 a step away, where it is still ~1e-11 off with that translation;
+# measured <= 1.7e-11 relative.
+HESSIAN_ROUGH_ATOL = 1e-10
 # ... and against the library's former curvature, central differences with steps
 # 1e-4 max(1, |x_i|): measured <= 1.7e-9 relative, that stencil's own error (the
 # Jacobians' rounding over h, and the start's base rotations stepping into Pinocchio's

@@ -120,10 +120,11 @@ TAYLOR_ANGLE = 1e-4
 """Below this rotation angle [rad] Pinocchio's ``Jlog6`` and ``Jexp6`` take their Taylor
 branch (exact to round-off); from it up to :data:`ROUGH_ANGLE` qpcom sums their series."""
 _JLOG6_SERIES = (1.0, 0.5, 1.0 / 12.0, 0.0, -1.0 / 720.0, 0.0, 1.0 / 30240.0, 0.0, -1.0 / 1209600.0)
-"""``Jlog6(exp ξ) = Σ_n c_n ad(ξ)ⁿ`` (``B_n (-1)ⁿ / n!``); the next term is below 1e-30
-for rotations under :data:`ROUGH_ANGLE` (``ad(ξ)ⁿ`` has the translation once, at most)."""
+"""``Jlog6(exp ξ) = Σ_n c_n ad(ξ)ⁿ`` (``B_n (-1)ⁿ / n!``); the next term is below 1e-27
+per metre of translation for rotations under :data:`ROUGH_ANGLE` (``ad(ξ)ⁿ`` holds the
+translation once at most: ``|ad(ξ)ⁿ| ≲ n θⁿ⁻¹ |ρ|``)."""
 _JEXP6_SERIES = tuple((-1.0) ** n / float(np.prod(np.arange(1, n + 2))) for n in range(9))
-"""``Jexp6(ξ) = Σ_n (-1)ⁿ ad(ξ)ⁿ / (n + 1)!``."""
+"""``Jexp6(ξ) = Σ_n (-1)ⁿ ad(ξ)ⁿ / (n + 1)!`` (next term below 1e-24 per metre there)."""
 
 
 def _rough(xi: np.ndarray) -> bool:

@@ -754,8 +754,10 @@ class RobotFrames:
     The model's one ``data`` is shared: a :class:`RobotFrames` recomputes what it needs
     when another posture was evaluated since, and keeps copies of what it has read. The
     first Jacobian asked for computes them all at once: the CoM's and the ``LOCAL`` one
-    of every frame the model was asked about (:meth:`RobotModel.frame_id`), one pass of
-    Pinocchio's ``computeJointJacobians``.
+    of every frame the model was asked about (:meth:`RobotModel.frame_id`) and the world
+    angular rows, one pass of Pinocchio's ``computeJointJacobians``. The tasks' second
+    derivatives (:meth:`com_curvature`, :meth:`point_curvature`, :meth:`pose_curvature`)
+    are built from these (see the module docstring).
 
     Attributes
     ----------
@@ -763,6 +765,7 @@ class RobotFrames:
     configuration : (nq,) the configuration on the manifold.
     com : (3,) total centre of mass [m].
     com_jacobian : (3, nv) CoM Jacobian in chart coordinates.
+    world_angular : (3, nv) angular velocity of each chart coordinate's bodies [rad/unit].
     """
 
     __slots__ = (

@@ -374,3 +374,28 @@ def test_rank_deficient_held_jacobian(seed):
     held0 = _held_norms(model, tasks, q0)
     q, info = _run(model, tasks, q0)
     _check_solution(model, tasks, q, info, held0)
+
+
+def test_a_nearly_singular_held_level_does_not_stall_the_search():
+    """Tiago's arm held at its stretched zero posture: the held multipliers reach ~1e7, so
+    the penalty weight times a round-off residual of the held level (2e-14) outweighed the
+    objective's decrease and every search failed (500 steps, not converged). The penalty
+    counts only what exceeds the band within which a level is held."""
+    pytest.importorskip("pinocchio")
+    from qpcom.robot import RobotModel
+    from qpcom.scenarios import robot_data_dir
+    from qpcom.tasks import CoMTask, FrameTask
+
+    path = robot_data_dir() / "tiago_description" / "robots" / "tiago_no_hand.urdf"
+    if not path.is_file():
+        pytest.skip("example-robot-data without tiago_no_hand")
+    robot = RobotModel.from_urdf(path)
+    x0 = np.clip(np.zeros(robot.nv), robot.lower, robot.upper)
+    q0 = robot.configuration(x0)
+    held = FrameTask("arm_7_link", robot.frame_pose(q0, "arm_7_link")[:3, 3])
+    tasks = [held, CoMTask(robot.com(q0)[:2] + [0.0, -1.0], axes="xy")]
+    for method in ("cic-active", "qp"):
+        res = qpcom.solve(robot, tasks, q0, method, max_step=0.02, max_iters=200)
+        assert res.converged, (method, res.status, res.max_stationarity)
+        assert res.max_stationarity <= STATIONARITY
+        assert np.linalg.norm(res.errors[0]) <= HELD_RTOL * robot.reach

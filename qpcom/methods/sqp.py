@@ -455,15 +455,23 @@ def _search(
     atol: float,
     escape: bool,
 ) -> tuple[np.ndarray, int, tuple[float, float]] | None:
-    """Armijo search on ``φ = f + μ|c|₁`` along ``P(q + α d)`` with restoration.
+    """Armijo search on ``φ = f + μ [|c|₁ - m·hold]₊`` along ``P(q + α d)`` with restoration.
 
     ``α = α0, α0/2, …`` (from ``α0/2`` for ``escape``, which asks a decrease of
-    ``ESCAPE_RTOL φ``). The slope of a trial is ``gᵀs - μ|c|₁`` with ``s`` its displacement,
-    projected and restored (the restoration aims at ``c = 0``); negative to qualify. A
-    trial that degrades a held level (:meth:`_Held.within`) is refused. Returns
-    ``(q_new, halvings, (φ0, φ))`` or ``None``.
+    ``ESCAPE_RTOL φ``). The slope of a trial is ``gᵀs - μ [|c|₁ - m·hold]₊`` with ``s``
+    its displacement, projected and restored (the restoration aims at ``c = 0``); negative
+    to qualify. The penalty counts only what exceeds the band ``m·hold`` (``m`` held rows)
+    within which the levels count as held: near a singular held level the multipliers,
+    and with them ``μ``, grow without bound, and ``μ`` times a round-off ``c`` would
+    swamp the objective's decrease. A trial that degrades a held level
+    (:meth:`_Held.within`) is refused. Returns ``(q_new, halvings, (φ0, φ))`` or ``None``.
     """
-    c_norm1 = float(np.abs(c).sum())
+    band = hold * c.shape[0]
+
+    def excess(v: np.ndarray) -> float:
+        return max(float(np.abs(v).sum()) - band, 0.0)
+
+    c_norm1 = excess(c)
     phi0 = f0 + mu * c_norm1
     alpha = 0.5 * alpha0 if escape else alpha0
     for halvings in range(MAX_HALVINGS):
@@ -477,7 +485,7 @@ def _search(
                                               atol)  # fmt: skip
         s = qt - q
         slope = float(g @ s) - mu * c_norm1
-        phi = 0.5 * float(et.dot(et)) + mu * float(np.abs(ct).sum())
+        phi = 0.5 * float(et.dot(et)) + mu * excess(ct)
         if np.count_nonzero(s) and held.within(ct, slices, norms, caps):
             if escape:
                 ok = bool(phi < phi0 - ESCAPE_RTOL * max(phi0, 1e-300))

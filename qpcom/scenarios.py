@@ -46,6 +46,7 @@ human                     BSD-2-Clause                              Gepetto team
 from __future__ import annotations
 
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,7 +54,8 @@ from typing import Any
 
 import numpy as np
 
-from qpcom.errors import InvalidInputError, OptionalDependencyError, UnknownNameError
+from qpcom.errors import InvalidInputError, OptionalDependencyError, QpcomWarning, UnknownNameError
+from qpcom.methods.pseudoinverse import DEFAULT_RANK_TOL, null_basis
 from qpcom.model import PlanarChain, PlanarTree
 from qpcom.robot import RobotModel, load_pinocchio
 from qpcom.tasks import CoMTask, EffectorTask, FrameTask, Task, TaskGroup, check_tasks
@@ -283,6 +285,7 @@ def scenario_from_urdf(
     description: str = "",
     solve_options: dict | None = None,
     one_level: bool = False,
+    hold: str = "pose",
 ) -> Scenario:
     """Build a standing scenario from a URDF file and the frames it stands on.
 
@@ -307,13 +310,33 @@ def scenario_from_urdf(
         Hold the frames as one priority level (a :class:`~qpcom.tasks.TaskGroup`, 6 rows
         a frame: SPEC 8's 12-row first level for two feet) instead of one level each. At a
         start where every frame is held both give the same points.
+    hold : {"pose", "position"}
+        Hold each frame's whole pose (6 rows: a sole, a hand), or only its origin
+        (3 rows: a point foot, as on quadrupeds with three-joint legs).
 
     Returns
     -------
     Scenario
-        Tasks: one :class:`FrameTask` per held frame (6 rows each, its start pose), then
+        Tasks: one :class:`FrameTask` per held frame (its start pose or position), then
         the CoM on ``x, y`` (``CoMTask(goal, axes="xy")``).
+
+    Raises
+    ------
+    InvalidInputError
+        ``held_frames`` not a list of names, a bad ``q0``, a start outside the limits.
+    UnknownNameError
+        an unknown frame, locked joint or ``hold``.
+
+    Warns
+    -----
+    QpcomWarning
+        The held frames leave the CoM no freedom: at least as many held rows as
+        coordinates, or a CoM ground Jacobian that vanishes on the null space of the held
+        rows at the start. Holding positions instead of poses (``hold="position"``) may
+        free it.
     """
+    if hold not in HOLDS:
+        raise UnknownNameError("hold", hold, HOLDS)
     pin = load_pinocchio()
     if (
         isinstance(held_frames, str)
@@ -336,10 +359,16 @@ def scenario_from_urdf(
     else:
         robot = RobotModel(full.model, anchor=start, name=name)
     robot.check_posture(start, "q0", within_limits=True)
-    held: list[Task] = [FrameTask(f, robot.frame_pose(start, f)) for f in held_frames]
+    held: list[Task] = [
+        FrameTask(
+            f, robot.frame_pose(start, f) if hold == "pose" else robot.frame_pose(start, f)[:3, 3]
+        )
+        for f in held_frames
+    ]
     com = CoMTask(robot.com(start)[:2], axes="xy")
     tasks: list[Task] = [TaskGroup(tuple(held)), com] if one_level else [*held, com]
     check_tasks(robot, tasks)
+    _warn_if_frozen(robot, start, held, com, held_frames, hold)
     return Scenario(
         name,
         robot,
@@ -348,6 +377,43 @@ def scenario_from_urdf(
         description or f"{Path(path).name}: {', '.join(held_frames)} held, CoM on the ground",
         solve_options=dict(STANDING_SOLVE_OPTIONS if solve_options is None else solve_options),
     )
+
+
+HOLDS = ("pose", "position")
+"""What :func:`scenario_from_urdf` holds of each held frame."""
+FROZEN_RTOL = 1e-9
+"""The CoM counts as frozen by the held frames where its ground Jacobian on their null space
+is at most this fraction of its norm."""
+
+
+def _warn_if_frozen(
+    robot: RobotModel,
+    start: np.ndarray,
+    held: list[Task],
+    com: CoMTask,
+    frames: Sequence[str],
+    hold: str,
+) -> None:
+    """Warn (:class:`QpcomWarning`) where the held frames leave the CoM no freedom.
+
+    That is: at least as many held rows as coordinates (the held frames fix the figure,
+    but at degenerate postures), or a CoM ground Jacobian that vanishes on the null space
+    of the held rows at ``start``.
+    """
+    fr = robot.frames(robot.check_posture(start))
+    A = np.vstack([t.jacobian(robot, fr) for t in held])
+    Jc = com.jacobian(robot, fr)
+    Z = null_basis(A, DEFAULT_RANK_TOL)
+    free = float(np.abs(Jc @ Z).max(initial=0.0))
+    if A.shape[0] >= robot.nv or free <= FROZEN_RTOL * max(float(np.abs(Jc).max()), 1e-300):
+        warnings.warn(
+            f"held_frames: holding the {hold} of {', '.join(frames)} ({A.shape[0]} rows on "
+            f"{robot.nv} coordinates) leaves the CoM no freedom: the goals end where they "
+            "start"
+            + ("; hold='position' holds only the frames' origins" if hold == "pose" else ""),
+            QpcomWarning,
+            stacklevel=3,
+        )
 
 
 def _kept_configuration(pin: Any, full: Any, reduced: Any, q: np.ndarray) -> np.ndarray:

@@ -145,3 +145,46 @@ def test_every_method_standing(standing, config):
                 f"stationarity {res.max_stationarity:.2e}, LP {lp:.2e}"
             )
     assert not failures, "; ".join(failures)
+
+
+def _solo12() -> tuple:
+    """solo12's URDF and its four point feet, or a skip where example-robot-data lacks it."""
+    from qpcom.scenarios import robot_data_dir
+
+    path = robot_data_dir() / "solo_description" / "robots" / "solo12.urdf"
+    if not path.is_file():
+        pytest.skip("example-robot-data without solo12")
+    return path, ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
+
+
+def test_point_feet_held_by_position():
+    """A quadruped with three-joint legs: holding the feet's poses (24 rows on 18
+    coordinates) freezes the CoM, which says so; holding their positions frees it, and
+    the reference and the trace handle position-held frames."""
+    from qpcom.errors import QpcomWarning, UnknownNameError
+    from qpcom.region.spatial import ground_reference, trace_ground
+    from qpcom.scenarios import scenario_from_urdf
+
+    path, feet = _solo12()
+    pin = pytest.importorskip("pinocchio")
+    model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    q0 = np.array(pin.neutral(model), dtype=float)
+    q0[2] = 0.3
+    lo, hi = model.lowerPositionLimit[7:], model.upperPositionLimit[7:]
+    q0[7:] = np.clip(np.tile([0.0, 0.8, -1.6], 4), lo, hi)
+    with pytest.warns(QpcomWarning, match="leaves the CoM no freedom"):
+        scenario_from_urdf(path, feet, q0)
+    with pytest.raises(UnknownNameError, match="hold"):
+        scenario_from_urdf(path, feet, q0, hold="orientation")
+    sc = scenario_from_urdf(path, feet, q0, hold="position", name="solo12")
+    assert [t.position_only for t in sc.tasks[:4]] == [True] * 4
+    c0 = sc.model.com(sc.q0)[:2]
+    goals = c0 + np.array([[0.03, 0.0], [0.6, 0.0]])
+    points = trace_ground(sc, goals, starts=1)
+    ref = ground_reference(sc, goals, starts=2)
+    for p, r in zip(points, ref.points):
+        assert p.status == "converged" and p.held_drift <= STANDING_HELD_ATOL
+        # the trace reaches the reference's distance or better (both are local)
+        assert np.linalg.norm(p.com - p.goal) <= np.linalg.norm(r - p.goal) + 1e-6
+    assert np.linalg.norm(points[0].com - goals[0]) <= STANDING_HELD_ATOL  # reachable
+    assert np.linalg.norm(points[1].com - c0) > 0.01  # the CoM moved towards the far goal

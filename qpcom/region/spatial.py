@@ -327,7 +327,7 @@ class HeldKinematics:
     ----------
     scenario : Scenario
         A standing scenario; its ``model.model`` (the ``pinocchio.Model``), held frame
-        tasks (pose form) and start are read.
+        tasks (pose or position form) and start are read.
     """
 
     def __init__(self, scenario: Scenario):
@@ -342,9 +342,14 @@ class HeldKinematics:
                 f"scenario.q0: expected a configuration ({self.model.nq},), got {self.q0.shape}"
             )
         self.frame_ids = [int(self.model.getFrameId(t.frame)) for t in held]
-        if any(t.position_only for t in held):
-            raise InvalidInputError("scenario: expected held frames in pose form (4x4 targets)")
-        self.targets = [pin.SE3(np.asarray(t.target, dtype=float)) for t in held]
+        # a pose target as an SE3, a position target as its (3,) point
+        self.targets = [
+            np.asarray(t.target, dtype=float).copy()
+            if t.position_only
+            else pin.SE3(np.asarray(t.target, dtype=float))
+            for t in held
+        ]
+        self.rows = [3 if t.position_only else 6 for t in held]
         nv = int(self.model.nv)
         lo = np.full(nv, -np.inf)
         hi = np.full(nv, np.inf)
@@ -375,10 +380,12 @@ class HeldKinematics:
         return np.array(self.pin.centerOfMass(self.model, self.data, q)[:2], dtype=float)
 
     def evaluate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Return ``c`` (2,), ``J_c`` (2, nv), ``h`` (6m,), ``J_h`` (6m, nv) at ``q`` (nq,).
+        """Return ``c`` (2,), ``J_c`` (2, nv), ``h`` (r,), ``J_h`` (r, nv) at ``q`` (nq,).
 
-        ``h`` stacks ``log6(M_k*⁻¹ M_k(q))`` of the held frames; ``J_h = Jlog6 · J_local``
-        (exact on the tangent space at ``q``).
+        ``h`` stacks, per held frame, ``log6(M_k*⁻¹ M_k(q))`` (6 rows; ``J_h = Jlog6 ·
+        J_local``) for a pose target, or ``p_k(q) - p_k*`` (3 rows, world axes; the linear
+        rows of the ``LOCAL_WORLD_ALIGNED`` Jacobian) for a position target: exact on the
+        tangent space at ``q``.
         """
         pin = self.pin
         self._compute(q)
@@ -386,6 +393,13 @@ class HeldKinematics:
         c = np.array(self.data.com[0][:2], dtype=float)
         hs, Js = [], []
         for fid, T in zip(self.frame_ids, self.targets):
+            if isinstance(T, np.ndarray):
+                hs.append(np.array(self.data.oMf[fid].translation, dtype=float) - T)
+                J = pin.getFrameJacobian(
+                    self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+                )
+                Js.append(np.array(J, dtype=float)[:3])
+                continue
             X = T.actInv(self.data.oMf[fid])
             hs.append(np.array(pin.log6(X).vector, dtype=float))
             J = pin.getFrameJacobian(self.model, self.data, fid, pin.ReferenceFrame.LOCAL)
@@ -395,9 +409,12 @@ class HeldKinematics:
         return c, Jc[:2], h, Jh
 
     def held_drift(self, q: np.ndarray) -> float:
-        """Largest ``|log6(M_k*⁻¹ M_k(q))|`` over the held frames [m, rad]."""
+        """Largest held error over the held frames, ``|log6(M_k*⁻¹ M_k(q))|`` or ``|p_k - p_k*|`` [m, rad]."""
         _, _, h, _ = self.evaluate(q)
-        return max((float(np.linalg.norm(h[i : i + 6])) for i in range(0, h.size, 6)), default=0.0)
+        ends = np.cumsum(self.rows)
+        return max(
+            (float(np.linalg.norm(h[e - r : e])) for r, e in zip(self.rows, ends)), default=0.0
+        )
 
     def limit_masks(self, q: np.ndarray, atol: float = LIMIT_ATOL) -> tuple[np.ndarray, np.ndarray]:
         """Tangent coordinates (nv,) at their lower / upper limit (within ``atol``) at ``q``."""

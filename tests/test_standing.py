@@ -162,7 +162,7 @@ def test_point_feet_held_by_position():
     coordinates) freezes the CoM, which says so; holding their positions frees it, and
     the reference and the trace handle position-held frames."""
     from qpcom.errors import QpcomWarning, UnknownNameError
-    from qpcom.region.spatial import ground_reference, trace_ground
+    from qpcom.region.spatial import HeldKinematics, ground_reference, lp_stationarity, trace_ground
     from qpcom.scenarios import scenario_from_urdf
 
     path, feet = _solo12()
@@ -182,8 +182,11 @@ def test_point_feet_held_by_position():
     goals = c0 + np.array([[0.03, 0.0], [0.6, 0.0]])
     points = trace_ground(sc, goals, starts=1)
     ref = ground_reference(sc, goals, starts=2)
+    kin = HeldKinematics(sc)
     for p, r in zip(points, ref.points):
         assert p.status == "converged" and p.held_drift <= STANDING_HELD_ATOL
+        assert kin.held_drift(p.configuration) <= STANDING_HELD_ATOL
+        assert lp_stationarity(kin, p.configuration, p.goal) <= STANDING_STATIONARITY
         # the trace reaches the reference's distance or better (both are local)
         assert np.linalg.norm(p.com - p.goal) <= np.linalg.norm(r - p.goal) + 1e-6
     assert np.linalg.norm(points[0].com - goals[0]) <= STANDING_HELD_ATOL  # reachable

@@ -41,13 +41,11 @@ import numpy as np
 from qpcom.driver import BACKTRACK_HALVINGS, BACKTRACK_SLACK, finish_scope, snap_thresholds
 from qpcom.errors import InvalidInputError, UnknownNameError
 from qpcom.kinematics import Frames, com_hessian_contracted, com_terms, subtree_sums
-from qpcom.methods import step_solver
 from qpcom.methods.cic import (
     CIC_VARIANTS,
     LOOP_CROSSINGS,
     MULTIPLIER_RTOL,
     TIE_RTOL,
-    CICStepSolver,
 )
 from qpcom.methods.newton import (
     ARMIJO,
@@ -685,7 +683,6 @@ class _Batch:
         self.finish_note, self.newton_ok = finish_scope(s.finish, 1, model.n)
         # The warm start the driver's step solver takes, so that every goal makes the
         # driver's passes: the previous step's clamped set where it keeps one.
-        self.from_previous = isinstance(step_solver(method)[0], CICStepSolver)
         self.previous = np.zeros((K, model.n), dtype=int)
         self.has_previous = np.zeros(K, dtype=bool)
         self.alpha = np.ones(K)  # per goal, the fraction the safeguard last accepted
@@ -794,9 +791,9 @@ class _Batch:
         warm = guess = None
         if self.method == "cic-active" and s.damping > 0.0:
             warm = np.where(lb == 0.0, AT_LOWER, np.where(ub == 0.0, AT_UPPER, 0))
-            if self.from_previous:
-                guess = self.has_previous[rows]
-                warm = np.where(guess[:, None], self.previous[rows], warm)
+            # (as CICStepSolver, the driver's step solver of cic-active)
+            guess = self.has_previous[rows]
+            warm = np.where(guess[:, None], self.previous[rows], warm)
         dq, npass, clamped = _cic_batch(J[:, 0], J[:, 1], dx, lb, ub, s.damping, s.rank_tol,
                                         self.method, warm, guess=guess)  # fmt: skip
         if guess is not None:

@@ -313,7 +313,7 @@ def _dual_active_set(
     search starts from its Newton point.
 
     Returns ``(step, passes)``; the step is None where no descent is left (rounding) or
-    after ``2 n + 10`` passes, and the caller's loop takes the step.
+    after ``2 n + 11`` passes (the first included), and the caller's loop takes the step.
     """
     J, dx = problem.jacobians[0], problem.targets[0]
     lb, ub = problem.lb, problem.ub
@@ -580,7 +580,8 @@ class CICStepSolver:
     :func:`qpcom.methods.step_solver` returns): along a solve the clamped set changes
     little from step to step, also where the driver's backtracking left the clamped
     joints short of their bound, so the dual kernel's first pass is often the answer; only
-    the pass count depends on the guess.
+    the pass count depends on the guess. A previous set of another size (the solver
+    handed a problem of another figure) is not used: the step starts from ``"bounds"``.
     """
 
     __slots__ = ("variant", "previous")
@@ -591,7 +592,10 @@ class CICStepSolver:
 
     def __call__(self, problem: StepProblem) -> StepSolution:
         """Solve one step (see the class docstring)."""
-        sol = cic_step(problem, self.variant, True, self.previous)
+        previous = self.previous
+        if isinstance(previous, np.ndarray) and previous.shape != problem.q.shape:
+            previous = "bounds"
+        sol = cic_step(problem, self.variant, True, previous)
         if self.previous is not None:
             self.previous = sol.clamped
         return sol

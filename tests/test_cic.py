@@ -190,3 +190,30 @@ def test_finish_leaves_a_maximum_instead_of_reporting_it(name):
         negative_curvature_direction(J, curvature, res.q, sc.model.lower, sc.model.upper, 1e-12)
         is None
     )
+
+
+def test_a_cic_step_solver_handed_another_figure_starts_afresh():
+    """The warm start is the previous step's clamped set of the same figure; a problem of
+    another size starts from the joints on a bound, as a first step does."""
+    from qpcom.methods import step_solver
+
+    solver = step_solver("cic-active")[0]
+    for n in (8, 5):
+        m = qpcom.PlanarChain(np.full(n, 1.0 / n), np.ones(n), np.full(n, -1.0), np.full(n, 1.0))
+        q = np.zeros(n)
+        fr = m.frames(q)
+        task = qpcom.CoMTask(m.com(q) + 0.3)
+        problem = StepProblem(
+            q,
+            m.lower,
+            m.upper,
+            [task.jacobian(m, fr)],
+            [task.error(m, fr)],
+            [1.0],
+            None,
+            0.01,
+            1e-12,
+        )
+        np.testing.assert_array_equal(
+            solver(problem).dq, cic_step(problem, "cic-active", True, "bounds").dq
+        )

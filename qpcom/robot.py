@@ -47,6 +47,8 @@ from __future__ import annotations
 import copy
 import functools
 import os
+import warnings
+import xml.etree.ElementTree as ElementTree
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
@@ -56,6 +58,7 @@ import numpy as np
 from qpcom.errors import (
     InvalidInputError,
     OptionalDependencyError,
+    QpcomWarning,
     UnknownNameError,
 )
 from qpcom.validation import as_float_array
@@ -217,6 +220,17 @@ class RobotModel:
             raise InvalidInputError(
                 f"model: expected a pinocchio.Model, got {type(model).__name__}"
             )
+        mimic = [
+            model.names[j]
+            for j in range(1, model.njoints)
+            if "Mimic" in model.joints[j].shortname()
+        ]
+        if mimic:
+            raise InvalidInputError(
+                f"model: expected joints without mimic coupling, got mimic joints "
+                f"{', '.join(mimic)} (build the model without mimic=True: each is then an "
+                "independent joint, or lock it)"
+            )
         self._pin = pin
         self.model = pin.Model(model)
         self.data = self.model.createData()
@@ -356,9 +370,24 @@ class RobotModel:
         ------
         InvalidInputError
             The file does not exist or cannot be parsed; an unknown joint to lock.
+
+        Warns
+        -----
+        QpcomWarning
+            The URDF has ``<mimic>`` joints not locked: each becomes an independent joint
+            (Pinocchio's default reading); lock them to keep them fixed.
         """
         pin = load_pinocchio()
         _check_urdf_file(path)
+        mimic = sorted(set(_mimic_joints(path)) - set(locked_joints))
+        if mimic:
+            warnings.warn(
+                f"path: the URDF's mimic joints {', '.join(mimic)} are read as independent "
+                "joints (qpcom has no mimic coupling); pass them in locked_joints to keep "
+                "them fixed",
+                QpcomWarning,
+                stacklevel=2,
+            )
         try:
             if floating_base:
                 model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
@@ -623,11 +652,26 @@ def _check_finite(arr: np.ndarray, name: str) -> np.ndarray:
     return arr
 
 
+def _mimic_joints(path: Any) -> list[str]:
+    """Names of the moving joints of the URDF at ``path`` that carry a ``<mimic>`` element."""
+    try:
+        root = ElementTree.parse(str(path)).getroot()
+    except (ElementTree.ParseError, OSError):
+        return []  # (Pinocchio's parser reports what is wrong with the file)
+    return [
+        str(j.get("name"))
+        for j in root.iter("joint")
+        if j.find("mimic") is not None and j.get("type") != "fixed"
+    ]
+
+
 def _check_urdf_file(path: Any) -> None:
     """Refuse a path that is no readable URDF file before Pinocchio's parser prints to stderr."""
     if not isinstance(path, (str, os.PathLike)):
         raise InvalidInputError(f"path: expected a URDF file path, got {type(path).__name__}")
     p = Path(path)
+    if p.is_dir():
+        raise InvalidInputError(f"path: expected a URDF file, got the directory {str(p)!r}")
     if not p.is_file():
         raise InvalidInputError(f"path: expected a URDF file, got {str(p)!r} (no such file)")
     try:

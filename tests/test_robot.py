@@ -3,6 +3,8 @@ FrameTask, second derivatives, copies and errors, checked against finite differe
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -556,3 +558,35 @@ def test_adversarial_inputs_get_typed_errors(talos):
     robot = pickle.loads(pickle.dumps(talos.model))
     np.testing.assert_array_equal(robot.com(talos.q0), talos.model.com(talos.q0))
     assert copy.deepcopy(talos).model.nv == talos.model.nv
+
+
+def test_mimic_joints_are_named(tmp_path):
+    """A URDF mimic joint is read as an independent joint and says so (or is locked); a
+    Pinocchio model with mimic joints is refused by name; a directory is not a file."""
+    from qpcom.errors import QpcomWarning
+
+    pin = pytest.importorskip("pinocchio")
+    link = '<link name="{0}"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+    joint = (
+        '<joint name="{0}" type="revolute"><parent link="{1}"/><child link="{2}"/>'
+        '<origin xyz="0 0 0.5"/><axis xyz="0 1 0"/>'
+        '<limit lower="-1" upper="1" effort="1" velocity="1"/>{3}</joint>'
+    )
+    urdf = tmp_path / "mimic.urdf"
+    urdf.write_text(
+        '<robot name="mimic">'
+        + "".join(link.format(n) for n in ("base", "a", "b"))
+        + joint.format("j1", "base", "a", "")
+        + joint.format("j2", "a", "b", '<mimic joint="j1" multiplier="2.0"/>')
+        + "</robot>"
+    )
+    with pytest.warns(QpcomWarning, match="mimic joints j2"):
+        robot = RobotModel.from_urdf(urdf)
+    assert robot.names == ("j1", "j2")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", QpcomWarning)
+        assert RobotModel.from_urdf(urdf, locked_joints=["j2"]).names == ("j1",)
+    with pytest.raises(InvalidInputError, match="mimic joints j2"):
+        RobotModel.from_pinocchio(pin.buildModelFromUrdf(str(urdf), mimic=True))
+    with pytest.raises(InvalidInputError, match="directory"):
+        RobotModel.from_urdf(tmp_path)

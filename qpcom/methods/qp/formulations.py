@@ -438,21 +438,19 @@ def _project(
     if z_dq is not None:
         near_lo &= z_dq <= 0
         near_hi &= z_dq >= 0
-    # snapped on lb where near_lo, else on ub where near_hi, else clipped
-    out = np.where(near_hi, ub, np.minimum(np.maximum(dq, lb), ub))
-    return np.where(near_lo, lb, out), violation
+    # snapped on lb where near_lo, else on ub where near_hi, else clipped (where no bound
+    # is crossed the clip is the identity)
+    inside = dq if violation == 0.0 else np.minimum(np.maximum(dq, lb), ub)
+    return np.where(near_lo, lb, np.where(near_hi, ub, inside)), violation
 
 
 def _clamped(dq: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
-    """Per joint ``AT_LOWER`` / ``AT_UPPER`` where ``dq`` sits on a finite bound, else 0."""
-    c = np.zeros(dq.shape[0], dtype=int)
-    at_lo = dq <= lb
-    if np.count_nonzero(at_lo):  # (mostly none: the finiteness test only then)
-        c[np.isfinite(lb) & at_lo] = AT_LOWER
-    at_hi = dq >= ub
-    if np.count_nonzero(at_hi):
-        c[np.isfinite(ub) & at_hi] = AT_UPPER
-    return c
+    """Per joint ``AT_LOWER`` / ``AT_UPPER`` where ``dq`` sits on a finite bound, else 0.
+
+    (A finite ``dq`` never sits on an infinite bound: ``dq <= -inf`` is false.) Where the
+    two bounds meet, ``AT_UPPER``.
+    """
+    return np.where(dq >= ub, AT_UPPER, np.where(dq <= lb, AT_LOWER, 0))
 
 
 class QPStepSolver:

@@ -259,7 +259,10 @@ def _cascade(
             else:
                 ok = False
             break
-        dq, viol = _project(dq + (res.y if Z is None else Z.dot(res.y)), lb, ub, res.z)
+        step = res.y if Z is None else Z.dot(res.y)
+        # (level 1 starts from the zero step: its answer is the step; _project copies
+        # where it changes anything, and nothing writes into a step)
+        dq, viol = _project(dq + step if k else step, lb, ub, res.z)
         away.append(viol)
     if solver_seconds is None:
         solver_seconds = float(sum(lv.seconds for lv in levels))

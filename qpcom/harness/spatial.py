@@ -257,7 +257,8 @@ def compare_spatial(
     inside : goals on the inside circle (0: none); inside_radius [m].
     protocol : ``"radial"`` or ``"continuation"`` (:func:`~qpcom.region.spatial.trace_ground`).
     starts : starts per goal of :func:`~qpcom.region.spatial.trace_ground` (neighbours'
-        postures as seeds; default :data:`~qpcom.region.spatial.GROUND_STARTS`).
+        postures as seeds; default :data:`~qpcom.region.spatial.GROUND_STARTS`); raw runs
+        (``finish=None``) take one: only a converged seeded solve can replace a point.
     reference_starts, seed : the reference's starts per goal and their seed.
     reference_cache : a JSON file keeping the references between runs (read if it holds
         this scenario, goal set, starts and seed with the same goals and start
@@ -280,6 +281,9 @@ def compare_spatial(
     run_list = list(runs) if runs is not None else default_runs()
     chosen = options.get("finish", DriverSettings().finish)
     finish = FINISH_NAMES.get(chosen, str(chosen))
+    # Raw solves (no finish) do not converge on far goals, and only a converged seeded
+    # solve replaces a point: their extra starts would cost without changing a point.
+    runs_starts = starts if chosen is not None else 1
     cmp = SpatialComparison(
         settings={
             "goals": goals,
@@ -319,7 +323,9 @@ def compare_spatial(
                 kw = dict(options)
                 if backend is not None:
                     kw["backend"] = backend
-                pts = trace_ground(sc, G, method=method, protocol=protocol, starts=starts, **kw)
+                pts = trace_ground(
+                    sc, G, method=method, protocol=protocol, starts=runs_starts, **kw
+                )
                 ms = measure_ground(pts, sc, ref)
                 row = _row(sc, name, method, backend, protocol, finish, pts, ms, ref)
                 cmp.rows.append(row)

@@ -482,13 +482,15 @@ def _drive(
                 # The first fraction tried is twice the last one accepted (at most 1):
                 # where the raw steps creep, the halvings are not paid again every step.
                 alpha = min(1.0, 2.0 * alpha)
-                dq = qn - q  # the committed step, its fractions tried from here
+                dq = None  # the committed step, its fractions tried from here
                 if alpha < 1.0:
-                    dq = alpha * dq
+                    dq = alpha * (qn - q)
                     qn = np.minimum(np.maximum(q + dq, lower), upper)
                 fn = merit(qn)
                 slack = BACKTRACK_SLACK * max(f0, 1e-300)
                 if fn > f0 + slack:
+                    if dq is None:
+                        dq = qn - q
                     for _ in range(BACKTRACK_HALVINGS):
                         dq = 0.5 * dq
                         alpha *= 0.5

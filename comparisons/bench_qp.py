@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 
 import qpcom  # noqa: E402
 import qpcom.driver as driver  # noqa: E402
-from qpcom.methods.cic import cic_step  # noqa: E402
+from qpcom.methods.cic import CICStepSolver  # noqa: E402
 from qpcom.methods.qp.backends import (  # noqa: E402
     PRESETS,
     installed_backends,
@@ -81,7 +81,7 @@ def captured(model, tasks, q0, steps: int) -> list[StepProblem]:
 
 def step_solvers(tolerance: str) -> dict:
     """Route name -> a function making a fresh step solver (one per sequence run)."""
-    makers = {"cic-active": lambda: lambda p: cic_step(p, "cic-active", True, "bounds")}
+    makers = {"cic-active": lambda: CICStepSolver("cic-active")}  # what qpcom.solve takes
     for r in [r for r in ROUTES if r in installed_backends()]:
         makers[f"qp {r}"] = lambda r=r: QPStepSolver(make_backend(r, tolerance), "prioritized",
                                                      tolerance)  # fmt: skip

@@ -32,7 +32,8 @@ uses) are analytic in the joints: with ``(v_k, ω_k)`` the world twist of coordi
 (Pinocchio's ``data.J``), a point ``p`` moved by coordinates ``l`` upstream of ``k`` has
 ``∂J_p,k/∂q_l = ω_l × J_p,k`` (``k`` upstream of ``l``: ``ω_k × J_p,l``), so the CoM's
 is one product of the angular Jacobian with ``J_G × r``; a ``LOCAL`` frame Jacobian's
-column ``k`` changes only with coordinates ``l`` below it, by ``ad(J_k) J_l``. Two
+column ``k`` changes only with the coordinates ``l`` downstream of it (between its joint
+and the frame), by ``ad(J_k) J_l``. Two
 six-dimensional factors have no derivative in Pinocchio and are differentiated by
 Richardson-extrapolated central differences (:data:`TANGENT_STEP`; no kinematics, about
 1e-13): the pose error's ``Jlog6(X) Ad(X⁻¹)`` along the six twists of ``X``, and the
@@ -79,12 +80,12 @@ TANGENT_STEP = 1e-2
 
 ``f'(0) ≈ [32 D(h) - 5 D(2h) + D(4h)/8] / (45 h)``, ``D(s) = f(s) - f(-s)``: the sixth-order
 Richardson extrapolation of central differences, truncation ``~h⁶ |f⁽⁷⁾|`` and rounding
-``~ε/h``; measured within 1e-13 of the exact derivative of ``Jlog6(X) Ad(X⁻¹)``."""
+``~ε/h`` (its accuracy: docs/spatial.md, "Second derivatives")."""
 ROUGH_ANGLE = 5e-3
 """Pinocchio 4.1's ``Jlog6`` and ``Jexp6`` lose accuracy to cancellation at rotation
-angles from about 1e-4 rad up to this [rad] (up to 1e-5 with a metre of translation):
-there qpcom sums their series (:func:`_jlog6`, :func:`_jexp6`), and the differences'
-perturbed rotations stay out of that range (:func:`_clear_step`)."""
+angles from about 1e-4 rad up to this [rad] (docs/spatial.md measures how much): there
+qpcom sums their series (:func:`_jlog6`, :func:`_jexp6`), and the differences' perturbed
+rotations stay out of that range (:func:`_clear_step`)."""
 CONSTANT_SUBSPACE_JOINTS = frozenset(
     "JointModel" + k
     for k in (
@@ -1068,12 +1069,12 @@ class RobotFrames:
         curvature of ``-w · log6(X)``). Moving coordinate ``l`` turns ``X`` by
         ``exp(-t J_local,l)`` on the left, so
 
-            H = -J_localᵀ Pᵀ J_local + Σ_{k below l} ρ · ad(J_local,k) J_local,l,
+            H = -J_localᵀ Pᵀ J_local + Σ_{k strictly upstream of l} ρ · ad(J_local,k) J_local,l,
 
         with ``P[b] = wᵀ ∂F(exp(t e_b) X)/∂t`` (differences along the six twists ``e_b``,
         step :func:`_clear_step` of ``X``'s angle) and ``ρ = Fᵀ w`` (a ``LOCAL``
-        Jacobian's column ``k`` changes only with coordinates ``l`` below it, by
-        ``ad(J_k) J_l``); plus the chart's term; symmetric. ``None`` without
+        Jacobian's column ``k`` changes only with the coordinates ``l`` downstream of it,
+        by ``ad(J_k) J_l``); plus the chart's term; symmetric. ``None`` without
         :attr:`RobotModel.analytic_curvature`.
         """
         if not self.robot.analytic_curvature:

@@ -23,6 +23,7 @@ from tests.conftest import random_posture, random_tree  # noqa: E402
 from tests.tolerances import (  # noqa: E402
     EXACT_ATOL,
     HESSIAN_FD_ATOL,
+    HESSIAN_FD_STEP,
     HESSIAN_RICHARDSON_ATOL,
     HESSIAN_RICHARDSON_STEP,
     HESSIAN_ROUGH_ATOL,
@@ -190,7 +191,7 @@ def test_held_frame_curvature_from_values(human):
         z[idx] = z_sub
         return float(-r @ task.error(robot, robot.frames(z)))
 
-    n, h = idx.shape[0], 1e-4
+    n, h = idx.shape[0], HESSIAN_FD_STEP
     E = np.eye(n) * h
     ref = np.empty((n, n))
     for i in range(n):

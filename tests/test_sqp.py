@@ -399,3 +399,27 @@ def test_a_nearly_singular_held_level_does_not_stall_the_search():
         assert res.converged, (method, res.status, res.max_stationarity)
         assert res.max_stationarity <= STATIONARITY
         assert np.linalg.norm(res.errors[0]) <= HELD_RTOL * robot.reach
+
+
+def test_the_search_judges_the_restored_trial_by_the_step_before_restoration():
+    """iCub, both soles held, CoM goal 1 m back-right: the restoration's second-order
+    correction moves along the gradient's normal part (balanced by the multipliers), so an
+    Armijo slope taken on the restored displacement turned positive for all but 1/32 of
+    each Newton step (242 steps, linear convergence); on the projected step the full
+    Newton step is taken and the solve converges quadratically."""
+    pin = pytest.importorskip("pinocchio")
+    from qpcom.scenarios import robot_data_dir, scenario_from_urdf
+
+    root = robot_data_dir() / "icub_description"
+    urdf, srdf = root / "robots" / "icub_reduced.urdf", root / "srdf" / "icub.srdf"
+    if not (urdf.is_file() and srdf.is_file()):
+        pytest.skip("example-robot-data without icub")
+    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+    pin.loadReferenceConfigurations(model, str(srdf), False)
+    q0 = np.array(model.referenceConfigurations["half_sitting"], dtype=float)
+    sc = scenario_from_urdf(urdf, ["l_sole", "r_sole"], q0)
+    goal = sc.model.com(sc.q0)[:2] + np.array([-0.51, -0.86])
+    res = qpcom.solve(sc.model, sc.with_com_goal(goal), sc.q0, **sc.solve_options)
+    assert res.converged and res.max_stationarity <= STATIONARITY
+    assert res.iterations <= 60, res.iterations
+    assert max(np.linalg.norm(e) for e in res.errors[:2]) <= HELD_RTOL * sc.model.reach

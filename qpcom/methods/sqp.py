@@ -459,8 +459,9 @@ def _search(
 
     ``α = α0, α0/2, …`` (from ``α0/2`` for ``escape``, which asks a decrease of
     ``ESCAPE_RTOL φ``). The slope of a trial is ``gᵀs - μ [|c|₁ - m·hold]₊`` with ``s``
-    its displacement, projected and restored (the restoration aims at ``c = 0``); negative
-    to qualify. The penalty counts only what exceeds the band ``m·hold`` (``m`` held rows)
+    its displacement projected on the box, before the restoration (the second-order
+    correction, which aims at ``c = 0``, is judged by the merit, not by the slope);
+    negative to qualify. The penalty counts only what exceeds the band ``m·hold`` (``m`` held rows)
     within which the levels count as held: near a singular held level the multipliers,
     and with them ``μ``, grow without bound, and ``μ`` times a round-off ``c`` would
     swamp the objective's decrease. A trial that degrades a held level
@@ -484,7 +485,10 @@ def _search(
         qt, et, ct, slices, norms = _restored(model, objective, held, qp, lower, upper, hold,
                                               atol)  # fmt: skip
         s = qt - q
-        slope = float(g @ s) - mu * c_norm1
+        # the slope along the projected step, before the restoration: a second-order
+        # correction that moves back onto the held manifold moves along the gradient's
+        # normal part, which the multipliers balance, and is not part of the model
+        slope = float(g @ (qp - q)) - mu * c_norm1
         phi = 0.5 * float(et.dot(et)) + mu * excess(ct)
         if np.count_nonzero(s) and held.within(ct, slices, norms, caps):
             if escape:

@@ -8,6 +8,7 @@ from conftest import random_posture, random_tree
 from tolerances import POSITION_ATOL, STATIONARITY
 
 import qpcom
+from qpcom.methods import step_solver
 from qpcom.methods.cic import CIC_VARIANTS, cic_step
 from qpcom.methods.pseudoinverse import inverse_kinetics
 from qpcom.optimality import stationarity
@@ -195,8 +196,6 @@ def test_finish_leaves_a_maximum_instead_of_reporting_it(name):
 def test_a_cic_step_solver_handed_another_figure_starts_afresh():
     """The warm start is the previous step's clamped set of the same figure; a problem of
     another size starts from the joints on a bound, as a first step does."""
-    from qpcom.methods import step_solver
-
     solver = step_solver("cic-active")[0]
     for n in (8, 5):
         m = qpcom.PlanarChain(np.full(n, 1.0 / n), np.ones(n), np.full(n, -1.0), np.full(n, 1.0))

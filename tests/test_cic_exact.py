@@ -274,25 +274,33 @@ def test_fall_back_to_the_loop(monkeypatch, approach):
     assert got.passes == ref_warm.passes + 3
 
 
+def _problem_batch(rng, model, step_bound, on_limits):
+    """Thirty CoM step problems at random postures (``on_limits``: some joints put on their
+    lower limit), and their stacked ``J`` (30, 2, n), ``dx`` (30, 2), ``lb``, ``ub`` (30, n)."""
+    problems = []
+    for _ in range(30):
+        q = random_posture(rng, model)
+        if on_limits:
+            on = rng.random(model.n) < 0.3
+            q[on] = np.where(np.isfinite(model.lower), model.lower, q)[on]
+        fr = model.frames(q)
+        e, J = qpcom.CoMTask(model.com(q) + rng.normal(0, 2.0, 2)).evaluate(model, fr)
+        problems.append(problem_for(model, q, J, e * min(1.0, 0.3 / np.linalg.norm(e)),
+                                    1e-2, step_bound))  # fmt: skip
+    J = np.array([p.jacobians[0] for p in problems])
+    dx = np.array([p.targets[0] for p in problems])
+    lb = np.array([p.lb for p in problems])
+    ub = np.array([p.ub for p in problems])
+    return problems, J, dx, lb, ub
+
+
 @pytest.mark.parametrize("step_bound", [math.inf, 0.05])
 def test_batched_dual_kernel_equals_cic_step_row_by_row(step_bound):
     """The vectorised twin in :mod:`qpcom.batch`: the same steps, clamped sets and passes."""
     rng = np.random.default_rng(12)
     for _ in range(6):
         model = random_tree(rng, int(rng.integers(2, 12)), chain=bool(rng.integers(2)))
-        problems = []
-        for _ in range(30):
-            q = random_posture(rng, model)
-            on = rng.random(model.n) < 0.3
-            q[on] = np.where(np.isfinite(model.lower), model.lower, q)[on]
-            fr = model.frames(q)
-            e, J = qpcom.CoMTask(model.com(q) + rng.normal(0, 2.0, 2)).evaluate(model, fr)
-            problems.append(problem_for(model, q, J, e * min(1.0, 0.3 / np.linalg.norm(e)),
-                                        1e-2, step_bound))  # fmt: skip
-        J = np.array([p.jacobians[0] for p in problems])
-        dx = np.array([p.targets[0] for p in problems])
-        lb = np.array([p.lb for p in problems])
-        ub = np.array([p.ub for p in problems])
+        problems, J, dx, lb, ub = _problem_batch(rng, model, step_bound, on_limits=True)
         warm = np.where(lb == 0.0, -1, np.where(ub == 0.0, 1, 0))
         dq, passes, clamped = _cic_batch(J[:, 0], J[:, 1], dx, lb, ub, 1e-2, 1e-12,
                                          "cic-active", warm)  # fmt: skip
@@ -360,17 +368,7 @@ def test_batched_kernel_with_random_guesses_equals_cic_step(step_bound):
     for _ in range(6):
         model = random_tree(rng, int(rng.integers(2, 12)), chain=bool(rng.integers(2)))
         model.lower[rng.random(model.n) < 0.2] = -np.inf
-        problems = []
-        for _ in range(30):
-            q = random_posture(rng, model)
-            fr = model.frames(q)
-            e, J = qpcom.CoMTask(model.com(q) + rng.normal(0, 2.0, 2)).evaluate(model, fr)
-            problems.append(problem_for(model, q, J, e * min(1.0, 0.3 / np.linalg.norm(e)),
-                                        1e-2, step_bound))  # fmt: skip
-        J = np.array([p.jacobians[0] for p in problems])
-        dx = np.array([p.targets[0] for p in problems])
-        lb = np.array([p.lb for p in problems])
-        ub = np.array([p.ub for p in problems])
+        problems, J, dx, lb, ub = _problem_batch(rng, model, step_bound, on_limits=False)
         guess = rng.random(len(problems)) < 0.5
         random_sets = rng.choice([-1, 0, 1], size=lb.shape)
         on_bounds = np.where(lb == 0.0, -1, np.where(ub == 0.0, 1, 0))

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 pin = pytest.importorskip("pinocchio")
 
 import qpcom  # noqa: E402
-from qpcom.errors import InvalidInputError, UnknownNameError  # noqa: E402
+from qpcom.errors import InvalidInputError, QpcomWarning, UnknownNameError  # noqa: E402
 from qpcom.robot import RobotModel  # noqa: E402
 from qpcom.scenarios import robot_data_dir  # noqa: E402
 from qpcom.tasks import CoMTask, FrameTask  # noqa: E402
@@ -563,8 +563,6 @@ def test_adversarial_inputs_get_typed_errors(talos):
 def test_mimic_joints_are_named(tmp_path):
     """A URDF mimic joint is read as an independent joint and says so (or is locked); a
     Pinocchio model with mimic joints is refused by name; a directory is not a file."""
-    from qpcom.errors import QpcomWarning
-
     pin = pytest.importorskip("pinocchio")
     link = '<link name="{0}"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
     joint = (

@@ -16,6 +16,7 @@ from tolerances import (
     FD_STEP,
     HELD_RTOL,
     LIMIT_SLACK,
+    SQP_FAR_GOAL_STEPS,
     SQP_QUADRATIC_RATIO,
     STATIONARITY,
 )
@@ -33,8 +34,14 @@ from qpcom.methods.sqp import (
 )
 from qpcom.optimality import stationarity_levels
 from qpcom.region.border import radial_goals
-from qpcom.scenarios import SPEC_FIXED_END_Q0_DEG, arm20_fixed_end
-from qpcom.tasks import check_tasks
+from qpcom.robot import RobotModel
+from qpcom.scenarios import (
+    SPEC_FIXED_END_Q0_DEG,
+    arm20_fixed_end,
+    robot_data_dir,
+    scenario_from_urdf,
+)
+from qpcom.tasks import CoMTask, FrameTask, check_tasks
 
 MAX_ITERS = 300
 
@@ -382,10 +389,6 @@ def test_a_nearly_singular_held_level_does_not_stall_the_search():
     objective's decrease and every search failed (500 steps, not converged). The penalty
     counts only what exceeds the band within which a level is held."""
     pytest.importorskip("pinocchio")
-    from qpcom.robot import RobotModel
-    from qpcom.scenarios import robot_data_dir
-    from qpcom.tasks import CoMTask, FrameTask
-
     path = robot_data_dir() / "tiago_description" / "robots" / "tiago_no_hand.urdf"
     if not path.is_file():
         pytest.skip("example-robot-data without tiago_no_hand")
@@ -408,8 +411,6 @@ def test_the_search_judges_the_restored_trial_by_the_step_before_restoration():
     each Newton step (242 steps, linear convergence); on the projected step the full
     Newton step is taken and the solve converges quadratically."""
     pin = pytest.importorskip("pinocchio")
-    from qpcom.scenarios import robot_data_dir, scenario_from_urdf
-
     root = robot_data_dir() / "icub_description"
     urdf, srdf = root / "robots" / "icub_reduced.urdf", root / "srdf" / "icub.srdf"
     if not (urdf.is_file() and srdf.is_file()):
@@ -421,5 +422,5 @@ def test_the_search_judges_the_restored_trial_by_the_step_before_restoration():
     goal = sc.model.com(sc.q0)[:2] + np.array([-0.51, -0.86])
     res = qpcom.solve(sc.model, sc.with_com_goal(goal), sc.q0, **sc.solve_options)
     assert res.converged and res.max_stationarity <= STATIONARITY
-    assert res.iterations <= 60, res.iterations
+    assert res.iterations <= SQP_FAR_GOAL_STEPS, res.iterations
     assert max(np.linalg.norm(e) for e in res.errors[:2]) <= HELD_RTOL * sc.model.reach

@@ -13,9 +13,12 @@ from scipy.optimize import linprog
 pytest.importorskip("pinocchio")
 
 import qpcom  # noqa: E402
-from qpcom.scenarios import HUMAN_SOLE_DEPTH  # noqa: E402
+from qpcom.errors import QpcomWarning, UnknownNameError  # noqa: E402
+from qpcom.region import spatial  # noqa: E402
+from qpcom.scenarios import HUMAN_SOLE_DEPTH, robot_data_dir, scenario_from_urdf  # noqa: E402
 from qpcom.tasks import CoMTask, FrameTask, TaskGroup  # noqa: E402
 from tests.tolerances import (  # noqa: E402
+    SPATIAL_REFERENCE_ATOL,
     STANDING_HELD_ATOL,
     STANDING_LIMIT_ATOL,
     STANDING_STATIONARITY,
@@ -149,8 +152,6 @@ def test_every_method_standing(standing, config):
 
 def _solo12() -> tuple:
     """solo12's URDF and its four point feet, or a skip where example-robot-data lacks it."""
-    from qpcom.scenarios import robot_data_dir
-
     path = robot_data_dir() / "solo_description" / "robots" / "solo12.urdf"
     if not path.is_file():
         pytest.skip("example-robot-data without solo12")
@@ -161,10 +162,6 @@ def test_point_feet_held_by_position():
     """A quadruped with three-joint legs: holding the feet's poses (24 rows on 18
     coordinates) freezes the CoM, which says so; holding their positions frees it, and
     the reference and the trace handle position-held frames."""
-    from qpcom.errors import QpcomWarning, UnknownNameError
-    from qpcom.region.spatial import HeldKinematics, ground_reference, lp_stationarity, trace_ground
-    from qpcom.scenarios import scenario_from_urdf
-
     path, feet = _solo12()
     pin = pytest.importorskip("pinocchio")
     model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
@@ -180,14 +177,16 @@ def test_point_feet_held_by_position():
     assert [t.position_only for t in sc.tasks[:4]] == [True] * 4
     c0 = sc.model.com(sc.q0)[:2]
     goals = c0 + np.array([[0.03, 0.0], [0.6, 0.0]])
-    points = trace_ground(sc, goals, starts=1)
-    ref = ground_reference(sc, goals, starts=2)
-    kin = HeldKinematics(sc)
+    points = spatial.trace_ground(sc, goals, starts=1)
+    ref = spatial.ground_reference(sc, goals, starts=2)
+    kin = spatial.HeldKinematics(sc)
     for p, r in zip(points, ref.points):
         assert p.status == "converged" and p.held_drift <= STANDING_HELD_ATOL
         assert kin.held_drift(p.configuration) <= STANDING_HELD_ATOL
-        assert lp_stationarity(kin, p.configuration, p.goal) <= STANDING_STATIONARITY
+        assert spatial.lp_stationarity(kin, p.configuration, p.goal) <= STANDING_STATIONARITY
         # the trace reaches the reference's distance or better (both are local)
-        assert np.linalg.norm(p.com - p.goal) <= np.linalg.norm(r - p.goal) + 1e-6
+        assert np.linalg.norm(p.com - p.goal) <= np.linalg.norm(r - p.goal) + SPATIAL_REFERENCE_ATOL
     assert np.linalg.norm(points[0].com - goals[0]) <= STANDING_HELD_ATOL  # reachable
-    assert np.linalg.norm(points[1].com - c0) > 0.01  # the CoM moved towards the far goal
+    # the CoM moved towards the far goal (with the poses held it cannot)
+    far = np.linalg.norm(points[1].com - goals[1])
+    assert far < np.linalg.norm(c0 - goals[1]) - SPATIAL_REFERENCE_ATOL

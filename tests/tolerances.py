@@ -95,6 +95,10 @@ HELD_RTOL = 1e-12
 # the reduced Hessian's conditioning: measured <= 8.2 (48 perturbations of 16 border
 # points of arm20-fixed-end, both starts, sizes 1e-4..1e-3 rad).
 SQP_QUADRATIC_RATIO = 100.0
+# Steps of a finished solve on a far goal of a standing figure whose SQP converges
+# quadratically (iCub, both soles held, 1 m out: measured 24; 242 when the search's slope
+# was taken after the restoration, tests/test_sqp.py).
+SQP_FAR_GOAL_STEPS = 60
 
 # The interactive page in headless Chromium (issue 12 item 9), screenshot vs the PNG the
 # session saves from Agg. At device scale 1 the browser copies the canvas's pixels: 0 of

@@ -27,7 +27,6 @@ from qpcom.validation import as_float_array, check_positive
 __all__ = [
     "DEFAULT_RANK_TOL",
     "dls_pinv",
-    "dls_pinv_unchecked",
     "null_basis",
     "nullspace_projector",
     "inverse_kinetics",
@@ -49,7 +48,7 @@ def _rank(s: np.ndarray, rank_tol: float) -> int:
     return int(np.count_nonzero(s > rank_tol * s[0]))
 
 
-def dls_pinv_unchecked(J: np.ndarray, damping: float, rank_tol: float) -> np.ndarray:
+def _pinv(J: np.ndarray, damping: float, rank_tol: float) -> np.ndarray:
     """:func:`dls_pinv` without the input checks (the methods' inner loops)."""
     m, n = J.shape
     if m == 0 or n == 0:
@@ -88,7 +87,7 @@ def dls_pinv(J: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK
         raise InvalidInputError(f"J: expected a 2-D matrix, got shape {A.shape}")
     if not np.all(np.isfinite(A)):
         raise InvalidInputError("J: expected finite values, got NaN or inf")
-    return dls_pinv_unchecked(
+    return _pinv(
         A, check_positive("damping", damping, allow_zero=True), check_positive("rank_tol", rank_tol)
     )
 
@@ -195,7 +194,7 @@ def inverse_kinetics(
     rank_tol: float = DEFAULT_RANK_TOL,
 ) -> np.ndarray:
     """Paper eq. (8): ``Δθ = J⁺Δx + (I - J⁺J)Δz`` (the projector undamped)."""
-    dq = dls_pinv_unchecked(J, damping, rank_tol) @ dx
+    dq = _pinv(J, damping, rank_tol) @ dx
     if dz is not None:
         dq = dq + nullspace_projector(J, rank_tol) @ dz
     return dq
@@ -212,9 +211,7 @@ def cascade_printed(
     n = jacobians[0].shape[1]
     inner = np.zeros(n) if dz is None else np.asarray(dz, dtype=float)
     for J, dx in zip(reversed(jacobians), reversed(targets)):
-        inner = (
-            dls_pinv_unchecked(J, damping, rank_tol) @ dx + nullspace_projector(J, rank_tol) @ inner
-        )
+        inner = _pinv(J, damping, rank_tol) @ dx + nullspace_projector(J, rank_tol) @ inner
     return inner
 
 
@@ -239,7 +236,7 @@ def cascade_optimal(
         if Z.shape[1] == 0:
             break
         JZ = J @ Z
-        dq = dq + Z @ (dls_pinv_unchecked(JZ, damping, rank_tol) @ (dx - J @ dq))
+        dq = dq + Z @ (_pinv(JZ, damping, rank_tol) @ (dx - J @ dq))
         stacked = np.vstack((stacked, J))
         if k + 1 < len(jacobians) or dz is not None:
             Z = null_basis(stacked, rank_tol)

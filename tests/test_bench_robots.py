@@ -1,0 +1,31 @@
+"""comparisons/bench_robots.py: a tiny run (bolt, point feet held by position)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("pinocchio")
+
+SCRIPT = Path(__file__).resolve().parents[1] / "comparisons" / "bench_robots.py"
+
+
+def test_bench_robots_writes_its_table(tmp_path):
+    out = tmp_path / "robots.md"
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "--robots", "bolt", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    text = out.read_text(encoding="utf-8")
+    rows = [line for line in text.splitlines() if line.startswith("| bolt | position")]
+    if not rows:
+        pytest.skip("example-robot-data without bolt")
+    assert len(rows) == 6 and all("| converged |" in r for r in rows)
+    assert "| bolt | " in text.split("16-goal outline")[1]

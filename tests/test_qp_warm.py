@@ -4,14 +4,18 @@ The step solver of one solve keeps each level's last answer (and workspace) and 
 the next step's solve of that level from it. The steps must not change: every route is
 run over frozen sequences of step problems (border and approach steps of arm20, a stack
 on arm20-fixed-end, a posture level, random trees with stacks), in order, through one
-step solver per sequence as a solve runs them, and each step is compared with the step
-the cold path (qpcom 0.2.0, commit 7902a6c) computed for the same problem, frozen in
-``tests/data/qp_steps_reference.npz``.
+step solver per sequence as a solve runs them, and each step is compared with the cold
+path's step (a new step solver per problem) for the same problem in the same run, to
+1e-12. The cold steps are in turn compared with the cold steps frozen in
+``tests/data/qp_steps_reference.npz``, to ``FROZEN_STEP_ATOL`` (another machine's
+rounding, amplified by a level's condition, moves them by more than 1e-12).
 
 The file was made by ``python tests/test_qp_warm.py --freeze tests/data/qp_steps_reference.npz``
-run in a checkout of that commit (``git worktree add /tmp/qpcom-old 7902a6c``, then from
-``/tmp/qpcom-old`` with ``PYTHONPATH=/tmp/qpcom-old``): the problems are frozen too, so
-that a later change of the driver or the kinematics does not move the reference.
+run in a checkout of qpcom 0.2.0 (commit 7902a6c; ``git worktree add /tmp/qpcom-old
+7902a6c``, then from ``/tmp/qpcom-old`` with ``PYTHONPATH=/tmp/qpcom-old``), its steps
+recomputed with ``--keep-problems`` where a later release made a step exact: the problems
+are frozen too, so that a later change of the driver or the kinematics does not move the
+reference.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import random_posture, random_tree
-from tolerances import EXACT_ATOL
+from tolerances import EXACT_ATOL, FROZEN_STEP_ATOL
 
 import qpcom
 import qpcom.driver as driver
@@ -245,31 +249,55 @@ def reference():
         return {k: data[k] for k in data.files}
 
 
+def _differing(dq, ref_dq, sequences) -> np.ndarray:
+    """The steps (indices) where ``dq`` and ``ref_dq`` differ by more than ``EXACT_ATOL``."""
+    n = [p.n for problems in sequences.values() for p in problems]
+    step = np.repeat(np.arange(len(n)), n)  # the step of each joint entry
+    same = np.abs(dq - ref_dq) <= EXACT_ATOL
+    same |= np.isnan(dq) & np.isnan(ref_dq)
+    return np.unique(step[~same])
+
+
 @pytest.mark.parametrize(("backend", "formulation"), ROUTES, ids=[f"{b}-{f}" for b, f in ROUTES])
-def test_warm_steps_equal_the_frozen_cold_steps(reference, backend, formulation):
-    """Every step equals the cold path's to 1e-12, or is a certified improvement on it.
+def test_warm_steps_equal_the_cold_steps(reference, backend, formulation):
+    """Every warm step equals the cold path's (run here) to 1e-12, or improves on it.
 
     A step may differ only where the cold path kept a level whose certificate was not at
-    round-off (a polished candidate merely within the acceptance thresholds) and the new
+    round-off (a polished candidate merely within the acceptance thresholds) and the warm
     step's every level is certified at round-off: it is then the exact minimiser, which
     the cold step was not (docs/qp.md, "The steps did not change").
     """
     if backend not in installed_backends():
         pytest.skip(f"{backend} not installed")
-    key = f"{backend}/{formulation}/"
     sequences = _unpack(reference)
     dq, ok, exact = _run(backend, formulation, sequences)
-    np.testing.assert_array_equal(ok, reference[key + "ok"])
-    n = [p.n for problems in sequences.values() for p in problems]
-    step = np.repeat(np.arange(len(n)), n)  # the step of each joint entry
-    same = np.abs(dq - reference[key + "dq"]) <= EXACT_ATOL
-    same |= np.isnan(dq) & np.isnan(reference[key + "dq"])
-    improved = exact & ~reference[key + "exact"]
-    differs = np.unique(step[~same])
+    cold_dq, cold_ok, cold_exact = _run(backend, formulation, sequences, cold=True)
+    np.testing.assert_array_equal(ok, cold_ok)
+    differs = _differing(dq, cold_dq, sequences)
+    improved = exact & ~cold_exact
     assert improved[differs].all(), (
         f"steps {differs[~improved[differs]].tolist()} differ by more than {EXACT_ATOL} "
         "without being a certified improvement"
     )
+
+
+@pytest.mark.parametrize(("backend", "formulation"), ROUTES, ids=[f"{b}-{f}" for b, f in ROUTES])
+def test_cold_steps_equal_the_frozen_steps(reference, backend, formulation):
+    """The cold path's steps equal the frozen ones to ``FROZEN_STEP_ATOL``, same verdicts.
+
+    Not to 1e-12: a step's forward error is the machine's rounding times the condition of
+    its level (up to ~1e6 at damping 1e-3), so another BLAS or numpy moves even a step
+    certified at round-off (numpy 2.4 moved 48 of the frozen steps by 1e-12 to 3.8e-11).
+    The 1e-12 claim is the warm path's against the cold path on one machine
+    (:func:`test_warm_steps_equal_the_cold_steps`).
+    """
+    if backend not in installed_backends():
+        pytest.skip(f"{backend} not installed")
+    key = f"{backend}/{formulation}/"
+    sequences = _unpack(reference)
+    dq, ok, _ = _run(backend, formulation, sequences, cold=True)
+    np.testing.assert_array_equal(ok, reference[key + "ok"])
+    np.testing.assert_allclose(dq, reference[key + "dq"], rtol=0, atol=FROZEN_STEP_ATOL)
 
 
 @pytest.mark.parametrize("backend", ["daqp", "proxsuite", "osqp"])

@@ -38,6 +38,10 @@ QP_PROXSUITE_ATOL = 1e-9
 # ("raw" preset) the error is eps / λ² along nearly singular directions: 1e-10 / 1e-6.
 QP_OSQP_ATOL = 1e-9
 QP_OSQP_RAW_ATOL = 1e-4
+# A frozen QP step recomputed on another machine (tests/test_qp_warm.py): its forward error
+# is rounding times its level's condition (~1e6 at damping 1e-3), so the machine's
+# arithmetic (BLAS, numpy) moves it, by up to 3.8e-11 measured; the polished-answer bound.
+FROZEN_STEP_ATOL = 1e-9
 # Projected steps are inside the box to the bound.
 QP_BOX_ATOL = 1e-12
 # First-level residual of the QP never worse than cic-active's beyond this (both exact).

@@ -53,8 +53,14 @@ def test_ctrl_c_prints_one_line_and_exits_130(argv, target, monkeypatch, capsys)
     assert len(err.strip().splitlines()) == 1 and "interrupted" in err
 
 
-def test_ctrl_c_during_parallel_reference_builds(tmp_path):
-    """A real SIGINT while two references build in worker processes: one line, exit 130."""
+@pytest.mark.parametrize("delay", [0.005, 0.02, 2.0])
+def test_ctrl_c_during_parallel_reference_builds(tmp_path, delay):
+    """A real SIGINT while two references build in worker processes: one line, exit 130.
+
+    Also while the workers start (a few ms after the announcement): a Ctrl-C there used
+    to be ignored (the builds ran on, exit 0), or to leave a half-started worker printing
+    a traceback.
+    """
     env = dict(os.environ, QPCOM_CACHE=str(tmp_path / "cache"))
     proc = subprocess.Popen(
         [
@@ -81,7 +87,7 @@ def test_ctrl_c_during_parallel_reference_builds(tmp_path):
     assert proc.stderr is not None
     announced = proc.stderr.readline()  # the announcement comes before any build starts
     assert "reference" in announced and "building" in announced, announced
-    time.sleep(2.0)
+    time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     rest = proc.stderr.read()
     assert proc.wait(timeout=60) == 130

@@ -8,12 +8,19 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import shutil
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
+from tolerances import (
+    EXACT_ATOL,
+    POSITION_ATOL,
+    REFERENCE_ACCURACY_RTOL,
+    REFERENCE_POSTURE_ATOL,
+)
 
 from qpcom.cli import REFERENCE_OPTIONS
 from qpcom.harness import compare as harness
@@ -118,10 +125,24 @@ def test_shipped_arm3_equals_a_fresh_build(tmp_path):
     assert shipped is not None and fresh.key == shipped.key
     assert fresh.settings == shipped.settings and fresh.extent == shipped.extent
     assert fresh.pixel == shipped.pixel
-    for name in ("raster", "dist", "near", "boundary", "boundary_q", "cloud_x", "cloud_q"):
-        np.testing.assert_array_equal(getattr(fresh, name), getattr(shipped, name), err_msg=name)
+    # The classification to the bit; positions and postures to the optimiser's accuracy
+    # (another machine's rounding moves a converged optimum within it: numpy 2.4 moved
+    # border points by 1.9e-9, postures along arm3's self-motion by 2.8e-8).
+    np.testing.assert_array_equal(fresh.raster, shipped.raster)
+    for name, atol in (("dist", POSITION_ATOL), ("near", POSITION_ATOL),
+                       ("boundary", POSITION_ATOL), ("cloud_x", POSITION_ATOL),
+                       ("boundary_q", REFERENCE_POSTURE_ATOL),
+                       ("cloud_q", REFERENCE_POSTURE_ATOL)):  # fmt: skip
+        a, b = getattr(fresh, name), getattr(shipped, name)
+        np.testing.assert_allclose(a, b, rtol=0, atol=atol, err_msg=name)
     acc = {k: v for k, v in fresh.accuracy.items() if "seconds" not in k}
-    assert acc == {k: v for k, v in shipped.accuracy.items() if "seconds" not in k}
+    old = {k: v for k, v in shipped.accuracy.items() if "seconds" not in k}
+    assert sorted(acc) == sorted(old)
+    for k, v in acc.items():
+        if isinstance(v, float):
+            assert math.isclose(v, old[k], rel_tol=REFERENCE_ACCURACY_RTOL, abs_tol=EXACT_ATOL), k
+        else:
+            assert v == old[k], k
 
 
 # --------------------------------------------------------------------------- not served

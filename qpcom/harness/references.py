@@ -25,7 +25,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import IO, Any
 
@@ -158,8 +158,39 @@ class _Status:
 
 
 def _ignore_sigint() -> None:
-    """Worker initializer: Ctrl-C is the parent's to handle (it stops the workers)."""
+    """Worker initializer: Ctrl-C is the parent's to handle (it stops the workers).
+
+    A worker starts with SIGINT blocked (the parent's mask while it spawns): ignored
+    here, then unblocked, so a Ctrl-C during its start-up is dropped without a traceback.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+@contextlib.contextmanager
+def _sigint_held() -> Iterator[None]:
+    """Hold a Ctrl-C while worker processes start, then interrupt with it.
+
+    SIGINT is blocked in this thread, so the workers spawned here inherit it blocked
+    (:func:`_ignore_sigint` ignores it before unblocking it): a Ctrl-C at their start-up
+    prints no traceback in them. One that reaches this process meanwhile (through another
+    thread, which does not block it) is recorded, and raised as ``KeyboardInterrupt`` once
+    the workers are started, never lost.
+    """
+    main = threading.current_thread() is threading.main_thread()
+    hits: list[int] = []
+    previous = signal.getsignal(signal.SIGINT)
+    if main:
+        signal.signal(signal.SIGINT, lambda signum, frame: hits.append(signum))
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        if main:
+            signal.signal(signal.SIGINT, previous or signal.default_int_handler)
+    if hits:
+        raise KeyboardInterrupt
 
 
 def _build(sc: Scenario, kw: dict[str, Any]) -> tuple[ReferenceRegion | None, str | None, float]:
@@ -260,16 +291,9 @@ def _run(
         )
         futures: dict[Future, str] = {}
         try:
-            main = threading.current_thread() is threading.main_thread()
-            previous = signal.getsignal(signal.SIGINT)
-            if main:
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-            try:  # the workers start here: they inherit SIGINT ignored
+            with _sigint_held():  # the workers start here
                 for sc in order:
                     futures[pool.submit(_build, sc, kw)] = sc.name
-            finally:
-                if main:
-                    signal.signal(signal.SIGINT, previous or signal.default_int_handler)
             pending = set(futures)
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import math
 import os
 import warnings
 import xml.etree.ElementTree as ElementTree
@@ -140,17 +141,38 @@ def _rough(xi: np.ndarray) -> bool:
     return TAYLOR_ANGLE * TAYLOR_ANGLE <= a2 < ROUGH_ANGLE * ROUGH_ANGLE
 
 
+SERIES_DROP = 1e-17
+"""A term ``c_n ad(ξ)ⁿ`` of :func:`_twist_series` bounded below this is left out (the series'
+leading term is the identity: this is below its rounding)."""
+
+
 def _twist_series(coefficients: tuple[float, ...], xi: np.ndarray) -> np.ndarray:
-    """Return ``Σ_n c_n ad(ξ)ⁿ`` (6, 6) for a twist ``ξ`` (6,), linear part first (Horner)."""
-    A = np.zeros((6, 6))
-    A[:3, :3] = A[3:, 3:] = np.array(
-        ((0.0, -xi[5], xi[4]), (xi[5], 0.0, -xi[3]), (-xi[4], xi[3], 0.0))
+    """Return ``Σ_n c_n ad(ξ)ⁿ`` (6, 6) for a twist ``ξ`` (6,), linear part first (Horner).
+
+    ``ad(ξ) = [[ŵ, ρ̂], [0, ŵ]]`` (``ξ = (ρ, w)``) has ``|ad(ξ)ⁿ| ≤ n θⁿ⁻¹ (θ + |ρ|)``
+    (``θ = |w|``); the trailing terms bounded below :data:`SERIES_DROP` are not summed.
+    """
+    x0, x1, x2, w0, w1, w2 = xi.tolist()
+    A = np.array(
+        (
+            (0.0, -w2, w1, 0.0, -x2, x1),
+            (w2, 0.0, -w0, x2, 0.0, -x0),
+            (-w1, w0, 0.0, -x1, x0, 0.0),
+            (0.0, 0.0, 0.0, 0.0, -w2, w1),
+            (0.0, 0.0, 0.0, w2, 0.0, -w0),
+            (0.0, 0.0, 0.0, -w1, w0, 0.0),
+        )
     )
-    A[:3, 3:] = ((0.0, -xi[2], xi[1]), (xi[2], 0.0, -xi[0]), (-xi[1], xi[0], 0.0))
-    out = coefficients[-1] * np.eye(6)
-    for c in coefficients[-2::-1]:
-        out = out @ A
-        out[np.diag_indices(6)] += c
+    theta = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    size = theta + math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    last = len(coefficients) - 1
+    while last > 1 and abs(coefficients[last]) * last * theta ** (last - 1) * size < SERIES_DROP:
+        last -= 1
+    out = A * coefficients[last]
+    out.flat[::7] += coefficients[last - 1]
+    for n in range(last - 2, -1, -1):
+        out = out.dot(A)
+        out.flat[::7] += coefficients[n]
     return out
 
 
@@ -835,7 +857,7 @@ class RobotFrames:
         self._jcom: np.ndarray | None = None
         self._poses: dict[int, Any] = {}
         self._local: dict[int, np.ndarray] = {}
-        self._relative_poses: dict[tuple[int, bytes], tuple[Any, np.ndarray, np.ndarray]] = {}
+        self._relative_poses: dict[tuple[int, bytes], list[Any]] = {}
         self._chart: list[np.ndarray] | None = None  # dIntegrate's curved blocks
         self._omega: np.ndarray | None = None  # (3, nv) world angular Jacobian, chart
         self._slopes: list[tuple[np.ndarray, np.ndarray]] | None = None  # (T⁻ᵀ, ∂T/∂x)
@@ -935,28 +957,38 @@ class RobotFrames:
         R = np.asarray(self.placement(fid).rotation)
         return np.vstack((R @ J[:3], R @ J[3:]))
 
-    def _relative(self, fid: int, target: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray]:
-        """Return ``X = M⁻¹ M*`` (``pinocchio.SE3``), ``log6(X)`` (6,) and ``F`` (6, 6).
+    def _log(self, fid: int, target: np.ndarray) -> list[Any]:
+        """Return ``[X, log6(X), F]`` for ``X = M⁻¹ M*``, ``F`` None until :meth:`_relative`.
 
-        ``F = Jlog6(X) Ad(X⁻¹)``; kept per frame and target (the error, the Jacobian and
-        the curvature of a pose task read them at one posture).
+        Kept per frame and target: the error, the Jacobian and the curvature of a pose
+        task read them at one posture; a merit evaluation reads the error only.
         """
         key = (fid, target.tobytes())
         rel = self._relative_poses.get(key)
         if rel is None:
             pin = self.robot._pin
             X = self.placement(fid).actInv(pin.SE3(target))
-            xi = np.array(pin.log6(X).vector, dtype=float)
-            rel = (X, xi, _jlog6(pin, X, xi) @ np.asarray(X.inverse().action))
+            rel = [X, np.array(pin.log6(X).vector, dtype=float), None]
             self._relative_poses[key] = rel
         return rel
+
+    def _relative(self, fid: int, target: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray]:
+        """Return ``X = M⁻¹ M*`` (``pinocchio.SE3``), ``log6(X)`` (6,) and ``F`` (6, 6).
+
+        ``F = Jlog6(X) Ad(X⁻¹)``, computed on first use (:meth:`_log`).
+        """
+        rel = self._log(fid, target)
+        X, xi, F = rel
+        if F is None:
+            F = rel[2] = _jlog6(self.robot._pin, X, xi) @ np.asarray(X.inverse().action)
+        return X, xi, F
 
     def pose_error(self, fid: int, target: np.ndarray) -> np.ndarray:
         """Return ``log6(M⁻¹ M*)`` (6,) [m, rad], linear part first, ``M`` frame ``fid``'s pose.
 
         ``target`` is the 4×4 homogeneous matrix of ``M*``.
         """
-        return self._relative(fid, target)[1].copy()
+        return cast(np.ndarray, self._log(fid, target)[1]).copy()
 
     def pose_jacobian(self, fid: int, target: np.ndarray) -> np.ndarray:
         """Return ``-∂ log6(M⁻¹ M*)/∂x = Jlog6(X) Ad(X⁻¹) J_local`` (6, nv), ``X = M⁻¹ M*``."""

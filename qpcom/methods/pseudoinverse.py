@@ -28,6 +28,8 @@ __all__ = [
     "DEFAULT_RANK_TOL",
     "dls_pinv",
     "null_basis",
+    "chain_level",
+    "null_step",
     "nullspace_projector",
     "inverse_kinetics",
     "cascade_printed",
@@ -173,11 +175,59 @@ def dls_solve_2row(
 
 def null_basis(J: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:
     """Orthonormal basis (n, n - rank) of the null space of ``J`` (m, n)."""
-    m, n = J.shape
+    return null_step(J, 0.0, rank_tol)[0]
+
+
+def _kept(s: np.ndarray, scale: float, rank_tol: float) -> tuple[int, float]:
+    """``(rank, scale)`` of a chain level with singular values ``s`` (see :func:`chain_level`)."""
+    scale = max(scale, float(s[0])) if s.size else scale
+    return (int(np.count_nonzero(s > rank_tol * scale)) if scale > 0.0 else 0), scale
+
+
+def null_step(JZ: np.ndarray, scale: float, rank_tol: float) -> tuple[np.ndarray, float]:
+    """``(N, scale)`` of :func:`chain_level` without the level's solve."""
+    m, p = JZ.shape
     if m == 0:
-        return np.eye(n)
-    _, s, Vt = np.linalg.svd(J, full_matrices=True)
-    return Vt[_rank(s, rank_tol) :].T
+        return np.eye(p), scale
+    _, s, Vt = np.linalg.svd(JZ, full_matrices=True)
+    kept, scale = _kept(s, scale, rank_tol)
+    return Vt[kept:].T, scale
+
+
+def chain_level(
+    JZ: np.ndarray, r: np.ndarray, damping: float, scale: float, rank_tol: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """One level of a null-space chain from one SVD of ``J_k Z`` (m, p): its step and ``N``.
+
+    With ``Z`` (n, p) an orthonormal basis of the null space of the levels above, that of
+    ``[J_1; …; J_k]`` is spanned by ``Z N``, ``N`` (p, p - rank) the null basis of
+    ``J_k Z``. The rank counts the singular values above ``rank_tol · scale``, ``scale``
+    the largest singular value of the chain so far (``σ_max(J_1)``, then
+    ``max(scale, σ_max(J_k Z))``): a level that the levels above span to rounding adds no
+    rank. The step is ``y = (J_k Z)⁺_λ r`` (p,), its rank relative to its own ``σ_max``
+    as in :func:`dls_pinv`.
+
+    Parameters
+    ----------
+    JZ : (m, p) the level's Jacobian on the null space left by the levels above.
+    r : (m,) the level's target less what the levels above achieve [task units].
+    damping : λ >= 0; scale : the chain's scale so far (0 at the first level);
+    rank_tol : relative rank threshold.
+
+    Returns
+    -------
+    (y, N, scale)
+    """
+    m, p = JZ.shape
+    if m == 0:
+        return np.zeros(p), np.eye(p), scale
+    U, s, Vt = np.linalg.svd(JZ, full_matrices=True)
+    k = _rank(s, rank_tol)
+    sr = s[:k]
+    f = sr / (sr * sr + damping * damping) if damping > 0 else 1.0 / sr
+    y = Vt[:k].T.dot(f * U[:, :k].T.dot(r))
+    kept, scale = _kept(s, scale, rank_tol)
+    return y, Vt[kept:].T, scale
 
 
 def nullspace_projector(J: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:
@@ -226,22 +276,32 @@ def cascade_optimal(
 
     Level ``k`` solves ``min |J_k Z y - (Δx_k - J_k Δθ)|² + λ²|y|²`` with ``Z`` an
     orthonormal basis of the null space of the levels above; this equals
-    ``(J_k P)⁺ (Δx_k - J_k Δθ)`` with ``P = Z Zᵀ``.
+    ``(J_k P)⁺ (Δx_k - J_k Δθ)`` with ``P = Z Zᵀ``. One SVD per level gives its
+    pseudo-inverse and the next basis (:func:`chain_level`); a last two-row level takes
+    the closed form :func:`dls_solve_2row`.
     """
     n = jacobians[0].shape[1]
     dq = np.zeros(n)
-    Z = np.eye(n)
-    stacked = np.zeros((0, n))
+    Z: np.ndarray | None = None  # None: the identity
+    scale = 0.0
+    last = len(jacobians) - 1
     for k, (J, dx) in enumerate(zip(jacobians, targets)):
+        JZ = J if Z is None else J.dot(Z)
+        r = dx - J.dot(dq) if k else np.asarray(dx, dtype=float)
+        if k < last or dz is not None:
+            y, N, scale = chain_level(JZ, r, damping, scale, rank_tol)
+        elif JZ.shape[0] == 2:
+            y = dls_solve_2row(JZ, r, damping, rank_tol)
+        else:
+            y = _pinv(JZ, damping, rank_tol).dot(r)
+        dq = dq + (y if Z is None else Z.dot(y))
+        if k == last and dz is None:
+            return dq
+        Z = N if Z is None else Z.dot(N)
         if Z.shape[1] == 0:
-            break
-        JZ = J @ Z
-        dq = dq + Z @ (_pinv(JZ, damping, rank_tol) @ (dx - J @ dq))
-        stacked = np.vstack((stacked, J))
-        if k + 1 < len(jacobians) or dz is not None:
-            Z = null_basis(stacked, rank_tol)
-    if dz is not None and Z.shape[1] > 0:
-        dq = dq + Z @ (Z.T @ (np.asarray(dz, dtype=float) - dq))
+            return dq
+    if Z is not None:  # the posture term dz in the last null space
+        dq = dq + Z.dot(Z.T.dot(np.asarray(dz, dtype=float) - dq))
     return dq
 
 

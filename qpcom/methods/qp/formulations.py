@@ -13,8 +13,8 @@ Formulations
         s.t.  lb - Δθ_{k-1} <= Z y <= ub - Δθ_{k-1}
 
     i.e. ``H = (J_k Z)ᵀ(J_k Z) + λ² I``, ``g = -(J_k Z)ᵀ(Δx_k - J_k Δθ_{k-1})``; ``Z`` is an
-    orthonormal basis (rank-revealing SVD, relative threshold ``rank_tol``) of the null
-    space of ``[J_1; …; J_k]``, so no equality constraint, rank-deficient or not, ever
+    orthonormal basis of the null space of ``[J_1; …; J_k]`` (rank-revealing SVDs level
+    by level, relative threshold ``rank_tol``), so no equality constraint, rank-deficient or not, ever
     reaches a solver. The posture level solves ``min ½|Δθ_K + Z y - Δz|²`` in the last
     null space. Level 1 is a box QP (``Z = I``); the others have ``n`` general rows. With
     no bound active this is :func:`qpcom.methods.pseudoinverse.cascade_optimal` exactly (same
@@ -64,7 +64,7 @@ from typing import Any
 import numpy as np
 
 from qpcom.errors import InvalidInputError, SolverNotInstalledError, UnknownNameError
-from qpcom.methods.pseudoinverse import null_basis
+from qpcom.methods.pseudoinverse import null_step
 from qpcom.methods.qp.backends import check_preset, make_backend, versions
 from qpcom.methods.qp.backends.base import Backend, LevelQP, QPAnswer
 from qpcom.methods.qp.levels import (
@@ -175,13 +175,20 @@ def _level_reason(bad: int, lv: LevelResult, preset: dict[str, Any]) -> str:
 def _null_bases(problem: StepProblem) -> list[np.ndarray | None]:
     """``[None, Z_1, Z_2, …]``: one entry per level to solve, ``None`` for the identity.
 
-    ``Z_k`` (n, n - rank) is an orthonormal basis of the null space of ``[J_1; …; J_k]``;
-    the list ends before the first empty null space (no freedom left below it).
+    ``Z_k`` (n, n - rank) is an orthonormal basis of the null space of ``[J_1; …; J_k]``,
+    built level by level, ``Z_k = Z_{k-1} N_k`` with ``N_k`` the null basis of
+    ``J_k Z_{k-1}`` (:func:`~qpcom.methods.pseudoinverse.chain_level`: one SVD of the
+    smaller matrix a level); the list ends before the first empty null space (no freedom
+    left below it).
     """
     bases: list[np.ndarray | None] = [None]
     jacobians = problem.jacobians
+    Z: np.ndarray | None = None
+    scale = 0.0
     for k in range(1, len(jacobians) + (problem.posture is not None)):
-        Z = null_basis(np.vstack(jacobians[:k]), problem.rank_tol)
+        J = np.asarray(jacobians[k - 1], float)
+        N, scale = null_step(J if Z is None else J.dot(Z), scale, problem.rank_tol)
+        Z = N if Z is None else Z.dot(N)
         if Z.shape[1] == 0:
             break
         bases.append(Z)

@@ -334,8 +334,11 @@ def _rows_polish(
     """Solve a general-rows level (rows ``C = level.C``) exactly with ``act`` on their bounds.
 
     The KKT system ``[H Caᵀ; Ca 0] (y, ·) = (-g, b)`` in least squares (the active rows
-    may be dependent), multipliers by :func:`sign_multipliers`.
+    may be dependent), multipliers by :func:`sign_multipliers`; with no active row, one
+    solve ``H y = -g``.
     """
+    if not np.count_nonzero(act):  # the unconstrained minimiser: H y = -g
+        return _spd_solve(level.H, -level.g), np.zeros(level.rows)
     C = cast(np.ndarray, level.C)  # only general-rows levels come here
     b = np.where(act_lo, level.lo, level.hi)[act]
     Ca = C[act]
@@ -648,16 +651,20 @@ def solve_level(
     solver's memory, updated here) and the polish on, a box level's active set at the
     previous step is tried first (:func:`warm_level`): at a border, where one step's
     active set is the next one's, the level is then kept without calling the solver.
-    (Not on general rows: their exact solve, a least-squares KKT system and the
-    multipliers by nonnegative least squares, costs more than a warm-started solve.) The
+    On general rows only an empty set is tried (a level whose unconstrained minimiser
+    stayed inside its rows, as a held frame's below the first level): its exact solve is
+    one Cholesky solve, while on another set it is a least-squares KKT system and
+    multipliers by nonnegative least squares, dearer than a warm-started solver. The
     back end's call is contained: whatever it raises is a :func:`failed_level` whose
     status is the exception (``"RuntimeError: ..."``), never an exception of the step.
     """
     key = (slot, level.shape_key)
-    warm = warm if level.C is None else None  # box levels: the cheap exact solve
     if warm is not None and preset["polish"]:
         prev = warm.get(key)
-        if prev is not None:
+        # on general rows only an empty set (see above)
+        if prev is not None and (
+            level.C is None or not (np.count_nonzero(prev[0]) or np.count_nonzero(prev[1]))
+        ):
             res = warm_level(level, *prev)
             if res is not None:
                 return res

@@ -368,6 +368,7 @@ def _drive(
     # a higher level that drifts is on the record, never silent.
     history: list[list[float]] | None = None if single else [_norms(errors)]
     while True:
+        t0 = perf()  # a step's time is its whole iteration, the Jacobians and test included
         frames = ev.frames
         jacobians = [t.jacobian(model, frames) for t in levels]
         if single and (newton_ok or tol > 0):
@@ -386,10 +387,10 @@ def _drive(
                 stat = max(classified.stationarity)
             elif single:
                 stat = gradient_stationarity(grad, at_lo, at_hi)
-            else:
-                stat = max(stack_levels_stationarity(jacobians, errors, q))
+            else:  # (up to the first level above tol: the test needs no more)
+                stat = max(stationarity_levels(jacobians, errors, q, lower, upper,
+                                               stop_above=tol))  # fmt: skip
         if tol > 0 and stat <= tol:
-            t0 = perf()
             escaped = None
             if newton_ok and iterations < s.max_iters:
                 if stacked:
@@ -416,7 +417,6 @@ def _drive(
             continue
         if iterations >= s.max_iters:
             break
-        t0 = perf()
         iterations += 1
         sq = [float(e.dot(e)) for e in errors]  # for the merit, the penalty, the clamp
         f0 = 0.5 * sq[-1]

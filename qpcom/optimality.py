@@ -154,6 +154,7 @@ def stationarity_levels(
     lower: np.ndarray,
     upper: np.ndarray,
     atol: float = LIMIT_ATOL,
+    stop_above: float | None = None,
 ) -> list[float]:
     """Stationarity of each task level (see the module docstring).
 
@@ -161,6 +162,10 @@ def stationarity_levels(
     ----------
     jacobians, errors : per level, ``J_k`` (m_k, n) and ``e_k = x* - x`` (m_k,).
     q, lower, upper : (n,) posture and limits [rad].
+    atol : distance [rad] within which a joint is at a limit.
+    stop_above : when given, the list ends at the first level whose stationarity is
+        above it (a convergence test needs no more; the lower levels' multipliers cost
+        an SVD each).
     """
     at_lo, at_hi = limit_masks(q, lower, upper, atol)
     free = ~(at_lo | at_hi)
@@ -172,6 +177,8 @@ def stationarity_levels(
             if free.any():
                 g = g + Jh.T @ held_multipliers(Jh, g, free, at_lo, at_hi)
         out.append(gradient_stationarity(g, at_lo, at_hi))
+        if stop_above is not None and out[-1] > stop_above:
+            break
     return out
 
 

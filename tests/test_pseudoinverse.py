@@ -9,11 +9,13 @@ from tolerances import EXACT_ATOL, FIRST_ORDER_FACTOR
 
 import qpcom
 from qpcom.methods.pseudoinverse import (
+    DEFAULT_RANK_TOL,
     cascade_optimal,
     cascade_printed,
     dls_pinv,
     inverse_kinetics,
     null_basis,
+    null_step,
 )
 
 
@@ -125,3 +127,40 @@ def test_printed_cascade_is_not_optimal_when_tasks_conflict(rng):
     printed = cascade_printed(Js, dxs, None, 0.0)
     np.testing.assert_allclose(Js[0] @ printed, Js[0] @ opt, atol=EXACT_ATOL)  # same first level
     assert np.linalg.norm(Js[1] @ opt - dxs[1]) < np.linalg.norm(Js[1] @ printed - dxs[1])
+
+
+@pytest.mark.parametrize("levels", [1, 2, 3, 4])
+def test_the_null_chain_spans_the_null_space_of_the_stack(rng, levels):
+    """``Z_k = Z_{k-1} N_k`` level by level is an orthonormal basis of the null space of
+    ``[J_1; …; J_k]``: the stacked SVD's projector and dimension."""
+    model = random_tree(rng, 9)
+    q = random_posture(rng, model)
+    Js, _ = _random_levels(rng, model, q, min(levels, 3))
+    if levels == 4:  # a level the ones above span: it adds no rank
+        Js.append(rng.normal(size=(2, len(Js))) @ np.vstack([J[:1] for J in Js]))
+    Z, scale = None, 0.0
+    for k, J in enumerate(Js):
+        N, scale = null_step(J if Z is None else J @ Z, scale, DEFAULT_RANK_TOL)
+        Z = N if Z is None else Z @ N
+        stack = np.vstack(Js[: k + 1])
+        np.testing.assert_allclose(Z.T @ Z, np.eye(Z.shape[1]), atol=EXACT_ATOL)
+        P = np.eye(model.n) - np.linalg.pinv(stack) @ stack
+        np.testing.assert_allclose(Z @ Z.T, P, atol=EXACT_ATOL)
+        assert Z.shape[1] == null_basis(stack).shape[1]
+
+
+def test_a_level_repeated_to_rounding_adds_no_rank(rng):
+    """A copy of a level that differs from it by rounding is spanned by it: relative to the
+    chain's scale its ``J Z`` is rounding, not rank (relative to its own size it would be)."""
+    model = random_tree(rng, 9)
+    q = random_posture(rng, model)
+    (J1,), (x1,) = _random_levels(rng, model, q, 1)
+    J2 = J1 * (1.0 + 4e-16 * rng.standard_normal(J1.shape))
+    Z1, scale = null_step(J1, 0.0, DEFAULT_RANK_TOL)
+    Z2 = Z1 @ null_step(J2 @ Z1, scale, DEFAULT_RANK_TOL)[0]
+    assert Z2.shape == Z1.shape
+    np.testing.assert_allclose(
+        cascade_optimal([J1, J2], [x1, x1], None, 0.01),
+        cascade_optimal([J1], [x1], None, 0.01),
+        atol=EXACT_ATOL,
+    )

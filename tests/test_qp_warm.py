@@ -387,3 +387,33 @@ if __name__ == "__main__":
     ap.add_argument("--keep-problems", action="store_true", help="recompute the steps only")
     args = ap.parse_args()
     freeze(args.freeze, args.keep_problems)
+
+
+def test_a_rows_level_inside_its_box_is_kept_without_the_solver():
+    """A level below the first whose minimiser stayed inside its rows (an empty active set)
+    is solved at the next step by one Cholesky solve, certified at round-off: no solver
+    call, the solver's step to 1e-12."""
+    rng = np.random.default_rng(3)
+    n = 12
+    J = [rng.normal(size=(3, n)), rng.normal(size=(2, n))]
+    problem = StepProblem(
+        q=np.zeros(n),
+        lower=-np.ones(n),
+        upper=np.ones(n),
+        jacobians=J,
+        targets=[1e-3 * rng.normal(size=3), 1e-3 * rng.normal(size=2)],
+        weights=[1.0, 1.0],
+        posture=None,
+        damping=0.01,
+        rank_tol=1e-12,
+        max_joint_step=np.inf,
+    )
+    for backend in installed_backends():
+        if backend.startswith("qpsolvers:"):
+            continue
+        warm = make_qp_solver(backend)
+        first, second = warm(problem), warm(problem)
+        assert first.ok and second.ok and first.passes == 2
+        assert second.passes == 0, backend
+        assert [lv["accepted"] for lv in second.info["levels"]] == ["warm active set"] * 2
+        np.testing.assert_allclose(second.dq, first.dq, rtol=0, atol=EXACT_ATOL)

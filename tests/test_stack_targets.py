@@ -239,3 +239,24 @@ def test_a_posture_level_on_a_figure_without_second_derivatives_converges():
     res = solve(robot, [CoMTask(robot.com(x0) + 0.05), PostureTask(rest)], x0)
     assert res.converged, res.status
     assert np.linalg.norm(res.errors[0]) <= POSITION_ATOL
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 1e-6, 1e-3, 1e3]))
+def test_the_convergence_test_stops_at_the_first_level_above_tol(seed, stop):
+    """``stop_above`` ends the list at the first level above it; the values are the full
+    list's (the driver's test reads only whether some level is above ``tol``)."""
+    rng = np.random.default_rng(seed)
+    model = random_tree(rng, int(rng.integers(3, 9)))
+    q = random_posture(rng, model)
+    fr = model.frames(q)
+    tasks = [CoMTask(model.com(q) + rng.normal(0, 0.1, 2)),
+             EffectorTask(rng.normal(0, 1, 2), body=int(rng.integers(model.n))),
+             EffectorTask(rng.normal(0, 1, 2), body=int(rng.integers(model.n)))]  # fmt: skip
+    evals = [t.evaluate(model, fr) for t in tasks]
+    args = ([J for _, J in evals], [e for e, _ in evals], q, model.lower, model.upper)
+    full = stationarity_levels(*args)
+    part = stationarity_levels(*args, stop_above=stop)
+    assert part == full[: len(part)]
+    above = [k for k, v in enumerate(full) if v > stop]
+    assert len(part) == (above[0] + 1 if above else len(full))

@@ -27,10 +27,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import random_posture, random_tree
-from tolerances import EXACT_ATOL, FROZEN_STEP_ATOL
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from tolerances import EXACT_ATOL, FROZEN_STEP_ATOL, KKT_SOLVE_RTOL
 
 import qpcom
 import qpcom.driver as driver
+from qpcom.methods.qp import levels as levels_module
 from qpcom.methods.qp import make_qp_solver
 from qpcom.methods.qp.backends import PRESETS, installed_backends, make_backend
 from qpcom.methods.qp.backends.base import Backend, LevelQP
@@ -417,3 +420,34 @@ def test_a_rows_level_inside_its_box_is_kept_without_the_solver():
         assert second.passes == 0, backend
         assert [lv["accepted"] for lv in second.info["levels"]] == ["warm active set"] * 2
         np.testing.assert_allclose(second.dq, first.dq, rtol=0, atol=EXACT_ATOL)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 10_000), st.integers(0, 6), st.booleans())
+def test_the_range_space_solve_is_the_kkt_solve(seed, active, dependent):
+    """A general-rows level on an active set: the range-space solve (Cholesky of H and of
+    the active rows' Schur complement) gives the least-squares KKT system's answer and
+    multipliers; with dependent active rows it is not used (the KKT path answers)."""
+    rng = np.random.default_rng(seed)
+    p, r = 8, 12
+    A = rng.normal(size=(5, p))
+    H = A.T @ A + 1e-2 * np.eye(p)  # a damped level's H = JᵀJ + λ²I, λ = 0.1
+    C = rng.normal(size=(r, p))
+    if dependent and active >= 2:
+        C[1] = 2.0 * C[0]
+    level = LevelQP(H, rng.normal(size=p), C, -np.ones(r), np.ones(r))
+    act = np.zeros(r, bool)
+    act[:active] = True
+    act_lo = act & (rng.random(r) < 0.5)
+    y, z = levels_module._rows_polish(level, act_lo, act)
+    b = np.where(act_lo, level.lo, level.hi)[act]
+    if dependent and active >= 2:
+        assert levels_module._range_space(level, act.nonzero()[0], b) is None
+        return
+    np.testing.assert_allclose(C[act] @ y, b, rtol=0, atol=KKT_SOLVE_RTOL)
+    m = int(act.sum())
+    K = np.block([[H, C[act].T], [C[act], np.zeros((m, m))]])
+    sol = np.linalg.solve(K, np.concatenate((-level.g, b)))
+    scale = 1.0 + float(np.abs(sol).max())
+    np.testing.assert_allclose(y, sol[:p], rtol=0, atol=KKT_SOLVE_RTOL * scale)
+    np.testing.assert_allclose(z[act], sol[p:], rtol=0, atol=KKT_SOLVE_RTOL * scale)

@@ -42,6 +42,9 @@ QP_OSQP_RAW_ATOL = 1e-4
 # is rounding times its level's condition (~1e6 at damping 1e-3), so the machine's
 # arithmetic (BLAS, numpy) moves it, by up to 3.8e-11 measured; the polished-answer bound.
 FROZEN_STEP_ATOL = 1e-9
+# Two backward-stable solves of one equality-constrained level (range space, KKT system):
+# rounding times the condition (~1e4 for the damped levels of the test), relative.
+KKT_SOLVE_RTOL = 1e-9
 # Projected steps are inside the box to the bound.
 QP_BOX_ATOL = 1e-12
 # First-level residual of the QP never worse than cic-active's beyond this (both exact).

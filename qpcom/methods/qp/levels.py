@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
-from scipy.linalg.lapack import dposv
+from scipy.linalg.lapack import dposv, dpotrf, dpotrs
 from scipy.optimize import nnls
 
 from qpcom.methods.pseudoinverse import dls_solve_2row
@@ -41,6 +41,7 @@ from qpcom.methods.qp.thresholds import (
     ACTIVE_ATOL,
     EXACT,
     OUTWARD_MULTIPLIER,
+    RANGE_SPACE_PIVOT,
     REFINE_ITERS_PER_ROW,
     REFINE_ZERO,
 )
@@ -328,25 +329,74 @@ def _box_polish(
     return y, z
 
 
+def _cholesky(A: np.ndarray) -> np.ndarray | None:
+    """Upper Cholesky factor ``R`` (``A = RᵀR``), or None where it is not safe.
+
+    None unless every pivot is at least
+    :data:`~qpcom.methods.qp.thresholds.RANGE_SPACE_PIVOT` times the largest.
+    """
+    R, info = dpotrf(A, lower=0, clean=1)
+    if info != 0:
+        return None
+    d = np.abs(R.diagonal())
+    if not d.size or float(_min(d)) < RANGE_SPACE_PIVOT * float(_max(d)):
+        return None
+    return cast(np.ndarray, R)
+
+
+def _range_space(
+    level: LevelQP, ai: np.ndarray, b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(y, z_A)`` of ``min ½yᵀHy + gᵀy`` s.t. ``C_A y = b`` (rows ``ai``), or None.
+
+    The range-space method: ``X = H⁻¹[g, C_Aᵀ]``, the Schur complement
+    ``S = C_A H⁻¹ C_Aᵀ``, ``S μ = -(b + C_A H⁻¹ g)``, ``y = -H⁻¹(g + C_Aᵀμ)``, ``z_A = μ``
+    (``H y + g + C_Aᵀ z_A = 0``). None where ``H`` or ``S`` is not safely positive definite
+    (:func:`_cholesky`: no damping, or dependent active rows).
+    """
+    R = _cholesky(level.H)
+    if R is None:
+        return None
+    Ca = cast(np.ndarray, level.C)[ai]
+    X, info = dpotrs(R, np.column_stack((level.g, Ca.T)))
+    if info != 0:
+        return None
+    Rs = _cholesky(Ca.dot(X[:, 1:]))
+    if Rs is None:
+        return None
+    mu, info = dpotrs(Rs, -(b + Ca.dot(X[:, 0])))
+    if info != 0:
+        return None
+    y = X[:, 1:].dot(mu)
+    y += X[:, 0]
+    return np.negative(y, out=y), mu
+
+
 def _rows_polish(
     level: LevelQP, act_lo: np.ndarray, act: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Solve a general-rows level (rows ``C = level.C``) exactly with ``act`` on their bounds.
 
-    The KKT system ``[H Caᵀ; Ca 0] (y, ·) = (-g, b)`` in least squares (the active rows
-    may be dependent), multipliers by :func:`sign_multipliers`; with no active row, one
-    solve ``H y = -g``.
+    With no active row one solve ``H y = -g``; where ``H`` and the active rows' Schur
+    complement are safely positive definite the range-space method
+    (:func:`_range_space`); otherwise the KKT system ``[H Caᵀ; Ca 0] (y, ·) = (-g, b)`` in
+    least squares (the active rows may be dependent), multipliers by
+    :func:`sign_multipliers`.
     """
     if not np.count_nonzero(act):  # the unconstrained minimiser: H y = -g
         return _spd_solve(level.H, -level.g), np.zeros(level.rows)
+    ai = act.nonzero()[0]
+    b = np.where(act_lo, level.lo, level.hi)[ai]
+    out = _range_space(level, ai, b)
+    if out is not None:
+        z = np.zeros(level.rows)
+        z[ai] = out[1]
+        return out[0], z
     C = cast(np.ndarray, level.C)  # only general-rows levels come here
-    b = np.where(act_lo, level.lo, level.hi)[act]
-    Ca = C[act]
+    Ca = C[ai]
     m = Ca.shape[0]
     K = np.block([[level.H, Ca.T], [Ca, np.zeros((m, m))]])
     y = np.linalg.lstsq(K, np.concatenate((-level.g, b)), rcond=None)[0][: level.p]
-    if not m:
-        return y, np.zeros(level.rows)
     return y, sign_multipliers(level, level.H @ y + level.g, act_lo & act, act & ~act_lo)
 
 
@@ -651,20 +701,16 @@ def solve_level(
     solver's memory, updated here) and the polish on, a box level's active set at the
     previous step is tried first (:func:`warm_level`): at a border, where one step's
     active set is the next one's, the level is then kept without calling the solver.
-    On general rows only an empty set is tried (a level whose unconstrained minimiser
-    stayed inside its rows, as a held frame's below the first level): its exact solve is
-    one Cholesky solve, while on another set it is a least-squares KKT system and
-    multipliers by nonnegative least squares, dearer than a warm-started solver. The
+    On general rows (a level below the first) the exact solve is one Cholesky solve for an
+    empty set and the range-space method for independent active rows (:func:`_rows_polish`).
+    The
     back end's call is contained: whatever it raises is a :func:`failed_level` whose
     status is the exception (``"RuntimeError: ..."``), never an exception of the step.
     """
     key = (slot, level.shape_key)
     if warm is not None and preset["polish"]:
         prev = warm.get(key)
-        # on general rows only an empty set (see above)
-        if prev is not None and (
-            level.C is None or not (np.count_nonzero(prev[0]) or np.count_nonzero(prev[1]))
-        ):
+        if prev is not None:
             res = warm_level(level, *prev)
             if res is not None:
                 return res

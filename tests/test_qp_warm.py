@@ -439,7 +439,7 @@ def test_the_range_space_solve_is_the_kkt_solve(seed, active, dependent):
     act = np.zeros(r, bool)
     act[:active] = True
     act_lo = act & (rng.random(r) < 0.5)
-    y, z = levels_module._rows_polish(level, act_lo, act)
+    y, z, _ = levels_module._rows_polish(level, act_lo, act)
     b = np.where(act_lo, level.lo, level.hi)[act]
     if dependent and active >= 2:
         assert levels_module._range_space(level, act.nonzero()[0], b) is None

@@ -200,6 +200,7 @@ def certify(
     y: np.ndarray,
     z: np.ndarray | None,
     slacks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    grad: np.ndarray | None = None,
 ) -> Certificate:
     """Recompute the residuals of ``(y, z)`` for ``level`` (see the module docstring).
 
@@ -210,12 +211,14 @@ def certify(
     z : (r,) multipliers, or ``None``: then those of :func:`sign_multipliers` on the rows
         within ``ACTIVE_ATOL`` of a bound.
     slacks : ``level.slacks(y)`` when already computed.
+    grad : ``H y + g`` (p,) when already computed (a new array: it is updated in place).
     """
     _, slack_lo, slack_hi = level.slacks(y) if slacks is None else slacks
     # (ufunc reductions: the ndarray methods cost a Python wrapper call each)
     primal = worst(-float(_min(slack_lo)), -float(_min(slack_hi)), 0.0) if slack_lo.size else 0.0
-    grad = level.H.dot(y)
-    grad += level.g
+    if grad is None:
+        grad = level.H.dot(y)
+        grad += level.g
     if z is None:
         act_lo = slack_lo <= ACTIVE_ATOL
         z = sign_multipliers(level, grad, act_lo, (slack_hi <= ACTIVE_ATOL) & ~act_lo)
@@ -264,7 +267,7 @@ def _two_row_lsq(level: LevelQP) -> bool:
 
 def _lsq_box_solve(
     level: LevelQP, act_lo: np.ndarray, act: np.ndarray
-) -> tuple[np.ndarray, np.ndarray] | None:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """:func:`_box_polish` of a two-row damped least-squares level in the task space, or ``None``.
 
     ``y_A = b`` and ``y_F = J_F⁺(r - J_A b)`` with the damped pseudo-inverse of the free
@@ -292,20 +295,20 @@ def _lsq_box_solve(
     y += dls_solve_2row(Jf, r, damping, rank_tol)  # exactly zero on the zeroed columns
     grad = level.H.dot(y)
     grad += level.g
-    grad *= act
-    return y, np.negative(grad, out=grad)
+    z = grad * act
+    return y, np.negative(z, out=z), grad
 
 
 def _box_polish(
     level: LevelQP, act_lo: np.ndarray, act: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Solve a box level exactly with the rows ``act`` on their bounds.
 
     Rows ``act`` sit on ``lo`` where ``act_lo``, else on ``hi``: ``y_A = b``,
     ``H_FF y_F = -(g_F + H_FA b)``, multipliers ``z_A = -(H y + g)_A`` (zero on the free
     rows). An empty active set is one solve ``H y = -g``. A two-row damped least-squares
     level (``level.lsq``) with more free rows than task rows solves in the task space
-    instead (:func:`_lsq_box_solve`).
+    instead (:func:`_lsq_box_solve`), which also returns ``H y + g`` (else None).
     """
     out = _lsq_box_solve(level, act_lo, act)
     if out is not None:
@@ -314,7 +317,7 @@ def _box_polish(
     z = np.zeros(level.p)
     ai = act.nonzero()[0]
     if not ai.size:
-        return _spd_solve(H, -g), z
+        return _spd_solve(H, -g), z, None
     y = np.where(act_lo, level.lo, level.hi)  # the free rows' entries are replaced below
     b = y[ai]
     fi = (~act).nonzero()[0]
@@ -326,7 +329,7 @@ def _box_polish(
     grad_A = H[ai].dot(y)
     grad_A += g[ai]
     z[ai] = np.negative(grad_A, out=grad_A)
-    return y, z
+    return y, z, None
 
 
 def _cholesky(A: np.ndarray) -> np.ndarray | None:
@@ -374,7 +377,7 @@ def _range_space(
 
 def _rows_polish(
     level: LevelQP, act_lo: np.ndarray, act: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, None]:
     """Solve a general-rows level (rows ``C = level.C``) exactly with ``act`` on their bounds.
 
     With no active row one solve ``H y = -g``; where ``H`` and the active rows' Schur
@@ -384,26 +387,26 @@ def _rows_polish(
     :func:`sign_multipliers`.
     """
     if not np.count_nonzero(act):  # the unconstrained minimiser: H y = -g
-        return _spd_solve(level.H, -level.g), np.zeros(level.rows)
+        return _spd_solve(level.H, -level.g), np.zeros(level.rows), None
     ai = act.nonzero()[0]
     b = np.where(act_lo, level.lo, level.hi)[ai]
     out = _range_space(level, ai, b)
     if out is not None:
         z = np.zeros(level.rows)
         z[ai] = out[1]
-        return out[0], z
+        return out[0], z, None
     C = cast(np.ndarray, level.C)  # only general-rows levels come here
     Ca = C[ai]
     m = Ca.shape[0]
     K = np.block([[level.H, Ca.T], [Ca, np.zeros((m, m))]])
     y = np.linalg.lstsq(K, np.concatenate((-level.g, b)), rcond=None)[0][: level.p]
-    return y, sign_multipliers(level, level.H @ y + level.g, act_lo & act, act & ~act_lo)
+    return y, sign_multipliers(level, level.H @ y + level.g, act_lo & act, act & ~act_lo), None
 
 
 def _polish_candidates(
     level: LevelQP, z: np.ndarray | None, slacks: tuple[np.ndarray, np.ndarray, np.ndarray]
-) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """Exact solves on the active set the solver found: yields ``(y, z)`` candidates.
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+    """Exact solves on the active set the solver found: yields ``(y, z, H y + g or None)``.
 
     First every row within ``ACTIVE_ATOL`` of a bound whose multiplier does not point
     inward, then only those with a strictly outward multiplier, then the rows whose
@@ -613,14 +616,16 @@ def accept(
     accepted = "solver"
     ok = None
     if polish and not (solved and cert is not None and cert.exact):
-        routes: list[tuple[str, Iterator[tuple[np.ndarray, np.ndarray]]]] = []
+        routes: list[tuple[str, Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None]]]] = []
         if slacks is not None:
             routes.append(("active set", _polish_candidates(level, z, slacks)))
         start = y if finite else np.zeros(level.p)
-        routes.append(("refined active set", refine_active_set(level, start)))
+        routes.append(
+            ("refined active set", ((ry, rz, None) for ry, rz in refine_active_set(level, start)))
+        )
         for route, candidates in routes:
-            for cy, cz in candidates:
-                ccert = certify(level, cy, cz)
+            for cy, cz, cg in candidates:
+                ccert = certify(level, cy, cz, grad=cg)
                 if ccert.within(preset):
                     y, z, cert, accepted, ok = cy, cz, ccert, route, True
                     break
@@ -664,10 +669,10 @@ def warm_level(level: LevelQP, at_lo: np.ndarray, at_hi: np.ndarray) -> LevelRes
     """
     act = at_lo | at_hi
     if level.C is None:
-        y, z = _box_polish(level, at_lo, act)
+        y, z, grad = _box_polish(level, at_lo, act)
     else:
-        y, z = _rows_polish(level, at_lo, act)
-    cert = certify(level, y, z)
+        y, z, grad = _rows_polish(level, at_lo, act)
+    cert = certify(level, y, z, grad=grad)
     if not cert.exact:
         return None
     return LevelResult(y, z, cert, True, "warm active set", WARM_STATUS, False, 0, 0.0, {})

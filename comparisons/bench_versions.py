@@ -8,13 +8,19 @@ absolute imports (``from qpcom.x import``, ``import qpcom``, module paths in str
 rewritten to ``qpcom_old``, so the copy imports only itself, and both are timed in
 alternation on the same goals: the raw ``cic-active`` step and the Newton step at a
 converged ``arm20`` border posture (300-step solves with ``tol=0``), and the 360-goal
-radial outline goal by goal and batched. Times are minima of ``process_time`` over the
-repeats, so another process's load inflates them least.
+radial outline goal by goal and batched. With ``--spatial`` (the ``robots`` extra), also on
+``talos-standing``: the raw ``cic-active`` and ``qp`` (DAQP) steps of 100-step solves
+(``finish=None``) from the start to a ground goal 1 m out, and the finished 16-goal
+ground outline (:func:`qpcom.region.spatial.trace_ground`, its default three starts a
+goal). Steps are whole solves divided by their iterations (the versions' own step timers
+may time different parts). Times are minima of ``process_time`` over the repeats, so
+another process's load inflates them least.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import re
 import shutil
@@ -29,6 +35,7 @@ import numpy as np  # noqa: E402
 
 import qpcom  # noqa: E402
 from qpcom.region.border import radial_goals  # noqa: E402
+from qpcom.region.spatial import trace_ground  # noqa: E402
 
 IMPORTS = (
     (re.compile(r"\bfrom qpcom([. ])"), r"from qpcom_old\1"),
@@ -70,10 +77,32 @@ def best(fn, repeats: int, per: int = 1) -> float:
     return out
 
 
+def spatial_runs(old) -> dict:
+    """Return the ``--spatial`` rows: Talos raw steps and its 16-goal ground outline."""
+    old_trace = importlib.import_module("qpcom_old.region.spatial").trace_ground
+    sc, osc = qpcom.scenario("talos-standing"), old.scenario("talos-standing")
+    goal = sc.model.com(sc.q0)[:2] + np.array([0.6, 0.8])
+    raw = dict(sc.solve_options, finish=None, max_iters=100)
+    runs = {}
+    for method, kw in (("cic-active", {}), ("qp", {"backend": "daqp"})):
+        name = f"Talos raw {method}{' (daqp)' if kw else ''} step [µs]"
+
+        def fo(method=method, kw=kw):
+            return old.solve(osc.model, osc.with_com_goal(goal), osc.q0, method, **raw, **kw)
+
+        def fn(method=method, kw=kw):
+            return qpcom.solve(sc.model, sc.with_com_goal(goal), sc.q0, method, **raw, **kw)
+
+        runs[name] = (fo, fn, fn().iterations, 1e6)
+    runs["Talos 16-goal outline [s]"] = (lambda: old_trace(osc), lambda: trace_ground(sc), 1, 1.0)
+    return runs
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--old", type=Path, required=True, help="the other checkout's folder")
     ap.add_argument("--repeat", type=int, default=7, help="repeats per minimum")
+    ap.add_argument("--spatial", action="store_true", help="also time talos-standing")
     args = ap.parse_args(argv)
     old = load_old(args.old)
     sc, osc = qpcom.scenario("arm20"), old.scenario("arm20")
@@ -109,6 +138,8 @@ def main(argv=None) -> int:
             1.0,
         ),
     }
+    if args.spatial:
+        runs.update(spatial_runs(old))
     print(f"old: {args.old} (qpcom {old.__version__}); new: qpcom {qpcom.__version__}")
     print("| figure | old | new | new / old |\n|---|---|---|---|")
     for name, (fo, fn, per, unit) in runs.items():

@@ -543,7 +543,8 @@ def report(res: dict) -> list[str]:
         "",
         "Pink's step is `solve_ik` (its QP built and solved) plus `integrate_inplace` (the "
         "kinematics of the next step); qpcom's is one iteration of `qpcom.solve` "
-        "(`SolveResult.step_seconds`: Jacobians, step, safeguard, next errors).",
+        "(`SolveResult.step_seconds`: its Jacobians, convergence test, step, safeguard and "
+        "next errors).",
         "",
         f"Issue target (cic-active and qp/DAQP raw step at most {base_name}'s): "
         + ", ".join(f"{n} {t:.0f} µs" for n, t in target.items())

@@ -12,6 +12,7 @@ from qpcom.methods.pseudoinverse import (
     DEFAULT_RANK_TOL,
     cascade_optimal,
     cascade_printed,
+    chain_scale,
     dls_pinv,
     inverse_kinetics,
     null_basis,
@@ -149,18 +150,38 @@ def test_the_null_chain_spans_the_null_space_of_the_stack(rng, levels):
         assert Z.shape[1] == null_basis(stack).shape[1]
 
 
-def test_a_level_repeated_to_rounding_adds_no_rank(rng):
-    """A copy of a level that differs from it by rounding is spanned by it: relative to the
-    chain's scale its ``J Z`` is rounding, not rank (relative to its own size it would be)."""
+@pytest.mark.parametrize("size", [1.0, 1e2, 1e4, 1e6])
+@pytest.mark.parametrize("damping", [0.0, 0.01])
+def test_a_level_repeated_to_rounding_adds_no_rank(rng, size, damping):
+    """A copy of a level, of any size, that differs from it by rounding is spanned by it:
+    relative to the chain's scale (which holds the copy's own size) its ``J Z`` is
+    rounding, so it adds neither rank nor a step, damped or not."""
     model = random_tree(rng, 9)
     q = random_posture(rng, model)
     (J1,), (x1,) = _random_levels(rng, model, q, 1)
-    J2 = J1 * (1.0 + 4e-16 * rng.standard_normal(J1.shape))
+    J2 = size * J1 * (1.0 + 4e-16 * rng.standard_normal(J1.shape))
     Z1, scale = null_step(J1, 0.0, DEFAULT_RANK_TOL)
+    scale = chain_scale(scale, J2)
     Z2 = Z1 @ null_step(J2 @ Z1, scale, DEFAULT_RANK_TOL)[0]
     assert Z2.shape == Z1.shape
+    dz = rng.normal(size=model.n)
     np.testing.assert_allclose(
-        cascade_optimal([J1, J2], [x1, x1], None, 0.01),
-        cascade_optimal([J1], [x1], None, 0.01),
+        cascade_optimal([J1, J2], [x1, size * x1], dz, damping),
+        cascade_optimal([J1], [x1], dz, damping),
         atol=EXACT_ATOL,
     )
+
+
+@pytest.mark.parametrize(("part", "ranked"), [(1e-9, True), (1e-11, False)])
+def test_a_level_counts_its_part_off_the_levels_above(part, ranked):
+    """The rank rule below the first level: the part of ``J_k`` off the levels above
+    (``J_k Z``) counts where it is above ``rank_tol`` times the chain's scale (here
+    ``|J_2| = 100``), however small the stack's own last singular value (``part / 100``:
+    the stacked SVD of 0.3.1 dropped both)."""
+    J1, J2 = np.array([[1.0, 0.0]]), np.array([[100.0, part]])
+    Z1, scale = null_step(J1, 0.0, DEFAULT_RANK_TOL)
+    scale = chain_scale(scale, J2)
+    N, _ = null_step(J2 @ Z1, scale, DEFAULT_RANK_TOL)
+    assert N.shape[1] == (0 if ranked else 1)
+    dq = cascade_optimal([J1, J2], [np.array([0.1]), np.array([10.0])], np.array([0.0, 0.3]))
+    assert dq[1] != 0.3 if ranked else dq[1] == pytest.approx(0.3, abs=EXACT_ATOL)

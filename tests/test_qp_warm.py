@@ -286,7 +286,7 @@ def test_warm_steps_equal_the_cold_steps(reference, backend, formulation):
 
 @pytest.mark.parametrize(("backend", "formulation"), ROUTES, ids=[f"{b}-{f}" for b, f in ROUTES])
 def test_cold_steps_equal_the_frozen_steps(reference, backend, formulation):
-    """The cold path's steps equal the frozen ones to ``FROZEN_STEP_ATOL``, same verdicts.
+    """The cold path's steps equal the frozen ones to ``FROZEN_STEP_ATOL``, same ``ok`` flags.
 
     Not to 1e-12: a step's forward error is the machine's rounding times the condition of
     its level (up to ~1e6 at damping 1e-3), so another BLAS or numpy moves even a step
@@ -384,14 +384,6 @@ class _Counting(Backend):
         return self.inner.solve(level, slot)
 
 
-if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--freeze", type=Path, required=True, help="write the reference here")
-    ap.add_argument("--keep-problems", action="store_true", help="recompute the steps only")
-    args = ap.parse_args()
-    freeze(args.freeze, args.keep_problems)
-
-
 def test_a_rows_level_inside_its_box_is_kept_without_the_solver():
     """A level below the first whose minimiser stayed inside its rows (an empty active set)
     is solved at the next step by one Cholesky solve, certified at round-off: no solver
@@ -422,32 +414,56 @@ def test_a_rows_level_inside_its_box_is_kept_without_the_solver():
         np.testing.assert_allclose(second.dq, first.dq, rtol=0, atol=EXACT_ATOL)
 
 
-@settings(max_examples=50, deadline=None)
-@given(st.integers(0, 10_000), st.integers(0, 6), st.booleans())
-def test_the_range_space_solve_is_the_kkt_solve(seed, active, dependent):
-    """A general-rows level on an active set: the range-space solve (Cholesky of H and of
-    the active rows' Schur complement) gives the least-squares KKT system's answer and
-    multipliers; with dependent active rows it is not used (the KKT path answers)."""
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(0, 6), st.sampled_from([1e-2, 1e-8]), st.booleans())
+def test_the_warm_rows_solve_is_the_kkt_solve_or_declines(seed, active, lam2, dependent):
+    """A general-rows level on a previous active set: the range-space solve (Cholesky of H
+    and of the active rows' Schur complement) is the KKT system's answer where H is well
+    conditioned; ``warm_level`` keeps only an answer certified at round-off (else None:
+    the solver), also for an ill-conditioned H (λ² = 1e-8 on a rank-5 JᵀJ) and for
+    dependent active rows, where the range-space solve declines."""
     rng = np.random.default_rng(seed)
     p, r = 8, 12
     A = rng.normal(size=(5, p))
-    H = A.T @ A + 1e-2 * np.eye(p)  # a damped level's H = JᵀJ + λ²I, λ = 0.1
+    H = A.T @ A + lam2 * np.eye(p)  # a damped level's H = JᵀJ + λ²I
     C = rng.normal(size=(r, p))
-    if dependent and active >= 2:
-        C[1] = 2.0 * C[0]
-    level = LevelQP(H, rng.normal(size=p), C, -np.ones(r), np.ones(r))
+    lo, hi = -np.ones(r), np.ones(r)
     act = np.zeros(r, bool)
     act[:active] = True
     act_lo = act & (rng.random(r) < 0.5)
-    y, z, _ = levels_module._rows_polish(level, act_lo, act)
-    b = np.where(act_lo, level.lo, level.hi)[act]
+    if dependent and active >= 2:  # row 1 = 2 row 0, consistent bounds
+        C[1] = 2.0 * C[0]
+        act_lo[1] = act_lo[0]
+        lo[1], hi[1] = 2.0 * lo[0], 2.0 * hi[0]
+    level = LevelQP(H, rng.normal(size=p), C, lo, hi)
+    ai = act.nonzero()[0]
+    b = np.where(act_lo, lo, hi)[ai]
+    m = ai.size
+    kept = levels_module.warm_level(level, act_lo & act, act & ~act_lo)
+    if kept is not None:
+        assert kept.certificate.exact
+    ours = levels_module._range_space(level, ai, b)
     if dependent and active >= 2:
-        assert levels_module._range_space(level, act.nonzero()[0], b) is None
+        assert ours is None and kept is None
+        if lam2 > 1e-4:  # the least-squares KKT solve meets the consistent rows
+            y, _, _ = levels_module._rows_polish(level, act_lo, act)
+            np.testing.assert_allclose(C[ai] @ y, b, rtol=0, atol=KKT_SOLVE_RTOL)
         return
-    np.testing.assert_allclose(C[act] @ y, b, rtol=0, atol=KKT_SOLVE_RTOL)
-    m = int(act.sum())
-    K = np.block([[H, C[act].T], [C[act], np.zeros((m, m))]])
+    K = np.block([[H, C[ai].T], [C[ai], np.zeros((m, m))]])
     sol = np.linalg.solve(K, np.concatenate((-level.g, b)))
+    if lam2 < 1e-4:
+        return  # ill conditioned: only the certificate's verdict is claimed
+    assert ours is not None
     scale = 1.0 + float(np.abs(sol).max())
+    np.testing.assert_allclose(ours[0], sol[:p], rtol=0, atol=KKT_SOLVE_RTOL * scale)
+    np.testing.assert_allclose(ours[1], sol[p:], rtol=0, atol=KKT_SOLVE_RTOL * scale)
+    y, z, _ = levels_module._rows_polish(level, act_lo, act)
     np.testing.assert_allclose(y, sol[:p], rtol=0, atol=KKT_SOLVE_RTOL * scale)
-    np.testing.assert_allclose(z[act], sol[p:], rtol=0, atol=KKT_SOLVE_RTOL * scale)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--freeze", type=Path, required=True, help="write the reference here")
+    ap.add_argument("--keep-problems", action="store_true", help="recompute the steps only")
+    args = ap.parse_args()
+    freeze(args.freeze, args.keep_problems)

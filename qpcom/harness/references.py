@@ -180,15 +180,19 @@ def _sigint_held() -> Iterator[None]:
     main = threading.current_thread() is threading.main_thread()
     hits: list[int] = []
     previous = signal.getsignal(signal.SIGINT)
-    if main:
+    ignored = previous is signal.SIG_IGN  # a Ctrl-C this process ignores stays ignored
+    if main and not ignored:
         signal.signal(signal.SIGINT, lambda signum, frame: hits.append(signum))
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-        if main:
-            signal.signal(signal.SIGINT, previous or signal.default_int_handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        if main and not ignored:
+            # (getsignal gives None for a handler not set from Python: Python's default)
+            signal.signal(
+                signal.SIGINT, signal.default_int_handler if previous is None else previous
+            )
     if hits:
         raise KeyboardInterrupt
 

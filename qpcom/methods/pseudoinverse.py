@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 
@@ -28,7 +29,9 @@ __all__ = [
     "DEFAULT_RANK_TOL",
     "dls_pinv",
     "null_basis",
+    "chain_last",
     "chain_level",
+    "chain_scale",
     "null_step",
     "nullspace_projector",
     "inverse_kinetics",
@@ -95,7 +98,11 @@ def dls_pinv(J: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK
 
 
 def dls_dual_2row(
-    J: np.ndarray, dx: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK_TOL
+    J: np.ndarray,
+    dx: np.ndarray,
+    damping: float = 0.0,
+    rank_tol: float = DEFAULT_RANK_TOL,
+    scale: float = 0.0,
 ) -> tuple[float, float, float, float]:
     """Dual coefficients of the damped pseudo-inverse of a two-row ``J``: ``J⁺ dx = Jᵀ y``.
 
@@ -114,6 +121,8 @@ def dls_dual_2row(
     ----------
     J : (2, n) Jacobian [task units / rad]; dx : (2,) target [task units].
     damping : λ >= 0; rank_tol : relative rank threshold.
+    scale : singular values are kept above ``rank_tol · max(σ₁, scale)`` (a chain's scale,
+        :func:`chain_level`; 0: relative to ``σ₁``).
 
     Returns
     -------
@@ -142,17 +151,26 @@ def dls_dual_2row(
     cos_t, sin_t = math.cos(t), math.sin(t)
     p1 = (cos_t * d0 + sin_t * d1) / (s1sq + lam2)
     y0, y1 = p1 * cos_t, p1 * sin_t
-    if math.sqrt(s2sq) > rank_tol * math.sqrt(s1sq):
+    s1 = math.sqrt(s1sq)
+    floor = rank_tol * max(s1, scale)
+    if math.sqrt(s2sq) > floor:
         p2 = (-sin_t * d0 + cos_t * d1) / (s2sq + lam2)
         return y0 - p2 * sin_t, y1 + p2 * cos_t, 0.0, 0.0
-    if lam2 > 0.0:
-        p2 = (-sin_t * d0 + cos_t * d1) / (s2sq + lam2)
+    p2 = (-sin_t * d0 + cos_t * d1) / (s2sq + lam2) if lam2 > 0.0 else 0.0
+    if s1 > floor:
         return y0, y1, -p2 * sin_t, p2 * cos_t
-    return y0, y1, 0.0, 0.0
+    # (only with a chain's scale: the level is rounding against it, no direction kept)
+    if lam2 > 0.0:
+        return 0.0, 0.0, y0 - p2 * sin_t, y1 + p2 * cos_t
+    return 0.0, 0.0, 0.0, 0.0
 
 
 def dls_solve_2row(
-    J: np.ndarray, dx: np.ndarray, damping: float = 0.0, rank_tol: float = DEFAULT_RANK_TOL
+    J: np.ndarray,
+    dx: np.ndarray,
+    damping: float = 0.0,
+    rank_tol: float = DEFAULT_RANK_TOL,
+    scale: float = 0.0,
 ) -> np.ndarray:
     """``dls_pinv(J, damping, rank_tol) @ dx`` for a two-row ``J`` (2, n), in closed form.
 
@@ -163,13 +181,14 @@ def dls_solve_2row(
     Parameters
     ----------
     J : (2, n) Jacobian [task units / rad]; dx : (2,) target [task units].
-    damping : λ >= 0; rank_tol : relative rank threshold.
+    damping : λ >= 0; rank_tol : relative rank threshold; scale : as for
+        :func:`dls_dual_2row`.
 
     Returns
     -------
     (n,) step [rad].
     """
-    y0, y1, _, _ = dls_dual_2row(J, dx, damping, rank_tol)
+    y0, y1, _, _ = dls_dual_2row(J, dx, damping, rank_tol, scale)
     return np.array((y0, y1)).dot(J)
 
 
@@ -178,10 +197,32 @@ def null_basis(J: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:
     return null_step(J, 0.0, rank_tol)[0]
 
 
+def chain_scale(scale: float, J: np.ndarray) -> float:
+    """Return the scale of a null-space chain with level ``J`` (m, n) added (:func:`chain_level`).
+
+    ``max(scale, |J|_F / √min(m, n))``: a lower bound of ``σ_max(J)``, so that the rounding
+    a large level leaves in ``J Z`` (about ``ε |J|``) never counts as rank; at the first
+    level it is below ``σ_max(J_1)``, which the level's SVD then sets.
+    """
+    m, n = J.shape
+    if not (m and n):
+        return scale
+    return max(scale, math.sqrt(float(np.vdot(J, J)) / min(m, n)))
+
+
 def _kept(s: np.ndarray, scale: float, rank_tol: float) -> tuple[int, float]:
     """``(rank, scale)`` of a chain level with singular values ``s`` (see :func:`chain_level`)."""
     scale = max(scale, float(s[0])) if s.size else scale
     return (int(np.count_nonzero(s > rank_tol * scale)) if scale > 0.0 else 0), scale
+
+
+def _chain_step(
+    U: np.ndarray, s: np.ndarray, Vt: np.ndarray, r: np.ndarray, damping: float, kept: int
+) -> np.ndarray:
+    """``Σ_{i < kept} v_i σ_i / (σ_i² + λ²) u_iᵀ r`` (``1 / σ_i`` undamped)."""
+    sr = s[:kept]
+    f = sr / (sr * sr + damping * damping) if damping > 0 else 1.0 / sr
+    return cast(np.ndarray, Vt[:kept].T.dot(f * U[:, :kept].T.dot(r)))
 
 
 def null_step(JZ: np.ndarray, scale: float, rank_tol: float) -> tuple[np.ndarray, float]:
@@ -202,17 +243,17 @@ def chain_level(
     With ``Z`` (n, p) an orthonormal basis of the null space of the levels above, that of
     ``[J_1; …; J_k]`` is spanned by ``Z N``, ``N`` (p, p - rank) the null basis of
     ``J_k Z``. The rank counts the singular values above ``rank_tol · scale``, ``scale``
-    the largest singular value of the chain so far (``σ_max(J_1)``, then
-    ``max(scale, σ_max(J_k Z))``): a level that the levels above span to rounding adds no
-    rank. The step is ``y = (J_k Z)⁺_λ r`` (p,), its rank relative to its own ``σ_max``
-    as in :func:`dls_pinv`.
+    the chain's: ``σ_max(J_1)`` at the first level, then the largest of the scale so far,
+    ``σ_max(J_k Z)`` and :func:`chain_scale`'s bound of ``σ_max(J_k)`` (which the caller
+    adds before the call). A level that the levels above span to rounding adds no rank
+    and no step: the step ``y = (J_k Z)⁺_λ r`` (p,) keeps the same singular values.
 
     Parameters
     ----------
     JZ : (m, p) the level's Jacobian on the null space left by the levels above.
     r : (m,) the level's target less what the levels above achieve [task units].
-    damping : λ >= 0; scale : the chain's scale so far (0 at the first level);
-    rank_tol : relative rank threshold.
+    damping : λ >= 0; scale : the chain's scale with this level's bound (0 at the first
+        level); rank_tol : relative rank threshold.
 
     Returns
     -------
@@ -222,12 +263,25 @@ def chain_level(
     if m == 0:
         return np.zeros(p), np.eye(p), scale
     U, s, Vt = np.linalg.svd(JZ, full_matrices=True)
-    k = _rank(s, rank_tol)
-    sr = s[:k]
-    f = sr / (sr * sr + damping * damping) if damping > 0 else 1.0 / sr
-    y = Vt[:k].T.dot(f * U[:, :k].T.dot(r))
     kept, scale = _kept(s, scale, rank_tol)
-    return y, Vt[kept:].T, scale
+    return _chain_step(U, s, Vt, r, damping, kept), Vt[kept:].T, scale
+
+
+def chain_last(
+    JZ: np.ndarray, r: np.ndarray, damping: float, scale: float, rank_tol: float
+) -> np.ndarray:
+    """Return the step of a chain's last level (no basis below it), :func:`chain_level`'s ``y``.
+
+    A two-row level in closed form (:func:`dls_solve_2row` with the chain's scale).
+    """
+    m, p = JZ.shape
+    if m == 2:
+        return dls_solve_2row(JZ, r, damping, rank_tol, scale)
+    if m == 0 or p == 0:
+        return np.zeros(p)
+    U, s, Vt = np.linalg.svd(JZ, full_matrices=False)
+    kept, _ = _kept(s, scale, rank_tol)
+    return _chain_step(U, s, Vt, r, damping, kept)
 
 
 def nullspace_projector(J: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) -> np.ndarray:
@@ -288,12 +342,11 @@ def cascade_optimal(
     for k, (J, dx) in enumerate(zip(jacobians, targets)):
         JZ = J if Z is None else J.dot(Z)
         r = dx - J.dot(dq) if k else np.asarray(dx, dtype=float)
+        scale = chain_scale(scale, J)
         if k < last or dz is not None:
             y, N, scale = chain_level(JZ, r, damping, scale, rank_tol)
-        elif JZ.shape[0] == 2:
-            y = dls_solve_2row(JZ, r, damping, rank_tol)
         else:
-            y = _pinv(JZ, damping, rank_tol).dot(r)
+            y = chain_last(JZ, r, damping, scale, rank_tol)
         dq = dq + (y if Z is None else Z.dot(y))
         if k == last and dz is None:
             return dq

@@ -13,9 +13,10 @@ Formulations
         s.t.  lb - Δθ_{k-1} <= Z y <= ub - Δθ_{k-1}
 
     i.e. ``H = (J_k Z)ᵀ(J_k Z) + λ² I``, ``g = -(J_k Z)ᵀ(Δx_k - J_k Δθ_{k-1})``; ``Z`` is an
-    orthonormal basis of the null space of ``[J_1; …; J_k]`` (rank-revealing SVDs level
-    by level, relative threshold ``rank_tol``), so no equality constraint, rank-deficient or not, ever
-    reaches a solver. The posture level solves ``min ½|Δθ_K + Z y - Δz|²`` in the last
+    orthonormal basis of the null space of the levels above, ``[J_1; …; J_{k-1}]``
+    (rank-revealing SVDs level by level, relative threshold ``rank_tol`` of the chain's
+    scale, :func:`~qpcom.methods.pseudoinverse.chain_level`), so no equality constraint,
+    rank-deficient or not, ever reaches a solver. The posture level solves ``min ½|Δθ_K + Z y - Δz|²`` in the last
     null space. Level 1 is a box QP (``Z = I``); the others have ``n`` general rows. With
     no bound active this is :func:`qpcom.methods.pseudoinverse.cascade_optimal` exactly (same
     ``λ``): ``y = (J_k Z)⁺_λ (Δx_k - J_k Δθ_{k-1})``.
@@ -64,7 +65,7 @@ from typing import Any
 import numpy as np
 
 from qpcom.errors import InvalidInputError, SolverNotInstalledError, UnknownNameError
-from qpcom.methods.pseudoinverse import null_step
+from qpcom.methods.pseudoinverse import chain_scale, null_step
 from qpcom.methods.qp.backends import check_preset, make_backend, versions
 from qpcom.methods.qp.backends.base import Backend, LevelQP, QPAnswer
 from qpcom.methods.qp.levels import (
@@ -187,6 +188,7 @@ def _null_bases(problem: StepProblem) -> list[np.ndarray | None]:
     scale = 0.0
     for k in range(1, len(jacobians) + (problem.posture is not None)):
         J = np.asarray(jacobians[k - 1], float)
+        scale = chain_scale(scale, J)
         N, scale = null_step(J if Z is None else J.dot(Z), scale, problem.rank_tol)
         Z = N if Z is None else Z.dot(N)
         if Z.shape[1] == 0:

@@ -336,13 +336,14 @@ def _cholesky(A: np.ndarray) -> np.ndarray | None:
     """Upper Cholesky factor ``R`` (``A = RᵀR``), or None where it is not safe.
 
     None unless every pivot is at least
-    :data:`~qpcom.methods.qp.thresholds.RANGE_SPACE_PIVOT` times the largest.
+    :data:`~qpcom.methods.qp.thresholds.RANGE_SPACE_PIVOT` times the largest (a pivot
+    ratio that small says ``A`` is nearly singular; a NaN fails the test too).
     """
     R, info = dpotrf(A, lower=0, clean=1)
     if info != 0:
         return None
     d = np.abs(R.diagonal())
-    if not d.size or float(_min(d)) < RANGE_SPACE_PIVOT * float(_max(d)):
+    if not d.size or not float(_min(d)) >= RANGE_SPACE_PIVOT * float(_max(d)):
         return None
     return cast(np.ndarray, R)
 
@@ -354,12 +355,17 @@ def _range_space(
 
     The range-space method: ``X = H⁻¹[g, C_Aᵀ]``, the Schur complement
     ``S = C_A H⁻¹ C_Aᵀ``, ``S μ = -(b + C_A H⁻¹ g)``, ``y = -H⁻¹(g + C_Aᵀμ)``, ``z_A = μ``
-    (``H y + g + C_Aᵀ z_A = 0``). None where ``H`` or ``S`` is not safely positive definite
-    (:func:`_cholesky`: no damping, or dependent active rows).
+    (``H y + g + C_Aᵀ z_A = 0``); with no active row ``y = -H⁻¹ g``. None where ``H`` or
+    ``S`` is not safely positive definite (:func:`_cholesky`: no damping, or dependent
+    active rows). Not backward stable (its error grows with ``cond(H) cond(S)``): only
+    :func:`warm_level` uses it, which keeps an answer only if it certifies at round-off.
     """
     R = _cholesky(level.H)
     if R is None:
         return None
+    if not ai.size:
+        y, info = dpotrs(R, level.g)
+        return (np.negative(y, out=y), np.zeros(0)) if info == 0 else None
     Ca = cast(np.ndarray, level.C)[ai]
     X, info = dpotrs(R, np.column_stack((level.g, Ca.T)))
     if info != 0:
@@ -380,26 +386,17 @@ def _rows_polish(
 ) -> tuple[np.ndarray, np.ndarray, None]:
     """Solve a general-rows level (rows ``C = level.C``) exactly with ``act`` on their bounds.
 
-    With no active row one solve ``H y = -g``; where ``H`` and the active rows' Schur
-    complement are safely positive definite the range-space method
-    (:func:`_range_space`); otherwise the KKT system ``[H Caᵀ; Ca 0] (y, ·) = (-g, b)`` in
-    least squares (the active rows may be dependent), multipliers by
-    :func:`sign_multipliers`.
+    The KKT system ``[H Caᵀ; Ca 0] (y, ·) = (-g, b)`` in least squares (the active rows
+    may be dependent), multipliers by :func:`sign_multipliers`.
     """
-    if not np.count_nonzero(act):  # the unconstrained minimiser: H y = -g
-        return _spd_solve(level.H, -level.g), np.zeros(level.rows), None
-    ai = act.nonzero()[0]
-    b = np.where(act_lo, level.lo, level.hi)[ai]
-    out = _range_space(level, ai, b)
-    if out is not None:
-        z = np.zeros(level.rows)
-        z[ai] = out[1]
-        return out[0], z, None
     C = cast(np.ndarray, level.C)  # only general-rows levels come here
-    Ca = C[ai]
+    b = np.where(act_lo, level.lo, level.hi)[act]
+    Ca = C[act]
     m = Ca.shape[0]
     K = np.block([[level.H, Ca.T], [Ca, np.zeros((m, m))]])
     y = np.linalg.lstsq(K, np.concatenate((-level.g, b)), rcond=None)[0][: level.p]
+    if not m:
+        return y, np.zeros(level.rows), None
     return y, sign_multipliers(level, level.H @ y + level.g, act_lo & act, act & ~act_lo), None
 
 
@@ -661,17 +658,26 @@ def warm_level(level: LevelQP, at_lo: np.ndarray, at_hi: np.ndarray) -> LevelRes
 
     ``at_lo``, ``at_hi`` (r,) mark the rows held on ``lo`` and on ``hi`` (the previous
     step's active set of this level). The candidate is the polish's exact solve on that
-    set; with residuals at round-off (:attr:`Certificate.exact`: every row within its
-    bounds, every multiplier of its row's sign, stationarity at round-off) it is the
-    level's minimiser (the KKT point of a convex QP; the unique one for ``H ≻ 0``), the
-    very candidate the polish would keep after a solver found that set. ``None`` when it
-    is not exact: the solver then solves the level.
+    set on a box level, the range-space solve (:func:`_range_space`) on general rows; with
+    residuals at round-off (:attr:`Certificate.exact`: every row within its bounds, every
+    multiplier of its row's sign, stationarity at round-off) it is the level's minimiser
+    (the KKT point of a convex QP; the unique one for ``H ≻ 0``), the very candidate the
+    polish would keep after a solver found that set. ``None`` when it is not exact or
+    cannot be computed: the solver then solves the level.
     """
     act = at_lo | at_hi
+    grad = None
     if level.C is None:
         y, z, grad = _box_polish(level, at_lo, act)
     else:
-        y, z, grad = _rows_polish(level, at_lo, act)
+        # the range-space solve (cheap, but exact only when H and the active rows are well
+        # conditioned: then the certificate below keeps it; otherwise the solver)
+        ai = act.nonzero()[0]
+        out = _range_space(level, ai, np.where(at_lo, level.lo, level.hi)[ai])
+        if out is None:
+            return None
+        y, z = out[0], np.zeros(level.rows)
+        z[ai] = out[1]
     cert = certify(level, y, z, grad=grad)
     if not cert.exact:
         return None
@@ -703,20 +709,24 @@ def solve_level(
 
     ``slot`` is the back end's warm-start slot (the level's index in the step,
     :meth:`~qpcom.methods.qp.backends.base.Backend.solve`). With ``warm`` (a step
-    solver's memory, updated here) and the polish on, a box level's active set at the
+    solver's memory, updated here) and the polish on, the level's active set at the
     previous step is tried first (:func:`warm_level`): at a border, where one step's
-    active set is the next one's, the level is then kept without calling the solver.
-    On general rows (a level below the first) the exact solve is one Cholesky solve for an
-    empty set and the range-space method for independent active rows (:func:`_rows_polish`).
-    The
+    active set is the next one's, the level is then kept without calling the solver. On
+    general rows (a level below the first) that exact solve is the range-space method
+    (:func:`_range_space`), kept only at round-off; where it cannot be trusted (no
+    damping, dependent active rows, ill conditioning) the solver solves the level. The
     back end's call is contained: whatever it raises is a :func:`failed_level` whose
-    status is the exception (``"RuntimeError: ..."``), never an exception of the step.
+    status is the exception (``"RuntimeError: ..."``), never an exception of the step
+    (nor is whatever the exact solve of the previous set raises: the solver then runs).
     """
     key = (slot, level.shape_key)
     if warm is not None and preset["polish"]:
         prev = warm.get(key)
         if prev is not None:
-            res = warm_level(level, *prev)
+            try:
+                res = warm_level(level, *prev)
+            except Exception:  # noqa: BLE001 - garbage in the level: the solver's to report
+                res = None
             if res is not None:
                 return res
     try:

@@ -48,9 +48,10 @@ REFINE_ZERO = 1e-14
 """A refinement step, or a row's change along it, below this (relative) counts as zero."""
 
 RANGE_SPACE_PIVOT = 1e-6
-"""The range-space solve of a general-rows level on an active set (Cholesky of ``H`` and
-of the Schur complement of the active rows) is used only where every Cholesky pivot is at
-least this fraction of the largest (``cond ≲ 1e12``); else the least-squares KKT system."""
+"""The range-space solve of a general-rows level on its previous active set (Cholesky of
+``H`` and of the active rows' Schur complement) is tried only where every Cholesky pivot
+is at least this fraction of the largest (a smaller ratio says the matrix is nearly
+singular); else, or where its answer does not certify at round-off, the solver."""
 
 HIERARCHY_TASK_RHO = 1e-4
 """DAQP soft weight ``rho`` of a task level's rows, times ``max(λ², HIERARCHY_TASK_RHO_FLOOR)``."""

@@ -409,9 +409,9 @@ def _drive(
             iterations += 1
             newton_steps += 1
             passes.append(1)
-            step_times.append(perf() - t0)
             q = escaped
-            errors = ev.at(q)
+            errors = ev.at(q)  # (the next posture's errors are part of the step)
+            step_times.append(perf() - t0)
             if history is not None:
                 history.append(_norms(errors))
             continue
@@ -502,12 +502,13 @@ def _drive(
                         qn = q
                 moved = fn < f0
             accepted = qn
-        step_times.append(perf() - t0)
         if tol > 0 and not moved and not count(accepted != q):
+            step_times.append(perf() - t0)
             status = Status.STALLED
             break
         q = accepted
-        errors = ev.at(q)
+        errors = ev.at(q)  # (free where the safeguard evaluated it already)
+        step_times.append(perf() - t0)
         if history is not None:
             history.append(_norms(errors))
 

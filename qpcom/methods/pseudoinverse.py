@@ -9,9 +9,10 @@ Two cascades for a stack of levels ``(J_k, Δx_k)``, then an optional joint-spac
 
 * printed (paper eqs. 9/10, nested): ``Δθ = J₁⁺Δx₁ + P₁(J₂⁺Δx₂ + P₂(… + P_K Δz))``;
 * optimal (Siciliano-Slotine / Nakamura): ``Δθ₁ = J₁⁺Δx₁``,
-  ``Δθ_k = Δθ_{k-1} + (J_k P_{1..k-1})⁺ (Δx_k - J_k Δθ_{k-1})``, then ``+ P_{1..K} Δz``
-  with ``P_{1..k}`` the projector on the null space of ``[J₁; …; J_k]``. A lower level
-  never changes what a higher level achieves.
+  ``Δθ_k = Δθ_{k-1} + (J_k P_{1..k-1})⁺ (Δx_k - J_k Δθ_{k-1})``, then
+  ``+ P_{1..K} (Δz - Δθ_K)`` with ``P_{1..k}`` the projector on the null space of
+  ``[J₁; …; J_k]`` (``= P_{1..K} Δz`` in exact arithmetic: ``Δθ_K`` is orthogonal to that
+  null space). A lower level never changes what a higher level achieves.
 """
 
 from __future__ import annotations

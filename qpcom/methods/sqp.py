@@ -85,8 +85,11 @@ __all__ = [
     "finish_loop",
 ]
 
-HOLD_RTOL = 1e-13
-"""A higher level is held when ``|c_h| <= HOLD_RTOL · reach`` [length / length]."""
+HOLD_RTOL = 5e-13
+"""A higher level is held when ``|c_h| <= HOLD_RTOL · reach`` [length / length]: half the
+held levels' target of 1e-12 × reach, and above where a restoration at a nearly singular
+held level stops (Tiago's stretched arm: 1.7e-13 m; a band of 1e-13 × reach there let only
+tiny trials pass)."""
 RANK_RTOL = 1e-9
 """Singular values of ``A_F`` below ``RANK_RTOL · σ_max`` count as zero."""
 PD_RTOL = 1e-12

@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import os
 import re
+import signal
 import time
 
 import numpy as np
@@ -143,3 +144,28 @@ def test_compare_announces_before_building_and_counts_to_a_fixed_total(tmp_path)
     assert "raster" not in text  # no build-stage counter whose total changes
     totals = {t for _, t in re.findall(r"\] (\d+)/(\d+) ", text)}
     assert totals == {"1"}
+
+
+def test_a_ctrl_c_held_while_workers_start_goes_to_the_previous_handler():
+    """``_sigint_held`` blocks SIGINT, records one that arrives and sends it again once the
+    previous handler and mask are back; an ignored SIGINT stays ignored."""
+    seen: list[int] = []
+
+    def handler(signum, frame):
+        seen.append(signum)
+
+    before = signal.signal(signal.SIGINT, handler)
+    try:
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, set())
+        with refs._sigint_held():
+            os.kill(os.getpid(), signal.SIGINT)
+            assert seen == []  # held
+        assert seen == [signal.SIGINT]
+        assert signal.getsignal(signal.SIGINT) is handler
+        assert signal.pthread_sigmask(signal.SIG_BLOCK, set()) == mask
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with refs._sigint_held():
+            os.kill(os.getpid(), signal.SIGINT)
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN and seen == [signal.SIGINT]
+    finally:
+        signal.signal(signal.SIGINT, before)

@@ -184,4 +184,5 @@ def test_a_level_counts_its_part_off_the_levels_above(part, ranked):
     N, _ = null_step(J2 @ Z1, scale, DEFAULT_RANK_TOL)
     assert N.shape[1] == (0 if ranked else 1)
     dq = cascade_optimal([J1, J2], [np.array([0.1]), np.array([10.0])], np.array([0.0, 0.3]))
-    assert dq[1] != 0.3 if ranked else dq[1] == pytest.approx(0.3, abs=EXACT_ATOL)
+    # ranked: the second level meets its target and leaves no freedom to the posture
+    assert dq[1] == pytest.approx(0.0 if ranked else 0.3, abs=EXACT_ATOL)

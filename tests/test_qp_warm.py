@@ -415,50 +415,100 @@ def test_a_rows_level_inside_its_box_is_kept_without_the_solver():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(0, 10_000), st.integers(0, 6), st.sampled_from([1e-2, 1e-8]), st.booleans())
-def test_the_warm_rows_solve_is_the_kkt_solve_or_declines(seed, active, lam2, dependent):
-    """A general-rows level on a previous active set: the range-space solve (Cholesky of H
-    and of the active rows' Schur complement) is the KKT system's answer where H is well
-    conditioned; ``warm_level`` keeps only an answer certified at round-off (else None:
-    the solver), also for an ill-conditioned H (λ² = 1e-8 on a rank-5 JᵀJ) and for
-    dependent active rows, where the range-space solve declines."""
+@given(st.integers(0, 10_000), st.sampled_from([1e-2, 1e-8]))
+def test_the_warm_rows_solve_keeps_only_the_minimiser(seed, lam2):
+    """A general-rows level given its own optimal active set (from a cold solve): the
+    range-space solve (Cholesky of H and of the active rows' Schur complement) is the KKT
+    system's answer where H is well conditioned, and whatever ``warm_level`` keeps is
+    certified at round-off and is the minimiser, also for an ill-conditioned H (λ² = 1e-8
+    on a rank-5 JᵀJ)."""
     rng = np.random.default_rng(seed)
     p, r = 8, 12
     A = rng.normal(size=(5, p))
     H = A.T @ A + lam2 * np.eye(p)  # a damped level's H = JᵀJ + λ²I
     C = rng.normal(size=(r, p))
-    lo, hi = -np.ones(r), np.ones(r)
-    act = np.zeros(r, bool)
-    act[:active] = True
-    act_lo = act & (rng.random(r) < 0.5)
-    if dependent and active >= 2:  # row 1 = 2 row 0, consistent bounds
-        C[1] = 2.0 * C[0]
-        act_lo[1] = act_lo[0]
-        lo[1], hi[1] = 2.0 * lo[0], 2.0 * hi[0]
-    level = LevelQP(H, rng.normal(size=p), C, lo, hi)
-    ai = act.nonzero()[0]
-    b = np.where(act_lo, lo, hi)[ai]
-    m = ai.size
-    kept = levels_module.warm_level(level, act_lo & act, act & ~act_lo)
+    level = LevelQP(H, rng.normal(size=p), C, -np.ones(r), np.ones(r))
+    cold = solve_level(make_backend("proxsuite"), level, PRESETS["default"])
+    assert cold.ok and cold.z is not None
+    at_lo, at_hi = cold.z < 0, cold.z > 0
+    ai = (at_lo | at_hi).nonzero()[0]
+    kept = warm_level(level, at_lo, at_hi)
+    scale = 1.0 + float(np.abs(cold.y).max())
     if kept is not None:
         assert kept.certificate.exact
-    ours = levels_module._range_space(level, ai, b)
-    if dependent and active >= 2:
-        assert ours is None and kept is None
-        if lam2 > 1e-4:  # the least-squares KKT solve meets the consistent rows
-            y, _, _ = levels_module._rows_polish(level, act_lo, act)
-            np.testing.assert_allclose(C[ai] @ y, b, rtol=0, atol=KKT_SOLVE_RTOL)
-        return
-    K = np.block([[H, C[ai].T], [C[ai], np.zeros((m, m))]])
-    sol = np.linalg.solve(K, np.concatenate((-level.g, b)))
+        np.testing.assert_allclose(kept.y, cold.y, rtol=0, atol=KKT_SOLVE_RTOL * scale / lam2)
     if lam2 < 1e-4:
         return  # ill conditioned: only the certificate's verdict is claimed
+    ours = levels_module._range_space(level, ai, np.where(at_lo, level.lo, level.hi)[ai])
     assert ours is not None
-    scale = 1.0 + float(np.abs(sol).max())
+    m = ai.size
+    K = np.block([[H, C[ai].T], [C[ai], np.zeros((m, m))]])
+    sol = np.linalg.solve(K, np.concatenate((-level.g, np.where(at_lo, -1.0, 1.0)[ai])))
     np.testing.assert_allclose(ours[0], sol[:p], rtol=0, atol=KKT_SOLVE_RTOL * scale)
     np.testing.assert_allclose(ours[1], sol[p:], rtol=0, atol=KKT_SOLVE_RTOL * scale)
-    y, z, _ = levels_module._rows_polish(level, act_lo, act)
-    np.testing.assert_allclose(y, sol[:p], rtol=0, atol=KKT_SOLVE_RTOL * scale)
+
+
+def test_the_warm_rows_solve_declines_dependent_active_rows():
+    """Dependent active rows (row 1 = 2 row 0, consistent bounds): the Schur complement is
+    singular, the range-space solve declines and ``warm_level`` leaves the level to the
+    solver; the least-squares KKT solve of the polish meets the rows."""
+    rng = np.random.default_rng(5)
+    p, r = 8, 12
+    A = rng.normal(size=(5, p))
+    C = rng.normal(size=(r, p))
+    C[1] = 2.0 * C[0]
+    lo, hi = -np.ones(r), np.ones(r)
+    lo[1], hi[1] = -2.0, 2.0
+    level = LevelQP(A.T @ A + 1e-2 * np.eye(p), rng.normal(size=p), C, lo, hi)
+    act = np.zeros(r, bool)
+    act[:3] = True
+    assert levels_module._range_space(level, act.nonzero()[0], lo[:3]) is None
+    assert warm_level(level, act, np.zeros(r, bool)) is None
+    y, _, _ = levels_module._rows_polish(level, act, act)
+    np.testing.assert_allclose(C[:3] @ y, lo[:3], rtol=0, atol=KKT_SOLVE_RTOL)
+
+
+def test_an_identity_rows_level_is_kept_from_its_active_set():
+    """A well-conditioned general-rows level (H = 2I, rows the identity) on its optimal
+    set: ``warm_level`` keeps it, the clipped unconstrained minimiser."""
+    p = 6
+    g = np.array([-3.0, 1.0, -0.5, 4.0, 0.2, -2.5])
+    level = LevelQP(2.0 * np.eye(p), g, np.eye(p), -np.ones(p), np.ones(p))
+    best = np.clip(-g / 2.0, -1.0, 1.0)
+    kept = warm_level(level, best <= -1.0, best >= 1.0)
+    assert kept is not None and kept.certificate.exact
+    np.testing.assert_allclose(kept.y, best, rtol=0, atol=EXACT_ATOL)
+
+
+@pytest.mark.parametrize("rows", [False, True], ids=["box", "rows"])
+def test_a_row_narrower_than_the_active_tolerance_is_not_certified_from_the_wrong_side(rows):
+    """A row whose bounds lie 5e-8 apart (less than ``ACTIVE_ATOL``) held on its lower bound
+    while the minimiser pushes it up: the multiplier points to the upper bound, whose slack
+    is 5e-8, so the complementarity counts it and the set is not kept (it was, with the
+    nearer slack of the two, 0); the solver then finds the minimiser on the upper bound."""
+    H, g = np.eye(2), np.array([-1.0, 0.0])
+    lo, hi = np.array([0.0, -1.0]), np.array([5e-8, 1.0])
+    level = LevelQP(H, g, np.eye(2) if rows else None, lo, hi)
+    assert warm_level(level, np.array([True, False]), np.zeros(2, bool)) is None
+    res = solve_level(make_backend("proxsuite"), level, PRESETS["default"])
+    assert res.ok
+    np.testing.assert_allclose(res.y, [5e-8, 0.0], rtol=0, atol=EXACT_ATOL)
+
+
+def test_an_exception_of_the_warm_solve_goes_to_the_solver(monkeypatch):
+    """Whatever the exact solve on the previous set raises, the level goes to the solver
+    (never an exception of the step); a NaN Cholesky pivot declines the range-space solve."""
+    level = LevelQP(2.0 * np.eye(2), np.array([-1.0, 1.0]), None, -np.ones(2), np.ones(2))
+    memory = {(0, level.shape_key): (np.zeros(2, bool), np.zeros(2, bool))}
+
+    def broken(*args):
+        raise np.linalg.LinAlgError("SVD did not converge")
+
+    monkeypatch.setattr(levels_module, "warm_level", broken)
+    res = solve_level(make_backend("proxsuite"), level, PRESETS["default"], 0, memory)
+    assert res.ok and res.accepted != "warm active set"
+    np.testing.assert_allclose(res.y, [0.5, -0.5], rtol=0, atol=EXACT_ATOL)
+    assert levels_module._cholesky(np.array([[1.0, 0.0], [0.0, np.nan]])) is None
 
 
 if __name__ == "__main__":

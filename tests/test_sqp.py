@@ -405,10 +405,11 @@ def test_a_nearly_singular_held_level_does_not_stall_the_search():
 
 
 def test_a_held_level_restored_only_to_its_floor_takes_full_steps():
-    """Tiago's wrist held at the stretched arm, the CoM asked 2 cm away: the held
-    multipliers reach ~1.6e9 and the restoration leaves the wrist about 1.7e-13 m off,
-    above the 1e-13 × reach band of qpcom 0.3.1, so only tiny trials passed (267 steps);
-    the band (``HOLD_RTOL``) is now half the held levels' 1e-12 × reach target."""
+    """Tiago's wrist held at the stretched arm, the CoM asked (2, 1) cm away (the near
+    goal of comparisons/bench_robots.py): the held multipliers reach ~1.6e9 and the
+    restoration leaves the wrist about 1.7e-13 m off, above a band of 1e-13 × reach, so
+    only tiny trials passed (267 steps); the band (``HOLD_RTOL``) is now half the held
+    levels' 1e-12 × reach target (20 steps)."""
     pytest.importorskip("pinocchio")
     path = robot_data_dir() / "tiago_description" / "robots" / "tiago_no_hand.urdf"
     if not path.is_file():
@@ -417,8 +418,7 @@ def test_a_held_level_restored_only_to_its_floor_takes_full_steps():
     x0 = np.clip(np.zeros(robot.nv), robot.lower, robot.upper)
     q0 = robot.configuration(x0)
     held = FrameTask("arm_7_link", robot.frame_pose(q0, "arm_7_link")[:3, 3])
-    tasks = [held, CoMTask(robot.com(q0)[:2] + [0.02 * np.cos(0.3), 0.02 * np.sin(0.3)],
-                           axes="xy")]  # fmt: skip
+    tasks = [held, CoMTask(robot.com(q0)[:2] + [0.02, 0.01], axes="xy")]
     for method in ("cic-active", "qp"):
         res = qpcom.solve(robot, tasks, q0, method, max_step=0.02, max_iters=500)
         assert res.converged and res.max_stationarity <= STATIONARITY, (method, res.status)

@@ -174,8 +174,9 @@ def _sigint_held() -> Iterator[None]:
     SIGINT is blocked in this thread, so the workers spawned here inherit it blocked
     (:func:`_ignore_sigint` ignores it before unblocking it): a Ctrl-C at their start-up
     prints no traceback in them. One that reaches this process meanwhile (through another
-    thread, which does not block it) is recorded, and raised as ``KeyboardInterrupt`` once
-    the workers are started, never lost.
+    thread, which does not block it) is recorded and sent again once the workers are
+    started and the previous handler is back (Python's default raises
+    ``KeyboardInterrupt``), never lost; one that this process ignored stays ignored.
     """
     main = threading.current_thread() is threading.main_thread()
     hits: list[int] = []
@@ -193,8 +194,9 @@ def _sigint_held() -> Iterator[None]:
             signal.signal(
                 signal.SIGINT, signal.default_int_handler if previous is None else previous
             )
-    if hits:
-        raise KeyboardInterrupt
+    if hits:  # delivered again, to the handler this process had (a KeyboardInterrupt
+        # with Python's default)
+        signal.raise_signal(signal.SIGINT)
 
 
 def _build(sc: Scenario, kw: dict[str, Any]) -> tuple[ReferenceRegion | None, str | None, float]:

@@ -108,7 +108,7 @@ def dls_dual_2row(
     """Dual coefficients of the damped pseudo-inverse of a two-row ``J``: ``J⁺ dx = Jᵀ y``.
 
     ``y = Σ_i u_i (u_iᵀ dx) / (σ_i² + λ²)`` over the singular values
-    ``σ_i > rank_tol · σ₁`` of ``J`` (2, n), and ``z`` the same sum over the dropped ones
+    ``σ_i > rank_tol · max(σ₁, scale)`` of ``J`` (2, n), and ``z`` the same sum over the dropped ones
     (0 where ``λ = 0``): ``y + z = (J Jᵀ + λ² I)⁻¹ dx``, the scaled residual
     ``(dx - J J⁺ dx) / λ²`` of the damped step. The singular values and left singular
     vectors are those of the 2x2 Gram matrix ``G = J Jᵀ = [[a, b], [b, c]]``:
@@ -176,7 +176,8 @@ def dls_solve_2row(
     """``dls_pinv(J, damping, rank_tol) @ dx`` for a two-row ``J`` (2, n), in closed form.
 
     ``J⁺ dx = Jᵀ y`` with the kept dual coefficients ``y`` of :func:`dls_dual_2row`, the SVD
-    formula of :func:`dls_pinv` term by term. Zero columns of ``J`` give exactly zero
+    formula of :func:`dls_pinv` term by term (with ``scale > σ₁`` the singular values
+    kept are those above ``rank_tol · scale``: a chain's level, :func:`chain_level`). Zero columns of ``J`` give exactly zero
     steps (how CIC drops a joint).
 
     Parameters
@@ -253,8 +254,9 @@ def chain_level(
     ----------
     JZ : (m, p) the level's Jacobian on the null space left by the levels above.
     r : (m,) the level's target less what the levels above achieve [task units].
-    damping : λ >= 0; scale : the chain's scale with this level's bound (0 at the first
-        level); rank_tol : relative rank threshold.
+    damping : λ >= 0; scale : the chain's scale with this level's bound added
+        (:func:`chain_scale`; at the first level ``chain_scale(0, J_1) <= σ_max(J_1)``);
+        rank_tol : relative rank threshold.
 
     Returns
     -------

@@ -8,7 +8,8 @@ Given a :class:`~qpcom.methods.qp.backends.base.LevelQP` and an answer ``(y, z)`
 * ``dual``: ``|H y + g + Cᵀz|_inf``, with ``z`` zeroed where its sign is wrong or its row is
   off its bound by more than :data:`~qpcom.methods.qp.thresholds.ACTIVE_ATOL`, so that
   sign errors count;
-* ``complementarity``: ``Σ |z_i| · min(slack_i, ACTIVE_ATOL)`` over the kept multipliers.
+* ``complementarity``: ``Σ |z_i| · min(slack_i, ACTIVE_ATOL)`` over the kept multipliers,
+  ``slack_i`` the row's slack on its multiplier's side.
 
 :func:`accept` turns an answer into a :class:`LevelResult`. With ``polish`` in the preset,
 the active set the solver found is solved exactly (equality-constrained least squares)
@@ -231,16 +232,18 @@ def certify(
         # a multiplier of the wrong sign (or on a row off its bound) certifies nothing:
         # drop it, so that it shows in `dual`
         # (a product, not a selection: a NaN multiplier stays NaN)
-        zc = z * ~(np.where(z < 0, slack_lo, slack_hi) > ACTIVE_ATOL)
+        off = np.where(z < 0, slack_lo, slack_hi)  # each row's slack on its multiplier's side
+        zc = z * ~(off > ACTIVE_ATOL)
         if level.C is None:
             grad += zc
         else:
             grad += level.C.T.dot(zc)
         stat = grad
-        # zc != 0 only where the slack on its side is <= the active tolerance (finite)
-        near = np.minimum(slack_lo, slack_hi)
-        np.minimum(near, ACTIVE_ATOL, out=near)
-        comp = float(np.abs(zc).dot(np.maximum(near, 0.0, out=near)))
+        # zc != 0 only where that slack is <= the active tolerance (finite); the slack on
+        # the multiplier's side, not the nearer one: a row narrower than the tolerance held
+        # on one bound with the other bound's multiplier must not pass
+        np.minimum(off, ACTIVE_ATOL, out=off)
+        comp = float(np.abs(zc).dot(np.maximum(off, 0.0, out=off)))
     return Certificate(primal, float(_max(np.abs(stat))) if stat.size else 0.0, comp, level.scale)
 
 

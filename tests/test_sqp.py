@@ -383,11 +383,8 @@ def test_rank_deficient_held_jacobian(seed):
     _check_solution(model, tasks, q, info, held0)
 
 
-def test_a_nearly_singular_held_level_does_not_stall_the_search():
-    """Tiago's arm held at its stretched zero posture: the held multipliers reach ~1e7, so
-    the penalty weight times a round-off residual of the held level (2e-14) outweighed the
-    objective's decrease and every search failed (500 steps, not converged). The penalty
-    counts only what exceeds the band within which a level is held."""
+def _tiago_stretched():
+    """Tiago (no hand) at its zero posture, the arm stretched, and its wrist held there."""
     pytest.importorskip("pinocchio")
     path = robot_data_dir() / "tiago_description" / "robots" / "tiago_no_hand.urdf"
     if not path.is_file():
@@ -396,6 +393,15 @@ def test_a_nearly_singular_held_level_does_not_stall_the_search():
     x0 = np.clip(np.zeros(robot.nv), robot.lower, robot.upper)
     q0 = robot.configuration(x0)
     held = FrameTask("arm_7_link", robot.frame_pose(q0, "arm_7_link")[:3, 3])
+    return robot, q0, held
+
+
+def test_a_nearly_singular_held_level_does_not_stall_the_search():
+    """Tiago's arm held at its stretched zero posture: the held multipliers reach ~1e7, so
+    the penalty weight times a round-off residual of the held level (2e-14) outweighed the
+    objective's decrease and every search failed (500 steps, not converged). The penalty
+    counts only what exceeds the band within which a level is held."""
+    robot, q0, held = _tiago_stretched()
     tasks = [held, CoMTask(robot.com(q0)[:2] + [0.0, -1.0], axes="xy")]
     for method in ("cic-active", "qp"):
         res = qpcom.solve(robot, tasks, q0, method, max_step=0.02, max_iters=200)
@@ -410,14 +416,7 @@ def test_a_held_level_restored_only_to_its_floor_takes_full_steps():
     restoration leaves the wrist about 1.7e-13 m off, above a band of 1e-13 × reach, so
     only tiny trials passed (267 steps); the band (``HOLD_RTOL``) is now half the held
     levels' 1e-12 × reach target (20 steps)."""
-    pytest.importorskip("pinocchio")
-    path = robot_data_dir() / "tiago_description" / "robots" / "tiago_no_hand.urdf"
-    if not path.is_file():
-        pytest.skip("example-robot-data without tiago_no_hand")
-    robot = RobotModel.from_urdf(path)
-    x0 = np.clip(np.zeros(robot.nv), robot.lower, robot.upper)
-    q0 = robot.configuration(x0)
-    held = FrameTask("arm_7_link", robot.frame_pose(q0, "arm_7_link")[:3, 3])
+    robot, q0, held = _tiago_stretched()
     tasks = [held, CoMTask(robot.com(q0)[:2] + [0.02, 0.01], axes="xy")]
     for method in ("cic-active", "qp"):
         res = qpcom.solve(robot, tasks, q0, method, max_step=0.02, max_iters=500)

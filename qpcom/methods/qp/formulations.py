@@ -273,9 +273,12 @@ def _cascade(
         # where it changes anything, and nothing writes into a step)
         dq, viol = _project(dq + step if k else step, lb, ub, res.z)
         away.append(viol)
+    solves, seconds = 0, 0.0
+    for lv in levels:
+        solves += lv.status != WARM_STATUS
+        seconds += lv.seconds
     if solver_seconds is None:
-        solver_seconds = float(sum(lv.seconds for lv in levels))
-    solves = sum(lv.status != WARM_STATUS for lv in levels)
+        solver_seconds = seconds
     return RouteOutcome(dq, tuple(levels), tuple(away), ok, solves, solver_seconds, fallback)
 
 

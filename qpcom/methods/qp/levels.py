@@ -216,7 +216,11 @@ def certify(
     """
     _, slack_lo, slack_hi = level.slacks(y) if slacks is None else slacks
     # (ufunc reductions: the ndarray methods cost a Python wrapper call each)
-    primal = worst(-float(_min(slack_lo)), -float(_min(slack_hi)), 0.0) if slack_lo.size else 0.0
+    primal = 0.0
+    if slack_lo.size:
+        below, above = -float(_min(slack_lo)), -float(_min(slack_hi))
+        # (worst's NaN-propagating max, inline: this runs once per level and candidate)
+        primal = below if below != below else above if above != above else max(below, above, 0.0)
     if grad is None:
         grad = level.H.dot(y)
         grad += level.g
@@ -283,11 +287,12 @@ def _lsq_box_solve(
     more free unknowns than task rows. (More rows go to the primal solve: an SVD of the
     free columns costs more and is not more accurate there.)
     """
-    if not _two_row_lsq(level):
+    lsq = level.lsq
+    if lsq is None or lsq[0].shape[0] != 2:  # (_two_row_lsq, inline: the border's hot path)
         return None
-    J, r, damping, rank_tol = cast(tuple[np.ndarray, np.ndarray, float, float], level.lsq)
+    J, r, damping, rank_tol = lsq
     n_act = np.count_nonzero(act)
-    if damping <= 0.0 or 2 >= level.p - n_act:
+    if damping <= 0.0 or 2 >= J.shape[1] - n_act:
         return None
     if n_act:
         y = np.where(act_lo, level.lo, np.where(act, level.hi, 0.0))  # zero on the free rows

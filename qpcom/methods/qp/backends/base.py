@@ -56,11 +56,10 @@ class LevelQP:
         """Compute ``absmax`` and ``scale``."""
         # (a ufunc reduction: the ndarray method costs a Python wrapper call; the largest
         # entry of a positive semidefinite H is on its diagonal, |H_ij|² <= H_ii H_jj)
-        self.absmax = (
-            float(np.maximum.reduce(self.H.diagonal())) if self.H.size else 0.0,
-            float(np.maximum.reduce(np.abs(self.g))) if self.g.size else 0.0,
-        )
-        self.scale = max(1.0, *self.absmax)
+        h = float(np.maximum.reduce(self.H.diagonal())) if self.H.size else 0.0
+        g = float(np.maximum.reduce(np.abs(self.g))) if self.g.size else 0.0
+        self.absmax = (h, g)
+        self.scale = max(1.0, h, g)
 
     @property
     def p(self) -> int:

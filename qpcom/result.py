@@ -41,8 +41,8 @@ class SolveResult:
     errors : per task level, the final error ``x* - x`` (unclamped).
     stationarity : per task level, the measure of :mod:`qpcom.region.metrics` at ``q``.
     seconds : wall time of the whole solve; step_seconds : (iterations,) wall time of
-        each step's whole iteration: its Jacobians, the convergence test, the step and
-        the safeguard's merit evaluations [s].
+        each step's whole iteration: its Jacobians, the convergence test, the step, the
+        safeguard's merit evaluations and the next posture's errors [s].
     settings : the driver settings used (step size, damping, tolerances, ...).
     info : method-specific details (e.g. QP residuals, solver status) of the last step.
     level_errors : (steps + 1, K) for a stack of K task levels: each level's error norm

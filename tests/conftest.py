@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -83,3 +87,15 @@ def arm3_reference(tmp_path_factory):
         cache_dir=tmp_path_factory.getbasetemp() / "qpcom-arm3-ref",
     )
     return sc, ref
+
+
+def run_comparison(script: str, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """Run ``comparisons/<script>`` with ``args`` in a fresh interpreter; its output captured."""
+    path = Path(__file__).resolve().parents[1] / "comparisons" / script
+    return subprocess.run(
+        [sys.executable, str(path), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )

@@ -2,26 +2,15 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
+from conftest import run_comparison
 
 pytest.importorskip("pinocchio")
-
-SCRIPT = Path(__file__).resolve().parents[1] / "comparisons" / "bench_robots.py"
 
 
 def test_bench_robots_writes_its_table(tmp_path):
     out = tmp_path / "robots.md"
-    proc = subprocess.run(
-        [sys.executable, str(SCRIPT), "--robots", "bolt", "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    proc = run_comparison("bench_robots.py", "--robots", "bolt", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     text = out.read_text(encoding="utf-8")
     rows = [line for line in text.splitlines() if line.startswith("| bolt | position")]

@@ -464,7 +464,7 @@ def test_the_warm_rows_solve_declines_dependent_active_rows():
     act[:3] = True
     assert levels_module._range_space(level, act.nonzero()[0], lo[:3]) is None
     assert warm_level(level, act, np.zeros(r, bool)) is None
-    y, _, _ = levels_module._rows_polish(level, act, act)
+    y, _ = levels_module._rows_polish(level, act, act)
     np.testing.assert_allclose(C[:3] @ y, lo[:3], rtol=0, atol=KKT_SOLVE_RTOL)
 
 

@@ -79,9 +79,9 @@ DISTANCE_ATOL = 1e-10
 # A reference region rebuilt on another machine (tests/test_shipped_references.py): its
 # postures sit on the border to the optimiser's stationarity (~1e-9), but arm3 has one
 # self-motion there, along which a posture moves without moving the CoM (2.8e-8 measured);
-# its accuracy record (a stationarity, an agreement) to a few digits.
+# its accuracy record (a stationarity, an agreement) to five digits (2.4e-7 measured).
 REFERENCE_POSTURE_ATOL = 1e-6
-REFERENCE_ACCURACY_RTOL = 1e-3
+REFERENCE_ACCURACY_RTOL = 1e-5
 # A reference built from a coarse raster: grid/outline agreement is judged in pixels; a
 # boundary crossing placed on the tangent line lies within this many pixels of the border.
 OUTLINE_PIXELS = 1.0

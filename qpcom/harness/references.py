@@ -190,7 +190,8 @@ def _sigint_held() -> Iterator[None]:
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         if main and not ignored:
-            # (getsignal gives None for a handler not set from Python: Python's default)
+            # (getsignal gives None for a handler set outside Python: Python's default
+            # stands in for it)
             signal.signal(
                 signal.SIGINT, signal.default_int_handler if previous is None else previous
             )

@@ -108,8 +108,8 @@ def dls_dual_2row(
     """Dual coefficients of the damped pseudo-inverse of a two-row ``J``: ``J⁺ dx = Jᵀ y``.
 
     ``y = Σ_i u_i (u_iᵀ dx) / (σ_i² + λ²)`` over the singular values
-    ``σ_i > rank_tol · max(σ₁, scale)`` of ``J`` (2, n), and ``z`` the same sum over the dropped ones
-    (0 where ``λ = 0``): ``y + z = (J Jᵀ + λ² I)⁻¹ dx``, the scaled residual
+    ``σ_i > rank_tol · max(σ₁, scale)`` of ``J`` (2, n), and ``z`` the same sum over the
+    dropped ones (0 where ``λ = 0``): ``y + z = (J Jᵀ + λ² I)⁻¹ dx``, the scaled residual
     ``(dx - J J⁺ dx) / λ²`` of the damped step. The singular values and left singular
     vectors are those of the 2x2 Gram matrix ``G = J Jᵀ = [[a, b], [b, c]]``:
     ``σ₁² = (a + c)/2 + √(((a - c)/2)² + b²)``, ``σ₂² = det G / σ₁²`` and
@@ -177,8 +177,8 @@ def dls_solve_2row(
 
     ``J⁺ dx = Jᵀ y`` with the kept dual coefficients ``y`` of :func:`dls_dual_2row`, the SVD
     formula of :func:`dls_pinv` term by term (with ``scale > σ₁`` the singular values
-    kept are those above ``rank_tol · scale``: a chain's level, :func:`chain_level`). Zero columns of ``J`` give exactly zero
-    steps (how CIC drops a joint).
+    kept are those above ``rank_tol · scale``: a chain's level, :func:`chain_level`).
+    Zero columns of ``J`` give exactly zero steps (how CIC drops a joint).
 
     Parameters
     ----------

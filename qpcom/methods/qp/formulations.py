@@ -16,8 +16,8 @@ Formulations
     orthonormal basis of the null space of the levels above, ``[J_1; …; J_{k-1}]``
     (rank-revealing SVDs level by level, relative threshold ``rank_tol`` of the chain's
     scale, :func:`~qpcom.methods.pseudoinverse.chain_level`), so no equality constraint,
-    rank-deficient or not, ever reaches a solver. The posture level solves ``min ½|Δθ_K + Z y - Δz|²`` in the last
-    null space. Level 1 is a box QP (``Z = I``); the others have ``n`` general rows. With
+    rank-deficient or not, ever reaches a solver. The posture level solves
+    ``min ½|Δθ_K + Z y - Δz|²`` in the last null space. Level 1 is a box QP (``Z = I``); the others have ``n`` general rows. With
     no bound active this is :func:`qpcom.methods.pseudoinverse.cascade_optimal` exactly (same
     ``λ``): ``y = (J_k Z)⁺_λ (Δx_k - J_k Δθ_{k-1})``.
 ``"weighted"``

@@ -216,11 +216,7 @@ def certify(
     """
     _, slack_lo, slack_hi = level.slacks(y) if slacks is None else slacks
     # (ufunc reductions: the ndarray methods cost a Python wrapper call each)
-    primal = 0.0
-    if slack_lo.size:
-        below, above = -float(_min(slack_lo)), -float(_min(slack_hi))
-        # (worst's NaN-propagating max, inline: this runs once per level and candidate)
-        primal = below if below != below else above if above != above else max(below, above, 0.0)
+    primal = worst(-float(_min(slack_lo)), -float(_min(slack_hi)), 0.0) if slack_lo.size else 0.0
     if grad is None:
         grad = level.H.dot(y)
         grad += level.g
@@ -267,6 +263,10 @@ def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
+_LSQ = tuple[np.ndarray, np.ndarray, float, float]
+"""``LevelQP.lsq``'s type (made once: a subscripted generic costs a call to build)."""
+
+
 def _two_row_lsq(level: LevelQP) -> bool:
     """Whether ``level`` is a box level in two-row damped least-squares form (``level.lsq``)."""
     return level.lsq is not None and level.lsq[0].shape[0] == 2
@@ -285,12 +285,12 @@ def _lsq_box_solve(
     primal solve of ``H_FF y_F = …`` leaves a rounding error that the next steps amplify.
     ``None`` where the level has no two-row least-squares form, is undamped, or has no
     more free unknowns than task rows. (More rows go to the primal solve: an SVD of the
-    free columns costs more and is not more accurate there.)
+    free columns costs more and is not more accurate there.) Also returns ``H y + g``,
+    which the multipliers are read from, for the certificate.
     """
-    lsq = level.lsq
-    if lsq is None or lsq[0].shape[0] != 2:  # (_two_row_lsq, inline: the border's hot path)
+    if not _two_row_lsq(level):
         return None
-    J, r, damping, rank_tol = lsq
+    J, r, damping, rank_tol = cast(_LSQ, level.lsq)
     n_act = np.count_nonzero(act)
     if damping <= 0.0 or 2 >= J.shape[1] - n_act:
         return None
@@ -309,23 +309,30 @@ def _lsq_box_solve(
 
 def _box_polish(
     level: LevelQP, act_lo: np.ndarray, act: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+) -> tuple[np.ndarray, np.ndarray]:
     """Solve a box level exactly with the rows ``act`` on their bounds.
 
     Rows ``act`` sit on ``lo`` where ``act_lo``, else on ``hi``: ``y_A = b``,
     ``H_FF y_F = -(g_F + H_FA b)``, multipliers ``z_A = -(H y + g)_A`` (zero on the free
     rows). An empty active set is one solve ``H y = -g``. A two-row damped least-squares
     level (``level.lsq``) with more free rows than task rows solves in the task space
-    instead (:func:`_lsq_box_solve`), which also returns ``H y + g`` (else None).
+    instead (:func:`_lsq_box_solve`).
     """
     out = _lsq_box_solve(level, act_lo, act)
     if out is not None:
-        return out
+        return out[0], out[1]
+    return _primal_box_polish(level, act_lo, act)
+
+
+def _primal_box_polish(
+    level: LevelQP, act_lo: np.ndarray, act: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_box_polish`'s solve in the joint space: ``H_FF y_F = -(g_F + H_FA b)``."""
     H, g = level.H, level.g
     z = np.zeros(level.p)
     ai = act.nonzero()[0]
     if not ai.size:
-        return _spd_solve(H, -g), z, None
+        return _spd_solve(H, -g), z
     y = np.where(act_lo, level.lo, level.hi)  # the free rows' entries are replaced below
     b = y[ai]
     fi = (~act).nonzero()[0]
@@ -337,7 +344,7 @@ def _box_polish(
     grad_A = H[ai].dot(y)
     grad_A += g[ai]
     z[ai] = np.negative(grad_A, out=grad_A)
-    return y, z, None
+    return y, z
 
 
 def _cholesky(A: np.ndarray) -> np.ndarray | None:
@@ -391,7 +398,7 @@ def _range_space(
 
 def _rows_polish(
     level: LevelQP, act_lo: np.ndarray, act: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, None]:
+) -> tuple[np.ndarray, np.ndarray]:
     """Solve a general-rows level (rows ``C = level.C``) exactly with ``act`` on their bounds.
 
     The KKT system ``[H Caᵀ; Ca 0] (y, ·) = (-g, b)`` in least squares (the active rows
@@ -404,14 +411,14 @@ def _rows_polish(
     K = np.block([[level.H, Ca.T], [Ca, np.zeros((m, m))]])
     y = np.linalg.lstsq(K, np.concatenate((-level.g, b)), rcond=None)[0][: level.p]
     if not m:
-        return y, np.zeros(level.rows), None
-    return y, sign_multipliers(level, level.H @ y + level.g, act_lo & act, act & ~act_lo), None
+        return y, np.zeros(level.rows)
+    return y, sign_multipliers(level, level.H @ y + level.g, act_lo & act, act & ~act_lo)
 
 
 def _polish_candidates(
     level: LevelQP, z: np.ndarray | None, slacks: tuple[np.ndarray, np.ndarray, np.ndarray]
-) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
-    """Exact solves on the active set the solver found: yields ``(y, z, H y + g or None)``.
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Exact solves on the active set the solver found: yields ``(y, z)`` candidates.
 
     First every row within ``ACTIVE_ATOL`` of a bound whose multiplier does not point
     inward, then only those with a strictly outward multiplier, then the rows whose
@@ -621,16 +628,14 @@ def accept(
     accepted = "solver"
     ok = None
     if polish and not (solved and cert is not None and cert.exact):
-        routes: list[tuple[str, Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None]]]] = []
+        routes: list[tuple[str, Iterator[tuple[np.ndarray, np.ndarray]]]] = []
         if slacks is not None:
             routes.append(("active set", _polish_candidates(level, z, slacks)))
         start = y if finite else np.zeros(level.p)
-        routes.append(
-            ("refined active set", ((ry, rz, None) for ry, rz in refine_active_set(level, start)))
-        )
+        routes.append(("refined active set", refine_active_set(level, start)))
         for route, candidates in routes:
-            for cy, cz, cg in candidates:
-                ccert = certify(level, cy, cz, grad=cg)
+            for cy, cz in candidates:
+                ccert = certify(level, cy, cz)
                 if ccert.within(preset):
                     y, z, cert, accepted, ok = cy, cz, ccert, route, True
                     break
@@ -674,18 +679,22 @@ def warm_level(level: LevelQP, at_lo: np.ndarray, at_hi: np.ndarray) -> LevelRes
     cannot be computed: the solver then solves the level.
     """
     act = at_lo | at_hi
-    grad = None
+    grad = None  # H y + g where the solve has it (a two-row level's task-space solve)
     if level.C is None:
-        y, z, grad = _box_polish(level, at_lo, act)
+        task_space = _lsq_box_solve(level, at_lo, act)
+        if task_space is not None:
+            y, z, grad = task_space
+        else:
+            y, z = _primal_box_polish(level, at_lo, act)
     else:
         # the range-space solve (cheap, but exact only when H and the active rows are well
         # conditioned: then the certificate below keeps it; otherwise the solver)
         ai = act.nonzero()[0]
-        out = _range_space(level, ai, np.where(at_lo, level.lo, level.hi)[ai])
-        if out is None:
+        ranged = _range_space(level, ai, np.where(at_lo, level.lo, level.hi)[ai])
+        if ranged is None:
             return None
-        y, z = out[0], np.zeros(level.rows)
-        z[ai] = out[1]
+        y, z = ranged[0], np.zeros(level.rows)
+        z[ai] = ranged[1]
     cert = certify(level, y, z, grad=grad)
     if not cert.exact:
         return None

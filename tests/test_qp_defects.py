@@ -6,13 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import random_posture, random_tree
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from tolerances import EXACT_ATOL
 
 import qpcom
 from qpcom.methods.qp import make_qp_solver
 from qpcom.methods.qp.backends import PRESETS, installed_backends, make_backend
 from qpcom.methods.qp.backends.base import Backend, LevelQP, QPAnswer
 from qpcom.methods.qp.formulations import QPStepSolver
-from qpcom.methods.qp.levels import Certificate, accept, certify, solve_level
+from qpcom.methods.qp.levels import Certificate, accept, certify, refine_active_set, solve_level
 from qpcom.problem import StepProblem
 
 HAVE_DAQP = "daqp" in installed_backends()
@@ -277,3 +280,59 @@ def test_raw_weighted_stack_steps_are_judged_by_the_weighted_sum():
     weighted = 0.5 * (h[:, 0] ** 2 + h[:, 1] ** 2)  # both weights 1
     assert weighted[-1] < weighted[0]
     assert np.all(np.diff(weighted) <= 1e-15 * weighted[:-1])  # the safeguard's merit never rises
+
+
+# ------------------------------------------------------- undamped levels (λ = 0, H singular)
+
+
+def _undamped_two_row_level():
+    """A box level ``min ½|J y - r|²`` (λ = 0: ``H = JᵀJ`` of rank 2 in 7 unknowns)."""
+    rng = np.random.default_rng(4)
+    J = rng.normal(size=(2, 7))
+    r = np.array([0.3, -0.2])
+    H = J.T @ J
+    return J, r, LevelQP(H, -(J.T @ r), None, -np.full(7, 0.5), np.full(7, 0.5), (J, r, 0.0, 1e-12))
+
+
+def test_an_undamped_level_solves_to_the_minimum_norm_minimiser():
+    """λ = 0: the exact solve on an empty active set is the pseudo-inverse step ``J⁺ r``,
+    certified (an LU solve of the singular ``H`` gave a huge step that no certificate
+    accepted, and DAQP's 1e-8-stationary answer then failed the level)."""
+    J, r, level = _undamped_two_row_level()
+    answer = QPAnswer(np.linalg.pinv(J) @ r + 1e-7, np.zeros(7), True, "slightly off")
+    res = accept(level, answer, PRESETS["default"])
+    assert res.ok and res.accepted == "active set"
+    np.testing.assert_allclose(res.y, np.linalg.pinv(J) @ r, atol=EXACT_ATOL)
+    weighted = LevelQP(level.H, level.g, None, level.lo, level.hi)  # no least-squares form
+    res = accept(weighted, answer, PRESETS["default"])
+    assert res.ok and res.accepted == "active set"
+    np.testing.assert_allclose(res.y, np.linalg.pinv(J) @ r, atol=EXACT_ATOL)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 30))
+def test_the_active_set_refinement_finds_an_undamped_minimiser(seed, n):
+    """λ = 0 with bounds that bind: the primal active-set method's KKT systems are singular
+    (an LU solve returned meaningless steps, and no KKT point on 52 of 120 such levels);
+    it ends at a certified minimiser."""
+    rng = np.random.default_rng(seed)
+    J = rng.normal(size=(2, n))
+    r = 3.0 * rng.normal(size=2)  # far: bounds bind
+    level = LevelQP(J.T @ J, -(J.T @ r), None, -np.full(n, 0.5), np.full(n, 0.5))
+    points = list(refine_active_set(level, np.zeros(n)))
+    assert len(points) == 1
+    assert certify(level, *points[0]).within(PRESETS["default"])
+
+
+@pytest.mark.parametrize("formulation", ["prioritized", "weighted"])
+def test_undamped_daqp_solves_converge_on_chain16(formulation):
+    """damping = 0 on the 16-link chain: DAQP failed 8 of 9 of these goals at the first
+    level (its answer's stationarity 3e-8 to 1e-6, and no polished candidate accepted)."""
+    if not HAVE_DAQP:
+        pytest.skip("daqp not installed")
+    sc = qpcom.scenario("chain16")
+    for goal in list(sc.goals)[:4]:
+        tasks = sc.with_com_goal(goal)
+        r = qpcom.solve(sc.model, tasks, sc.q0, "qp", backend="daqp", formulation=formulation,
+                        damping=0.0)  # fmt: skip
+        assert r.status is qpcom.Status.CONVERGED, r.info.get("reason")

@@ -248,19 +248,18 @@ def certify(
 
 
 def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``A⁻¹ b`` for a symmetric ``A``.
+    """Return ``A⁺ b`` for a symmetric positive semidefinite ``A``.
 
     One Cholesky solve (LAPACK ``dposv``, the upper triangle) when ``A`` is positive
     definite, as every box level's ``H = JᵀJ + λ²I`` (and its principal submatrices) is
-    for ``λ > 0``; otherwise LU, and least squares for a singular ``A``.
+    for ``λ > 0``; otherwise (``λ = 0``: ``A`` singular) the minimum-norm least-squares
+    solution. (An LU solve of a singular ``A`` returns a huge, meaningless answer
+    rather than failing.)
     """
     _, x, info = dposv(A, b)
     if info == 0:
         return x
-    try:
-        return np.linalg.solve(A, b)
-    except np.linalg.LinAlgError:
-        return np.linalg.lstsq(A, b, rcond=None)[0]
+    return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
 _LSQ = tuple[np.ndarray, np.ndarray, float, float]
@@ -283,16 +282,17 @@ def _lsq_box_solve(
     columns zeroed), so that a QP step and a CIC step on the same active set agree to
     rounding, with the same rank decision. At a singular border, where ``Jᵀr`` vanishes, a
     primal solve of ``H_FF y_F = …`` leaves a rounding error that the next steps amplify.
-    ``None`` where the level has no two-row least-squares form, is undamped, or has no
+    ``None`` where the level has no two-row least-squares form or has no
     more free unknowns than task rows. (More rows go to the primal solve: an SVD of the
-    free columns costs more and is not more accurate there.) Also returns ``H y + g``,
-    which the multipliers are read from, for the certificate.
+    free columns costs more and is not more accurate there.) Undamped (``λ = 0``), the
+    level's minimisers are not unique: this one is the pseudo-inverse's, of minimum norm.
+    Also returns ``H y + g``, which the multipliers are read from, for the certificate.
     """
     if not _two_row_lsq(level):
         return None
     J, r, damping, rank_tol = cast(_LSQ, level.lsq)
     n_act = np.count_nonzero(act)
-    if damping <= 0.0 or 2 >= J.shape[1] - n_act:
+    if 2 >= J.shape[1] - n_act:
         return None
     if n_act:
         y = np.where(act_lo, level.lo, np.where(act, level.hi, 0.0))  # zero on the free rows
@@ -484,6 +484,9 @@ def refine_active_set(level: LevelQP, y0: np.ndarray) -> Iterator[tuple[np.ndarr
     cy = C @ y
     side = np.zeros(rows, dtype=np.int8)  # working set: -1 at lo, +1 at hi
     stalled = False
+    # H ≻ 0 and independent working rows: a nonsingular KKT matrix. Without damping H is
+    # singular, and so may K be, which an LU solve does not detect: least squares then
+    definite = dpotrf(H, lower=0, clean=0)[1] == 0
     for _ in range(REFINE_ITERS_PER_ROW * rows + 2):
         act = side != 0
         Ca = C[act]
@@ -491,8 +494,10 @@ def refine_active_set(level: LevelQP, y0: np.ndarray) -> Iterator[tuple[np.ndarr
         K = np.block([[H, Ca.T], [Ca, np.zeros((m, m))]])
         rhs = np.concatenate((-(H @ y + g), np.zeros(m)))
         try:
-            sol = np.linalg.solve(K, rhs)
-        except np.linalg.LinAlgError:  # singular H (no damping) on the working set
+            sol = np.linalg.solve(K, rhs) if definite else None
+        except np.linalg.LinAlgError:  # (independent working rows: not expected)
+            sol = None
+        if sol is None:
             sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
         step, lam = sol[: level.p], sol[level.p :]  # λ: multipliers at y + step
         size = float(np.abs(step).max(initial=0.0))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -194,3 +195,23 @@ def test_planar_entry_points_refuse_a_standing_figure_by_name(talos):
         qpcom.trace(talos)
     with pytest.raises(InvalidInputError, match="ground_reference"):
         qpcom.reference_region(talos)
+
+
+def test_lp_stationarity_where_the_simplex_reports_numerical_trouble():
+    """The Panda, its hand's position held, both fingers on a limit at a converged
+    posture: HiGHS's simplex stopped with status 4 ("Not Set") and the check raised
+    SolverError; its interior point method confirms the point (value ~1e-16)."""
+    import pinocchio as pin
+
+    from qpcom.scenarios import robot_data_dir, scenario_from_urdf
+
+    path = robot_data_dir() / "panda_description" / "urdf" / "panda.urdf"
+    m = pin.buildModelFromUrdf(str(path))
+    q0 = 0.5 * (m.lowerPositionLimit + m.upperPositionLimit)
+    with warnings.catch_warnings():  # (the URDF's mimic finger joint)
+        warnings.simplefilter("ignore")
+        sc = scenario_from_urdf(path, ["panda_hand"], q0, floating_base=False, hold="position")
+    goal = sc.tasks[-1].goal + np.array([0.0, -1.0])
+    r = solve(sc.model, sc.with_com_goal(goal), sc.q0, "cic-active", **sc.solve_options)
+    assert r.status.value == "converged"
+    assert lp_stationarity(HeldKinematics(sc), r.q, goal) <= SPATIAL_LP_CONVERGED_ATOL

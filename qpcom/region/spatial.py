@@ -89,6 +89,10 @@ LP_STATIONARY_TOL = 1e-7
 """A point is stationary when :func:`lp_stationarity` is at most this [m²/rad] (issue 13)."""
 LP_TOL = 1e-10
 """HiGHS's primal and dual feasibility tolerances in :func:`lp_stationarity`."""
+LP_METHODS = ("highs", "highs-ipm")
+""":func:`lp_stationarity`'s solvers in order: HiGHS's own choice (a simplex), then its
+interior point method (on a Panda posture with both fingers on a limit the simplex stops
+with numerical trouble; the interior point method solves it)."""
 RANK_RTOL = 1e-10
 """Singular values of ``J_h`` below this × the largest count as zero (its null space)."""
 REFERENCE_FTOL = 1e-15
@@ -455,10 +459,13 @@ def lp_stationarity(kin: HeldKinematics, q: Any, goal: Any, atol: float = LIMIT_
     (nv,), on the tangent space at ``q`` [m²/rad]. Zero at a first-order stationary
     point, positive along a feasible descent direction.
 
+    The LP is bounded and feasible (``d = 0``); HiGHS's own choice first (a simplex), its
+    interior point method where that reports numerical trouble (:data:`LP_METHODS`).
+
     Raises
     ------
     SolverError
-        HiGHS did not solve the linear program.
+        Neither method solved the linear program.
     """
     q = np.asarray(q, dtype=float)
     g = check_finite_vector("goal", goal, 2)
@@ -480,17 +487,20 @@ def lp_stationarity(kin: HeldKinematics, q: Any, goal: Any, atol: float = LIMIT_
     scale = float(np.abs(cost).max())
     if scale == 0.0:
         return 0.0
-    res = linprog(
-        cost / scale,
-        A_ub=A,
-        b_ub=b,
-        bounds=[(None, None)] * N.shape[1],
-        method="highs",
-        options={"primal_feasibility_tolerance": LP_TOL, "dual_feasibility_tolerance": LP_TOL},
-    )
-    if res.status != 0:
-        raise SolverError(f"lp_stationarity: HiGHS did not solve the LP ({res.message})")
-    return max(0.0, -float(res.fun) * scale)
+    failures = []
+    for method in LP_METHODS:
+        res = linprog(
+            cost / scale,
+            A_ub=A,
+            b_ub=b,
+            bounds=[(None, None)] * N.shape[1],
+            method=method,
+            options={"primal_feasibility_tolerance": LP_TOL, "dual_feasibility_tolerance": LP_TOL},
+        )
+        if res.status == 0:
+            return max(0.0, -float(res.fun) * scale)
+        failures.append(f"{method}: {res.message}")
+    raise SolverError(f"lp_stationarity: HiGHS did not solve the LP ({'; '.join(failures)})")
 
 
 @dataclass

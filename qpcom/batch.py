@@ -720,7 +720,8 @@ class _Batch:
         J = fr.com_jacobian
         curvature = com_hessian_contracted(model, fr, np.array((r.real, r.imag)))
         grad = np.array((r.real, r.imag)).dot(J)
-        return escape_saddle(merit, q, J, curvature, grad, model.lower, model.upper, LIMIT_ATOL)
+        return escape_saddle(merit, q, J, curvature, grad, model.lower, model.upper, LIMIT_ATOL,
+                             self.s.max_joint_step)  # fmt: skip
 
     def newton(self, rows, q, g, e, T, at_lo, at_hi, f0):
         """Projected Newton steps with Armijo search for the goals ``rows``.
@@ -748,6 +749,12 @@ class _Batch:
         idx = np.flatnonzero((g * d).sum(axis=1) < 0.0)
         if not idx.size:
             return acc, qn_out
+        # (the driver's joint step bound, qpcom.methods.newton.bounded, row by row)
+        big = np.abs(d[idx]).max(axis=1)
+        over = big > self.s.max_joint_step
+        if over.any():
+            rows_over = idx[over]
+            d[rows_over] = d[rows_over] * (self.s.max_joint_step / big[over])[:, None]
         q0, g0, d0, f00 = q[idx], g[idx], d[idx], f0[idx]
         # The projected search: the rounding-level branch first, then Armijo halvings.
         qn = np.clip(q0 + d0, lower, upper)

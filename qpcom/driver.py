@@ -27,8 +27,11 @@ test counts it (not on a spatial figure without second derivatives,
 :attr:`~qpcom.robot.RobotModel.analytic_curvature`, where the finish takes no step). Where the
 finish finds no acceptable step, the method's own step is taken. A first-order
 stationary point that is a maximum or a saddle is left along its direction of negative
-curvature instead of being reported as converged. With ``finish=None`` the result is the
-raw method's.
+curvature instead of being reported as converged. The finish's steps keep the joint step
+bound ``max_joint_step`` (its directions are scaled to it before their searches, and a
+restored SQP trial beyond it is refused); the error clamp ``max_step`` shapes the
+method's steps only (a second-order step is taken on the error itself). With
+``finish=None`` the result is the raw method's.
 """
 
 from __future__ import annotations
@@ -43,7 +46,12 @@ import numpy as np
 from qpcom.errors import InvalidInputError, QpcomWarning, UnknownNameError
 from qpcom.methods import METHODS, StepSolver, step_solver
 from qpcom.methods.newton import MAX_JOINTS as NEWTON_MAX_JOINTS
-from qpcom.methods.newton import escape_saddle, newton_direction_from, projected_search
+from qpcom.methods.newton import (
+    bounded,
+    escape_saddle,
+    newton_direction_from,
+    projected_search,
+)
 from qpcom.methods.sqp import classify_stack, stack_finish_step, stack_stationarity
 from qpcom.model import KinematicModel, check_model
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, stationarity_levels
@@ -396,13 +404,15 @@ def _drive(
                 if stacked:
                     out = stack_finish_step(model, finish_levels, q, frames, f_errors,
                                             f_jacobians, lower, upper, tol, escape=True,
-                                            classified=classified)  # fmt: skip
+                                            classified=classified,
+                                            max_joint_step=s.max_joint_step)  # fmt: skip
                     escaped = None if out is None else out[0]
                 else:
                     curvature = levels[0].curvature(model, frames, -errors[0])
                     if curvature is not None:
                         escaped = escape_saddle(merit, q, jacobians[0], curvature, grad,
-                                                lower, upper, LIMIT_ATOL)  # fmt: skip
+                                                lower, upper, LIMIT_ATOL,
+                                                s.max_joint_step)  # fmt: skip
             if escaped is None:
                 status = Status.CONVERGED
                 break
@@ -433,7 +443,8 @@ def _drive(
             # The stack's finish (SQP on the manifold the higher levels hold), from the
             # first step on; where it finds no acceptable step, the method's own step.
             out = stack_finish_step(model, finish_levels, q, frames, f_errors, f_jacobians,
-                                    lower, upper, tol, classified=classified)  # fmt: skip
+                                    lower, upper, tol, classified=classified,
+                                    max_joint_step=s.max_joint_step)  # fmt: skip
             if out is not None:
                 accepted = out[0]
                 newton_steps += 1
@@ -449,6 +460,7 @@ def _drive(
                     lambda free, C=curvature: C if free is None else C[free][:, free],
                 )
                 if d is not None:
+                    d = bounded(d, s.max_joint_step)
                     found = projected_search(merit, q, f0, grad, d, lower, upper)
                     if found is not None:
                         accepted = found[0]

@@ -47,7 +47,9 @@ class DriverSettings:
     ----------
     max_step : float
         Largest norm of each task's error per step [task units], > 0: the paper's
-        small-movement hypothesis (the error clamp).
+        small-movement hypothesis (the error clamp). It shapes the method's steps; the
+        second-order finish steps on the error itself (``finish=None``: every step is
+        the method's).
     damping : float
         λ >= 0 of the damped least-squares pseudo-inverse and of the QPs' Tikhonov term
         [task units]; 0 is undamped.
@@ -65,7 +67,8 @@ class DriverSettings:
     cascade : {"optimal", "printed"}
         Form of the priority cascade of the pseudo-inverse methods (SPEC section 2).
     max_joint_step : float
-        Bound on each joint's step [rad], > 0; ``inf`` for none.
+        Bound on each joint's step [rad], > 0; ``inf`` for none. Every step keeps it, the
+        finish's too.
     rank_tol : float
         Relative threshold under which singular values count as zero, > 0.
     """

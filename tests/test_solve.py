@@ -172,3 +172,24 @@ def test_a_qp_result_names_the_back_end_it_used():
                                   "tolerance": "default"}  # fmt: skip
     raw = qpcom.solve(sc.model, [qpcom.CoMTask([1.0, 2.5])], sc.q0)
     assert raw.backend is None and "qp" not in raw.settings
+
+
+def _steps(model, tasks, q0, count, **options):
+    """The postures after 1, 2, …, ``count`` steps (solves with that step budget)."""
+    return [qpcom.solve(model, tasks, q0, max_iters=k, **options) for k in range(1, count + 1)]
+
+
+@pytest.mark.parametrize("scenario", ["arm20", "arm20-fixed-end"])
+def test_the_finish_keeps_the_joint_step_bound(scenario):
+    """``max_joint_step`` bounds every step, the finish's too: the Newton and SQP steps
+    moved joints by up to 0.37 rad with a bound of 1e-3 (a Talos probe); here 0.02 rad,
+    and the finish still takes its steps (and the solve converges)."""
+    sc = qpcom.scenario(scenario)
+    tasks = sc.with_com_goal(np.array([0.3, 0.9]))
+    bound = 0.02
+    runs = _steps(sc.model, tasks, sc.q0, 40, max_joint_step=bound)
+    postures = [sc.q0] + [r.q for r in runs]
+    moves = [float(np.abs(b - a).max()) for a, b in zip(postures, postures[1:])]
+    assert max(moves) <= bound * (1 + EXACT_ATOL)
+    assert runs[-1].newton_steps > 0
+    assert qpcom.solve(sc.model, tasks, sc.q0, max_joint_step=bound).converged

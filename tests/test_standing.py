@@ -190,3 +190,17 @@ def test_point_feet_held_by_position():
     # the CoM moved towards the far goal (with the poses held it cannot)
     far = np.linalg.norm(points[1].com - goals[1])
     assert far < np.linalg.norm(c0 - goals[1]) - SPATIAL_REFERENCE_ATOL
+
+
+def test_the_stack_finish_keeps_the_joint_step_bound():
+    """Talos, a goal 1 m forward, ``max_joint_step=1e-3``: the first step (an SQP step)
+    moved a joint by 0.37 rad; now by at most the bound, and the soles stay held."""
+    sc = qpcom.scenario("talos-standing")
+    model = sc.model
+    tasks = sc.with_com_goal(sc.tasks[-1].goal + np.array([1.0, 0.0]))
+    x0 = model.check_posture(sc.q0)
+    for k in (1, 3):
+        r = qpcom.solve(model, tasks, sc.q0, "cic-active", max_iters=k, max_joint_step=1e-3)
+        assert r.newton_steps == k
+        assert np.abs(model.check_posture(r.q) - x0).max() <= k * 1e-3 * (1 + 1e-12)
+        assert max(r.level_errors[-1][:2]) <= 1e-9

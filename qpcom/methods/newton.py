@@ -7,7 +7,9 @@ whose gradient pushes outward are held; on the others the step solves
 ``H_FF d_F = -g_F`` when ``H_FF`` is positive definite (a Cholesky factorisation that
 succeeds with a pivot above ``PD_RTOL · max diag``). The step is then cut back along the
 projection on the box until the Armijo condition holds. Where any of this fails the
-driver falls back to the method's own step.
+driver falls back to the method's own step. A joint step bound (the driver's
+``max_joint_step``) scales the direction down first (:func:`bounded`): the box projection
+only shortens a joint's displacement, so every trial keeps the bound.
 
 Scope: one task level (CoM, effector position or orientation), with or without a
 posture level (which a positive-definite Hessian makes irrelevant: the minimiser is
@@ -19,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "bounded",
     "newton_direction_from",
     "negative_curvature_direction",
     "projected_search",
@@ -39,6 +42,15 @@ ROUNDING = 1e3 * np.finfo(float).eps
 """Relative size of ``f`` below which a decrease is rounding noise."""
 NEG_CURVATURE_RTOL = 1e-8
 """An eigenvalue below ``-NEG_CURVATURE_RTOL · max(1, ‖H‖)`` is negative curvature."""
+
+
+def bounded(d: np.ndarray, max_joint_step: float) -> np.ndarray:
+    """Return ``d`` scaled down so that ``|d|∞ <= max_joint_step`` (``d`` itself if it is).
+
+    The direction is kept; ``max_joint_step = inf`` leaves every ``d`` as it is.
+    """
+    big = float(np.abs(d).max(initial=0.0))
+    return d * (max_joint_step / big) if big > max_joint_step else d
 
 
 def _cholesky_or_none(H: np.ndarray) -> np.ndarray | None:
@@ -166,12 +178,14 @@ def escape_saddle(
     lower: np.ndarray,
     upper: np.ndarray,
     atol: float,
+    max_joint_step: float = np.inf,
 ) -> np.ndarray | None:
     """Leave a first-order stationary point that is a maximum or a saddle of ``f``.
 
     Along the direction of most negative curvature (:func:`negative_curvature_direction`,
-    oriented downhill), projected on the box, the first ``α = 2^-k`` (from ``½``) that
-    lowers the ``merit`` by more than ``ESCAPE_RTOL`` of it gives the new posture.
+    oriented downhill, a unit vector scaled to ``½`` and then to the joint step bound,
+    :func:`bounded`), projected on the box, the first of its halvings ``2^-k`` that lowers
+    the ``merit`` by more than ``ESCAPE_RTOL`` of it gives the new posture.
 
     Parameters
     ----------
@@ -187,6 +201,8 @@ def escape_saddle(
         Joint limits [rad].
     atol : float
         Distance to a limit under which a joint counts as at it [rad].
+    max_joint_step : float
+        Bound on each joint's step [rad] (``inf``: none).
 
     Returns
     -------
@@ -196,8 +212,9 @@ def escape_saddle(
     d = negative_curvature_direction(J, curvature, q, lower, upper, atol, grad)
     if d is None:
         return None
+    d = bounded(0.5 * d, max_joint_step)
     f0 = merit(q)
-    alpha = 0.5
+    alpha = 1.0
     for _ in range(MAX_HALVINGS):
         qn = np.clip(q + alpha * d, lower, upper)
         if merit(qn) < f0 - ESCAPE_RTOL * max(f0, 1e-300):

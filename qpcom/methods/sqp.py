@@ -331,12 +331,14 @@ def _held_step(
     atol: float,
     escape: bool,
     locked: np.ndarray | None = None,
+    max_joint_step: float = math.inf,
 ) -> tuple[np.ndarray, dict[str, Any]] | None:
     """One SQP step of ``½|e_K|²`` with the levels above held (see the module docstring).
 
     ``errors`` are unscaled (:func:`_unscaled`); ``optimal[h]`` says whether level ``h``
     is held by its first-order optimality instead of its target; ``locked`` joints (at a
-    limit) are never released.
+    limit) are never released; no joint moves by more than ``max_joint_step`` [rad]
+    (:func:`_search`).
     """
     n = q.shape[0]
     J = jacobians[-1]
@@ -407,7 +409,7 @@ def _held_step(
         if not np.count_nonzero(d):
             continue
         found = _search(model, levels[-1], held, q, g, c, d, alpha0, f0, mu, caps, lower,
-                        upper, hold, atol, escape)  # fmt: skip
+                        upper, hold, atol, escape, max_joint_step)  # fmt: skip
         if found is not None:
             qt, halvings, merits = found
             info = {
@@ -457,11 +459,13 @@ def _search(
     hold: float,
     atol: float,
     escape: bool,
+    max_joint_step: float = math.inf,
 ) -> tuple[np.ndarray, int, tuple[float, float]] | None:
     """Armijo search on ``φ = f + μ [|c|₁ - m·hold]₊`` along ``P(q + α d)`` with restoration.
 
     ``α = α0, α0/2, …`` (from ``α0/2`` for ``escape``, which asks a decrease of
-    ``ESCAPE_RTOL φ``). The slope of a trial is ``gᵀs - μ [|c|₁ - m·hold]₊`` with ``s``
+    ``ESCAPE_RTOL φ``), the first at most ``max_joint_step / |d|∞``; a trial whose
+    restored step moves a joint by more than ``max_joint_step`` is refused. The slope of a trial is ``gᵀs - μ [|c|₁ - m·hold]₊`` with ``s``
     its displacement projected on the box, before the restoration (the second-order
     correction, which aims at ``c = 0``, is judged by the merit, not by the slope);
     negative to qualify. The penalty counts only what exceeds the band ``m·hold`` (``m`` held rows)
@@ -478,6 +482,9 @@ def _search(
     c_norm1 = excess(c)
     phi0 = f0 + mu * c_norm1
     alpha = 0.5 * alpha0 if escape else alpha0
+    bounded = math.isfinite(max_joint_step)
+    if bounded:
+        alpha = min(alpha, max_joint_step / float(np.abs(d).max()))
     for halvings in range(MAX_HALVINGS):
         qp = np.clip(q + alpha * d, lower, upper)
         if halvings == 0 and alpha0 < 1.0:
@@ -493,7 +500,8 @@ def _search(
         # normal part, which the multipliers balance, and is not part of the model
         slope = float(g @ (qp - q)) - mu * c_norm1
         phi = 0.5 * float(et.dot(et)) + mu * excess(ct)
-        if np.count_nonzero(s) and held.within(ct, slices, norms, caps):
+        within = not bounded or float(np.abs(s).max()) <= max_joint_step
+        if within and np.count_nonzero(s) and held.within(ct, slices, norms, caps):
             if escape:
                 ok = bool(phi < phi0 - ESCAPE_RTOL * max(phi0, 1e-300))
             else:
@@ -752,6 +760,7 @@ def stack_finish_step(
     atol: float = LIMIT_ATOL,
     escape: bool = False,
     classified: StackClassification | None = None,
+    max_joint_step: float = math.inf,
 ) -> tuple[np.ndarray, dict[str, Any]] | None:
     """One step of the lexicographic finish, for satisfiable or unsatisfiable levels.
 
@@ -762,9 +771,10 @@ def stack_finish_step(
     is :func:`stack_sqp_step`.
 
     Parameters are those of :func:`stack_sqp_step`, plus ``tol``, the stationarity below
-    which an unsatisfiable level counts as minimised [task units²/rad], and
+    which an unsatisfiable level counts as minimised [task units²/rad],
     ``classified``, the levels' :func:`classify_stack` at ``q`` when already computed
-    (with the same ``lower``, ``upper``, ``tol`` and ``atol``). The
+    (with the same ``lower``, ``upper``, ``tol`` and ``atol``), and ``max_joint_step``,
+    the bound on each joint's step [rad] (``inf``: none). The
     ``info`` of the result also has ``objective`` (the index of the level minimised) and
     ``optimal`` (per held level, whether it is held by its optimality).
     """
@@ -777,7 +787,8 @@ def stack_finish_step(
         optimal, objective, locked = classified.optimal, classified.objective, classified.locked
     k = objective + 1
     out = _held_step(model, levels[:k], q, frames, errors[:k], jacobians[:k], optimal, lower,
-                     upper, HOLD_RTOL * model.reach, atol, escape, locked)  # fmt: skip
+                     upper, HOLD_RTOL * model.reach, atol, escape, locked,
+                     max_joint_step)  # fmt: skip
     if out is None:
         return None
     out[1]["objective"] = objective

@@ -59,7 +59,7 @@ from qpcom.optimality import LIMIT_ATOL, projected_gradient_violation
 from qpcom.problem import AT_LOWER, AT_UPPER, FROZEN
 from qpcom.result import SolveResult, Status
 from qpcom.settings import DriverSettings, check_option_names
-from qpcom.validation import as_float_array
+from qpcom.validation import as_float_array, check_coordinates
 
 __all__ = ["BatchResult", "solve_batch"]
 
@@ -904,6 +904,7 @@ def _goals_and_starts(model: PlanarTree, goals: Any, q0: Any) -> tuple[np.ndarra
         raise InvalidInputError(f"goals: expected shape (K, 2) with K >= 1, got {G.shape}")
     if not np.all(np.isfinite(G)):
         raise InvalidInputError("goals: expected finite values, got NaN or inf")
+    check_coordinates("goals", G.ravel())
     K, n = G.shape[0], model.n
     Q0 = as_float_array("q0", q0, f"({n},) or ({K}, {n}) angles")
     if Q0.shape == (n,):

@@ -51,6 +51,27 @@ __all__ = [
     "check_model",
 ]
 
+_MIN_TOTAL_MASS = float(np.finfo(float).tiny)
+"""Smallest total mass of a tree: below it (subnormal) its mass fractions are lost."""
+
+
+def _joint_names(names: Sequence[str] | None, n: int) -> tuple[str, ...]:
+    """``names`` as a tuple of ``n`` distinct strings (default ``"q1" … "qn"``)."""
+    if names is None:
+        return tuple(f"q{i + 1}" for i in range(n))
+    if isinstance(names, (str, bytes)) or not isinstance(names, (Sequence, np.ndarray)):
+        raise InvalidInputError(f"names: expected a sequence of {n} strings, got {names!r}")
+    out = tuple(names)
+    if len(out) != n:
+        raise InvalidInputError(f"names: expected {n} names, got {len(out)}")
+    bad = [v for v in out if not isinstance(v, str) or not v]
+    if bad:
+        raise InvalidInputError(f"names: expected non-empty strings, got {bad[0]!r}")
+    if len(set(out)) != n:
+        twice = sorted({v for v in out if out.count(v) > 1})
+        raise InvalidInputError(f"names: expected distinct names, got {twice} more than once")
+    return out
+
 
 @dataclass(frozen=True)
 class PointMass:
@@ -156,9 +177,7 @@ class PlanarTree:
             self.offsets = self._matrix("offsets", offsets, n)
 
         self.point_masses = tuple(self._point_mass(i, pm) for i, pm in enumerate(point_masses))
-        self.names = tuple(names) if names is not None else tuple(f"q{i + 1}" for i in range(n))
-        if len(self.names) != n:
-            raise InvalidInputError(f"names: expected {n} names, got {len(self.names)}")
+        self.names = _joint_names(names, n)
 
         # Lump point masses into each body: mass M_k at local point c_k. Sizes so large
         # that a mass moment overflows are refused below, by name.
@@ -169,9 +188,11 @@ class PlanarTree:
                 lumped_mass[pm.body] += pm.mass
                 moment[pm.body] += pm.mass * np.asarray(pm.point)
             total = float(lumped_mass.sum())
-            if not total > 0.0:
+            if not total >= _MIN_TOTAL_MASS:
+                # (a subnormal total loses the mass fractions: the CoM comes out NaN)
                 raise InvalidInputError(
-                    f"masses: expected a total mass > 0 (segment and point masses), got {total}"
+                    f"masses: expected a total mass > 0 (segment and point masses) of at "
+                    f"least {_MIN_TOTAL_MASS:.3g} (the smallest normal float), got {total:g}"
                 )
             self.total_mass = total
             self.body_mass = lumped_mass

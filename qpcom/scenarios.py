@@ -323,7 +323,8 @@ def scenario_from_urdf(
     Raises
     ------
     InvalidInputError
-        ``held_frames`` not a list of names, a bad ``q0``, a start outside the limits.
+        ``held_frames`` not a list of distinct names or naming a frame fixed to the world,
+        a bad ``q0``, a start outside the limits.
     UnknownNameError
         an unknown frame, locked joint or ``hold``.
 
@@ -359,6 +360,17 @@ def scenario_from_urdf(
     else:
         robot = RobotModel(full.model, anchor=start, name=name)
     robot.check_posture(start, "q0", within_limits=True)
+    twice = sorted({f for f in held_frames if list(held_frames).count(f) > 1})
+    if twice:
+        raise InvalidInputError(
+            f"held_frames: expected distinct frames, got {twice} more than once"
+        )
+    for f in held_frames:
+        if robot.model.frames[robot.frame_id(f)].parentJoint == 0:
+            raise InvalidInputError(
+                f"held_frames: {f!r} is fixed to the world (no joint moves it): holding it "
+                "holds nothing"
+            )
     held: list[Task] = [
         FrameTask(
             f, robot.frame_pose(start, f) if hold == "pose" else robot.frame_pose(start, f)[:3, 3]

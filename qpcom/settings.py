@@ -70,7 +70,7 @@ class DriverSettings:
         Bound on each joint's step [rad], > 0; ``inf`` for none. Every step keeps it, the
         finish's too.
     rank_tol : float
-        Relative threshold under which singular values count as zero, > 0.
+        Relative threshold under which singular values count as zero, in (0, 1).
     """
 
     max_step: float = 0.05
@@ -91,10 +91,14 @@ class DriverSettings:
         set_(self, "tol", check_positive("tol", self.tol, allow_zero=True))
         set_(self, "max_iters", check_int("max_iters", self.max_iters, minimum=1))
         set_(self, "rank_tol", check_positive("rank_tol", self.rank_tol))
+        if not self.rank_tol < 1.0:  # (relative to the largest singular value: 1 drops all)
+            raise InvalidInputError(f"rank_tol: expected a number in (0, 1), got {self.rank_tol!r}")
         _choice("finish", self.finish, FINISHES)
         _choice("safeguard", self.safeguard, SAFEGUARDS)
         _choice("cascade", self.cascade, CASCADES)
         try:
+            if isinstance(self.max_joint_step, (str, bytes, bool)):
+                raise TypeError  # (as every other number of the settings)
             mjs = float(self.max_joint_step)
         except (TypeError, ValueError) as e:
             raise InvalidInputError(

@@ -32,7 +32,12 @@ from qpcom.kinematics import (
 )
 from qpcom.model import PlanarTree
 from qpcom.robot import RobotFrames, RobotModel
-from qpcom.validation import as_float_array, check_finite_vector, check_positive
+from qpcom.validation import (
+    as_float_array,
+    check_coordinates,
+    check_finite_vector,
+    check_positive,
+)
 
 __all__ = [
     "Task",
@@ -142,10 +147,10 @@ class CoMTask(Task):
                 raise InvalidInputError(
                     f"axes: expected distinct letters of 'xyz' such as 'xy', got {axes!r}"
                 )
-            goal = check_finite_vector("goal", self.goal, len(axes))
+            goal = check_coordinates("goal", self.goal, len(axes))
         else:
-            goal = check_finite_vector("goal", self.goal)
-            if not 1 <= goal.shape[0] <= 3:
+            goal = check_coordinates("goal", self.goal)
+            if not 2 <= goal.shape[0] <= 3:
                 raise InvalidInputError(f"goal: expected 2 or 3 values, got {goal.shape[0]}")
         object.__setattr__(self, "goal", goal)
         if goal.shape[0] == 2:
@@ -241,7 +246,7 @@ class EffectorTask(Task):
 
     def __post_init__(self) -> None:
         """Validate (and copy) the target, the point and the weight."""
-        object.__setattr__(self, "target", check_finite_vector("target", self.target, 2))
+        object.__setattr__(self, "target", check_coordinates("target", self.target, 2))
         if self.point is not None:
             p = check_finite_vector("point", self.point, 2)
             object.__setattr__(self, "point", (float(p[0]), float(p[1])))
@@ -359,17 +364,23 @@ class FrameTask(Task):
         raw = getattr(self.target, "homogeneous", self.target)
         arr = as_float_array("target", raw, "a 4x4 pose or a (3,) position")
         if arr.shape == (3,):
-            target = check_finite_vector("target", arr, 3)
+            target = check_coordinates("target", arr, 3)
         elif arr.shape == (4, 4):
             if not np.all(np.isfinite(arr)):
                 raise InvalidInputError("target: expected finite values in the pose")
             R = arr[:3, :3]
-            off = max(float(np.abs(R.T @ R - np.eye(3)).max()), abs(float(np.linalg.det(R)) - 1.0))
-            if off > ROTATION_ATOL or not np.array_equal(arr[3], [0.0, 0.0, 0.0, 1.0]):
+            off = max(
+                float(np.abs(R.T @ R - np.eye(3)).max()),
+                abs(float(np.linalg.det(R)) - 1.0),
+                float(np.abs(arr[3] - (0.0, 0.0, 0.0, 1.0)).max()),
+            )
+            if off > ROTATION_ATOL:
                 raise InvalidInputError(
-                    "target: expected a homogeneous pose (rotation block within "
-                    f"{ROTATION_ATOL:g} of a rotation, last row 0 0 0 1), got {arr.tolist()}"
+                    "target: expected a homogeneous pose (rotation block and last row "
+                    f"0 0 0 1 within {ROTATION_ATOL:g}), got {arr.tolist()}"
                 )
+            check_coordinates("target", arr[:3, 3], 3)
+            arr[3] = (0.0, 0.0, 0.0, 1.0)  # (arr is a copy)
             target = arr
         else:
             raise InvalidInputError(

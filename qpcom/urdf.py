@@ -72,12 +72,11 @@ def planar_urdf(tree: PlanarTree, name: str = "planar") -> str:
     Raises
     ------
     InvalidInputError
-        ``tree`` is not a planar tree, or two of its joints share a name.
+        ``tree`` is not a planar tree, or a joint name makes a link named ``base``
+        (a tree's joint names are distinct: the model refuses twins).
     """
     if not isinstance(tree, PlanarTree):
         raise InvalidInputError(f"tree: expected a PlanarTree, got {type(tree).__name__}")
-    if len(set(tree.names)) != tree.n:
-        raise InvalidInputError(f"tree: expected distinct joint names, got {list(tree.names)}")
     if "base" in (f"{nm}{s}" for nm in tree.names for s in ("_link", "_tip")):
         raise InvalidInputError("tree: a joint name makes a link named 'base'")
     zero_inertia = '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>'

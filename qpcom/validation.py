@@ -10,7 +10,19 @@ import numpy as np
 
 from qpcom.errors import InvalidInputError
 
-__all__ = ["as_float_array", "check_finite_vector", "check_positive", "check_int"]
+__all__ = [
+    "MAX_COORDINATE",
+    "as_float_array",
+    "check_coordinates",
+    "check_finite_vector",
+    "check_positive",
+    "check_int",
+]
+
+MAX_COORDINATE = 1e150
+"""Largest magnitude of a goal's or target's coordinate [task units]: distances between
+such points still square to a finite number (the merit, the error clamp and the
+stationarity all square them; at 1e154 they overflow)."""
 
 
 def as_float_array(name: str, value: Any, expected: str = "numbers") -> np.ndarray:
@@ -19,13 +31,15 @@ def as_float_array(name: str, value: Any, expected: str = "numbers") -> np.ndarr
     Raises
     ------
     InvalidInputError
-        For ragged, non-numeric or complex input, naming ``name`` and ``expected``.
+        For ragged, non-numeric, boolean or complex input, naming ``name`` and ``expected``.
     """
     try:
         raw = np.asarray(value)
         if raw.dtype.kind == "c":
             raise InvalidInputError(f"{name}: expected real numbers, got complex values {value!r}")
-        if raw.dtype.kind not in "biuf":
+        if raw.dtype.kind == "b":  # (True is not a coordinate: a mask passed by mistake)
+            raise InvalidInputError(f"{name}: expected {expected}, got booleans {value!r}")
+        if raw.dtype.kind not in "iuf":
             raw = raw.astype(float)  # strings of numbers, objects: as numpy reads them
         return np.array(raw, dtype=float)
     except (TypeError, ValueError) as e:
@@ -58,9 +72,24 @@ def check_finite_vector(name: str, value, size: int | None = None):
     return arr
 
 
+def check_coordinates(name: str, value, size: int | None = None) -> np.ndarray:
+    """:func:`check_finite_vector`, every entry of magnitude at most :data:`MAX_COORDINATE`.
+
+    For goals, targets and radii [task units] (a goal array: its entries, raveled).
+    """
+    arr = check_finite_vector(name, value, size)
+    big = float(np.abs(arr).max(initial=0.0))
+    if big > MAX_COORDINATE:
+        raise InvalidInputError(
+            f"{name}: expected values of magnitude at most {MAX_COORDINATE:g} (the squared "
+            f"distances between points must stay finite), got {big:g}"
+        )
+    return arr
+
+
 def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a float after checking it is finite and positive."""
-    if isinstance(value, (str, bytes)):
+    if isinstance(value, (str, bytes, bool, np.bool_)):
         raise InvalidInputError(f"{name}: expected a number, got {value!r}")
     try:
         v = float(value)

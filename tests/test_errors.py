@@ -30,6 +30,12 @@ def chain(**overrides):
         ({"lower": [INF, -1.0], "upper": [INF, 1.0]}, r"leaves no admissible angle"),
         ({"tip_mass": -1.0}, r"tip_mass: expected a finite number >= 0"),
         ({"lengths": [[1.0, 1.0]]}, r"lengths: expected a 1-D vector"),
+        # a subnormal total mass lost the mass fractions: the CoM came out NaN
+        ({"masses": [1e-310, 1e-310]}, r"masses: expected a total mass .* normal float"),
+        ({"masses": [True, True]}, r"masses: expected .* got booleans"),
+        ({"names": "ab"}, r"names: expected a sequence of 2 strings"),
+        ({"names": ["a", 1]}, r"names: expected non-empty strings, got 1"),
+        ({"names": ["a", "a"]}, r"names: expected distinct names, got \['a'\]"),
     ],
 )
 def test_bad_model_parameters(overrides, pattern):
@@ -230,3 +236,72 @@ def test_driver_settings_are_validated_and_recorded():
     qp = qpcom.solve(m, [qpcom.CoMTask([1.0, 1.0])], np.zeros(2), method="qp",
                      qp=qpcom.QPOptions(tolerance="high"))  # fmt: skip
     assert qp.settings["qp"]["tolerance"] == "high"
+
+
+@pytest.mark.parametrize(
+    ("options", "pattern"),
+    [
+        ({"rank_tol": 1.0}, r"rank_tol: expected a number in \(0, 1\), got 1.0"),
+        ({"rank_tol": 1e300}, r"rank_tol: expected a number in \(0, 1\)"),
+        ({"max_joint_step": "inf"}, r"max_joint_step: expected a number > 0 or inf, got 'inf'"),
+        ({"max_step": True}, r"max_step: expected a number, got True"),
+    ],
+)
+def test_bad_driver_settings(options, pattern):
+    """rank_tol >= 1 dropped every singular value (every pseudo-inverse method stalled at
+    q0); a string max_joint_step was read as a number where max_step refuses one."""
+    with pytest.raises(qpcom.InvalidInputError, match=pattern):
+        qpcom.solve(chain(), [qpcom.CoMTask([1.0, 1.0])], [0.0, 0.0], **options)
+
+
+@pytest.mark.parametrize(
+    ("make", "pattern"),
+    [
+        (
+            lambda: qpcom.CoMTask([1e200, 0.0]),
+            r"goal: expected values of magnitude at most 1e\+150",
+        ),
+        (lambda: qpcom.CoMTask([True, False]), r"goal: expected .* got booleans"),
+        (lambda: qpcom.CoMTask([1.0]), r"goal: expected 2 or 3 values, got 1"),
+        (lambda: qpcom.EffectorTask([0.0, -1e160]), r"target: expected values of magnitude"),
+        (lambda: qpcom.FrameTask("f", [1e155, 0.0, 0.0]), r"target: expected values of magnitude"),
+    ],
+)
+def test_bad_task_goals(make, pattern):
+    """A goal whose squared distance overflows stalled at the start with errors inf (and
+    numpy's overflow warnings); booleans were read as coordinates (1, 0)."""
+    with pytest.raises(qpcom.InvalidInputError, match=pattern):
+        make()
+
+
+def test_far_goals_of_a_trace_and_a_batch_are_refused_by_name():
+    """trace(radius=1e200) returned the start CoM repeated (the error clamp's square
+    overflowed to a zero step)."""
+    sc = qpcom.scenario("arm3")
+    with pytest.raises(qpcom.InvalidInputError, match=r"radius: expected values of magnitude"):
+        qpcom.trace(sc, goals=4, radius=1e200)
+    with pytest.raises(qpcom.InvalidInputError, match=r"goal_points: expected values of magnitude"):
+        qpcom.trace(sc, goal_points=[[1e300, 0.0]])
+    with pytest.raises(qpcom.InvalidInputError, match=r"goals: expected values of magnitude"):
+        qpcom.solve_batch(sc.model, [[1e300, 0.0]], sc.q0)
+
+
+def test_a_pose_target_last_row_within_the_rotation_tolerance_is_accepted():
+    """The rotation block had a 1e-9 tolerance but the last row had to be exactly 0 0 0 1:
+    a pose off by 1e-17 there (a product of poses) was refused. It is stored exact."""
+    pose = np.eye(4)
+    pose[3, 2] = 1e-17
+    t = qpcom.FrameTask("f", pose)
+    np.testing.assert_array_equal(t.target[3], [0.0, 0.0, 0.0, 1.0])
+    assert pose[3, 2] == 1e-17  # the caller's array untouched
+    pose[3, 2] = 1e-3
+    with pytest.raises(qpcom.InvalidInputError, match=r"target: expected a homogeneous pose"):
+        qpcom.FrameTask("f", pose)
+
+
+def test_trace_of_a_model_asks_for_a_scenario():
+    """A model passed to trace was pointed at the spatial tracer."""
+    with pytest.raises(
+        qpcom.InvalidInputError, match=r"scenario: expected a Scenario .* PlanarChain"
+    ):
+        qpcom.trace(qpcom.scenario("arm3").model)

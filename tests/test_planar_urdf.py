@@ -96,9 +96,8 @@ def test_names_and_bad_input(tmp_path):
     assert robot.model.existFrame(tip_frame(sc.model, -1))
     with pytest.raises(InvalidInputError, match="PlanarTree"):
         planar_urdf(robot)  # type: ignore[arg-type]
-    twins = qpcom.PlanarTree([-1, 0], [1, 1], [1, 1], [-1, -1], [1, 1], names=["a", "a"])
-    with pytest.raises(InvalidInputError, match="distinct"):
-        planar_urdf(twins)
+    with pytest.raises(InvalidInputError, match="distinct"):  # (the model refuses them)
+        qpcom.PlanarTree([-1, 0], [1, 1], [1, 1], [-1, -1], [1, 1], names=["a", "a"])
 
 
 def urdf_tasks(sc: qpcom.Scenario, goal: np.ndarray) -> list:

@@ -204,3 +204,18 @@ def test_the_stack_finish_keeps_the_joint_step_bound():
         assert r.newton_steps == k
         assert np.abs(model.check_posture(r.q) - x0).max() <= k * 1e-3 * (1 + 1e-12)
         assert max(r.level_errors[-1][:2]) <= 1e-9
+
+
+@pytest.mark.parametrize(
+    ("held", "pattern"),
+    [
+        (["universe"], r"held_frames: 'universe' is fixed to the world"),
+        (["left_sole_link", "left_sole_link"], r"held_frames: expected distinct frames"),
+    ],
+)
+def test_held_frames_that_hold_nothing_or_twice_are_refused(held, pattern):
+    """Holding the world frame held nothing, silently; a frame held twice made a
+    rank-deficient level."""
+    path = robot_data_dir() / "talos_data" / "robots" / "talos_reduced.urdf"
+    with pytest.raises(qpcom.InvalidInputError, match=pattern):
+        scenario_from_urdf(path, held)

@@ -51,7 +51,12 @@ from qpcom.result import SolveResult
 from qpcom.scenarios import Scenario
 from qpcom.settings import DriverSettings
 from qpcom.tasks import CoMTask, EffectorTask, PostureTask, Task
-from qpcom.validation import check_finite_vector, check_int, check_positive
+from qpcom.validation import (
+    as_float_array,
+    check_coordinates,
+    check_int,
+    check_positive,
+)
 
 __all__ = [
     "PROTOCOLS",
@@ -349,10 +354,10 @@ def radial_goals(
     else:
         c, rr = sample_centre(scenario, seed)
     if centre is not None:
-        c = check_finite_vector("centre", centre, 2)
+        c = check_coordinates("centre", centre, 2)
     if radius is None:
         radius = max(2.0 * rr, rr + 0.25 * float(scenario.model.reach))
-    radius = check_positive("radius", radius)
+    radius = float(check_coordinates("radius", [check_positive("radius", radius)], 1)[0])
     a = 2 * np.pi * (np.arange(k) + 0.5 + phase) / k
     return c + radius * np.column_stack((np.cos(a), np.sin(a)))
 
@@ -645,9 +650,10 @@ def _plan(
 ) -> list[tuple[np.ndarray, str]]:
     """Place the goals of a trace, each with its start (``"q0"``, ``"warm"``, ``"doubly-curved"``)."""
     if goal_points is not None:
-        G = np.asarray(goal_points, float)
+        G = as_float_array("goal_points", goal_points, "(K, 2) goals")
         if G.ndim != 2 or G.shape[1] != 2 or not np.all(np.isfinite(G)):
             raise InvalidInputError(f"goal_points: expected finite (K, 2), got shape {G.shape}")
+        check_coordinates("goal_points", G.ravel())
         start = "warm" if protocol == "continuation" else "q0"
         return [(g, start) for g in G]
     if protocol == "radial":
@@ -739,12 +745,21 @@ def trace(
         batched trace of something other than the start-posture goals of a single CoM
         task, or ``starts > 1`` with ``batched``.
     """
-    if not isinstance(getattr(scenario, "model", None), PlanarTree):
-        raise InvalidInputError(
-            "scenario: trace follows planar borders, got "
-            f"{type(getattr(scenario, 'model', scenario)).__name__} (a standing figure's "
-            "ground border: qpcom.region.spatial.trace_ground)"
-        )
+    model = getattr(scenario, "model", None)
+    if not isinstance(model, PlanarTree):
+        if model is None:  # not a scenario at all (a model, a task list, ...)
+            hint = (
+                "a Scenario (qpcom.scenario(name), or qpcom.scenarios.custom_scenario for "
+                "your own figure)"
+            )
+            got = type(scenario).__name__
+        else:
+            hint = (
+                "a planar figure's scenario (a standing figure's ground border: "
+                "qpcom.region.spatial.trace_ground)"
+            )
+            got = f"a scenario of a {type(model).__name__}"
+        raise InvalidInputError(f"scenario: expected {hint}, got {got}")
     if protocol not in PROTOCOLS:
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
     k = check_int("goals", goals, minimum=1)

@@ -54,7 +54,13 @@ from qpcom.region.metrics import SUCCESS_RTOL, hausdorff, limit_violation, point
 from qpcom.robot import RobotModel, load_pinocchio
 from qpcom.scenarios import Scenario
 from qpcom.tasks import CoMTask, FrameTask, Task, TaskGroup
-from qpcom.validation import as_float_array, check_finite_vector, check_int, check_positive
+from qpcom.validation import (
+    as_float_array,
+    check_coordinates,
+    check_finite_vector,
+    check_int,
+    check_positive,
+)
 
 __all__ = [
     "GROUND_PROTOCOLS",
@@ -155,6 +161,7 @@ def check_ground_goals(goals: Any) -> np.ndarray:
         raise InvalidInputError(f"goals: expected ground goals of shape (k, 2), got {G.shape}")
     if not np.all(np.isfinite(G)):
         raise InvalidInputError("goals: expected finite ground goals, got NaN or inf")
+    check_coordinates("goals", G.ravel())
     return G
 
 
@@ -200,7 +207,7 @@ def ground_goals(
     :func:`qpcom.region.border.radial_goals`).
     """
     k = check_int("K", k, minimum=1)
-    radius = check_positive("radius", radius)
+    radius = float(check_coordinates("radius", [check_positive("radius", radius)], 1)[0])
     model, _, com, _ = _standing(scenario)
     c0 = model.com(scenario.q0)[:2]
     a = 2 * np.pi * (np.arange(k) + 0.5 + float(phase)) / k

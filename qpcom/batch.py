@@ -55,7 +55,7 @@ from qpcom.methods.newton import (
     escape_saddle,
 )
 from qpcom.model import PlanarTree, check_model
-from qpcom.optimality import LIMIT_ATOL, projected_gradient_violation
+from qpcom.optimality import LIMIT_ATOL, STATIONARITY_ROUNDING, projected_gradient_violation
 from qpcom.problem import AT_LOWER, AT_UPPER, FROZEN
 from qpcom.result import SolveResult, Status
 from qpcom.settings import DriverSettings, check_option_names
@@ -848,7 +848,15 @@ class _Batch:
         at_lo, at_hi = q <= self.lo_a, q >= self.hi_a
         newton_ok = self.newton_ok
         # Converged goals: escape a maximum or saddle (goal by goal), else stop.
-        conv = _stationarity(g, at_lo, at_hi) <= s.tol if s.tol > 0 else np.zeros(rows.size, bool)
+        if s.tol > 0:
+            # (the driver's test: tol, or qpcom.optimality.stationarity_floor if larger)
+            stat = _stationarity(g, at_lo, at_hi)
+            floor = STATIONARITY_ROUNDING * np.sqrt(
+                (J * J).sum(axis=(1, 2)) * (e.real * e.real + e.imag * e.imag)
+            )
+            conv = stat <= np.maximum(s.tol, floor)
+        else:
+            conv = np.zeros(rows.size, bool)
         check = conv & (self.iterations[rows] < s.max_iters) if newton_ok else conv & False
         if check.any():
             ic = np.flatnonzero(check)

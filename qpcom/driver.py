@@ -1,8 +1,9 @@
 """The step driver shared by every method and every entry point, and :func:`solve`.
 
 One step, for every method alike: evaluate the task errors and Jacobians at ``θ``; stop
-if the stationarity (:mod:`qpcom.optimality`) of every task level is at most ``tol``;
-clamp each task error to norm ``max_step`` (the paper's small-movement hypothesis);
+if the stationarity (:mod:`qpcom.optimality`) of every task level is at most ``tol`` (or
+than the rounding it carries, :func:`~qpcom.optimality.stationarity_floor`, where that is
+larger: goals kilometres from a metre-sized figure); clamp each task error to norm ``max_step`` (the paper's small-movement hypothesis);
 build the :class:`~qpcom.problem.StepProblem`; let the method solve it; optionally
 safeguard it; commit ``θ + Δθ``, joints the method clamped put exactly on their limit.
 
@@ -54,7 +55,12 @@ from qpcom.methods.newton import (
 )
 from qpcom.methods.sqp import classify_stack, stack_finish_step, stack_stationarity
 from qpcom.model import KinematicModel, check_model
-from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, stationarity_levels
+from qpcom.optimality import (
+    LIMIT_ATOL,
+    gradient_stationarity,
+    stationarity_floor,
+    stationarity_levels,
+)
 from qpcom.problem import AT_LOWER, AT_UPPER, StepProblem, StepSolution
 from qpcom.result import SolveResult, Status
 from qpcom.robot import REANCHOR_ANGLE, RobotModel
@@ -387,23 +393,30 @@ def _drive(
         classified = None  # a stack's levels classified at q, for the test and the step
         if stacked:
             f_errors, f_jacobians = finish_terms(errors, jacobians, frames)
+        # The test's tolerance: tol, or the stationarity rounding leaves where that is
+        # larger (goals kilometres away from a metre-sized figure).
+        eff_tol = tol
         if tol > 0:
             if stacked:
+                eff_tol = max(tol, stationarity_floor(f_jacobians, f_errors))
                 classified = classify_stack(model, finish_levels, q, frames, f_errors,
-                                            f_jacobians, tol, LIMIT_ATOL, lower,
+                                            f_jacobians, eff_tol, LIMIT_ATOL, lower,
                                             upper)  # fmt: skip
                 stat = max(classified.stationarity)
             elif single:
                 stat = gradient_stationarity(grad, at_lo, at_hi)
-            else:  # (up to the first level above tol: the test needs no more)
+                if stat > tol:
+                    eff_tol = max(tol, stationarity_floor(jacobians, errors))
+            else:  # (up to the first level above the tolerance: the test needs no more)
+                eff_tol = max(tol, stationarity_floor(jacobians, errors))
                 stat = max(stationarity_levels(jacobians, errors, q, lower, upper,
-                                               stop_above=tol))  # fmt: skip
-        if tol > 0 and stat <= tol:
+                                               stop_above=eff_tol))  # fmt: skip
+        if tol > 0 and stat <= eff_tol:
             escaped = None
             if newton_ok and iterations < s.max_iters:
                 if stacked:
                     out = stack_finish_step(model, finish_levels, q, frames, f_errors,
-                                            f_jacobians, lower, upper, tol, escape=True,
+                                            f_jacobians, lower, upper, eff_tol, escape=True,
                                             classified=classified,
                                             max_joint_step=s.max_joint_step)  # fmt: skip
                     escaped = None if out is None else out[0]
@@ -443,7 +456,7 @@ def _drive(
             # The stack's finish (SQP on the manifold the higher levels hold), from the
             # first step on; where it finds no acceptable step, the method's own step.
             out = stack_finish_step(model, finish_levels, q, frames, f_errors, f_jacobians,
-                                    lower, upper, tol, classified=classified,
+                                    lower, upper, eff_tol, classified=classified,
                                     max_joint_step=s.max_joint_step)  # fmt: skip
             if out is not None:
                 accepted = out[0]

@@ -33,10 +33,32 @@ __all__ = [
     "held_multipliers",
     "stationarity_levels",
     "stationarity",
+    "STATIONARITY_ROUNDING",
+    "stationarity_floor",
 ]
 
 LIMIT_ATOL = 1e-12
 """A joint within this many radians of a limit counts as at that limit."""
+
+
+STATIONARITY_ROUNDING = 64 * np.finfo(float).eps
+"""Relative rounding of a stationarity: ``Jᵀe`` computed in floating point carries an
+error of a few ``ε |J| |e|`` (and ``e = x* - x`` one of ``ε |x*|``), so below
+:func:`stationarity_floor` a stationarity is rounding."""
+
+
+def stationarity_floor(jacobians: Sequence[np.ndarray], errors: Sequence[np.ndarray]) -> float:
+    """``STATIONARITY_ROUNDING · max_k |J_k|_F |e_k|``: the stationarity rounding leaves.
+
+    [task units²/rad]. About 1e-14 for unit-scale figures and goals, far below any
+    tolerance; it passes ``tol = 1e-10`` only for goals some 7 km from a 1 m figure,
+    whose steps are then already at the border (the driver counts a stationarity under
+    it as converged).
+    """
+    worst_product = 0.0
+    for J, e in zip(jacobians, errors):
+        worst_product = max(worst_product, float(np.vdot(J, J)) * float(e.dot(e)))
+    return STATIONARITY_ROUNDING * math.sqrt(worst_product)
 
 
 def limit_masks(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, atol: float = LIMIT_ATOL):

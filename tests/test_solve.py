@@ -8,6 +8,7 @@ from tolerances import EXACT_ATOL, HELD_RTOL, POSITION_ATOL, STATIONARITY
 
 import qpcom
 from qpcom.methods.cic import CIC_VARIANTS
+from qpcom.optimality import stationarity_floor
 from qpcom.scenarios import custom_scenario
 
 
@@ -193,3 +194,33 @@ def test_the_finish_keeps_the_joint_step_bound(scenario):
     assert max(moves) <= bound * (1 + EXACT_ATOL)
     assert runs[-1].newton_steps > 0
     assert qpcom.solve(sc.model, tasks, sc.q0, max_joint_step=bound).converged
+
+
+def _at_the_floor(model, task, result) -> bool:
+    """Whether the stationarity is at most the rounding floor of the result's posture."""
+    fr = model.frames(result.q)
+    e, J = task.evaluate(model, fr)
+    return max(result.stationarity) <= stationarity_floor([J], [e])
+
+
+@pytest.mark.parametrize("distance", [1e6, 1e10])
+def test_far_goals_converge_at_the_rounding_of_their_stationarity(distance):
+    """A goal kilometres away: the steps reach the border, but ``|Jᵀe|`` carries a
+    rounding of ``ε |J| |e|`` above ``tol``, and the solve ran to ``max_iters``; the
+    test now counts that rounding floor (the batched mode too)."""
+    sc = qpcom.scenario("arm20")
+    goal = np.array([1.0, 0.3]) * distance
+    far = qpcom.solve(sc.model, sc.with_com_goal(goal), sc.q0)
+    assert far.converged and far.iterations < 50
+    assert _at_the_floor(sc.model, qpcom.CoMTask(goal), far)
+    batch = qpcom.solve_batch(sc.model, [goal], sc.q0)
+    assert batch.status[0] == "converged"
+    np.testing.assert_allclose(batch.q[0], far.q, rtol=0, atol=POSITION_ATOL)
+
+
+def test_a_far_goal_on_a_stack_converges():
+    """The same on arm20 with its end held (the stack's finish)."""
+    sc = qpcom.scenario("arm20-fixed-end")
+    far = qpcom.solve(sc.model, sc.with_com_goal(np.array([0.3, 1.0]) * 1e7), sc.q0)
+    assert far.converged and far.iterations < 100
+    assert max(far.level_errors[-1][:-1]) <= HELD_RTOL * sc.model.reach

@@ -102,7 +102,8 @@ with numerical trouble; the interior point method solves it)."""
 RANK_RTOL = 1e-10
 """Singular values of ``J_h`` below this × the largest count as zero (its null space)."""
 REFERENCE_FTOL = 1e-15
-"""SLSQP's ``ftol`` in the reference (its objective ``½|c − g|²`` [m²])."""
+"""SLSQP's ``ftol`` in the reference (absolute, on its objective ``½|c − g|² / s``,
+``s = max(1 m, |c − g|`` at the start): [m²] up to 1 m, [m] beyond)."""
 REFERENCE_MAXITER = 500
 """SLSQP's iteration budget per start of the reference."""
 REFERENCE_FEASIBLE_ATOL = 1e-9
@@ -563,7 +564,13 @@ class GroundReference:
 def _reference_one(
     kin: HeldKinematics, goal: np.ndarray, x0: np.ndarray, bounds: list
 ) -> tuple[np.ndarray, float, float, np.ndarray]:
-    """SLSQP from ``x0``: (configuration, ``|c − g|``, held error, ``x``) of one start."""
+    """SLSQP from ``x0``: (configuration, ``|c − g|``, held error, ``x``) of one start.
+
+    The objective is ``½|c − g|² / s`` with ``s = max(1 m, |c(x0) − g|)``: SLSQP's ``ftol``
+    is absolute on the objective, and a goal ``R`` metres away changes ``½|c − g|²`` by
+    ``R`` per metre of CoM motion; scaled, the tolerance stays one on the CoM's position
+    (at 1e6 m unscaled, SLSQP stopped 0.8 m short of the border point).
+    """
     memo: dict[bytes, tuple] = {}
 
     def at(x: np.ndarray) -> tuple:
@@ -575,10 +582,12 @@ def _reference_one(
             memo[key] = (c, Jc @ T, h, Jh @ T)
         return memo[key]
 
+    inv = 1.0 / max(1.0, float(np.linalg.norm(at(x0)[0] - goal)))
+
     def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
         c, Jc, _, _ = at(x)
         r = c - goal
-        return 0.5 * float(r @ r), Jc.T @ r
+        return 0.5 * inv * float(r @ r), Jc.T @ (inv * r)
 
     def cons(x: np.ndarray) -> np.ndarray:
         return at(x)[2]

@@ -21,6 +21,7 @@ import os
 import socket
 import sys
 import tempfile
+import warnings
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ import numpy as np
 
 from qpcom.driver import METHODS, solve
 from qpcom.errors import InvalidInputError, OptionalDependencyError, QpcomError, UnknownNameError
-from qpcom.harness.compare import DEFAULT_GOALS, compare
+from qpcom.harness.compare import DEFAULT_GOALS, compare, scenario_kind
 from qpcom.harness.records import load_comparison
 from qpcom.harness.spatial import (
     ROW_COLUMNS,
@@ -83,27 +84,47 @@ EXIT_INTERRUPTED = 130
 REFERENCE_OPTIONS: dict = {}
 """Extra keywords of :func:`qpcom.region.reference.reference_region` for ``qpcom compare``."""
 
-_FLAGS = {
-    "scenario": "--scenario",
-    "method": "--method",
-    "backend": "--backend",
-    "protocol": "--protocol",
-    "finish": "--finish",
-    "goals": "--goals",
-    "seed": "--seed",
-    "starts": "--starts",
-    "resolution": "--resolution",
-    "port": "--port",
-    "address": "--address",
-    "out": "--out",
+_COMMON_FLAGS = {"scenario": "--scenario", "method": "--method", "backend": "--backend"}
+_FLAGS: dict[str, dict[str, str]] = {
+    "compare": {
+        **_COMMON_FLAGS,
+        "protocol": "--protocol",
+        "finish": "--finish",
+        "goals": "--goals",
+        "radius": "--radius",
+        "inside": "--inside",
+        "seed": "--seed",
+        "starts": "--starts",
+        "resolution": "--resolution",
+        "cache_dir": "--cache",
+        "jobs": "--jobs",
+        "out": "--out",
+    },
+    "figures": {"out": "--out", "out_dir": "--out", "cache_dir": "--cache"},
+    "interactive": {
+        **_COMMON_FLAGS,
+        "sc": "--scenario",
+        "gui": "--gui",
+        "steps_per_frame": "--steps-per-frame",
+        "out_dir": "--out-dir",
+        "port": "--port",
+        "address": "--address",
+    },
+    "solve": {**_COMMON_FLAGS, "goal": "--goal", "max_iters": "--max-iters"},
 }
+"""Per subcommand: the name a library error gives a parameter -> the subcommand's flag.
+
+Only flags the subcommand has: an error about anything else (``figures``: a field of the
+saved compare.json, whose message names the file and the field) is printed as it is.
+"""
 
 
-def _flag_message(e: QpcomError) -> tuple[str, str] | None:
-    """Return the command-line flag a qpcom error is about and its message without the name.
+def _flag_message(e: QpcomError, command: str | None) -> tuple[str, str] | None:
+    """Return the flag of subcommand ``command`` a qpcom error is about and its message.
 
-    ``InvalidInputError("resolution: expected ...")`` gives ``("--resolution", "expected
-    ...")``; None when the error names no flag of :data:`_FLAGS`.
+    ``InvalidInputError("resolution: expected ...")`` in ``compare`` gives
+    ``("--resolution", "expected ...")``; None when the error names no flag of the
+    subcommand (:data:`_FLAGS`).
     """
     if isinstance(e, UnknownNameError):
         what, text = e.kind, str(e)
@@ -112,8 +133,18 @@ def _flag_message(e: QpcomError) -> tuple[str, str] | None:
         if not sep:
             return None
         text = rest.strip()
-    flag = _FLAGS.get(what.strip().split(" ")[0]) if what.strip() else None
+    flags = _FLAGS.get(command or "", {})
+    flag = flags.get(what.strip().split(" ")[0]) if what.strip() else None
     return None if flag is None else (flag, text)
+
+
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    """Format a warning as the command line prints it: ``qpcom: warning: ...``, one line.
+
+    Replaces :func:`warnings.formatwarning` while :func:`main` runs (no source file, line
+    or code: the user ran a command, not the library).
+    """
+    return f"qpcom: warning: {' '.join(str(message).split())}\n"
 
 
 def _probe_writable(parser: argparse.ArgumentParser, flag: str, path: str | os.PathLike) -> None:
@@ -214,17 +245,17 @@ def _register_compare(sub) -> None:
     p.add_argument(
         "--radius",
         type=float,
-        default=1.0,
+        default=None,
         metavar="M",
-        help="standing figures: radius of the ground goal circle around the start CoM "
+        help="standing figures only: radius of the ground goal circle around the start CoM "
         "(default 1 m: outside the region)",
     )
     p.add_argument(
         "--inside",
         type=int,
-        default=0,
+        default=None,
         metavar="K",
-        help="standing figures: also K goals 5 cm around the start CoM (reachable; default 0)",
+        help="standing figures only: also K goals 5 cm around the start CoM (reachable; default 0)",
     )
     p.add_argument(
         "--out",
@@ -245,8 +276,10 @@ def _register_compare(sub) -> None:
         "--table",
         default=None,
         choices=tuple(_CSV_TABLES),
-        help="the table --format csv prints (default: outlines when the run traced border "
-        "outlines, else effector, else paths); --out writes them all",
+        help="the table --format csv prints, one the run's scenarios have: outlines and "
+        "points (border scenarios), effector (two-link), paths (chain16); default outlines "
+        "when the run traced border outlines, else effector, else paths. Standing figures "
+        "have one table, their ground-border rows, and take no --table; --out writes them all",
     )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
     p.add_argument(
@@ -263,21 +296,28 @@ def _register_compare(sub) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="reference raster pixels along its longer side (default the reference's)",
+        help="planar scenarios only: reference raster pixels along its longer side (default "
+        "the reference's)",
     )
     p.add_argument(
         "--cache",
         default=None,
         metavar="DIR",
-        help="reference cache directory (default the reference module's)",
+        help="planar scenarios only: reference cache directory (default the reference module's)",
     )
-    p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
+    p.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="do not draw the figures (standing figures' rows come without figures: "
+        "examples/standing_region.py draws them)",
+    )
     p.add_argument(
         "--jobs",
         type=int,
         default=None,
         metavar="N",
-        help="processes building reference regions not in the cache (default one per core)",
+        help="planar scenarios only: processes building reference regions not in the cache "
+        "(default one per core)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_run_compare, parser=p)
@@ -301,6 +341,7 @@ def _run_compare(args: argparse.Namespace) -> int:
             "argument --scenario: planar and standing scenarios print different tables; "
             f"run them separately for --format {args.format}"
         )
+    _check_scenario_options(args, planar, standing)
     code = EXIT_OK
     if standing:
         code = _run_compare_spatial(args, standing)
@@ -323,7 +364,7 @@ def _run_compare(args: argparse.Namespace) -> int:
             starts=args.starts,
         )
     except (UnknownNameError, InvalidInputError) as e:
-        named = _flag_message(e)
+        named = _flag_message(e, "compare")
         if named is None:
             raise
         parser.error(f"argument {named[0]}: {named[1]}")  # exits 2
@@ -357,6 +398,68 @@ def _run_compare(args: argparse.Namespace) -> int:
     return code
 
 
+_TABLE_KINDS = {"outlines": "border", "points": "border", "effector": "effector", "paths": "path"}
+"""``--table`` name -> the kind of scenario whose records fill it."""
+
+
+def _check_scenario_options(
+    args: argparse.Namespace, planar: list[str] | None, standing: list[str]
+) -> None:
+    """Exit 2 naming the flag when a compare option has no effect on the scenarios run.
+
+    The reference raster (``--resolution``, ``--cache``, ``--jobs``) is built for planar
+    scenarios only: a standing figure's points are measured against a per-goal optimiser
+    (:mod:`qpcom.harness.spatial`), so with standing figures alone these flags would be
+    ignored. ``--radius`` and ``--inside`` place standing figures' ground goals only.
+    ``--table`` picks the ``--format csv`` table: a table the run's scenarios have.
+    """
+    parser: argparse.ArgumentParser = args.parser
+    standing_names = ", ".join(STANDING_SCENARIOS)
+    if planar == []:  # standing figures only (None: every planar scenario)
+        given = [
+            flag
+            for flag, value in (
+                ("--resolution", args.resolution),
+                ("--cache", args.cache),
+                ("--jobs", args.jobs),
+            )
+            if value is not None
+        ]
+        if given:
+            parser.error(
+                f"argument {given[0]}: sets the reference regions of planar scenarios; "
+                f"standing figures ({', '.join(standing)}) are measured against an "
+                "optimiser per goal and have none"
+            )
+    if not standing:
+        for flag, value in (("--radius", args.radius), ("--inside", args.inside)):
+            if value is not None:
+                parser.error(
+                    f"argument {flag}: places the ground goals of standing figures "
+                    f"({standing_names}); no --scenario names one"
+                )
+    if args.table is None:
+        return
+    if args.format != "csv":
+        parser.error(
+            f"argument --table: picks the table of --format csv, got --format {args.format} "
+            "(md and json hold every table; --out writes them all)"
+        )
+    if standing:
+        parser.error(
+            f"argument --table: standing figures ({', '.join(standing)}) print one table, "
+            f"their ground-border rows; --table {args.table} is a table of planar scenarios"
+        )
+    if planar is not None:
+        kinds = {scenario_kind(scenario(name)) for name in planar}
+        if _TABLE_KINDS[args.table] not in kinds:
+            have = [t for t, k in _TABLE_KINDS.items() if k in kinds]
+            parser.error(
+                f"argument --table: the scenarios run ({', '.join(planar)}) have no "
+                f"{args.table} table; expected one of: {', '.join(have)}"
+            )
+
+
 def _partition(names: list[str] | None) -> tuple[list[str] | None, list[str]]:
     """Split scenario names into planar ones (``None``: compare's default) and standing ones.
 
@@ -383,10 +486,12 @@ def _run_compare_spatial(args: argparse.Namespace, names: list[str]) -> int:
     finishes = _split(args.finish)
     if finishes is not None and (len(finishes) != 1 or finishes[0] not in ("raw", "newton")):
         parser.error(f"argument --finish: standing figures take one of raw, newton, got {finishes}")
-    if args.inside < 0:
-        parser.error(f"argument --inside: expected an integer >= 0, got {args.inside}")
-    if not args.radius > 0:
-        parser.error(f"argument --radius: expected a positive length, got {args.radius}")
+    inside = 0 if args.inside is None else args.inside
+    radius = 1.0 if args.radius is None else args.radius
+    if inside < 0:
+        parser.error(f"argument --inside: expected an integer >= 0, got {inside}")
+    if not radius > 0:
+        parser.error(f"argument --radius: expected a positive length, got {radius}")
     options: dict[str, Any] = (
         {} if finishes is None else {"finish": None if finishes[0] == "raw" else "newton"}
     )
@@ -401,8 +506,8 @@ def _run_compare_spatial(args: argparse.Namespace, names: list[str]) -> int:
             names,
             runs,
             goals=args.goals,
-            radius=args.radius,
-            inside=args.inside,
+            radius=radius,
+            inside=inside,
             protocol=protocols[0],
             starts=GROUND_STARTS if args.starts is None else args.starts,
             seed=args.seed,
@@ -410,7 +515,7 @@ def _run_compare_spatial(args: argparse.Namespace, names: list[str]) -> int:
             **options,
         )
     except (UnknownNameError, InvalidInputError) as e:
-        named = _flag_message(e)
+        named = _flag_message(e, "compare")
         if named is None:
             raise
         parser.error(f"argument {named[0]}: {named[1]}")
@@ -479,6 +584,13 @@ def _run_figures(args: argparse.Namespace) -> int:
     written = save_figures(cmp, out)
     for note in cmp.notes:
         print(f"note: {note}", file=sys.stderr)
+    if not written:
+        print(
+            f"qpcom: source: {str(src)!r}: nothing to draw (its points, effector and paths "
+            "records are empty)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     for path in written:
         print(path)
     return EXIT_OK
@@ -714,8 +826,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``qpcom`` with ``argv`` (default ``sys.argv[1:]``); the exit code."""
     parser = build_parser()
+    command: str | None = None
+    saved_format = warnings.formatwarning
+    warnings.formatwarning = _one_line_warning  # restored below: library users keep theirs
     try:
         args = parser.parse_args(argv)
+        command = getattr(args, "command", None)
         if not getattr(args, "func", None):
             parser.print_help(sys.stderr)
             return EXIT_USAGE
@@ -724,10 +840,12 @@ def main(argv: list[str] | None = None) -> int:
         print("qpcom: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except QpcomError as e:
-        named = _flag_message(e)
+        named = _flag_message(e, command)
         text = str(e) if named is None else f"argument {named[0]}: {named[1]}"
         print(f"qpcom: {text}", file=sys.stderr)
         return EXIT_MISSING_SOLVER if isinstance(e, OptionalDependencyError) else EXIT_USAGE
+    finally:
+        warnings.formatwarning = saved_format
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -14,13 +14,16 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import pytest
 from tolerances import POSITION_ATOL, REFERENCE_TEST_OPTIONS, REFERENCE_TEST_RESOLUTION
 
 from qpcom import cli
 from qpcom.cli import EXIT_CHECK_FAILED, EXIT_INTERRUPTED, EXIT_MISSING_SOLVER, EXIT_USAGE, main
+from qpcom.errors import InvalidInputError, QpcomWarning, UnknownNameError
 from qpcom.harness import tables
+from qpcom.harness.compare import compare
 from qpcom.methods.qp.backends import DEFAULT_BACKEND
 
 HIGHS_MISSING = importlib.util.find_spec("highspy") is None
@@ -281,3 +284,256 @@ def test_standing_scenarios_without_the_robots_extra(monkeypatch, capsys):
     assert "arm20" in out and "talos-standing" in out and "qpcom[robots]" in out
     assert main(["compare", "--scenario", "talos-standing", "--goals", "4"]) == 3
     assert "qpcom[robots]" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- adversarial probe
+PINOCCHIO_MISSING = importlib.util.find_spec("pinocchio") is None
+
+
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory):
+    """A small saved arm3 run (compare.json as a dict) and its reference cache."""
+    cache = tmp_path_factory.mktemp("cli-cache")
+    out = tmp_path_factory.mktemp("cli-run")
+    cmp = compare(
+        ["arm3"],
+        methods=["naive"],
+        goals=3,
+        finishes=["raw"],
+        cache_dir=cache,
+        resolution=REFERENCE_TEST_RESOLUTION,
+        reference_options=REFERENCE_TEST_OPTIONS,
+    )
+    tables.write_tables(cmp, out)
+    return json.loads((out / "compare.json").read_text(encoding="utf-8")), cache
+
+
+def _set(doc, path, value):
+    """``doc`` with the field at ``path`` (keys and indices) set to ``value``."""
+    doc = json.loads(json.dumps(doc))
+    *inner, last = path
+    target = doc
+    for key in inner:
+        target = target[key]
+    target[last] = value
+    return doc
+
+
+def _nested(depth):
+    """``[[[...[0.0]...]]]``, ``depth`` lists deep (within the JSON decoder's limit)."""
+    value: list = [0.0]
+    for _ in range(depth):
+        value = [value]
+    return value
+
+
+def _without_goal(doc):
+    doc = json.loads(json.dumps(doc))
+    del doc["points"][0]["goal"]
+    return doc
+
+
+_BAD_DOCUMENTS = {
+    "binary": (b"\xb3\x00\xff\xfe" * 50, "utf-8"),
+    "a list": (b"[1, 2]", "compare.json object"),
+    "a string": (b'"x"', "compare.json object"),
+    "another object": (b'{"a": 1}', "compare.json object"),
+    "settings null": (lambda d: _set(d, ["settings"], None), "field settings:"),
+    "references a list": (lambda d: _set(d, ["references"], []), "field references:"),
+    "points a string": (lambda d: _set(d, ["points"], "zzz"), "field points:"),
+    "q a string": (lambda d: _set(d, ["points", 0, "q"], "abc"), "field points[0].q:"),
+    "q too short": (lambda d: _set(d, ["points", 0, "q"], [0.1]), "3 joint angles"),
+    "goal of 3": (lambda d: _set(d, ["points", 0, "goal"], [1, 2, 3]), "points[0].goal"),
+    "no goal": (_without_goal, "'goal'"),
+    "steps a string": (lambda d: _set(d, ["points", 0, "steps"], "9"), "points[0].steps"),
+    "unknown scenario": (
+        lambda d: _set(d, ["points", 0, "scenario"], "nope"),
+        "field points[0].scenario",
+    ),
+    "standing scenario": (
+        lambda d: _set(d, ["settings", "scenarios"], ["talos-standing"]),
+        "field settings.scenarios[0]",
+    ),
+    "bad saved resolution": (
+        lambda d: _set(d, ["references", "arm3", "settings", "resolution"], "abc"),
+        "field references.arm3.settings: resolution",
+    ),
+    "goals a string": (lambda d: _set(d, ["settings", "goals"], "many"), "settings.goals"),
+    "q nested deep": (lambda d: _set(d, ["points", 0, "q"], _nested(900)), "points[0].q"),
+}
+
+
+@pytest.mark.parametrize("case", list(_BAD_DOCUMENTS))
+def test_figures_on_a_malformed_compare_json_is_one_line_naming_file_and_field(
+    case, saved_run, tmp_path, capsys
+):
+    """Item 1: a malformed compare.json is refused in one line (file and field), exit 2."""
+    doc, cache = saved_run
+    content, expected = _BAD_DOCUMENTS[case]
+    if callable(content):
+        content = json.dumps(content(doc)).encode()
+    path = tmp_path / "bad.json"
+    path.write_bytes(content)
+    code = main(["figures", str(path), "--out", str(tmp_path), "--cache", str(cache)])
+    err = capsys.readouterr().err
+    assert code == EXIT_USAGE, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("qpcom: "), err
+    assert str(path) in err and expected in err, err
+    assert "argument --" not in err  # no flag figures does not have (--scenario, --resolution)
+
+
+def test_figures_on_a_document_with_nothing_to_draw_says_so(saved_run, tmp_path, capsys):
+    doc, cache = saved_run
+    empty = {**doc, "points": [], "outlines": [], "effector": [], "paths": []}
+    path = tmp_path / "empty.json"
+    path.write_text(json.dumps(empty), encoding="utf-8")
+    assert main(["figures", str(path), "--out", str(tmp_path), "--cache", str(cache)]) == 2
+    err = capsys.readouterr().err
+    assert "nothing to draw" in err and str(path) in err, err
+
+
+def test_figures_still_draws_a_well_formed_compare_json(saved_run, tmp_path, capsys):
+    doc, cache = saved_run
+    path = tmp_path / "compare.json"
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    assert main(["figures", str(tmp_path), "--cache", str(cache)]) == 0
+    assert "outline_arm3_radial.png" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["solve", "--max-iters", "0"], "--max-iters"),
+        (["solve", "--goal", "nan", "nan"], "--goal"),
+        (["interactive", "--gui", "tk", "--steps-per-frame", "0"], "--steps-per-frame"),
+        pytest.param(
+            ["interactive", "--gui", "tk", "--scenario", "talos-standing"],
+            "--scenario",
+            marks=pytest.mark.skipif(PINOCCHIO_MISSING, reason="needs the robots extra"),
+        ),
+    ],
+)
+def test_errors_name_the_subcommands_flag(argv, flag, capsys):
+    """Item 2: ``--max-iters``, not ``max_iters``; ``--scenario``, not ``sc``."""
+    assert main(argv) == EXIT_USAGE
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"qpcom: argument {flag}: "), err
+
+
+def test_flag_map_holds_only_each_subcommands_own_flags():
+    sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
+    for command, flags in cli._FLAGS.items():
+        options = {s for a in sub.choices[command]._actions for s in a.option_strings}
+        assert set(flags.values()) <= options, command
+    resolution = InvalidInputError("resolution: expected an integer >= 16, got 5")
+    assert cli._flag_message(resolution, "compare") == ("--resolution", resolution.args[0][12:])
+    assert cli._flag_message(resolution, "figures") is None
+    unknown = UnknownNameError("scenario", "nope", ["arm3"])
+    assert cli._flag_message(unknown, "figures") is None
+    assert cli._flag_message(unknown, "solve") == ("--scenario", str(unknown))
+
+
+def test_cli_warnings_are_one_line(tmp_path):
+    """Item 3: a CacheWarning (the cache is a regular file) prints as ``qpcom: warning:``."""
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code = (
+        "import sys; from qpcom import cli; "
+        f"cli.REFERENCE_OPTIONS.update({REFERENCE_TEST_OPTIONS!r}); "
+        "sys.exit(cli.main(sys.argv[1:]))"
+    )
+    argv = ["compare", "--quiet", "--scenario", "arm3", "--method", "naive", "--goals", "3"]
+    argv += ["--finish", "raw", "--resolution", str(REFERENCE_TEST_RESOLUTION)]
+    argv += ["--cache", str(blocker)]
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *argv],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, OPENBLAS_NUM_THREADS="1"),
+        timeout=300,
+    )
+    lines = proc.stderr.strip().splitlines()
+    assert any(s.startswith("qpcom: warning: ") and "cache" in s for s in lines), proc.stderr
+    assert all(s.startswith("qpcom") for s in lines), proc.stderr  # no source line
+    assert "CacheWarning" not in proc.stderr and ".py:" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("fails", [False, True])
+def test_cli_warning_format_is_the_clis_only_while_it_runs(fails, monkeypatch, capsys):
+    seen = []
+    before = warnings.formatwarning
+
+    def run(args):
+        seen.append(warnings.formatwarning("two\nlines", QpcomWarning, "x.py", 7, "code"))
+        if fails:
+            raise InvalidInputError("x: expected y, got z")
+        return 0
+
+    monkeypatch.setattr(cli, "_run_scenarios", run)
+    assert main(["scenarios"]) == (EXIT_USAGE if fails else 0)
+    assert seen == ["qpcom: warning: two lines\n"]
+    assert warnings.formatwarning is before  # library users keep theirs
+    assert "x.py" in warnings.formatwarning("m", QpcomWarning, "x.py", 7, "code")
+
+
+@pytest.mark.parametrize(
+    ("name", "table"),
+    [
+        ("arm3", "effector"),
+        ("arm3", "paths"),
+        ("two-link", "outlines"),
+        ("two-link", "points"),
+        ("two-link", "paths"),
+        ("chain16", "outlines"),
+        ("chain16", "effector"),
+        ("talos-standing", "effector"),
+        ("talos-standing", "outlines"),
+    ],
+)
+def test_csv_table_the_scenario_does_not_have_is_refused(name, table, monkeypatch, capsys):
+    """Item 4: ``--table`` must name a table the run has, before anything runs."""
+    monkeypatch.setattr(cli, "compare", _unreachable)
+    monkeypatch.setattr(cli, "compare_spatial", _unreachable)
+    argv = ["compare", "--quiet", "--format", "csv", "--scenario", name, "--table", table]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == EXIT_USAGE
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "argument --table" in last and table in last and name in last, last
+
+
+def test_table_without_csv_is_refused(monkeypatch, capsys):
+    monkeypatch.setattr(cli, "compare", _unreachable)
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", "--quiet", "--scenario", "chain16", "--table", "paths"])
+    assert exc.value.code == EXIT_USAGE
+    assert "argument --table" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "extra", [["--resolution", "0"], ["--cache", "/nonexistent/x/y"], ["--jobs", "2"]]
+)
+def test_reference_options_are_refused_for_standing_figures_alone(extra, monkeypatch, capsys):
+    """Item 4: the reference raster's options do nothing for standing figures."""
+    monkeypatch.setattr(cli, "compare_spatial", _unreachable)
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", "--quiet", "--scenario", "talos-standing", *extra])
+    assert exc.value.code == EXIT_USAGE
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"argument {extra[0]}" in last and "planar" in last, last
+
+
+def test_reference_options_apply_when_a_planar_scenario_runs_too(monkeypatch):
+    monkeypatch.setattr(cli, "compare_spatial", _interrupt)  # the checks passed
+    argv = ["compare", "--quiet", "--scenario", "arm3,talos-standing", "--resolution", "24"]
+    assert main(argv) == EXIT_INTERRUPTED
+
+
+@pytest.mark.parametrize("extra", [["--radius", "2"], ["--inside", "1"]])
+def test_ground_goal_options_are_refused_without_a_standing_figure(extra, monkeypatch, capsys):
+    monkeypatch.setattr(cli, "compare", _unreachable)
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", "--quiet", "--scenario", "arm3", *extra])
+    assert exc.value.code == EXIT_USAGE
+    assert f"argument {extra[0]}" in capsys.readouterr().err

@@ -66,6 +66,7 @@ from qpcom.validation import check_int
 
 __all__ = [
     "compare",
+    "scenario_kind",
     "Progress",
     "DEFAULT_GOALS",
     "DEFAULT_SCENARIOS",
@@ -150,7 +151,12 @@ def _runs(methods: Sequence[str], backends: Sequence[str]) -> list[tuple[str, st
     return runs
 
 
-def _scenario_kind(sc: Scenario) -> str:
+def scenario_kind(sc: Scenario) -> str:
+    """Return which records a planar scenario fills: ``"effector"``, ``"path"`` or ``"border"``.
+
+    ``"effector"`` with no CoM level (two-link), ``"path"`` with goals of its own (chain16),
+    ``"border"`` otherwise (the border outlines and points).
+    """
     if sc.com_level < 0:
         return "effector"
     return "path" if len(sc.goals) else "border"
@@ -490,7 +496,7 @@ def compare(
     opts = dict(solve_options or {})
     driver = {k: v for k, v in DriverSettings().as_dict().items() if k != "finish"} | opts
 
-    kinds = [_scenario_kind(sc) for sc in scs]
+    kinds = [scenario_kind(sc) for sc in scs]
     total = sum(len(runs) * len(fins) * (len(protos) if k == "border" else 1) for k in kinds)
     cmp = Comparison(
         settings={

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
@@ -23,7 +23,7 @@ from qpcom.region.border import BorderPoint, limit_state_label
 from qpcom.region.metrics import LABELS, PointMeasures, directed_hausdorff, hausdorff
 from qpcom.region.raster import ReferenceRegion
 from qpcom.region.reference import load_cached
-from qpcom.scenarios import Scenario, scenario
+from qpcom.scenarios import PLANAR_SCENARIOS, STANDING_SCENARIOS, Scenario, scenario
 
 __all__ = [
     "PointRecord",
@@ -575,6 +575,189 @@ class Comparison:
         )
 
 
+# --------------------------------------------------------------------------- compare.json
+_RECORD_LISTS: dict[str, type[_Record]] = {
+    "points": PointRecord,
+    "outlines": OutlineSummary,
+    "effector": EffectorRecord,
+    "paths": PathRecord,
+    "figure_points": PointRecord,
+}
+"""The record lists of ``compare.json`` (:meth:`Comparison.as_dict`) and their records."""
+_OBJECTS = ("environment", "settings", "references", "claims")
+"""The fields of ``compare.json`` that are JSON objects."""
+_REFERENCE_SETTINGS = ("resolution", "samples", "seed", "check_goals")
+"""The keywords of :func:`qpcom.region.reference.load_cached` a saved reference names."""
+_POSTURES = ("q", "reference_q")
+"""Array fields holding a posture (one angle per joint of the record's scenario)."""
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _numbers(v: Any, depth: int = 2) -> bool:
+    """Say whether ``v`` is a number, ``null`` (a saved NaN) or lists of them, ``depth`` deep.
+
+    The saved arrays are at most 2-D (a CoM path); the bound also keeps a maliciously
+    nested list from exhausting the stack.
+    """
+    if isinstance(v, list):
+        return depth > 0 and all(_numbers(x, depth - 1) for x in v)
+    return v is None or _is_number(v)
+
+
+_FIELD_TYPES: dict[str, tuple[str, Callable[[Any], bool]]] = {
+    "str": ("a string", lambda v: isinstance(v, str)),
+    "str | None": ("a string or null", lambda v: v is None or isinstance(v, str)),
+    "int": ("an integer", _is_int),
+    "int | None": ("an integer or null", lambda v: v is None or _is_int(v)),
+    "float": ("a number or null", lambda v: v is None or _is_number(v)),
+    "float | None": ("a number or null", lambda v: v is None or _is_number(v)),
+    "bool": ("true or false", lambda v: isinstance(v, bool)),
+    "dict": ("an object", lambda v: isinstance(v, dict)),
+    "list": ("a list of numbers", lambda v: isinstance(v, list) and _numbers(v)),
+}
+"""A record field's annotation -> (what its saved value must be, the test of it)."""
+
+
+def _got(value: Any) -> str:
+    """Describe a JSON value in a message: an object by its keys, anything else as JSON."""
+    if isinstance(value, dict):
+        keys = sorted(value)
+        return f"an object with keys {keys[:8]}" + (" ..." if len(keys) > 8 else "")
+    try:
+        text = json.dumps(value)
+    except (RecursionError, ValueError):  # nested too deep to print
+        return f"a {type(value).__name__} nested too deep"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _bad_field(path: Path, where: str, expected: str, value: Any) -> InvalidInputError:
+    """Return the error of a ``compare.json`` whose field ``where`` ("": the whole) is wrong."""
+    at = repr(str(path)) + (f", field {where}" if where else "")
+    return InvalidInputError(f"source: {at}: expected {expected}, got {_got(value)}")
+
+
+def _check_array(path: Path, where: str, name: str, value: Any) -> None:
+    """Check a saved array: the passes (ints), a posture, a CoM path (k, 2) or a point (2,)."""
+    if name == "passes":
+        if not (isinstance(value, list) and all(_is_int(x) for x in value)):
+            raise _bad_field(path, where, "a list of integers", value)
+        return
+    if name == "path" and value is None:
+        return  # a run that recorded no path: the figures leave it out
+    if name == "path":
+        expected = "a list of [x, y] points"
+    elif name in _POSTURES:
+        expected = "a list of joint angles"
+    else:
+        expected = "a point [x, y]"
+    if not (isinstance(value, list) and _numbers(value)):
+        raise _bad_field(path, where, expected, value)
+    try:
+        a = np.array(value, dtype=float)
+    except ValueError:  # a ragged list
+        raise _bad_field(path, where, expected, value) from None
+    if name == "path":
+        ok = a.size == 0 or (a.ndim == 2 and a.shape[1] == 2)
+    else:
+        ok = a.ndim == 1 if name in _POSTURES else a.shape == (2,)
+    if not ok:
+        raise _bad_field(path, where, expected, value)
+
+
+def _check_record(path: Path, where: str, cls: type[_Record], rec: Any) -> None:
+    """Check one saved record: an object with every required field, each of its type."""
+    if not isinstance(rec, dict):
+        raise _bad_field(path, where, f"an object (a saved {cls.__name__})", rec)
+    for f in fields(cls):
+        if not f.init or f.name in cls._UNSAVED:
+            continue
+        if f.name not in rec:
+            if f.default is MISSING and f.default_factory is MISSING:
+                raise _bad_field(
+                    path, where, f"a saved {cls.__name__} with the field {f.name!r}", rec
+                )
+            continue
+        value = rec[f.name]
+        if f.type == "np.ndarray":
+            _check_array(path, f"{where}.{f.name}", f.name, value)
+        elif isinstance(f.type, str) and f.type in _FIELD_TYPES:
+            expected, test = _FIELD_TYPES[f.type]
+            if not test(value):
+                raise _bad_field(path, f"{where}.{f.name}", expected, value)
+
+
+def _check_document(path: Path, doc: Any) -> None:
+    """Refuse a ``compare.json`` whose structure is not :meth:`Comparison.as_dict`'s.
+
+    Checks the document's fields and every record's (types, shapes, required fields), so
+    that what loads can be drawn; the scenario names and the saved reference settings are
+    checked where they are used, in :func:`load_comparison`.
+    """
+    if not isinstance(doc, dict) or not any(k in doc for k in _RECORD_LISTS):
+        raise _bad_field(
+            path,
+            "",
+            "a compare.json object (what qpcom compare --out writes: points, outlines, "
+            "effector, paths, settings, ...)",
+            doc,
+        )
+    for key in _OBJECTS:
+        if key in doc and not isinstance(doc[key], dict):
+            raise _bad_field(path, key, "an object", doc[key])
+    for key, cls in _RECORD_LISTS.items():
+        recs = doc.get(key, [])
+        if not isinstance(recs, list):
+            raise _bad_field(path, key, f"a list of saved {cls.__name__} records", recs)
+        for i, rec in enumerate(recs):
+            _check_record(path, f"{key}[{i}]", cls, rec)
+    notes = doc.get("notes", [])
+    if not (isinstance(notes, list) and all(isinstance(n, str) for n in notes)):
+        raise _bad_field(path, "notes", "a list of strings", notes)
+    seconds = doc.get("seconds")
+    if not (seconds is None or _is_number(seconds)):
+        raise _bad_field(path, "seconds", "a number", seconds)
+    settings = doc.get("settings", {})
+    names = settings.get("scenarios", [])
+    if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+        raise _bad_field(path, "settings.scenarios", "a list of scenario names", names)
+    if "goals" in settings and not _is_int(settings["goals"]):
+        raise _bad_field(path, "settings.goals", "an integer", settings["goals"])
+    for name, info in doc.get("references", {}).items():
+        at = f"references.{name}"
+        if not isinstance(info, dict):
+            raise _bad_field(path, at, "an object describing a reference region", info)
+        if "key" in info and not isinstance(info["key"], str):
+            raise _bad_field(path, f"{at}.key", "a string", info["key"])
+        saved = info.get("settings")
+        if saved is None:
+            continue
+        if not isinstance(saved, dict) or not set(saved) <= set(_REFERENCE_SETTINGS):
+            raise _bad_field(
+                path,
+                f"{at}.settings",
+                f"an object with some of {', '.join(_REFERENCE_SETTINGS)}",
+                saved,
+            )
+
+
+def _scenario_origins(doc: dict) -> dict[str, str]:
+    """Every scenario name of a checked document -> the first field that names it."""
+    origins: dict[str, str] = {}
+    for i, name in enumerate(doc.get("settings", {}).get("scenarios", [])):
+        origins.setdefault(name, f"settings.scenarios[{i}]")
+    for key in ("points", "effector", "paths", "outlines", "figure_points"):
+        for i, rec in enumerate(doc.get(key, [])):
+            origins.setdefault(rec["scenario"], f"{key}[{i}].scenario")
+    return origins
+
+
 def load_comparison(source, *, cache_dir=None) -> Comparison:
     """Load a :class:`Comparison` from a saved ``compare.json``, with its references.
 
@@ -593,33 +776,58 @@ def load_comparison(source, *, cache_dir=None) -> Comparison:
     Raises
     ------
     InvalidInputError
-        No readable ``compare.json`` at ``source``.
+        No readable ``compare.json`` at ``source``, or one that is not what ``qpcom
+        compare --out`` writes: a field of the wrong type or shape, a record without a
+        required field, a scenario that is not a planar one, a posture of the wrong length,
+        saved reference settings out of range. The message names the file and the field.
     """
     p = Path(source)
     if p.is_dir():
         p = p / "compare.json"
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, ValueError, RecursionError) as e:  # ValueError: not UTF-8, not JSON
         raise InvalidInputError(
             f"source: expected a readable compare.json (or its directory), got {str(p)!r}: {e}"
         ) from e
+    _check_document(p, doc)
     cmp = Comparison.from_dict(doc)
-    names = list(cmp.settings.get("scenarios", []))
-    used = [r.scenario for r in cmp.points] + [r.scenario for r in cmp.effector]
-    for name in used + [r.scenario for r in cmp.paths]:
-        if name not in names:
-            names.append(name)
-    for name in names:
+    origins = _scenario_origins(doc)
+    for name, where in origins.items():
+        if name not in PLANAR_SCENARIOS:
+            standing = " (a standing figure's run saves spatial.json)"
+            raise _bad_field(
+                p,
+                where,
+                f"a planar scenario, one of {', '.join(PLANAR_SCENARIOS)}"
+                + (standing if name in STANDING_SCENARIOS else ""),
+                name,
+            )
         cmp.scenarios[name] = scenario(name)
+    for key in _RECORD_LISTS:
+        for i, rec in enumerate(doc.get(key, [])):
+            n = np.asarray(cmp.scenarios[rec["scenario"]].q0).size
+            for attr in _POSTURES:
+                q = rec.get(attr)
+                if q is not None and len(q) != n:
+                    raise _bad_field(
+                        p, f"{key}[{i}].{attr}", f"{n} joint angles of {rec['scenario']}", q
+                    )
     saved = doc.get("references", {})
     for name in sorted({r.scenario for r in cmp.points}):
         info = saved.get(name, {})
         settings = info.get("settings")
+        where = f"references.{name}.settings"
         if settings is None:  # a file written before the settings were saved
             res = cmp.settings.get("resolution")
             settings = {} if res is None else {"resolution": res}
-        ref = load_cached(cmp.scenarios[name], cache_dir=cache_dir, **settings)
+            where = "settings.resolution"
+        try:
+            ref = load_cached(cmp.scenarios[name], cache_dir=cache_dir, **settings)
+        except InvalidInputError as e:
+            if str(e).partition(":")[0] not in _REFERENCE_SETTINGS:
+                raise  # not the saved settings (the cache directory, say)
+            raise InvalidInputError(f"source: {str(p)!r}, field {where}: {e}") from None
         if ref is None:
             cmp.notes.append(f"figures: no cached reference region of {name}")
         elif "key" in info and info["key"] != ref.key:

@@ -13,7 +13,12 @@ only shortens a joint's displacement, so every trial keeps the bound.
 
 Scope: one task level (CoM, effector position or orientation), with or without a
 posture level (which a positive-definite Hessian makes irrelevant: the minimiser is
-isolated). Stacks of task levels are finished by :mod:`qpcom.methods.sqp`.
+isolated). Stacks of task levels are finished by :mod:`qpcom.methods.sqp`. A level
+whose Hessian is only semidefinite at its solution (a 3-D figure that can turn about the
+line through its CoM, as on a ball joint at its base) is indefinite, slightly, on the
+way there: it gets no Newton step, and the method's first-order steps approach slowly.
+A :class:`~qpcom.tasks.PostureTask` below it makes it a stack, finished by the SQP,
+which modifies such a Hessian (and takes the posture level on the solution set).
 """
 
 from __future__ import annotations

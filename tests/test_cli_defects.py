@@ -434,8 +434,11 @@ def test_flag_map_holds_only_each_subcommands_own_flags():
     assert cli._flag_message(unknown, "solve") == ("--scenario", str(unknown))
 
 
-def test_cli_warnings_are_one_line(tmp_path):
-    """Item 3: a CacheWarning (the cache is a regular file) prints as ``qpcom: warning:``."""
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_cli_warnings_are_one_line(tmp_path, jobs):
+    """Item 3: a CacheWarning (the cache is a regular file) prints as ``qpcom: warning:``,
+    also from the worker processes that build the references (``--jobs 2``: they printed
+    Python's two-line form, spawned processes do not inherit the format)."""
     blocker = tmp_path / "file"
     blocker.write_text("x")
     code = (
@@ -443,9 +446,10 @@ def test_cli_warnings_are_one_line(tmp_path):
         f"cli.REFERENCE_OPTIONS.update({REFERENCE_TEST_OPTIONS!r}); "
         "sys.exit(cli.main(sys.argv[1:]))"
     )
-    argv = ["compare", "--quiet", "--scenario", "arm3", "--method", "naive", "--goals", "3"]
+    names = "arm3" if jobs == 1 else "arm3,arm20"
+    argv = ["compare", "--quiet", "--scenario", names, "--method", "naive", "--goals", "3"]
     argv += ["--finish", "raw", "--resolution", str(REFERENCE_TEST_RESOLUTION)]
-    argv += ["--cache", str(blocker)]
+    argv += ["--cache", str(blocker), "--jobs", str(jobs)]
     proc = subprocess.run(
         [sys.executable, "-c", code, *argv],
         capture_output=True,

@@ -22,9 +22,11 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import pickle
 import signal
 import threading
 import time
+import warnings
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import IO, Any
@@ -157,14 +159,28 @@ class _Status:
         )
 
 
-def _ignore_sigint() -> None:
-    """Worker initializer: Ctrl-C is the parent's to handle (it stops the workers).
+def _worker_start(formatwarning: Any) -> None:
+    """Worker initializer: Ctrl-C is the parent's to handle; warnings print as the parent's.
 
     A worker starts with SIGINT blocked (the parent's mask while it spawns): ignored
     here, then unblocked, so a Ctrl-C during its start-up is dropped without a traceback.
+    ``formatwarning`` is the parent's :func:`warnings.formatwarning` (the command line's
+    one-line form, for one), which a spawned process does not inherit (``None``: one that
+    cannot be pickled, Python's own then).
     """
+    if formatwarning is not None:
+        warnings.formatwarning = formatwarning
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _picklable(obj: Any) -> Any:
+    """Return ``obj`` if it can be sent to a spawned process, else ``None``."""
+    try:
+        pickle.dumps(obj)
+    except Exception:  # noqa: BLE001 - whatever pickling raises: not sendable
+        return None
+    return obj
 
 
 @contextlib.contextmanager
@@ -172,7 +188,7 @@ def _sigint_held() -> Iterator[None]:
     """Hold a Ctrl-C while worker processes start, then interrupt with it.
 
     SIGINT is blocked in this thread, so the workers spawned here inherit it blocked
-    (:func:`_ignore_sigint` ignores it before unblocking it): a Ctrl-C at their start-up
+    (:func:`_worker_start` ignores it before unblocking it): a Ctrl-C at their start-up
     prints no traceback in them. One that reaches this process meanwhile (through another
     thread, which does not block it) is recorded and sent again once the workers are
     started and the previous handler is back (Python's default raises
@@ -294,7 +310,8 @@ def _run(
         pool = ProcessPoolExecutor(
             max_workers=workers,
             mp_context=multiprocessing.get_context("spawn"),
-            initializer=_ignore_sigint,
+            initializer=_worker_start,
+            initargs=(_picklable(warnings.formatwarning),),
         )
         futures: dict[Future, str] = {}
         try:

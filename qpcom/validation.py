@@ -107,3 +107,25 @@ def check_int(name: str, value: int, *, minimum: int = 0) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
         raise InvalidInputError(f"{name}: expected an integer >= {minimum}, got {value!r}")
     return int(value)
+
+
+def check_real(name: str, value: Any) -> float:
+    """Return ``value`` as a float after checking it is one real number (NaN and inf pass).
+
+    Python and numpy numbers and 0-d numeric arrays pass.
+
+    Raises
+    ------
+    InvalidInputError
+        A bool, a string, an array, a complex or anything else that is not one real number.
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+        value = value.item()  # a 0-d array of a number
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise InvalidInputError(f"{name}: expected a real number, got {value!r}")
+    try:
+        return float(value)
+    except OverflowError as e:  # an int too large for a float
+        raise InvalidInputError(
+            f"{name}: expected a number, got an int too large for a float"
+        ) from e

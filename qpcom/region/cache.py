@@ -66,6 +66,8 @@ _READ_ERRORS = (
     TypeError,
     zipfile.BadZipFile,
     zlib.error,
+    RecursionError,  # JSON nested deeper than the interpreter's stack
+    OverflowError,  # numbers too large for a float (checked for, kept as a safety net)
 )
 
 
@@ -117,7 +119,7 @@ def shipped_settings(name: str) -> dict | None:
     """
     try:
         with open(shipped_path(name).with_suffix(".json"), "rb") as fh:
-            meta = json.load(fh)
+            meta = _read_json(fh)
     except _READ_ERRORS:
         return None
     settings = meta.get("settings") if isinstance(meta, dict) else None
@@ -193,40 +195,65 @@ def save(region: ReferenceRegion, path: str | os.PathLike) -> bool:
 
 
 # --------------------------------------------------------------------------- reading
+_MAX_JSON_BYTES = 1 << 20
+"""Largest ``.json`` read [bytes] (a region's is about 1.5 kB): a bigger one is refused."""
+
+_FLOAT = np.dtype(np.float64)
+_BOOL = np.dtype(np.bool_)
+
+_POINT_RTOL = 1e-8
+"""The stored points must be the images of their stored postures to ``_POINT_RTOL × scale``
+(the builder proves them to ``INSIDE_TOL = 1e-11 × scale``); ties extent and pixel to the region."""
+
+
+def _read_json(fh: IO[bytes]) -> Any:
+    """Parse a ``.json`` of at most :data:`_MAX_JSON_BYTES` bytes."""
+    text = fh.read(_MAX_JSON_BYTES + 1)
+    if len(text) > _MAX_JSON_BYTES:
+        raise _Invalid(f"expected a .json of at most {_MAX_JSON_BYTES} bytes, got more")
+    return json.loads(text)
+
+
 def load(
     path: str | os.PathLike, problem: RegionProblem, *, key: str, settings: dict
 ) -> ReferenceRegion | None:
     """Read the region of ``key`` from ``path`` (``.npz``) and its ``.json``.
 
+    The ``.json`` is read first (at most :data:`_MAX_JSON_BYTES`) and checked; it fixes
+    the raster's shape ``(ny, nx)``, so each array's ``.npy`` header (shape, dtype) is
+    checked before its data is read: a hostile file cannot make the reader allocate more
+    than the region of these settings holds.
+
     Parameters
     ----------
     path : the ``.npz`` file (see :func:`cache_path`).
     problem : the region's problem (kept by the region for its queries; its joint count
-        and bounds check the stored postures).
+        and bounds check the stored postures, its kinematics the stored points).
     key, settings : what the files must hold (see :func:`cache_key`).
 
     Returns
     -------
     The region, or None when the files are absent, or unusable: unreadable, damaged,
-    not parsing, holding another key, version, settings or inconsistent arrays, or
-    content that differs from its recorded :func:`content_hash` (each of these with a
-    :class:`CacheWarning` naming the file and the reason).
+    not parsing, holding another key, version, settings, non-finite or inconsistent
+    numbers (extent, pixel, seconds, accuracy), arrays of other shapes or dtypes, points
+    that are not the images of their postures, or content that differs from its
+    recorded :func:`content_hash` (each of these with a :class:`CacheWarning` naming the
+    file and the reason). It never raises.
     """
     path = Path(path)
     try:
-        with open(path.with_suffix(".json"), "rb") as fh:
-            meta = json.load(fh)
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in _ARRAYS}
+        with open(path.with_suffix(".json"), "rb") as fj, open(path, "rb") as fz:
+            meta = _read_json(fj)
+            ny, nx = _check_meta(meta, key, settings)
+            arrays = _read_arrays(fz, ny, nx, problem.n)
+        _check_arrays(meta, arrays, problem)
     except FileNotFoundError:
+        return None
+    except _Invalid as e:
+        _warn(f"reference: ignoring the cache {path}: {e}")
         return None
     except _READ_ERRORS as e:
         _warn(f"reference: ignoring the unreadable cache {path}: {type(e).__name__}: {e}")
-        return None
-    try:
-        _check(meta, arrays, problem, key, settings)
-    except _Invalid as e:
-        _warn(f"reference: ignoring the cache {path}: {e}")
         return None
     return ReferenceRegion(
         name=meta["name"],
@@ -248,8 +275,20 @@ def load(
     )
 
 
+def _real(value: Any) -> bool:
+    """Tell whether ``value`` is a JSON number (not a bool) that converts to a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
+
+
 def _number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    """Tell whether ``value`` is a JSON number (not a bool) whose float is finite."""
+    return _real(value) and math.isfinite(float(value))
 
 
 def _expect(ok: bool, what: str) -> None:
@@ -257,8 +296,12 @@ def _expect(ok: bool, what: str) -> None:
         raise _Invalid(what)
 
 
-def _check(meta: Any, arrays: dict, problem: RegionProblem, key: str, settings: dict) -> None:
-    """Raise :class:`_Invalid` unless the files hold the region of ``key``, consistently."""
+def _check_meta(meta: Any, key: str, settings: dict) -> tuple[int, int]:
+    """Raise :class:`_Invalid` unless ``meta`` describes the region of ``key``; return ``(ny, nx)``.
+
+    The extent must be ``nx × ny`` whole pixels, ``max(nx, ny)`` within one of
+    ``settings["resolution"]``, all numbers finite (``pixel > 0``, ``seconds >= 0``).
+    """
     _expect(isinstance(meta, dict), f"expected a JSON object, got {type(meta).__name__}")
     version = meta.get("version")
     _expect(
@@ -272,58 +315,121 @@ def _check(meta: Any, arrays: dict, problem: RegionProblem, key: str, settings: 
     )
     for field_, kind in (("name", str), ("method", str), ("accuracy", dict)):
         _expect(isinstance(meta.get(field_), kind), f"expected {field_} of type {kind.__name__}")
+    for name, value in meta["accuracy"].items():
+        _expect(
+            isinstance(value, str) or _real(value),
+            f"expected accuracy[{name!r}] a string or a number, got {_short(value)}",
+        )
+    tol = meta["accuracy"].get("check_max_abs_difference", 0.0)  # inf: a check goal unsolved
+    _expect(
+        _real(tol) and float(tol) >= 0,
+        f"expected accuracy['check_max_abs_difference'] a number >= 0, got {_short(tol)}",
+    )
     seconds = meta.get("seconds")
-    _expect(_number(seconds) and seconds >= 0, f"expected seconds >= 0, got {seconds!r}")
+    _expect(_number(seconds) and seconds >= 0, f"expected seconds >= 0, got {_short(seconds)}")
     pixel = meta.get("pixel")
-    _expect(_number(pixel) and pixel > 0, f"expected a pixel size > 0, got {pixel!r}")
+    _expect(_number(pixel) and pixel > 0, f"expected a finite pixel size > 0, got {_short(pixel)}")
     ext = meta.get("extent")
     _expect(
         isinstance(ext, list) and len(ext) == 4 and all(_number(v) for v in ext),
-        f"expected an extent of 4 finite numbers, got {ext!r}",
+        f"expected an extent of 4 finite numbers, got {_short(ext)}",
     )
     x0, x1, y0, y1 = (float(v) for v in ext)
-    nx = round((x1 - x0) / pixel)
-    ny = round((y1 - y0) / pixel)
+    px = float(pixel)
+    res = settings["resolution"]
+    fx, fy = (x1 - x0) / px, (y1 - y0) / px  # inf or NaN when absurd: refused below
     _expect(
-        nx >= 1
-        and ny >= 1
-        and math.isclose(x0 + nx * pixel, x1, rel_tol=1e-9, abs_tol=1e-9 * pixel)
-        and math.isclose(y0 + ny * pixel, y1, rel_tol=1e-9, abs_tol=1e-9 * pixel),
+        all(math.isfinite(f) and 0.5 <= f <= res + 1.5 for f in (fx, fy)),
+        f"expected an extent of 1 to {res + 1} pixels {_short(pixel)} a side, got {_short(ext)}",
+    )
+    nx, ny = round(fx), round(fy)
+    _expect(
+        min(nx, ny) >= 1
+        and math.isclose(x0 + nx * px, x1, rel_tol=1e-9, abs_tol=1e-9 * px)
+        and math.isclose(y0 + ny * px, y1, rel_tol=1e-9, abs_tol=1e-9 * px),
         f"extent {ext} is not a whole number of pixels {pixel}",
     )
-    res = settings["resolution"]
     _expect(
         abs(max(nx, ny) - res) <= 1,
         f"expected about {res} pixels along the longer side, got {max(nx, ny)}",
     )
-    n = problem.n
-    shapes = {
-        "raster": (ny, nx),
-        "dist": (ny, nx),
-        "near": (ny, nx, 2),
-        "boundary": (None, 2),
-        "boundary_q": (None, n),
-        "cloud_x": (None, 2),
-        "cloud_q": (None, n),
-    }
-    for name, shape in shapes.items():
-        a = arrays[name]
-        _expect(
-            a.ndim == len(shape) and all(s is None or s == t for s, t in zip(shape, a.shape)),
-            f"expected {name} of shape {shape}, got {a.shape}",
-        )
-        dtype = "b" if name == "raster" else "f"
-        _expect(a.dtype.kind == dtype, f"expected {name} of dtype kind {dtype!r}, got {a.dtype}")
-    raster = arrays["raster"]
+    return ny, nx
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    """``repr`` of a value read from a file, cut to ``limit`` characters."""
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):  # ints of more than 4300 digits, deep nesting
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _npy_header(f: IO[bytes]) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype from the header of a ``.npy`` stream, without reading its data."""
+    version = np.lib.format.read_magic(f)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+    elif version == (2, 0):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+    else:
+        raise _Invalid(f"expected a .npy of format 1.0 or 2.0, got {version}")
+    return tuple(shape), dtype
+
+
+def _read_arrays(fh: IO[bytes], ny: int, nx: int, n: int) -> dict[str, np.ndarray]:
+    """Read the arrays of an ``.npz``, each after checking its header's shape and dtype.
+
+    ``raster`` (ny, nx) bool, ``dist`` (ny, nx), ``near`` (ny, nx, 2); ``cloud_x`` (M, 2)
+    and ``cloud_q`` (M, n) with M the raster's inside pixels; ``boundary`` (N, 2) and
+    ``boundary_q`` (N, n) with N <= ny × nx; all but ``raster`` float64.
+    """
+    arrays: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(fh) as zf:
+        for name in _ARRAYS:
+            if name == "raster":
+                want: tuple[int | None, ...] = (ny, nx)
+            elif name in ("dist", "near"):
+                want = (ny, nx) if name == "dist" else (ny, nx, 2)
+            else:
+                rows = int(arrays["raster"].sum()) if name.startswith("cloud") else None
+                want = (rows, 2) if name.endswith("x") or name == "boundary" else (rows, n)
+            dtype = _BOOL if name == "raster" else _FLOAT
+            with zf.open(f"{name}.npy") as f:
+                shape, got = _npy_header(f)
+            _expect(
+                len(shape) == len(want)
+                and all(w is None or s == w for s, w in zip(shape, want))
+                and (shape[0] <= ny * nx),
+                f"expected {name} of shape {want}, got {shape}",
+            )
+            _expect(got == dtype, f"expected {name} of dtype {dtype}, got {got}")
+            with zf.open(f"{name}.npy") as f:
+                a = np.lib.format.read_array(f, allow_pickle=False)
+            _expect(a.shape == shape and a.dtype == dtype, f"{name} does not match its header")
+            arrays[name] = a
+    return arrays
+
+
+def _check_arrays(meta: dict, arrays: dict, problem: RegionProblem) -> None:
+    """Raise :class:`_Invalid` unless the arrays are consistent with ``meta`` and ``problem``.
+
+    Values: an inside pixel, ``d* = 0`` inside and NaN (not computed) or finite >= 0
+    elsewhere, no infinite ``near``, finite points, postures within the joint limits,
+    ``cloud_x`` the centres of the inside pixels (row by row), stored points the images
+    of their postures (:data:`_POINT_RTOL`), then the content hash.
+    """
+    raster, dist = arrays["raster"], arrays["dist"]
     _expect(bool(raster.any()), "expected a raster with an inside pixel, got none")
-    _expect(bool(np.all(arrays["dist"][raster] == 0.0)), "expected d* = 0 on the inside pixels")
+    _expect(bool(np.all(dist[raster] == 0.0)), "expected d* = 0 on the inside pixels")
+    _expect(
+        bool(np.all(np.isnan(dist) | (np.isfinite(dist) & (dist >= 0.0)))),
+        "expected d* >= 0 or NaN (not computed) on every pixel",
+    )
+    _expect(not bool(np.isinf(arrays["near"]).any()), "expected no infinite value in near")
     _expect(
         len(arrays["boundary"]) == len(arrays["boundary_q"]),
         "boundary and boundary_q differ in length",
-    )
-    _expect(
-        len(arrays["cloud_x"]) == len(arrays["cloud_q"]) == int(raster.sum()),
-        "expected one cloud point and posture per inside pixel",
     )
     for name in ("boundary", "boundary_q", "cloud_x", "cloud_q"):
         _expect(bool(np.all(np.isfinite(arrays[name]))), f"expected finite {name}")
@@ -333,8 +439,21 @@ def _check(meta: Any, arrays: dict, problem: RegionProblem, key: str, settings: 
             bool(np.all(q >= problem.lower - 1e-9) and np.all(q <= problem.upper + 1e-9)),
             f"expected {name} within the joint limits",
         )
+    x0, _, y0, _ = (float(v) for v in meta["extent"])
+    px = float(meta["pixel"])
+    iy, ix = np.nonzero(raster)
+    centres = np.column_stack((x0 + (ix + 0.5) * px, y0 + (iy + 0.5) * px))
+    _expect(
+        bool(np.all(np.abs(arrays["cloud_x"] - centres) <= 1e-9 * px)),
+        "expected cloud_x at the centres of the inside pixels of the extent",
+    )
+    tol = _POINT_RTOL * problem.scale
+    for pts, qs in (("cloud_x", "cloud_q"), ("boundary", "boundary_q")):
+        if len(arrays[qs]):
+            err = float(np.max(np.abs(problem.values(arrays[qs]) - arrays[pts])))
+            _expect(err <= tol, f"expected {pts} the points of {qs}, off by {err:.3g}")
     recorded = meta.get("content_sha256")
     _expect(
         recorded == content_hash(meta, arrays),
-        f"the content does not match its recorded hash {recorded!r}",
+        f"the content does not match its recorded hash {_short(recorded)}",
     )

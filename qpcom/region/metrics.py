@@ -37,6 +37,7 @@ from qpcom.region.raster import ReferenceRegion
 from qpcom.robot import RobotModel
 from qpcom.scenarios import Scenario
 from qpcom.tasks import PostureTask, Task
+from qpcom.validation import as_float_array, check_finite_vector, check_positive, check_real
 
 __all__ = [
     "SUCCESS_RTOL",
@@ -60,6 +61,9 @@ __all__ = [
     "planar_model",
 ]
 
+_MAX_SAMPLES = 10_000_000
+"""Most points :func:`directed_hausdorff` samples along segments (``spacing``)."""
+
 SUCCESS_RTOL = 1e-6
 """A border point succeeds when its global error is at most ``SUCCESS_RTOL × reach``
 (or the reference's own measured accuracy, if that is larger)."""
@@ -79,10 +83,15 @@ def planar_model(scenario: Scenario, what: str) -> PlanarTree:
     Raises
     ------
     InvalidInputError
-        The scenario's model is a :class:`~qpcom.robot.RobotModel` (its ground regions are
-        measured by :mod:`qpcom.region.spatial`).
+        Not a scenario (no ``model``), or its model is a :class:`~qpcom.robot.RobotModel`
+        (its ground regions are measured by :mod:`qpcom.region.spatial`).
     """
-    model = scenario.model
+    model = getattr(scenario, "model", None)
+    if model is None or not all(hasattr(scenario, a) for a in ("tasks", "q0", "name")):
+        raise InvalidInputError(
+            f"scenario: {what} expected a Scenario (with model, tasks, q0, name), got "
+            f"{type(scenario).__name__}"
+        )
     if not isinstance(model, PlanarTree):
         raise InvalidInputError(
             f"scenario: {what} measures planar figures, got {scenario.name!r} with a "
@@ -115,10 +124,26 @@ def local_error(model: PlanarTree, tasks: Sequence[Task], q) -> tuple[float, np.
 
     Raises
     ------
+    InvalidInputError
+        ``model`` not a PlanarTree, ``tasks`` not a sequence of tasks the reference can
+        hold, ``q`` not a finite (n,) posture.
     SolverError
         The optimiser could not keep the constraint levels satisfied.
     """
-    prob = RegionProblem(model, list(tasks))
+    if not isinstance(model, PlanarTree):
+        raise InvalidInputError(f"model: expected a PlanarTree, got {type(model).__name__}")
+    if isinstance(tasks, Task):
+        tasks = [tasks]
+    try:
+        stack = list(tasks)
+    except TypeError as e:
+        raise InvalidInputError(
+            f"tasks: expected a sequence of tasks, got {type(tasks).__name__}"
+        ) from e
+    for i, t in enumerate(stack):
+        if not isinstance(t, Task):
+            raise InvalidInputError(f"tasks[{i}]: expected a Task, got {type(t).__name__}")
+    prob = RegionProblem(model, stack)
     q = model.check_posture(q)
     p = prob.values(q[None])[0]
     with blas_single_thread():
@@ -136,18 +161,69 @@ def global_error(point, goal, d_star):
 
     Zero for a point that is as close to the goal as any reachable point; negative values
     down to the reference's own accuracy are rounding.
+
+    Parameters
+    ----------
+    point, goal : (2,) or (k, 2) array_like, of one shape
+        Finite points [length].
+    d_star : float or (k,) array_like
+        ``d*(g)`` [length], >= 0; NaN (no reference) gives NaN.
+
+    Raises
+    ------
+    InvalidInputError
+        Not numeric, of other shapes, non-finite points, or a negative or infinite ``d_star``.
     """
-    p = np.asarray(point, dtype=float)
-    g = np.asarray(goal, dtype=float)
-    out = np.linalg.norm(p - g, axis=-1) - np.asarray(d_star, dtype=float)
+    p = _point_or_points("point", point)
+    g = _point_or_points("goal", goal)
+    if g.shape != p.shape:
+        raise InvalidInputError(f"goal: expected the shape of point {p.shape}, got {g.shape}")
+    d = as_float_array("d_star", d_star, "a distance or (k,) distances")
+    if d.shape not in ((), p.shape[:-1]):
+        raise InvalidInputError(f"d_star: expected shape {p.shape[:-1]} or (), got {d.shape}")
+    if np.any(np.isinf(d) | (d < 0)):
+        raise InvalidInputError(
+            f"d_star: expected distances >= 0 (NaN: no reference), got {d_star!r}"
+        )
+    out = np.linalg.norm(p - g, axis=-1) - d
     return float(out) if np.ndim(out) == 0 else out
 
 
-def _as_sets(x, polyline: bool, spacing: float | None) -> tuple[np.ndarray, np.ndarray]:
-    if isinstance(x, np.ndarray) and x.ndim == 2:
-        parts = [x]
+def _point_or_points(name: str, value) -> np.ndarray:
+    """``value`` as finite (2,) or (k, 2) floats, or :class:`InvalidInputError` naming ``name``."""
+    a = as_float_array(name, value, "a (2,) point or (k, 2) points")
+    if a.ndim not in (1, 2) or a.shape[-1] != 2:
+        raise InvalidInputError(f"{name}: expected shape (2,) or (k, 2), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InvalidInputError(f"{name}: expected finite coordinates, got NaN or inf")
+    return a
+
+
+def _part(name: str, value) -> np.ndarray:
+    """One point set or polyline: finite (m, 2) floats ((2,): one point; empty: (0, 2))."""
+    P = as_float_array(name, value, "(m, 2) points")
+    if P.size == 0:
+        return np.zeros((0, 2))
+    if P.shape == (2,):
+        P = P[None]
+    if P.ndim != 2 or P.shape[1] != 2:
+        raise InvalidInputError(f"{name}: expected (m, 2) points, got shape {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise InvalidInputError(f"{name}: expected finite coordinates, got NaN or inf")
+    return P
+
+
+def _as_sets(name: str, x, polyline: bool, spacing: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Points (k, 2) of a set (sampled every ``spacing`` along segments) and its segments."""
+    if isinstance(x, np.ndarray) and x.ndim <= 2:
+        parts = [_part(name, x)]
     else:
-        parts = [np.asarray(p, dtype=float).reshape(-1, 2) for p in x]
+        if isinstance(x, (str, bytes)) or not hasattr(x, "__iter__"):
+            raise InvalidInputError(
+                f"{name}: expected (m, 2) points or a list of (m, 2) polylines, got "
+                f"{type(x).__name__} {x!r}"
+            )
+        parts = [_part(f"{name}[{i}]", p) for i, p in enumerate(x)]
     parts = [p for p in parts if len(p)]
     if not parts:
         return np.zeros((0, 2)), np.zeros((0, 2, 2))
@@ -158,9 +234,15 @@ def _as_sets(x, polyline: bool, spacing: float | None) -> tuple[np.ndarray, np.n
         [np.stack((p[:-1], p[1:]), axis=1) for p in parts if len(p) > 1] or [np.zeros((0, 2, 2))]
     )
     if spacing is not None and len(segs):
+        counts = np.ceil(np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1) / spacing)
+        total = float(counts.sum())
+        if not total <= _MAX_SAMPLES:  # also NaN or inf
+            raise InvalidInputError(
+                f"spacing: expected at most {_MAX_SAMPLES} samples along {name}'s segments, "
+                f"got {total:.3g} for spacing {spacing!r}"
+            )
         dense = [pts]
-        for a, b in segs:
-            m = int(np.ceil(np.linalg.norm(b - a) / spacing))
+        for (a, b), m in zip(segs, counts.astype(int).tolist()):
             if m > 1:
                 t = np.arange(1, m)[:, None] / m
                 dense.append(a + t * (b - a))
@@ -193,10 +275,19 @@ def directed_hausdorff(a, b, *, polyline: bool = False, spacing: float | None = 
         Treat ``b`` as the union of its segments (and ``a``'s segments as curves, sampled
         every ``spacing``), instead of as vertices only.
     spacing : float, optional
-        Sampling step of ``a``'s segments when ``polyline`` [length] (default: vertices).
+        Sampling step of ``a``'s segments when ``polyline`` [length] (default: vertices),
+        > 0, at most :data:`_MAX_SAMPLES` samples in all.
+
+    Raises
+    ------
+    InvalidInputError
+        A set not of finite (m, 2) points (or not a list of such polylines), or a
+        ``spacing`` not a finite number > 0 or too small for the set.
     """
-    pa, _ = _as_sets(a, polyline, spacing)
-    pb, sb = _as_sets(b, polyline, None)
+    if spacing is not None:
+        spacing = check_positive("spacing", spacing)
+    pa, _ = _as_sets("a", a, polyline, spacing)
+    pb, sb = _as_sets("b", b, polyline, None)
     if len(pa) == 0 or len(pb) == 0:
         return math.nan
     if polyline and len(sb):
@@ -207,8 +298,8 @@ def directed_hausdorff(a, b, *, polyline: bool = False, spacing: float | None = 
 def hausdorff(a, b, *, polyline: bool = False, spacing: float | None = None) -> float:
     """Symmetric Hausdorff distance ``max(h(a, b), h(b, a))`` [length].
 
-    Between two point sets or two sets of polylines (see :func:`directed_hausdorff`);
-    NaN if one is empty.
+    Between two point sets or two sets of polylines (see :func:`directed_hausdorff`, which
+    raises the same :class:`InvalidInputError`); NaN if one is empty.
     """
     return max(
         directed_hausdorff(a, b, polyline=polyline, spacing=spacing),
@@ -220,8 +311,17 @@ def limit_violation(model: PlanarTree | RobotModel, q) -> float:
     """Largest joint-limit violation ``max_i max(lower_i − θ_i, θ_i − upper_i, 0)`` [rad].
 
     ``q`` (n,): a planar posture, or the chart coordinates of a spatial model.
+
+    Raises
+    ------
+    InvalidInputError
+        ``model`` not a PlanarTree or RobotModel, ``q`` not a finite vector of its length.
     """
-    q = np.asarray(q, dtype=float)
+    if not isinstance(model, (PlanarTree, RobotModel)):
+        raise InvalidInputError(
+            f"model: expected a PlanarTree or a RobotModel, got {type(model).__name__}"
+        )
+    q = check_finite_vector("q", q, int(np.size(model.lower)))
     v = np.maximum(model.lower - q, q - model.upper)
     return float(max(0.0, np.max(v))) if v.size else 0.0
 
@@ -248,16 +348,50 @@ def reference_accuracy(reference: ReferenceRegion | None) -> float:
     """Return the reference's own accuracy [length] (0 without a reference or a measure).
 
     The largest disagreement of its two independent estimates of ``d*``.
+
+    Raises
+    ------
+    InvalidInputError
+        ``reference`` not a ReferenceRegion, or its accuracy not a number >= 0.
     """
     if reference is None:
         return 0.0
+    if not isinstance(reference, ReferenceRegion):
+        raise InvalidInputError(
+            f"reference: expected a ReferenceRegion or None, got {type(reference).__name__}"
+        )
     acc = reference.accuracy or {}
-    return float(acc.get("check_max_abs_difference", 0.0) or 0.0)
+    value = acc.get("check_max_abs_difference", 0.0) if isinstance(acc, dict) else acc
+    name = "reference.accuracy['check_max_abs_difference']"
+    return 0.0 if value is None else _tolerance(name, value)
 
 
 def success_tolerance(model: KinematicModel, reference: ReferenceRegion | None) -> float:
-    """``max(SUCCESS_RTOL × reach, reference accuracy)`` [length]."""
+    """``max(SUCCESS_RTOL × reach, reference accuracy)`` [length].
+
+    Raises
+    ------
+    InvalidInputError
+        ``model`` not a PlanarTree or RobotModel; ``reference`` as for
+        :func:`reference_accuracy`.
+    """
+    if not isinstance(model, (PlanarTree, RobotModel)):
+        raise InvalidInputError(
+            f"model: expected a PlanarTree or a RobotModel, got {type(model).__name__}"
+        )
     return max(SUCCESS_RTOL * float(model.reach), reference_accuracy(reference))
+
+
+def _tolerance(name: str, value) -> float:
+    """Return a tolerance after checking it is a real number >= 0 (NaN is refused).
+
+    ``inf`` passes: a reference whose own check left a goal unsolved records it, and every
+    point then passes (as before this check).
+    """
+    v = check_real(name, value)
+    if not v >= 0.0:
+        raise InvalidInputError(f"{name}: expected a number >= 0, got {value!r}")
+    return v
 
 
 def point_label(
@@ -281,7 +415,19 @@ def point_label(
         Success tolerance on the global error [length].
     stationary_tol : float
         Stationarity under which a point is stationary [length²/rad].
+
+    Raises
+    ------
+    InvalidInputError
+        ``global_err`` or ``stat`` not a real number, ``goal_inside`` not a bool, a
+        tolerance not a number >= 0.
     """
+    global_err = check_real("global_err", global_err)
+    stat = check_real("stat", stat)
+    if not isinstance(goal_inside, (bool, np.bool_)):
+        raise InvalidInputError(f"goal_inside: expected a bool, got {goal_inside!r}")
+    tol = _tolerance("tol", tol)
+    stationary_tol = _tolerance("stationary_tol", stationary_tol)
     if not math.isfinite(global_err):
         return "no-reference"
     if global_err <= tol:
@@ -377,13 +523,39 @@ def measure_points(
     stationary_tol: float = STATIONARY_TOL,
     local: bool = True,
 ) -> list[PointMeasures]:
-    """:func:`measure_point` for several points, with one reference query for all goals."""
+    """:func:`measure_point` for several points, with one reference query for all goals.
+
+    Raises
+    ------
+    InvalidInputError
+        ``points`` not a sequence of BorderPoint-like objects (``goal``, ``q``) with finite
+        (2,) goals, ``reference`` not a ReferenceRegion or None, a tolerance not a number
+        >= 0, or a scenario as for :func:`planar_model`.
+    """
     model = planar_model(scenario, "measure_points")
+    if reference is not None and not isinstance(reference, ReferenceRegion):
+        raise InvalidInputError(
+            f"reference: expected a ReferenceRegion or None, got {type(reference).__name__}"
+        )
+    if isinstance(points, (str, bytes)) or not hasattr(points, "__iter__"):
+        raise InvalidInputError(
+            f"points: expected a sequence of BorderPoint, got {type(points).__name__}"
+        )
+    points = list(points)
+    for i, bp in enumerate(points):
+        if not (hasattr(bp, "goal") and hasattr(bp, "q")):
+            raise InvalidInputError(
+                f"points[{i}]: expected a BorderPoint (with goal and q), got {type(bp).__name__}"
+            )
+    stationary_tol = _tolerance("stationary_tol", stationary_tol)
     tasks0 = list(scenario.tasks)
     level = moved_level(tasks0)
     if tol is None:
         tol = success_tolerance(model, reference)
-    goals = np.array([np.asarray(p.goal, dtype=float) for p in points]).reshape(-1, 2)
+    tol = _tolerance("tol", tol)
+    goals = np.array(
+        [check_finite_vector(f"points[{i}].goal", p.goal, 2) for i, p in enumerate(points)]
+    ).reshape(-1, 2)
     k = len(goals)
     if reference is not None and k:
         res = reference.query(goals)

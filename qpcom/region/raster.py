@@ -4,11 +4,13 @@ A :class:`ReferenceRegion` holds the raster of pixel centres proven inside, ``d*
 the exact nearest point of the outside centres next to the region, the exact boundary
 points with their postures, and the starts of the nearest-point search. ``d*`` of any
 goal is a multi-start polish (:func:`qpcom.region.problem.nearest_point`) from the
-nearest of those points, memoised per goal.
+nearest of those points, memoised per goal; a far goal's through proxy goals on the way
+to it (:data:`FAR`), where the polish is accurate.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,7 +19,28 @@ from qpcom.errors import InvalidInputError
 from qpcom.region.contours import Node, boundary_curves
 from qpcom.region.problem import RegionProblem, Starts, blas_single_thread, nearest_point
 
-__all__ = ["Query", "ReferenceRegion", "check_points"]
+__all__ = ["FAR", "FAR_STEPS", "FAR_TOL", "Query", "ReferenceRegion", "check_points"]
+
+FAR = 16.0
+"""A goal farther than ``FAR × L`` (max norm) from the region's centroid is far [-]:
+:meth:`ReferenceRegion.query` searches it through proxy goals ``FAR × L`` from the region
+(``L``: the larger of the figure's reach and the raster's diagonal)."""
+FAR_STEPS = 8
+"""Most proxy goals tried for one far goal."""
+FAR_TOL = 1e-9
+"""The proxy iteration of a far goal stops when its nearest point moves less than ``FAR_TOL × L``."""
+
+
+def _unit(w: np.ndarray) -> np.ndarray:
+    """``w / |w|`` for a nonzero (2,) vector of any finite size (scaled first: no overflow)."""
+    m = float(np.max(np.abs(w)))
+    w = w / m
+    return w / math.hypot(float(w[0]), float(w[1]))
+
+
+def _norm(w: np.ndarray) -> float:
+    """``|w|`` of a finite (2,) vector; ``inf`` only when it exceeds the largest float."""
+    return math.hypot(float(w[0]), float(w[1]))
 
 
 def check_points(name: str, value) -> np.ndarray:
@@ -116,14 +139,21 @@ class ReferenceRegion:
         return x0 + (np.arange(nx) + 0.5) * self.pixel, y0 + (np.arange(ny) + 0.5) * self.pixel
 
     def pixel_of(self, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pixel indices ``(iy, ix)`` of points (k, 2) (clipped) and whether they are in the raster."""
+        """Pixel indices ``(iy, ix)`` of points (k, 2) (clipped) and whether they are in the raster.
+
+        The indices are clipped as floats before they become integers, so a point of any
+        size (``1e300``) gives a clipped index, not an overflowing cast.
+        """
         P = np.atleast_2d(np.asarray(points, float))
         x0, _, y0, _ = self.extent
-        ix = np.floor((P[:, 0] - x0) / self.pixel).astype(int)
-        iy = np.floor((P[:, 1] - y0) / self.pixel).astype(int)
+        with np.errstate(over="ignore", invalid="ignore"):  # beyond the float range: ±inf
+            fx = np.floor((P[:, 0] - x0) / self.pixel)
+            fy = np.floor((P[:, 1] - y0) / self.pixel)
         ny, nx = self.raster.shape
-        ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        return np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1), ok
+        ok = (fx >= 0) & (fx < nx) & (fy >= 0) & (fy < ny)
+        iy = np.clip(np.nan_to_num(fy), 0, ny - 1).astype(int)
+        ix = np.clip(np.nan_to_num(fx), 0, nx - 1).astype(int)
+        return iy, ix, ok
 
     def contains(self, points, exact: bool = False) -> np.ndarray:
         """Whether points (k, 2) are in the region, (k,) bool.
@@ -160,7 +190,20 @@ class ReferenceRegion:
         return self._starts
 
     def query(self, goals) -> Query:
-        """``d*``, nearest point, posture and ambiguity for goals (k, 2)."""
+        """``d*``, nearest point, posture and ambiguity for goals (k, 2), any finite goals.
+
+        A goal farther than ``FAR × L`` from the region's centroid (:data:`FAR`) is
+        searched through proxy goals near the region (:meth:`_query_far`), so a goal at
+        ``1e300`` gets the right nearest point; its ``distance`` is ``|g − nearest|``
+        (``inf`` only when that exceeds the largest float).
+
+        Raises
+        ------
+        InvalidInputError
+            ``goals`` not numeric, not of shape (k, 2), or not finite.
+        SolverError
+            No polished start satisfied the constraints for some goal.
+        """
         G = check_points("goals", goals)
         with blas_single_thread():
             out = [self._query_one(g) for g in G]
@@ -184,9 +227,57 @@ class ReferenceRegion:
         key = (float(g[0]), float(g[1]))
         hit = self._memo.get(key)
         if hit is None:
-            hit = nearest_point(self.problem, self.starts(), g, self.pixel)
+            size, centre = self._size()
+            if float(np.max(np.abs(g - centre))) > FAR * size:
+                hit = self._query_far(g, size, centre)
+            else:
+                hit = nearest_point(self.problem, self.starts(), g, self.pixel)
             self._memo[key] = hit
         return hit
+
+    def _size(self) -> tuple[float, np.ndarray]:
+        """``L = max(scale, diagonal of the extent)`` [length] and the centroid (2,)."""
+        x0, x1, y0, y1 = self.extent
+        size = max(float(self.problem.scale), math.hypot(x1 - x0, y1 - y0))
+        return size, self.centroid
+
+    def _query_far(self, g: np.ndarray, size: float, centre: np.ndarray) -> tuple:
+        """:func:`~qpcom.region.problem.nearest_point` of a far goal ``g`` through proxy goals.
+
+        The nearest point ``p*`` of ``g`` is also the nearest point of every goal on the
+        segment from ``p*`` to ``g``. So, with ``s = FAR × L`` (:meth:`_size`) and
+        ``v(p) = (g − p) / |g − p|``: ``p_0`` is the start point nearest ``g``, ``p_{k+1}``
+        the nearest point of the proxy ``p_k + s v(p_k)``, whose fixed point is ``p*``; the
+        steps shrink by about ``ρ / (ρ + s)`` each (``ρ`` the border's radius of curvature
+        at ``p*``), stopped below ``FAR_TOL × L`` or after ``FAR_STEPS``. The polish then
+        works at distance ``s``, where it is accurate, instead of at ``|g|`` (where
+        ``|x − g|²`` loses ``x`` to rounding, or overflows).
+
+        The start nearest ``g`` maximises ``(x − c)·u − |x − c|² / (2D)`` with
+        ``g − c = D u`` (``|x − g|² = D² − 2D`` times that, exactly): no ``D²`` is formed.
+
+        Returns
+        -------
+        As :func:`~qpcom.region.problem.nearest_point`: ``d* = |g − p*|`` (computed without
+        overflow), ``p*``, its posture, and the ambiguity and second optimum judged at the
+        last proxy: ``second = d* + (second' − d')``, an upper bound on the second optimum's
+        distance to ``g`` (a gap at the proxy is at least the gap at ``g``).
+        """
+        s = FAR * size
+        u, D = _unit(g - centre), _norm(g - centre)
+        X = self.starts().points - centre
+        p = self.starts().points[int(np.argmax(X @ u - np.einsum("ij,ij->i", X, X) / (2 * D)))]
+        for _ in range(FAR_STEPS):
+            proxy = p + s * _unit(g - p)
+            d, p_new, q, ambiguous, second = nearest_point(
+                self.problem, self.starts(), proxy, self.pixel
+            )
+            step = float(np.max(np.abs(p_new - p)))
+            p = p_new
+            if step <= FAR_TOL * size:
+                break
+        dist = _norm(g - p)
+        return dist, p, q, ambiguous, dist + (second - d)
 
     # -- outline -----------------------------------------------------------------------
     def outline_points(self) -> np.ndarray:

@@ -851,8 +851,8 @@ class _Batch:
         if s.tol > 0:
             # (the driver's test: tol, or qpcom.optimality.stationarity_floor if larger)
             stat = _stationarity(g, at_lo, at_hi)
-            floor = STATIONARITY_ROUNDING * np.sqrt(
-                (J * J).sum(axis=(1, 2)) * (e.real * e.real + e.imag * e.imag)
+            floor = STATIONARITY_ROUNDING * (
+                np.sqrt((J * J).sum(axis=(1, 2))) * np.sqrt(e.real * e.real + e.imag * e.imag)
             )
             conv = stat <= np.maximum(s.tol, floor)
         else:

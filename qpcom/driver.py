@@ -1,9 +1,10 @@
 """The step driver shared by every method and every entry point, and :func:`solve`.
 
 One step, for every method alike: evaluate the task errors and Jacobians at ``θ``; stop
-if the stationarity (:mod:`qpcom.optimality`) of every task level is at most ``tol`` (or
-than the rounding it carries, :func:`~qpcom.optimality.stationarity_floor`, where that is
-larger: goals kilometres from a metre-sized figure); clamp each task error to norm ``max_step`` (the paper's small-movement hypothesis);
+if the stationarity (:mod:`qpcom.optimality`) of every task level is at most ``tol``, or
+at most the rounding it carries where that is larger
+(:func:`~qpcom.optimality.stationarity_floor`: goals kilometres from a 1 m figure);
+clamp each task error to norm ``max_step`` (the paper's small-movement hypothesis);
 build the :class:`~qpcom.problem.StepProblem`; let the method solve it; optionally
 safeguard it; commit ``θ + Δθ``, joints the method clamped put exactly on their limit.
 
@@ -350,14 +351,17 @@ def _drive(
             [*jacobians, posture.jacobian(model, frames)],
         )
 
-    def stack_levels_stationarity(jacobians, errors, q):
+    def stack_levels_stationarity(jacobians, errors, q, frames):
         """Return the stationarity per task level.
 
         SPEC 7's (the higher levels' multipliers); with the finish, its lexicographic
-        form, which also covers higher levels out of reach.
+        form, which also covers higher levels out of reach, classified with the test's
+        tolerance (``tol``, or the rounding floor where larger).
         """
         if stacked:
-            return stack_stationarity(model, finish_levels, q, tol)[: len(levels)]
+            f_errors, f_jacobians = finish_terms(errors, jacobians, frames)
+            eff = max(tol, stationarity_floor(f_jacobians, f_errors)) if tol > 0 else tol
+            return stack_stationarity(model, finish_levels, q, eff)[: len(levels)]
         return stationarity_levels(jacobians, errors, q, lower, upper)
 
     tol, max_step, backtrack = s.tol, s.max_step, s.safeguard == "backtrack"
@@ -538,7 +542,7 @@ def _drive(
             history.append(_norms(errors))
 
     jacobians = [t.jacobian(model, ev.frames) for t in levels]
-    stat_levels = stack_levels_stationarity(jacobians, errors, q)
+    stat_levels = stack_levels_stationarity(jacobians, errors, q, ev.frames)
     settings_record = s.as_dict()
     if qp is not None:
         settings_record["qp"] = qp.as_dict()

@@ -55,10 +55,12 @@ def stationarity_floor(jacobians: Sequence[np.ndarray], errors: Sequence[np.ndar
     whose steps are then already at the border (the driver counts a stationarity under
     it as converged).
     """
-    worst_product = 0.0
+    worst = 0.0
     for J, e in zip(jacobians, errors):
-        worst_product = max(worst_product, float(np.vdot(J, J)) * float(e.dot(e)))
-    return STATIONARITY_ROUNDING * math.sqrt(worst_product)
+        # (norms multiplied, not their squares: the product of the squares of a far goal's
+        # |e| and a large figure's |J| overflows)
+        worst = max(worst, math.sqrt(float(np.vdot(J, J))) * math.sqrt(float(e.dot(e))))
+    return STATIONARITY_ROUNDING * worst
 
 
 def limit_masks(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, atol: float = LIMIT_ATOL):

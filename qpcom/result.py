@@ -13,7 +13,7 @@ __all__ = ["Status", "SolveResult"]
 class Status(str, Enum):
     """How a solve ended."""
 
-    CONVERGED = "converged"  # stationarity <= tol
+    CONVERGED = "converged"  # stationarity <= tol (or <= its rounding floor, if larger)
     MAX_ITERS = "max_iters"  # the iteration budget ran out first
     STALLED = "stalled"  # the step vanished (or no step was accepted) at a non-stationary point
     FAILED = "failed"  # a method could not solve a step (e.g. a QP solver failure)
@@ -83,7 +83,11 @@ class SolveResult:
 
     @property
     def converged(self) -> bool:
-        """Whether the solve converged (stationarity at most ``tol``)."""
+        """Whether the solve converged.
+
+        Its stationarity is at most ``tol``, or at most the rounding it carries where that
+        is larger (:func:`~qpcom.optimality.stationarity_floor`: far goals).
+        """
         return self.status is Status.CONVERGED
 
     @property

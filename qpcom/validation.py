@@ -19,10 +19,11 @@ __all__ = [
     "check_int",
 ]
 
-MAX_COORDINATE = 1e150
-"""Largest magnitude of a goal's or target's coordinate [task units]: distances between
-such points still square to a finite number (the merit, the error clamp and the
-stationarity all square them; at 1e154 they overflow)."""
+MAX_COORDINATE = 1e100
+"""Largest magnitude of a goal's or target's coordinate [task units]. The merit, the error
+clamp and the stationarity square distances between such points, and the stationarity
+the product of a distance and a Jacobian (a figure's size): at 1e100 these squares stay
+finite for any figure up to 1e50 in size (at 1e154 a distance alone overflows)."""
 
 
 def as_float_array(name: str, value: Any, expected: str = "numbers") -> np.ndarray:

@@ -259,7 +259,7 @@ def test_bad_driver_settings(options, pattern):
     [
         (
             lambda: qpcom.CoMTask([1e200, 0.0]),
-            r"goal: expected values of magnitude at most 1e\+150",
+            r"goal: expected values of magnitude at most 1e\+100",
         ),
         (lambda: qpcom.CoMTask([True, False]), r"goal: expected .* got booleans"),
         (lambda: qpcom.CoMTask([1.0]), r"goal: expected 2 or 3 values, got 1"),

@@ -10,6 +10,7 @@ import qpcom
 from qpcom.methods.cic import CIC_VARIANTS
 from qpcom.optimality import stationarity_floor
 from qpcom.scenarios import custom_scenario
+from qpcom.validation import MAX_COORDINATE
 
 
 @pytest.fixture
@@ -224,3 +225,30 @@ def test_a_far_goal_on_a_stack_converges():
     far = qpcom.solve(sc.model, sc.with_com_goal(np.array([0.3, 1.0]) * 1e7), sc.q0)
     assert far.converged and far.iterations < 100
     assert max(far.level_errors[-1][:-1]) <= HELD_RTOL * sc.model.reach
+
+
+def test_the_rounding_floor_of_a_large_figure_at_the_largest_goal_is_finite():
+    """20 links of 500 m and a goal at MAX_COORDINATE: the floor was built from the
+    product of the squares of |J| and |e|, which overflowed to inf, and the solve (and
+    the batch) "converged" at its start without a step."""
+    n = 20
+    model = qpcom.PlanarChain(np.full(n, 500.0), np.full(n, 1.0 / n), np.full(n, -1.5),
+                              np.full(n, 1.5))  # fmt: skip
+    q0 = np.full(n, 0.1)
+    goal = np.full(2, MAX_COORDINATE)
+    r = qpcom.solve(model, [qpcom.CoMTask(goal)], q0, max_iters=5)
+    assert r.status is qpcom.Status.MAX_ITERS and np.abs(r.q - q0).max() > 0.0
+    batch = qpcom.solve_batch(model, [goal], q0, max_iters=5)
+    assert batch.status[0] == "max_iters"
+
+
+def test_a_stack_far_goal_reports_finite_stationarity_at_every_level():
+    """A CoM goal out of reach above an effector level: the reported stationarity of
+    the level below was classified with tol, not with the test's floor, and came out
+    inf for a solve reported converged."""
+    sc = qpcom.scenario("arm20")
+    for distance in (1e6, 1e8):
+        tasks = [qpcom.CoMTask(np.array([1.0, 0.3]) * distance),
+                 qpcom.EffectorTask(np.array([0.2, 0.5]), body=10)]  # fmt: skip
+        r = qpcom.solve(sc.model, tasks, sc.q0, max_iters=300)
+        assert r.converged and np.all(np.isfinite(r.stationarity))

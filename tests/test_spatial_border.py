@@ -215,3 +215,16 @@ def test_lp_stationarity_where_the_simplex_reports_numerical_trouble():
     r = solve(sc.model, sc.with_com_goal(goal), sc.q0, "cic-active", **sc.solve_options)
     assert r.status.value == "converged"
     assert lp_stationarity(HeldKinematics(sc), r.q, goal) <= SPATIAL_LP_CONVERGED_ATOL
+
+
+def test_the_reference_of_a_goal_far_away_is_not_beaten(talos):
+    """A ground goal 1e6 m away: SLSQP's absolute ftol was below the rounding of
+    ``½|c − g|²`` there, and the reference stopped 0.8 m short of the border point a
+    converged solve reached (global errors of -0.8 m)."""
+    c0 = talos.model.com(talos.q0)[:2]
+    goal = c0 + 1e6 * np.array([np.cos(0.3), np.sin(0.3)])
+    ref = ground_reference(talos, [goal], starts=1)
+    r = solve(talos.model, talos.with_com_goal(goal), talos.q0, "cic-active", **talos.solve_options)
+    assert r.converged
+    gap = float(np.linalg.norm(talos.model.com(r.q)[:2] - goal)) - ref.distance[0]
+    assert gap >= -SPATIAL_REFERENCE_ATOL

@@ -102,8 +102,12 @@ with numerical trouble; the interior point method solves it)."""
 RANK_RTOL = 1e-10
 """Singular values of ``J_h`` below this × the largest count as zero (its null space)."""
 REFERENCE_FTOL = 1e-15
-"""SLSQP's ``ftol`` in the reference (absolute, on its objective ``½|c − g|² / s``,
-``s = max(1 m, |c − g|`` at the start): [m²] up to 1 m, [m] beyond)."""
+"""SLSQP's ``ftol`` in the reference (absolute, on its objective: ``½|c − g|²`` [m²], or
+its far form [m] beyond :data:`REFERENCE_FAR`)."""
+REFERENCE_FAR = math.sqrt(2.0 * REFERENCE_FTOL / np.finfo(float).eps)
+"""Distance of a goal from the start CoM [m] (about 3 m) beyond which the rounding of
+``½|c − g|²``, ``ε |c − g|² / 2``, exceeds :data:`REFERENCE_FTOL`: the reference then
+minimises the distance in a form without ``|c − g|²`` (:func:`_reference_one`)."""
 REFERENCE_MAXITER = 500
 """SLSQP's iteration budget per start of the reference."""
 REFERENCE_FEASIBLE_ATOL = 1e-9
@@ -566,10 +570,11 @@ def _reference_one(
 ) -> tuple[np.ndarray, float, float, np.ndarray]:
     """SLSQP from ``x0``: (configuration, ``|c − g|``, held error, ``x``) of one start.
 
-    The objective is ``½|c − g|² / s`` with ``s = max(1 m, |c(x0) − g|)``: SLSQP's ``ftol``
-    is absolute on the objective, and a goal ``R`` metres away changes ``½|c − g|²`` by
-    ``R`` per metre of CoM motion; scaled, the tolerance stays one on the CoM's position
-    (at 1e6 m unscaled, SLSQP stopped 0.8 m short of the border point).
+    The objective is ``½|c − g|²`` [m²], for a goal within :data:`REFERENCE_FAR` of the
+    start CoM ``c₀``; beyond, with ``g − c₀ = D u`` (``|u| = 1``), the same minimiser's
+    ``(½|c − g|² − ½D²) / D = |c − c₀|² / (2D) − (c − c₀)·u`` [m]: SLSQP's ``ftol`` is
+    absolute, and ``½|c − g|²`` carries a rounding of ``ε D² / 2``, above it beyond
+    :data:`REFERENCE_FAR` (at 1e6 m SLSQP stopped 0.8 m short of the border point).
     """
     memo: dict[bytes, tuple] = {}
 
@@ -582,12 +587,22 @@ def _reference_one(
             memo[key] = (c, Jc @ T, h, Jh @ T)
         return memo[key]
 
-    inv = 1.0 / max(1.0, float(np.linalg.norm(at(x0)[0] - goal)))
+    c0 = kin.com_xy(kin.q0)
+    D = float(np.linalg.norm(goal - c0))
+    if D <= REFERENCE_FAR:
 
-    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
-        c, Jc, _, _ = at(x)
-        r = c - goal
-        return 0.5 * inv * float(r @ r), Jc.T @ (inv * r)
+        def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+            c, Jc, _, _ = at(x)
+            r = c - goal
+            return 0.5 * float(r @ r), Jc.T @ r
+
+    else:
+        u = (goal - c0) / D
+
+        def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+            c, Jc, _, _ = at(x)
+            w = c - c0
+            return float(w @ w) / (2.0 * D) - float(w @ u), Jc.T @ (w / D - u)
 
     def cons(x: np.ndarray) -> np.ndarray:
         return at(x)[2]

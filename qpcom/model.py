@@ -59,9 +59,14 @@ def _joint_names(names: Sequence[str] | None, n: int) -> tuple[str, ...]:
     """``names`` as a tuple of ``n`` distinct strings (default ``"q1" … "qn"``)."""
     if names is None:
         return tuple(f"q{i + 1}" for i in range(n))
-    if isinstance(names, (str, bytes)) or not isinstance(names, (Sequence, np.ndarray)):
-        raise InvalidInputError(f"names: expected a sequence of {n} strings, got {names!r}")
-    out = tuple(names)
+    try:
+        if isinstance(names, (str, bytes)):
+            raise TypeError  # (a string is a sequence of one-letter names: not meant)
+        out = tuple(names)
+    except TypeError:
+        raise InvalidInputError(
+            f"names: expected a sequence of {n} strings, got {names!r}"
+        ) from None
     if len(out) != n:
         raise InvalidInputError(f"names: expected {n} names, got {len(out)}")
     bad = [v for v in out if not isinstance(v, str) or not v]

@@ -29,6 +29,8 @@ import qpcom
 from qpcom.errors import InvalidInputError
 from qpcom.region import cache, metrics
 from qpcom.region.cache import CacheWarning
+from qpcom.region.metrics import local_error
+from qpcom.region.problem import RegionProblem
 from qpcom.region.reference import load_cached, reference_region
 from qpcom.scenarios import chain_scenario
 
@@ -466,3 +468,19 @@ def test_local_error_and_mirror_symmetric_refuse_non_models():
         metrics.local_error(sc.model, ["com"], sc.q0)
     with pytest.raises(InvalidInputError, match="scenario"):
         metrics.mirror_symmetric(sc.model)
+
+
+def test_the_polish_of_a_goal_far_away_reaches_the_border_point():
+    """arm20 with its end held, a goal 1e6 m away: SLSQP's absolute ftol was below the
+    rounding of ``|x - g|²``, the polish stopped 0.18 m short of the converged solve's
+    point, and ``local_error`` from a posture on the way raised SolverError."""
+    sc = qpcom.scenario("arm20-fixed-end")
+    goal = np.array([0.3, 1.0]) * 1e6
+    tasks = sc.with_com_goal(goal)
+    solved = qpcom.solve(sc.model, tasks, sc.q0)
+    assert solved.converged
+    d, _, _, ok = RegionProblem(sc.model, list(tasks)).polish(sc.q0, goal)
+    assert ok
+    assert abs(d - float(np.linalg.norm(solved.errors[-1]))) <= POSITION_ATOL
+    partial = qpcom.solve(sc.model, tasks, sc.q0, max_iters=3)
+    assert np.isfinite(local_error(sc.model, list(tasks), partial.q)[0])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tolerances import EXACT_ATOL, HELD_RTOL, POSITION_ATOL, STATIONARITY
+from tolerances import EXACT_ATOL, FAR_GOAL_STEPS, HELD_RTOL, POSITION_ATOL, STATIONARITY
 
 import qpcom
 from qpcom.methods.cic import CIC_VARIANTS
@@ -212,7 +212,7 @@ def test_far_goals_converge_at_the_rounding_of_their_stationarity(distance):
     sc = qpcom.scenario("arm20")
     goal = np.array([1.0, 0.3]) * distance
     far = qpcom.solve(sc.model, sc.with_com_goal(goal), sc.q0)
-    assert far.converged and far.iterations < 50
+    assert far.converged and far.iterations < FAR_GOAL_STEPS
     assert _at_the_floor(sc.model, qpcom.CoMTask(goal), far)
     batch = qpcom.solve_batch(sc.model, [goal], sc.q0)
     assert batch.status[0] == "converged"
@@ -223,7 +223,7 @@ def test_a_far_goal_on_a_stack_converges():
     """The same on arm20 with its end held (the stack's finish)."""
     sc = qpcom.scenario("arm20-fixed-end")
     far = qpcom.solve(sc.model, sc.with_com_goal(np.array([0.3, 1.0]) * 1e7), sc.q0)
-    assert far.converged and far.iterations < 100
+    assert far.converged and far.iterations < FAR_GOAL_STEPS
     assert max(far.level_errors[-1][:-1]) <= HELD_RTOL * sc.model.reach
 
 

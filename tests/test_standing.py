@@ -18,6 +18,7 @@ from qpcom.region import spatial  # noqa: E402
 from qpcom.scenarios import HUMAN_SOLE_DEPTH, robot_data_dir, scenario_from_urdf  # noqa: E402
 from qpcom.tasks import CoMTask, FrameTask, TaskGroup  # noqa: E402
 from tests.tolerances import (  # noqa: E402
+    EXACT_ATOL,
     SPATIAL_REFERENCE_ATOL,
     STANDING_HELD_ATOL,
     STANDING_LIMIT_ATOL,
@@ -202,8 +203,8 @@ def test_the_stack_finish_keeps_the_joint_step_bound():
     for k in (1, 3):
         r = qpcom.solve(model, tasks, sc.q0, "cic-active", max_iters=k, max_joint_step=1e-3)
         assert r.newton_steps == k
-        assert np.abs(model.check_posture(r.q) - x0).max() <= k * 1e-3 * (1 + 1e-12)
-        assert max(r.level_errors[-1][:2]) <= 1e-9
+        assert np.abs(model.check_posture(r.q) - x0).max() <= k * 1e-3 * (1 + EXACT_ATOL)
+        assert max(r.level_errors[-1][:2]) <= STANDING_HELD_ATOL
 
 
 @pytest.mark.parametrize(

@@ -112,6 +112,10 @@ SQP_QUADRATIC_RATIO = 100.0
 # quadratically (iCub, both soles held, 1 m out: measured 24; 242 when the search's slope
 # was taken after the restoration, tests/test_sqp.py).
 SQP_FAR_GOAL_STEPS = 60
+# A goal kilometres away converges at its stationarity's rounding floor in as many steps
+# as a goal 10 m away in the same direction (measured: arm20 at 1e10 m 5 steps; its end
+# held at 1e7 m 18); the budget only says it does not run on.
+FAR_GOAL_STEPS = 100
 
 # The interactive page in headless Chromium (issue 12 item 9), screenshot vs the PNG the
 # session saves from Agg. At device scale 1 the browser copies the canvas's pixels: 0 of

@@ -11,14 +11,15 @@ driver falls back to the method's own step. A joint step bound (the driver's
 ``max_joint_step``) scales the direction down first (:func:`bounded`): the box projection
 only shortens a joint's displacement, so every trial keeps the bound.
 
-Scope: one task level (CoM, effector position or orientation), with or without a
-posture level (which a positive-definite Hessian makes irrelevant: the minimiser is
-isolated). Stacks of task levels are finished by :mod:`qpcom.methods.sqp`. A level
-whose Hessian is only semidefinite at its solution (a 3-D figure that can turn about the
-line through its CoM, as on a ball joint at its base) is indefinite, slightly, on the
-way there: it gets no Newton step, and the method's first-order steps approach slowly.
-A :class:`~qpcom.tasks.PostureTask` below it makes it a stack, finished by the SQP,
-which modifies such a Hessian (and takes the posture level on the solution set).
+Scope: one task level (CoM, effector position or orientation) and nothing below it. A
+stack of task levels, or one task level with a posture level below it (on a figure with
+second derivatives), is finished by :mod:`qpcom.methods.sqp`. A level whose Hessian is
+only semidefinite at its solution (a 3-D figure that can turn about the line through its
+CoM, as on a ball joint at its base) can be slightly indefinite on the way there (on such
+a figure the probe measured -1e-5 after 500 steps): it then gets no Newton step, and the
+method's first-order steps approach slowly. A :class:`~qpcom.tasks.PostureTask` below it
+makes it a stack, finished by the SQP, which modifies such a Hessian (and minimises the
+posture level on the solution set).
 """
 
 from __future__ import annotations

@@ -203,7 +203,8 @@ _BOOL = np.dtype(np.bool_)
 
 _POINT_RTOL = 1e-8
 """The stored points must be the images of their stored postures to ``_POINT_RTOL × scale``
-(the builder proves them to ``INSIDE_TOL = 1e-11 × scale``); ties extent and pixel to the region."""
+(the builder proves them to ``INSIDE_TOL = 1e-11 × scale``); ties extent and pixel to the
+region."""
 
 
 def _read_json(fh: IO[bytes]) -> Any:

@@ -43,6 +43,11 @@ INSIDE_TOL = 1e-11
 """A point is inside when some feasible posture puts the task point within
 ``INSIDE_TOL × scale`` of it (``scale`` = the model's reach)."""
 
+POLISH_FAR = 16.0
+"""Distance of a goal from the polish's start point, in scales, beyond which
+:meth:`RegionProblem.polish` minimises the distance in a form free of ``|x - g|²``
+(closer, nothing changes: the reference regions, their queries of far goals through
+proxy goals :data:`~qpcom.region.raster.FAR` region sizes away included)."""
 CONSTRAINT_TOL = 1e-11
 """A posture is feasible when ``|h(θ) - h*| <= CONSTRAINT_TOL × scale``."""
 
@@ -331,7 +336,10 @@ class RegionProblem:
         Minimises ``½|x(θ) - g|² / scale²`` over the box: L-BFGS-B (``ftol=1e-30``,
         ``gtol=1e-11``, ``maxcor=30``) without constraints, SLSQP (``ftol=1e-16``) with
         them or when ``method="slsqp"``; then, once the distance is below
-        ``1e-5 × scale``, ``least_squares`` on ``[h - h*; x - g]``.
+        ``1e-5 × scale``, ``least_squares`` on ``[h - h*; x - g]``. For a goal farther
+        than :data:`POLISH_FAR` scales from the start point ``x₀``, with ``g - x₀ = D u``,
+        the same minimiser's ``(|x - x₀|² / (2D) - (x - x₀)·u) / scale``, free of the
+        rounding of ``|x - g|²`` (at 1e6 scales SLSQP stopped 0.18 scale short).
 
         Returns
         -------
@@ -344,17 +352,33 @@ class RegionProblem:
 
         if self.target.kind == "com":
 
-            def fg(t):
+            def point(t):
+                """``(x, Jᵀ·)``: the CoM and its Jacobian's transpose product."""
                 x, T = self.kin.com_single(t)
-                r = x - goal
-                return 0.5 * s2 * float(r @ r), s2 * (T[:, 0] * r[1] - T[:, 1] * r[0])
+                return x, lambda r: T[:, 0] * r[1] - T[:, 1] * r[0]
 
         else:
 
-            def fg(t):
+            def point(t):
                 x, Jx, _, _ = self.evaluate(t[None])
-                r = x[0] - goal
-                return 0.5 * s2 * float(r @ r), s2 * (Jx[0].T @ r)
+                return x[0], Jx[0].T.dot
+
+        x0 = point(q)[0]
+        D = float(np.linalg.norm(goal - x0))
+        if D <= POLISH_FAR * self.scale:
+
+            def fg(t):
+                x, Jt = point(t)
+                r = x - goal
+                return 0.5 * s2 * float(r @ r), s2 * Jt(r)
+
+        else:
+            u, s1 = (goal - x0) / D, 1.0 / self.scale
+
+            def fg(t):
+                x, Jt = point(t)
+                w = x - x0
+                return s1 * (float(w @ w) / (2.0 * D) - float(w @ u)), s1 * Jt(w / D - u)
 
         bounds = self._bounds()
         if self.mc == 0 and method == "auto":

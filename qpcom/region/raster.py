@@ -28,7 +28,8 @@ FAR = 16.0
 FAR_STEPS = 8
 """Most proxy goals tried for one far goal."""
 FAR_TOL = 1e-9
-"""The proxy iteration of a far goal stops when its nearest point moves less than ``FAR_TOL × L``."""
+"""The proxy iteration of a far goal stops when its nearest point moves less than
+``FAR_TOL × L``."""
 
 
 def _unit(w: np.ndarray) -> np.ndarray:

@@ -96,9 +96,9 @@ LP_STATIONARY_TOL = 1e-7
 LP_TOL = 1e-10
 """HiGHS's primal and dual feasibility tolerances in :func:`lp_stationarity`."""
 LP_METHODS = ("highs", "highs-ipm")
-""":func:`lp_stationarity`'s solvers in order: HiGHS's own choice (a simplex), then its
-interior point method (on a Panda posture with both fingers on a limit the simplex stops
-with numerical trouble; the interior point method solves it)."""
+""":func:`lp_stationarity`'s solvers in order: HiGHS's own choice (a simplex), then, where
+it fails, its interior point method (on a Panda posture with both fingers on a limit the
+simplex stops with numerical trouble; the interior point method solves it)."""
 RANK_RTOL = 1e-10
 """Singular values of ``J_h`` below this × the largest count as zero (its null space)."""
 REFERENCE_FTOL = 1e-15
@@ -472,7 +472,7 @@ def lp_stationarity(kin: HeldKinematics, q: Any, goal: Any, atol: float = LIMIT_
     point, positive along a feasible descent direction.
 
     The LP is bounded and feasible (``d = 0``); HiGHS's own choice first (a simplex), its
-    interior point method where that reports numerical trouble (:data:`LP_METHODS`).
+    interior point method where that fails (:data:`LP_METHODS`).
 
     Raises
     ------

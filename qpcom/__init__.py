@@ -45,7 +45,7 @@ if TYPE_CHECKING:
     from qpcom.region.border import trace
     from qpcom.region.reference import reference_region
 
-__version__ = "0.3.2"
+__version__ = "0.3.3"
 
 __all__ = [
     "BatchResult",

@@ -50,6 +50,7 @@ from qpcom.methods.cic import (
 from qpcom.methods.newton import (
     ARMIJO,
     MAX_HALVINGS,
+    MAX_JOINT_TURN,
     PD_RTOL,
     ROUNDING,
     escape_saddle,
@@ -686,6 +687,7 @@ class _Batch:
         self.previous = np.zeros((K, model.n), dtype=int)
         self.has_previous = np.zeros(K, dtype=bool)
         self.alpha = np.ones(K)  # per goal, the fraction the safeguard last accepted
+        self.finish_step = min(s.max_joint_step, MAX_JOINT_TURN)  # as the driver's
 
     def merit(self, rows: np.ndarray, Qr: np.ndarray) -> np.ndarray:
         """(len(rows),) ``½|g - G(q)|²`` of the postures ``Qr`` of goals ``rows``."""
@@ -721,7 +723,7 @@ class _Batch:
         curvature = com_hessian_contracted(model, fr, np.array((r.real, r.imag)))
         grad = np.array((r.real, r.imag)).dot(J)
         return escape_saddle(merit, q, J, curvature, grad, model.lower, model.upper, LIMIT_ATOL,
-                             self.s.max_joint_step)  # fmt: skip
+                             self.finish_step)  # fmt: skip
 
     def newton(self, rows, q, g, e, T, at_lo, at_hi, f0):
         """Projected Newton steps with Armijo search for the goals ``rows``.
@@ -751,10 +753,10 @@ class _Batch:
             return acc, qn_out
         # (the driver's joint step bound, qpcom.methods.newton.bounded, row by row)
         big = np.abs(d[idx]).max(axis=1)
-        over = big > self.s.max_joint_step
+        over = big > self.finish_step
         if over.any():
             rows_over = idx[over]
-            d[rows_over] = d[rows_over] * (self.s.max_joint_step / big[over])[:, None]
+            d[rows_over] = d[rows_over] * (self.finish_step / big[over])[:, None]
         q0, g0, d0, f00 = q[idx], g[idx], d[idx], f0[idx]
         # The projected search: the rounding-level branch first, then Armijo halvings.
         qn = np.clip(q0 + d0, lower, upper)

@@ -47,13 +47,14 @@ import numpy as np
 
 from qpcom.errors import InvalidInputError, QpcomWarning, UnknownNameError
 from qpcom.methods import METHODS, StepSolver, step_solver
-from qpcom.methods.newton import MAX_JOINTS as NEWTON_MAX_JOINTS
 from qpcom.methods.newton import (
+    MAX_JOINT_TURN,
     bounded,
     escape_saddle,
     newton_direction_from,
     projected_search,
 )
+from qpcom.methods.newton import MAX_JOINTS as NEWTON_MAX_JOINTS
 from qpcom.methods.sqp import classify_stack, stack_finish_step, stack_stationarity
 from qpcom.model import KinematicModel, check_model
 from qpcom.optimality import (
@@ -365,6 +366,7 @@ def _drive(
         return stationarity_levels(jacobians, errors, q, lower, upper)
 
     tol, max_step, backtrack = s.tol, s.max_step, s.safeguard == "backtrack"
+    finish_step = min(s.max_joint_step, MAX_JOINT_TURN)  # the finish's joint step bound
     max_step2 = max_step * max_step
     # The weighted QP trades the levels by their weights: its steps are judged by the sum
     # it weighs, not by the exact penalty that keeps a higher level first.
@@ -422,14 +424,14 @@ def _drive(
                     out = stack_finish_step(model, finish_levels, q, frames, f_errors,
                                             f_jacobians, lower, upper, eff_tol, escape=True,
                                             classified=classified,
-                                            max_joint_step=s.max_joint_step)  # fmt: skip
+                                            max_joint_step=finish_step)  # fmt: skip
                     escaped = None if out is None else out[0]
                 else:
                     curvature = levels[0].curvature(model, frames, -errors[0])
                     if curvature is not None:
                         escaped = escape_saddle(merit, q, jacobians[0], curvature, grad,
                                                 lower, upper, LIMIT_ATOL,
-                                                s.max_joint_step)  # fmt: skip
+                                                finish_step)  # fmt: skip
             if escaped is None:
                 status = Status.CONVERGED
                 break
@@ -461,7 +463,7 @@ def _drive(
             # first step on; where it finds no acceptable step, the method's own step.
             out = stack_finish_step(model, finish_levels, q, frames, f_errors, f_jacobians,
                                     lower, upper, eff_tol, classified=classified,
-                                    max_joint_step=s.max_joint_step)  # fmt: skip
+                                    max_joint_step=finish_step)  # fmt: skip
             if out is not None:
                 accepted = out[0]
                 newton_steps += 1
@@ -477,7 +479,7 @@ def _drive(
                     lambda free, C=curvature: C if free is None else C[free][:, free],
                 )
                 if d is not None:
-                    d = bounded(d, s.max_joint_step)
+                    d = bounded(d, finish_step)
                     found = projected_search(merit, q, f0, grad, d, lower, upper)
                     if found is not None:
                         accepted = found[0]

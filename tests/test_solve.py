@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tolerances import EXACT_ATOL, FAR_GOAL_STEPS, HELD_RTOL, POSITION_ATOL, STATIONARITY
+from tolerances import (
+    EXACT_ATOL,
+    FAR_GOAL_STEPS,
+    FINISH_RAW_ANGLE_ATOL,
+    HELD_RTOL,
+    POSITION_ATOL,
+    STATIONARITY,
+)
 
 import qpcom
 from qpcom.methods.cic import CIC_VARIANTS
@@ -252,3 +259,15 @@ def test_a_stack_far_goal_reports_finite_stationarity_at_every_level():
                  qpcom.EffectorTask(np.array([0.2, 0.5]), body=10)]  # fmt: skip
         r = qpcom.solve(sc.model, tasks, sc.q0, max_iters=300)
         assert r.converged and np.all(np.isfinite(r.stationarity))
+
+
+def test_the_finish_never_turns_a_joint_by_more_than_half_a_turn():
+    """two-link, its elbow unlimited: one Newton step turned it by 44 rad (seven turns)
+    to the angle the raw steps reach at -1.94 rad; a finish step is at most π a joint."""
+    sc = qpcom.scenario("two-link")
+    runs = _steps(sc.model, sc.tasks, sc.q0, 21)
+    postures = [sc.q0] + [r.q for r in runs]
+    assert max(float(np.abs(b - a).max()) for a, b in zip(postures, postures[1:])) <= np.pi
+    finished, raw = runs[-1], qpcom.solve(sc.model, sc.tasks, sc.q0, finish=None)
+    assert finished.converged and finished.newton_steps > 0 and raw.converged
+    np.testing.assert_allclose(finished.q, raw.q, rtol=0, atol=FINISH_RAW_ANGLE_ATOL)

@@ -116,6 +116,9 @@ SQP_FAR_GOAL_STEPS = 60
 # as a goal 10 m away in the same direction (measured: arm20 at 1e10 m 5 steps; its end
 # held at 1e7 m 18); the budget only says it does not run on.
 FAR_GOAL_STEPS = 100
+# The finished and the raw solve of one goal settle on one posture: the raw one stops at
+# stationarity 1e-10, a posture that far from the solution (measured 5.2e-11 rad, two-link).
+FINISH_RAW_ANGLE_ATOL = 1e-7
 
 # The interactive page in headless Chromium (issue 12 item 9), screenshot vs the PNG the
 # session saves from Agg. At device scale 1 the browser copies the canvas's pixels: 0 of

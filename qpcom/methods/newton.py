@@ -8,8 +8,9 @@ whose gradient pushes outward are held; on the others the step solves
 succeeds with a pivot above ``PD_RTOL · max diag``). The step is then cut back along the
 projection on the box until the Armijo condition holds. Where any of this fails the
 driver falls back to the method's own step. A joint step bound (the driver's
-``max_joint_step``) scales the direction down first (:func:`bounded`): the box projection
-only shortens a joint's displacement, so every trial keeps the bound.
+``max_joint_step``, and at most :data:`MAX_JOINT_TURN`) scales the direction down first
+(:func:`bounded`): the box projection only shortens a joint's displacement, so every
+trial keeps the bound.
 
 Scope: one task level (CoM, effector position or orientation) and nothing below it. A
 stack of task levels, or one task level with a posture level below it (on a figure with
@@ -27,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "MAX_JOINT_TURN",
     "bounded",
     "newton_direction_from",
     "negative_curvature_direction",
@@ -48,6 +50,13 @@ ROUNDING = 1e3 * np.finfo(float).eps
 """Relative size of ``f`` below which a decrease is rounding noise."""
 NEG_CURVATURE_RTOL = 1e-8
 """An eigenvalue below ``-NEG_CURVATURE_RTOL · max(1, ‖H‖)`` is negative curvature."""
+
+
+MAX_JOINT_TURN = float(np.pi)
+"""Largest joint step of a second-order step [rad]: half a turn. The kinematics repeat
+every turn, so a quadratic model's step beyond it says nothing of the figure (on the
+two-link arm a Newton step turned its unlimited elbow by 44 rad, seven turns, to the
+angle a step of -0.08 rad reaches)."""
 
 
 def bounded(d: np.ndarray, max_joint_step: float) -> np.ndarray:

@@ -54,7 +54,7 @@ from qpcom.harness.tables import (
 from qpcom.methods.qp.backends import DEFAULT_BACKEND, make_backend
 from qpcom.region.border import PROTOCOLS, moved_level
 from qpcom.region.spatial import GROUND_PROTOCOLS, GROUND_STARTS
-from qpcom.robot import RobotModel
+from qpcom.robot import RobotModel, load_pinocchio
 from qpcom.scenarios import SCENARIOS, STANDING_SCENARIOS, scenario
 from qpcom.viz.figures import save_figures
 from qpcom.viz.interactive import launch_interactive
@@ -693,7 +693,8 @@ _SOLVE_EPILOG = """\
 exit status: 0 converged (stationarity <= tol: the goal reached, or the nearest reachable
 point found); 1 did not converge: stalled (the step vanished at a non-stationary point),
 max_iters (the budget ran out) or failed; 2 bad arguments; 3 solver not installed.
-Postures are printed in degrees, unlimited joints wrapped to (-180, 180]; --json gives the
+Postures are printed in degrees, unlimited joints wrapped to (-180, 180] (a 3-D figure's
+joint by joint, a free-flyer base's position in metres); --json gives the
 radians as solved.
 """
 
@@ -731,6 +732,38 @@ def _wrapped_degrees(model, q: np.ndarray) -> list[float]:
     free = ~(np.isfinite(model.lower) & np.isfinite(model.upper))
     deg[free] = 180.0 - np.mod(180.0 - deg[free], 360.0)
     return (deg.round(4) + 0.0).tolist()  # + 0.0: no "-0.0"
+
+
+def _robot_posture(model: RobotModel, q: np.ndarray) -> list[str]:
+    """Lines of a 3-D figure's configuration ``q`` (nq,), joint by joint, in its units.
+
+    A free-flyer base: its position [m] and roll, pitch, yaw [deg]; a revolute or
+    continuous joint: its angle [deg]; a prismatic one: its position [m]; any other joint
+    (spherical, planar, ...): its configuration entries as Pinocchio stores them.
+    """
+    pin = load_pinocchio()
+    m = model.model
+    angles: list[str] = []
+    lines: list[str] = []
+    for j in range(1, m.njoints):
+        jm, name = m.joints[j], m.names[j]
+        kind = jm.shortname()
+        qj = np.asarray(q[jm.idx_q : jm.idx_q + jm.nq], dtype=float)
+        if kind == "JointModelFreeFlyer":
+            R = pin.Quaternion(float(qj[6]), *map(float, qj[3:6])).toRotationMatrix()
+            rpy = np.degrees(pin.rpy.matrixToRpy(R))
+            lines.append(
+                f"base       {name}: position ({qj[0]:.6f}, {qj[1]:.6f}, {qj[2]:.6f}) m, "
+                f"roll/pitch/yaw ({rpy[0]:.4f}, {rpy[1]:.4f}, {rpy[2]:.4f}) deg"
+            )
+        elif jm.nv == 1 and ("JointModelR" in kind or kind.startswith("JointModelRevolute")):
+            a = float(np.arctan2(qj[1], qj[0])) if jm.nq == 2 else float(qj[0])
+            angles.append(f"{name} {np.degrees(a):.4f}")
+        elif jm.nv == 1 and ("JointModelP" in kind or kind.startswith("JointModelPrismatic")):
+            angles.append(f"{name} {qj[0]:.6f} m")
+        else:
+            angles.append(f"{name} {np.round(qj, 6).tolist()}")
+    return lines + ["joints     " + ", ".join(angles) + " (deg unless said)"]
 
 
 def _run_solve(args: argparse.Namespace) -> int:
@@ -783,8 +816,11 @@ def _run_solve(args: argparse.Namespace) -> int:
         print(f"CoM        ({com[0]:.9f}, {com[1]:.9f})")
         print("errors     " + ", ".join(f"{x:.9f}" for x in res.error_norms))
         print(f"stationarity {res.max_stationarity:.2e} (length^2/rad)")
-        chart = sc.model.check_posture(res.q) if isinstance(sc.model, RobotModel) else res.q
-        print(f"posture    {_wrapped_degrees(sc.model, chart)} deg")
+        if isinstance(sc.model, RobotModel):
+            for line in _robot_posture(sc.model, res.q):
+                print(line)
+        else:
+            print(f"posture    {_wrapped_degrees(sc.model, res.q)} deg")
         print(f"at limits  {res.at_limits or 'none'}")
     return EXIT_OK if res.status.value == "converged" else EXIT_CHECK_FAILED
 

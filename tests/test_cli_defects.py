@@ -541,3 +541,35 @@ def test_ground_goal_options_are_refused_without_a_standing_figure(extra, monkey
         main(["compare", "--quiet", "--scenario", "arm3", *extra])
     assert exc.value.code == EXIT_USAGE
     assert f"argument {extra[0]}" in capsys.readouterr().err
+
+
+def test_solve_prints_a_standing_figure_joint_by_joint_in_its_units(capsys):
+    """The posture line printed the 38 chart coordinates as "deg", the base's position in
+    metres among them and no joint named; now the base (m, and its roll/pitch/yaw) and
+    every joint by name."""
+    pytest.importorskip("pinocchio")
+    code = main(["solve", "--scenario", "talos-standing", "--goal", "1", "0"])
+    assert code == 0
+    out = capsys.readouterr().out
+    base = next(s for s in out.splitlines() if s.startswith("base "))
+    assert "root_joint: position (" in base and ") m, roll/pitch/yaw (" in base
+    joints = next(s for s in out.splitlines() if s.startswith("joints "))
+    assert "leg_left_4_joint " in joints and "arm_right_7_joint " in joints
+    assert "posture " not in out
+
+
+def test_interactive_without_tornado_exits_3(monkeypatch, capsys):
+    """A missing extra exits 3 as the README says (the WebAgg window's exited 2)."""
+    import builtins
+
+    real = builtins.__import__
+
+    def no_tornado(name, *args, **kwargs):
+        if name == "tornado" or name.startswith("tornado."):
+            raise ImportError("No module named 'tornado'")
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_tornado)
+    code = main(["interactive", "--scenario", "arm20", "--gui", "webagg", "--port", "0"])
+    assert code == 3
+    assert "pip install 'qpcom[interactive]'" in capsys.readouterr().err

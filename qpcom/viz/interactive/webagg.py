@@ -37,7 +37,7 @@ from typing import Any, cast
 import matplotlib
 from matplotlib.backends.backend_webagg_core import FigureCanvasWebAggCore, FigureManagerWebAgg
 
-from qpcom.errors import QpcomError
+from qpcom.errors import OptionalDependencyError, QpcomError
 from qpcom.viz.interactive.session import InteractiveSession
 
 __all__ = ["PacedManager", "make_webagg_app", "serve"]
@@ -74,8 +74,9 @@ it receives keys; press h for help.</p><div id="figure" style="margin: 10px"></d
 """
 
 
-def _tornado_missing(e: ImportError) -> QpcomError:
-    return QpcomError(
+def _tornado_missing(e: ImportError) -> OptionalDependencyError:
+    """Return the error of a WebAgg window without tornado (the ``interactive`` extra)."""
+    return OptionalDependencyError(
         f"gui='webagg' needs tornado ({e}): pip install 'qpcom[interactive]' (or tornado)"
     )
 

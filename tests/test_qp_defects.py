@@ -3,6 +3,8 @@ that raise or answer garbage, NaN residuals, a failing posture level."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from conftest import random_posture, random_tree
@@ -336,3 +338,30 @@ def test_undamped_daqp_solves_converge_on_chain16(formulation):
         r = qpcom.solve(sc.model, tasks, sc.q0, "qp", backend="daqp", formulation=formulation,
                         damping=0.0)  # fmt: skip
         assert r.status is qpcom.Status.CONVERGED, r.info.get("reason")
+
+
+def test_a_step_solver_reused_on_another_figure_forgets_its_warm_sets():
+    """A warm active set of one figure tried on another whose bounds there are infinite
+    put ±inf in the candidate (numpy's "invalid value" warning; the solver then ran):
+    the memory is of one figure, and a problem of another starts without it."""
+    rng = np.random.default_rng(0)
+    model = random_tree(rng, 6, chain=True)
+    q = random_posture(rng, model)
+    goal = model.com(q) + rng.normal(0, 3, 2)
+    e, J = qpcom.CoMTask(goal).evaluate(model, model.frames(q))
+    target = [0.3 * e / np.linalg.norm(e)]
+    box = StepProblem(q, model.lower, model.upper, [J], target, [1.0], None, 1e-2, 1e-12,
+                      max_joint_step=0.01)  # fmt: skip
+    inf = np.full(model.n, np.inf)
+    free = StepProblem(q, -inf, inf, [J], target, [1.0], None, 1e-2, 1e-12)
+    backend = "daqp" if HAVE_DAQP else "proxsuite"
+    step = make_qp_solver(backend)
+    clamped = step(box).clamped
+    assert np.count_nonzero(clamped < 0) and np.count_nonzero(clamped > 0)  # both sides
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        got = step(free)
+    assert not caught, [str(w.message) for w in caught]
+    fresh = make_qp_solver(backend)(free)
+    assert got.ok
+    np.testing.assert_allclose(got.dq, fresh.dq, rtol=0, atol=EXACT_ATOL)

@@ -60,7 +60,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -520,12 +520,38 @@ class QPStepSolver:
         self._route = _ROUTES[formulation]
         self._preset = preset
         self._warm: WarmSets | None = {} if warm else None
+        # the figure the warm memory is of: (lower, upper, max_joint_step) as last seen,
+        # and which bounds of the step box were finite (see __call__)
+        self._figure: tuple[Any, Any, float] | None = None
+        self._finite: tuple[np.ndarray, np.ndarray] | None = None
         self.tolerance_values = {
             "accept_primal": preset["accept_primal"],
             "accept_dual": preset["accept_dual"],
             "polish": preset["polish"],
             **{f"{backend.solver}.{k}": v for k, v in backend.settings.items()},
         }
+
+    def _check_figure(self, problem: StepProblem) -> None:
+        """Forget the warm active sets when ``problem`` is of another figure.
+
+        A solve's steps share their limit arrays and joint step bound (one identity test
+        a step); a problem with other ones whose step box is finite elsewhere (another
+        figure: a row on its bound before may have none now) starts from no warm set.
+        """
+        figure = (problem.lower, problem.upper, problem.max_joint_step)
+        last = self._figure
+        if last is not None and figure[0] is last[0] and figure[1] is last[1]:
+            if figure[2] == last[2]:
+                return
+        finite = (np.isfinite(problem.lb), np.isfinite(problem.ub))
+        old = self._finite
+        if old is None or not (
+            old[0].shape == finite[0].shape
+            and np.array_equal(old[0], finite[0])
+            and np.array_equal(old[1], finite[1])
+        ):
+            cast(WarmSets, self._warm).clear()
+        self._figure, self._finite = figure, finite
 
     def __call__(self, problem: StepProblem) -> StepSolution:
         """Solve one step; ``info`` holds the route's :meth:`RouteOutcome.as_dict`.
@@ -540,6 +566,8 @@ class QPStepSolver:
             ``posture_fallback`` when the posture level failed.
         """
         t0 = time.perf_counter()
+        if self._warm is not None:
+            self._check_figure(problem)
         outcome = self._route(problem, self.backend, self._preset, self._warm)
         seconds = time.perf_counter() - t0
 

@@ -588,7 +588,7 @@ def main(argv=None) -> int:
         return 0
     out("## Target 1: one step on arm20 (and arm3) against a bare numpy DLS step")
     out(
-        "| model | bare DLS step | raw cic-active step (ratio, bound 1.5) | Newton finish step (ratio, bound 3) | ratios from CPU time (raw, Newton) | raw step on the approach (ratio) | CIC passes/step raw: median (mean) | with finish: median (mean) |"
+        "| model | bare DLS step | raw cic-active step (ratio, bound 1.5) | Newton finish step (ratio, bound 3) | ratios from CPU time (raw, Newton) | raw step on the approach (ratio; no bound: issue 11's approach bound is its own table's) | CIC passes/step raw: median (mean) | with finish: median (mean) |"
     )
     out("|---|---|---|---|---|---|---|---|")
     checks = []

@@ -19,6 +19,9 @@ from qpcom.viz.drawing import draw_posture, new_figure
 def main(out_dir: str = ".") -> dict:
     sc = qpcom.scenario("arm20")  # 20 links of 0.05, +-10 deg each (paper Fig. 7)
     results = {}
+    # The paper's CIC ("cic") freezes a joint where a step would cross its limit, short of
+    # it: here it stalls after two steps with no joint on a limit. "cic-active" clamps
+    # joints on their limits, releases them by their multipliers, and reaches the border.
     for method in ("cic", "cic-active"):
         goal = np.array([0.1, 0.6])  # above the arm, outside the reachable crescent
         res = qpcom.solve(sc.model, sc.with_com_goal(goal), sc.q0, method=method)

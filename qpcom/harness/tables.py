@@ -366,7 +366,8 @@ columns of the outline table (one row per scenario, method, back end, finish, pr
                  the whole reference outline (inner borders included), and the pixel
   stat. max      worst stationarity (projected gradient of 1/2|G - g|^2) [length^2/rad]
   steps med      median steps (simulation steps of the driver) per border point
-  passes/step    mean inner solves per step (CIC passes; QP solves)
+  passes/step    mean inner solves per step (CIC passes; QP solver calls: a level kept
+                 from the previous step's active set calls none, so below 1 at a border)
   s/step         median wall time of one step [s]
   s/outline      summed solve time of the whole outline [s]
   finish         raw: the method alone (finish=None); newton: with the second-order finish

@@ -776,7 +776,6 @@ def _conventions(ax) -> None:
         Patch(fc="0.35", ec="k", label="segment, width ∝ m/L at its effector side"),
         Patch(fc=LIMIT_COLOR, ec="k", label="segment whose joint is at a limit"),
         Line2D([], [], ls="", marker="s", color="k", ms=8, label="centre of mass"),
-        Line2D([], [], ls="", marker="s", mfc="0.78", mec="0.5", ms=6, label="CoM goal"),
         Line2D(
             [],
             [],
@@ -873,7 +872,6 @@ def fig7(cmp: Comparison, scenario: str = "arm20"):
     q_dc = doubly_curved_posture(m)
     if not (np.all(np.isfinite(m.lower)) and np.all(np.isfinite(m.upper))):
         return None
-    k = int(cmp.settings.get("goals", 24))
     outer = _pick(cmp, scenario)
     method = outer[0].method if outer else "cic-active"
     backend = outer[0].backend if outer else None
@@ -896,7 +894,7 @@ def fig7(cmp: Comparison, scenario: str = "arm20"):
         inner_goals = [np.asarray(r.goal) for r in pts]
         if pts:
             method, backend = pts[0].method, pts[0].backend
-        traced = f"traced for the figure ({2 * k} concave goals)"
+        traced = f"traced for the figure ({len(pts)} concave goals)"
     full = _full_box(m, ref, [q_dc, m.lower, m.upper], pad=0.03)
     zoom = _region_box(ref, [r.point for r in outer], pad=0.05)
     zw = zoom[1] - zoom[0]

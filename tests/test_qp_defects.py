@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from tolerances import EXACT_ATOL
 
 import qpcom
+from qpcom.methods import step_solver
 from qpcom.methods.qp import make_qp_solver
 from qpcom.methods.qp.backends import PRESETS, installed_backends, make_backend
 from qpcom.methods.qp.backends.base import Backend, LevelQP, QPAnswer
@@ -365,3 +366,19 @@ def test_a_step_solver_reused_on_another_figure_forgets_its_warm_sets():
     fresh = make_qp_solver(backend)(free)
     assert got.ok
     np.testing.assert_allclose(got.dq, fresh.dq, rtol=0, atol=EXACT_ATOL)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+@pytest.mark.parametrize("route", ["qp", "cic-active"])
+def test_a_non_finite_jacobian_in_a_stack_is_a_typed_error(bad, route):
+    """A NaN in a level's Jacobian raised numpy's LinAlgError from the null-space SVD; an
+    inf made LAPACK's SVD of a 3x7 level never return (the step hung)."""
+    n = 7
+    q = np.zeros(n)
+    J1 = np.ones((3, n))
+    J1[0, 0] = bad
+    p = StepProblem(q, q - 1, q + 1, [J1, np.ones((1, n))], [np.full(3, 0.1), np.array([0.1])],
+                    [1.0, 1.0], None, 1e-2, 1e-12)  # fmt: skip
+    step = make_qp_solver() if route == "qp" else step_solver(route)[0]
+    with pytest.raises(qpcom.InvalidInputError, match=r"J: expected finite values"):
+        step(p)

@@ -205,11 +205,22 @@ def chain_scale(scale: float, J: np.ndarray) -> float:
     ``max(scale, |J|_F / √min(m, n))``: a lower bound of ``σ_max(J)``, so that the rounding
     a large level leaves in ``J Z`` (about ``ε |J|``) never counts as rank; at the first
     level it is below ``σ_max(J_1)``, which the level's SVD then sets.
+
+    Raises
+    ------
+    InvalidInputError
+        ``J`` has a NaN or an infinite entry (the SVD the chain takes next may then
+        never return).
     """
     m, n = J.shape
     if not (m and n):
         return scale
-    return max(scale, math.sqrt(float(np.vdot(J, J)) / min(m, n)))
+    sq = float(np.vdot(J, J))
+    if not math.isfinite(sq):  # (LAPACK's SVD of a matrix with inf may never return)
+        raise InvalidInputError(
+            "J: expected finite values, got NaN or inf (or entries whose squares overflow)"
+        )
+    return max(scale, math.sqrt(sq / min(m, n)))
 
 
 def _kept(s: np.ndarray, scale: float, rank_tol: float) -> tuple[int, float]:

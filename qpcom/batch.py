@@ -751,12 +751,18 @@ class _Batch:
         idx = np.flatnonzero((g * d).sum(axis=1) < 0.0)
         if not idx.size:
             return acc, qn_out
-        # (the driver's joint step bound, qpcom.methods.newton.bounded, row by row)
-        big = np.abs(d[idx]).max(axis=1)
-        over = big > self.finish_step
-        if over.any():
-            rows_over = idx[over]
-            d[rows_over] = d[rows_over] * (self.finish_step / big[over])[:, None]
+        # (the driver's joint step bound, qpcom.methods.newton.bounded, row by row: the
+        # joints with more room than the bound in the direction of d bound its fraction)
+        bound = self.finish_step
+        if bound < np.inf:
+            di, qi = d[idx], q[idx]
+            room = np.where(di > 0, upper - qi, qi - lower)
+            a = np.abs(di)
+            big = np.where((room > bound) & (a > bound), a, 0.0).max(axis=1)
+            over = big > 0.0
+            if over.any():
+                rows_over = idx[over]
+                d[rows_over] = d[rows_over] * (bound / big[over])[:, None]
         q0, g0, d0, f00 = q[idx], g[idx], d[idx], f0[idx]
         # The projected search: the rounding-level branch first, then Armijo halvings.
         qn = np.clip(q0 + d0, lower, upper)

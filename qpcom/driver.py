@@ -479,7 +479,7 @@ def _drive(
                     lambda free, C=curvature: C if free is None else C[free][:, free],
                 )
                 if d is not None:
-                    d = bounded(d, finish_step)
+                    d = bounded(d, q, lower, upper, finish_step)
                     found = projected_search(merit, q, f0, grad, d, lower, upper)
                     if found is not None:
                         accepted = found[0]

@@ -271,3 +271,16 @@ def test_the_finish_never_turns_a_joint_by_more_than_half_a_turn():
     finished, raw = runs[-1], qpcom.solve(sc.model, sc.tasks, sc.q0, finish=None)
     assert finished.converged and finished.newton_steps > 0 and raw.converged
     np.testing.assert_allclose(finished.q, raw.q, rtol=0, atol=FINISH_RAW_ANGLE_ATOL)
+
+
+def test_the_finish_bound_leaves_joints_the_box_stops_alone():
+    """The finish's joint step bound scales a direction only by the joints with more room
+    than the bound: a Newton step whose large components the box clips anyway (arm20's
+    ±10° joints) is the unbounded one, so the solve takes the same steps as without it."""
+    sc = qpcom.scenario("arm20")
+    tasks = sc.with_com_goal(np.array([0.3, 0.9]))
+    bound = float(np.max(sc.model.upper - sc.model.lower))  # more than any joint's room
+    a = qpcom.solve(sc.model, tasks, sc.q0)
+    b = qpcom.solve(sc.model, tasks, sc.q0, max_joint_step=bound)
+    assert a.iterations == b.iterations and a.newton_steps == b.newton_steps > 0
+    np.testing.assert_array_equal(a.q, b.q)

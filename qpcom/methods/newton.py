@@ -30,6 +30,7 @@ import numpy as np
 __all__ = [
     "MAX_JOINT_TURN",
     "bounded",
+    "step_fraction",
     "newton_direction_from",
     "negative_curvature_direction",
     "projected_search",
@@ -59,13 +60,35 @@ two-link arm a Newton step turned its unlimited elbow by 44 rad, seven turns, to
 angle a step of -0.08 rad reaches)."""
 
 
-def bounded(d: np.ndarray, max_joint_step: float) -> np.ndarray:
-    """Return ``d`` scaled down so that ``|d|∞ <= max_joint_step`` (``d`` itself if it is).
+def step_fraction(
+    d: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray, bound: float
+) -> float:
+    """Largest ``t <= 1`` whose projected step ``P(q + t d) - q`` moves no joint beyond ``bound``.
 
-    The direction is kept; ``max_joint_step = inf`` leaves every ``d`` as it is.
+    A joint whose room towards its bound in the direction of ``d_i`` is at most
+    ``bound`` never moves further than that (the box projection stops it); any other
+    needs ``t |d_i| <= bound``. Where no joint constrains it (``bound = inf``): 1.
     """
-    big = float(np.abs(d).max(initial=0.0))
-    return d * (max_joint_step / big) if big > max_joint_step else d
+    if bound == np.inf:
+        return 1.0
+    room = np.where(d > 0, upper - q, q - lower)  # towards the bound d points to
+    a = np.abs(d)
+    need = (room > bound) & (a > bound)
+    if not np.count_nonzero(need):
+        return 1.0
+    return float(bound / a[need].max())
+
+
+def bounded(
+    d: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray, bound: float
+) -> np.ndarray:
+    """Return ``d`` scaled by :func:`step_fraction` (``d`` itself where that is 1).
+
+    The direction is kept; every trial ``P(q + α d)``, ``α <= 1``, then moves no joint by
+    more than ``bound`` (the projection only shortens a joint's displacement).
+    """
+    t = step_fraction(d, q, lower, upper, bound)
+    return d if t == 1.0 else d * t
 
 
 def _cholesky_or_none(H: np.ndarray) -> np.ndarray | None:
@@ -227,7 +250,7 @@ def escape_saddle(
     d = negative_curvature_direction(J, curvature, q, lower, upper, atol, grad)
     if d is None:
         return None
-    d = bounded(0.5 * d, max_joint_step)
+    d = bounded(0.5 * d, q, lower, upper, max_joint_step)
     f0 = merit(q)
     alpha = 1.0
     for _ in range(MAX_HALVINGS):

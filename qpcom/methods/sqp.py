@@ -61,7 +61,14 @@ from typing import Any
 import numpy as np
 
 from qpcom.errors import InvalidInputError
-from qpcom.methods.newton import ARMIJO, ESCAPE_RTOL, MAX_HALVINGS, NEG_CURVATURE_RTOL, ROUNDING
+from qpcom.methods.newton import (
+    ARMIJO,
+    ESCAPE_RTOL,
+    MAX_HALVINGS,
+    NEG_CURVATURE_RTOL,
+    ROUNDING,
+    step_fraction,
+)
 from qpcom.model import KinematicFrames, KinematicModel
 from qpcom.optimality import LIMIT_ATOL, gradient_stationarity, held_multipliers, limit_masks
 from qpcom.tasks import PostureTask, Task
@@ -464,8 +471,9 @@ def _search(
     """Armijo search on ``φ = f + μ [|c|₁ - m·hold]₊`` along ``P(q + α d)`` with restoration.
 
     ``α = α0, α0/2, …`` (from ``α0/2`` for ``escape``, which asks a decrease of
-    ``ESCAPE_RTOL φ``), the first at most ``max_joint_step / |d|∞``; a trial whose
-    restored step moves a joint by more than ``max_joint_step`` is refused. The slope of
+    ``ESCAPE_RTOL φ``), the first at most :func:`~qpcom.methods.newton.step_fraction`'s
+    for ``max_joint_step``; a trial whose restored step moves a joint by more than
+    ``max_joint_step`` is refused. The slope of
     a trial is ``gᵀs - μ [|c|₁ - m·hold]₊`` with ``s`` its displacement projected on the
     box, before the restoration (the second-order correction, which aims at ``c = 0``, is
     judged by the merit, not by the slope); negative to qualify. The penalty counts only
@@ -484,7 +492,7 @@ def _search(
     alpha = 0.5 * alpha0 if escape else alpha0
     bounded = math.isfinite(max_joint_step)
     if bounded:
-        alpha = min(alpha, max_joint_step / float(np.abs(d).max()))
+        alpha = min(alpha, step_fraction(d, q, lower, upper, max_joint_step))
     for halvings in range(MAX_HALVINGS):
         qp = np.clip(q + alpha * d, lower, upper)
         if halvings == 0 and alpha0 < 1.0:

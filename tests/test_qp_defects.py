@@ -382,3 +382,36 @@ def test_a_non_finite_jacobian_in_a_stack_is_a_typed_error(bad, route):
     step = make_qp_solver() if route == "qp" else step_solver(route)[0]
     with pytest.raises(qpcom.InvalidInputError, match=r"J: expected finite values"):
         step(p)
+
+
+@pytest.mark.parametrize(("backend", "formulation"), _routes())
+def test_non_finite_level_data_fails_the_step_without_calling_the_solver(backend, formulation):
+    """A NaN in a one-level problem's Jacobian: ProxSuite ran its whole iteration budget
+    (15 s a step, 142 s with the high preset), with numpy's warnings, and the failure
+    reported the level's scale as 1. The level now fails at once, scale NaN."""
+    n = 4
+    q = np.zeros(n)
+    J = np.ones((2, n))
+    J[0, 1] = np.nan
+    p = StepProblem(q, q - 1, q + 1, [J], [np.array([0.1, 0.0])], [1.0], None, 1e-2, 1e-12)
+    step = make_qp_solver(backend, formulation)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if formulation == "hierarchical":  # (its damping rows need an SVD of J first)
+            with pytest.raises(qpcom.InvalidInputError, match=r"J: expected finite values"):
+                step(p)
+        else:
+            sol = step(p)
+            assert not sol.ok and "non-finite" in sol.info["reason"]
+    assert not caught, [str(w.message) for w in caught]
+
+
+@pytest.mark.parametrize(("backend", "formulation"), _routes())
+def test_a_problem_without_levels_is_the_zero_step(backend, formulation):
+    """No task level and no posture: the prioritized route solved a posture level built
+    from posture=None (NaN), for 15 million ProxSuite iterations."""
+    q = np.zeros(3)
+    p = StepProblem(q, q - 1, q + 1, [], [], [], None, 1e-2, 1e-12)
+    sol = make_qp_solver(backend, formulation)(p)
+    assert sol.ok
+    np.testing.assert_array_equal(sol.dq, np.zeros(3))

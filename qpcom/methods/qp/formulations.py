@@ -180,10 +180,12 @@ def _null_bases(problem: StepProblem) -> list[np.ndarray | None]:
     built level by level, ``Z_k = Z_{k-1} N_k`` with ``N_k`` the null basis of
     ``J_k Z_{k-1}`` (:func:`~qpcom.methods.pseudoinverse.chain_level`: one SVD of the
     smaller matrix a level); the list ends before the first empty null space (no freedom
-    left below it).
+    left below it), and is empty for a problem with no level at all.
     """
-    bases: list[np.ndarray | None] = [None]
     jacobians = problem.jacobians
+    if not jacobians and problem.posture is None:
+        return []  # nothing to solve: the zero step
+    bases: list[np.ndarray | None] = [None]
     Z: np.ndarray | None = None
     scale = 0.0
     for k in range(1, len(jacobians) + (problem.posture is not None)):
@@ -335,12 +337,16 @@ def _hierarchical(
     signs on the rows within ``ACTIVE_ATOL`` of a bound), and projected as there.
     """
     n = problem.n
+    if not problem.jacobians and problem.posture is None:
+        return RouteOutcome(np.zeros(n), (), (), True, 0, 0.0)  # nothing to solve
     lb, ub = problem.lb, problem.ub
     lam = float(problem.damping)
     tasks = [
         (np.asarray(J, float), np.asarray(dx, float))
         for J, dx in zip(problem.jacobians, problem.targets)
     ]
+    for J, _ in tasks:
+        chain_scale(0.0, J)  # (raises for a non-finite J: the SVDs below would not return)
     bases = _null_bases(problem)
     mats = [np.eye(n)] + [Z for Z in bases[1:] if Z is not None]
     sizes = [B.shape[1] for B in mats]

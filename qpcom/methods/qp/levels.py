@@ -28,6 +28,7 @@ exact nor within a threshold.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, cast
@@ -741,6 +742,8 @@ def solve_level(
     status is the exception (``"RuntimeError: ..."``), never an exception of the step
     (nor is whatever the exact solve of the previous set raises: the solver then runs).
     """
+    if not level.scale < math.inf:  # NaN: non-finite H or g (a hand-built bad problem)
+        return failed_level(level, "non-finite level data (NaN or inf in H or g)")
     key = (slot, level.shape_key)
     if warm is not None and preset["polish"]:
         prev = warm.get(key)

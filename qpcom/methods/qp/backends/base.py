@@ -14,6 +14,7 @@ ProxSuite, OSQP and DAQP alike) as a :class:`QPAnswer`, which nothing trusts as 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,7 +41,8 @@ class LevelQP:
         ``None``. Only the exact solves of a box level read it: with two task rows and
         more free unknowns they solve in the task space, with the damped pseudo-inverse.
     absmax : ``(|H|_max, |g|_max)`` (0 for empty arrays).
-    scale : ``max(1, |H|_max, |g|_max)``: the size the acceptance thresholds are relative to.
+    scale : ``max(1, |H|_max, |g|_max)``: the size the acceptance thresholds are relative to
+        (NaN where ``H`` or ``g`` has a non-finite entry: no answer is then accepted).
     """
 
     H: np.ndarray
@@ -59,7 +61,9 @@ class LevelQP:
         h = float(np.maximum.reduce(self.H.diagonal())) if self.H.size else 0.0
         g = float(np.maximum.reduce(np.abs(self.g))) if self.g.size else 0.0
         self.absmax = (h, g)
-        self.scale = max(1.0, h, g)
+        # (NaN where H or g holds a NaN or an inf: the reductions propagate it, and
+        # x - x is 0 only for finite x; Python's max would drop a NaN)
+        self.scale = max(1.0, h, g) if h - h == 0.0 and g - g == 0.0 else math.nan
 
     @property
     def p(self) -> int:

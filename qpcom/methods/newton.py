@@ -71,8 +71,10 @@ def step_fraction(
     """
     if bound == np.inf:
         return 1.0
-    room = np.where(d > 0, upper - q, q - lower)  # towards the bound d points to
     a = np.abs(d)
+    if not float(np.maximum.reduce(a, initial=0.0)) > bound:
+        return 1.0  # (the common case, a short step: no joint to look at)
+    room = np.where(d > 0, upper - q, q - lower)  # towards the bound d points to
     need = (room > bound) & (a > bound)
     if not np.count_nonzero(need):
         return 1.0

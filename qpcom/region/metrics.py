@@ -33,7 +33,7 @@ from qpcom.model import KinematicModel, PlanarTree
 from qpcom.optimality import LIMIT_ATOL, stationarity
 from qpcom.region.border import BorderPoint, moved_level
 from qpcom.region.problem import RegionProblem, blas_single_thread
-from qpcom.region.raster import ReferenceRegion
+from qpcom.region.raster import ReferenceRegion, check_points
 from qpcom.robot import RobotModel
 from qpcom.scenarios import Scenario
 from qpcom.tasks import PostureTask, Task
@@ -202,15 +202,7 @@ def _point_or_points(name: str, value) -> np.ndarray:
 def _part(name: str, value) -> np.ndarray:
     """One point set or polyline: finite (m, 2) floats ((2,): one point; empty: (0, 2))."""
     P = as_float_array(name, value, "(m, 2) points")
-    if P.size == 0:
-        return np.zeros((0, 2))
-    if P.shape == (2,):
-        P = P[None]
-    if P.ndim != 2 or P.shape[1] != 2:
-        raise InvalidInputError(f"{name}: expected (m, 2) points, got shape {P.shape}")
-    if not np.all(np.isfinite(P)):
-        raise InvalidInputError(f"{name}: expected finite coordinates, got NaN or inf")
-    return P
+    return np.zeros((0, 2)) if P.size == 0 else check_points(name, P)
 
 
 def _as_sets(name: str, x, polyline: bool, spacing: float | None) -> tuple[np.ndarray, np.ndarray]:

@@ -723,7 +723,7 @@ def _register_solve(sub) -> None:
     p.add_argument("--no-finish", action="store_true", help="raw method, no second-order finish")
     p.add_argument("--max-iters", type=int, default=500, help="step budget (default 500)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.set_defaults(func=_run_solve)
+    p.set_defaults(func=_run_solve, parser=p)
 
 
 def _wrapped_degrees(model, q: np.ndarray) -> list[float]:
@@ -828,7 +828,7 @@ def _run_solve(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- scenarios
 def _register_scenarios(sub) -> None:
     p = sub.add_parser("scenarios", help="list the named scenarios")
-    p.set_defaults(func=_run_scenarios)
+    p.set_defaults(func=_run_scenarios, parser=p)
 
 
 def _run_scenarios(args: argparse.Namespace) -> int:
@@ -866,8 +866,10 @@ def main(argv: list[str] | None = None) -> int:
     saved_format = warnings.formatwarning
     warnings.formatwarning = _one_line_warning  # restored below: library users keep theirs
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
         command = getattr(args, "command", None)
+        if extra:  # the subcommand's usage, not the top-level one, says what is wrong
+            getattr(args, "parser", parser).error(f"unrecognized arguments: {' '.join(extra)}")
         if not getattr(args, "func", None):
             parser.print_help(sys.stderr)
             return EXIT_USAGE

@@ -573,3 +573,12 @@ def test_interactive_without_tornado_exits_3(monkeypatch, capsys):
     code = main(["interactive", "--scenario", "arm20", "--gui", "webagg", "--port", "0"])
     assert code == 3
     assert "pip install 'qpcom[interactive]'" in capsys.readouterr().err
+
+
+def test_an_extra_argument_gets_the_subcommands_usage(capsys):
+    """``qpcom solve --goal 1 2 3`` printed the top-level usage; now solve's, exit 2."""
+    with pytest.raises(SystemExit) as e:
+        main(["solve", "--scenario", "arm3", "--goal", "1", "2", "3"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "usage: qpcom solve" in err and "unrecognized arguments: 3" in err

@@ -473,13 +473,13 @@ def _search(
     ``α = α0, α0/2, …`` (from ``α0/2`` for ``escape``, which asks a decrease of
     ``ESCAPE_RTOL φ``), the first at most :func:`~qpcom.methods.newton.step_fraction`'s
     for ``max_joint_step``; a trial whose restored step moves a joint by more than
-    ``max_joint_step`` is refused. The slope of
-    a trial is ``gᵀs - μ [|c|₁ - m·hold]₊`` with ``s`` its displacement projected on the
-    box, before the restoration (the second-order correction, which aims at ``c = 0``, is
-    judged by the merit, not by the slope); negative to qualify. The penalty counts only
-    what exceeds the band ``m·hold`` (``m`` held rows) within which the levels count as
-    held: near a singular held level the multipliers, and with them ``μ``, grow without
-    bound, and ``μ`` times a round-off ``c`` would swamp the objective's decrease. A trial that degrades a held level
+    ``max_joint_step`` is refused. The slope of a trial is ``gᵀs - μ [|c|₁ - m·hold]₊``
+    with ``s`` its displacement projected on the box, before the restoration (the
+    second-order correction, which aims at ``c = 0``, is judged by the merit, not by the
+    slope); negative to qualify. The penalty counts only what exceeds the band ``m·hold``
+    (``m`` held rows) within which the levels count as held: near a singular held level
+    the multipliers, and with them ``μ``, grow without bound, and ``μ`` times a round-off
+    ``c`` would swamp the objective's decrease. A trial that degrades a held level
     (:meth:`_Held.within`) is refused. Returns ``(q_new, halvings, (φ0, φ))`` or ``None``.
     """
     band = hold * c.shape[0]

@@ -130,20 +130,7 @@ def local_error(model: PlanarTree, tasks: Sequence[Task], q) -> tuple[float, np.
     SolverError
         The optimiser could not keep the constraint levels satisfied.
     """
-    if not isinstance(model, PlanarTree):
-        raise InvalidInputError(f"model: expected a PlanarTree, got {type(model).__name__}")
-    if isinstance(tasks, Task):
-        tasks = [tasks]
-    try:
-        stack = list(tasks)
-    except TypeError as e:
-        raise InvalidInputError(
-            f"tasks: expected a sequence of tasks, got {type(tasks).__name__}"
-        ) from e
-    for i, t in enumerate(stack):
-        if not isinstance(t, Task):
-            raise InvalidInputError(f"tasks[{i}]: expected a Task, got {type(t).__name__}")
-    prob = RegionProblem(model, stack)
+    prob = RegionProblem(model, tasks)  # (it checks the model and the stack)
     q = model.check_posture(q)
     p = prob.values(q[None])[0]
     with blas_single_thread():

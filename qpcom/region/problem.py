@@ -28,7 +28,7 @@ from threadpoolctl import ThreadpoolController
 
 from qpcom.errors import InvalidInputError, SolverError
 from qpcom.model import PlanarTree
-from qpcom.tasks import CoMTask, EffectorTask, OrientationTask, PostureTask, Task
+from qpcom.tasks import CoMTask, EffectorTask, OrientationTask, Task, check_tasks
 
 __all__ = [
     "INSIDE_TOL",
@@ -197,14 +197,15 @@ class RegionProblem:
     Raises
     ------
     InvalidInputError
-        No CoM or effector task to move, or a level of a kind the reference cannot hold.
+        ``model`` not a planar tree, ``tasks`` not a stack of tasks that fit it
+        (:func:`~qpcom.tasks.check_tasks`), no CoM or effector task to move, or a level
+        of a kind the reference cannot hold.
     """
 
     def __init__(self, model: PlanarTree, tasks: Task | Sequence[Task]):
-        stack = [tasks] if isinstance(tasks, Task) else list(tasks)
-        stack = [t for t in stack if not isinstance(t, PostureTask)]
-        if not stack:
-            raise InvalidInputError("tasks: expected at least one CoM or effector task, got none")
+        if not isinstance(model, PlanarTree):
+            raise InvalidInputError(f"model: expected a PlanarTree, got {type(model).__name__}")
+        stack, _ = check_tasks(model, tasks)  # (the posture level does not restrict it)
         k = next((i for i, t in enumerate(stack) if isinstance(t, CoMTask)), None)
         if k is None:
             k = len(stack) - 1

@@ -544,11 +544,14 @@ class QPStepSolver:
         a step); a problem with other ones whose step box is finite elsewhere (another
         figure: a row on its bound before may have none now) starts from no warm set.
         """
-        figure = (problem.lower, problem.upper, problem.max_joint_step)
         last = self._figure
-        if last is not None and figure[0] is last[0] and figure[1] is last[1]:
-            if figure[2] == last[2]:
-                return
+        if (
+            last is not None
+            and problem.lower is last[0]
+            and problem.upper is last[1]
+            and problem.max_joint_step == last[2]
+        ):
+            return
         finite = (np.isfinite(problem.lb), np.isfinite(problem.ub))
         old = self._finite
         if old is None or not (
@@ -557,7 +560,8 @@ class QPStepSolver:
             and np.array_equal(old[1], finite[1])
         ):
             cast(WarmSets, self._warm).clear()
-        self._figure, self._finite = figure, finite
+        self._figure = (problem.lower, problem.upper, problem.max_joint_step)
+        self._finite = finite
 
     def __call__(self, problem: StepProblem) -> StepSolution:
         """Solve one step; ``info`` holds the route's :meth:`RouteOutcome.as_dict`.
